@@ -1,0 +1,28 @@
+//! The plant of the formation stack: a 6-DOF fixed-wing aircraft (Beard & McLain's Aerosonde
+//! model) flying through steady wind and Dryden gusts, integrated with RK4; and the trim solver and
+//! numerical linearisation that the autopilot's gain design uses.
+//!
+//! The library is pure: no IO, no clock, no IPC. Time is the number of physics steps taken. The
+//! process loop that publishes states and reads actuator commands (a later issue) wraps
+//! [`Aircraft`] without changing it.
+//!
+//! Where to look: lift and drag in [`aero`], thrust in [`propulsion`], airspeed, alpha, beta and
+//! course in [`air_data`] (and only there), the equations of motion in [`rigid_body`], gusts in
+//! [`wind`], trim in [`trim`], A/B matrices and transfer functions in [`linear`].
+
+pub mod aero;
+pub mod air_data;
+pub mod aircraft;
+pub mod forces;
+pub mod linear;
+pub mod propulsion;
+pub mod rigid_body;
+pub mod state;
+pub mod trim;
+pub mod wind;
+
+pub use air_data::{AirData, WindSample};
+pub use aircraft::{Aircraft, DEFAULT_PHYSICS_STEP_S, PlantError};
+pub use state::{EulerAngles, RigidBodyState};
+//TRIM
+pub use wind::{DrydenGust, DrydenParams, WindModel};
