@@ -15,6 +15,7 @@ pub mod air_data;
 pub mod aircraft;
 pub mod forces;
 pub mod linear;
+
 pub mod propulsion;
 pub mod rigid_body;
 pub mod state;
@@ -24,5 +25,5 @@ pub mod wind;
 pub use air_data::{AirData, WindSample};
 pub use aircraft::{Aircraft, DEFAULT_PHYSICS_STEP_S, PlantError};
 pub use state::{EulerAngles, RigidBodyState};
-//TRIM
+pub use trim::{Trim, TrimError, TrimRequest, trim};
 pub use wind::{DrydenGust, DrydenParams, WindModel};

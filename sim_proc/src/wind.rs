@@ -266,13 +266,10 @@ mod tests {
     fn assert_rms_within_10_percent(params: DrydenParams, step_s: f64, duration_s: f64, seed: u64) {
         let mut gust = DrydenGust::new(&params, 25.0, step_s, seed).unwrap();
         let rms = rms_of_each_component(&mut gust, (duration_s / step_s) as usize);
-        for i in 0..3 {
-            let ratio = rms[i] / params.sigma_mps[i];
+        for (i, (rms, sigma)) in rms.iter().zip(params.sigma_mps).enumerate() {
             assert!(
-                (ratio - 1.0).abs() < 0.10,
-                "component {i}: rms {} vs sigma {} at step {step_s} s",
-                rms[i],
-                params.sigma_mps[i]
+                (rms / sigma - 1.0).abs() < 0.10,
+                "component {i}: rms {rms} vs sigma {sigma} at step {step_s} s"
             );
         }
     }
