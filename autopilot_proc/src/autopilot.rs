@@ -1,0 +1,217 @@
+//! The inner loop: successive loop closure from guidance commands (airspeed, course, altitude) to
+//! elevator, aileron, rudder and throttle (Beard & McLain chapter 6, design notes 7.2).
+//!
+//! ```text
+//! course chi_c --PI--> bank phi_c (+ roll feed-forward, +-30 deg) --PD, rate p--> aileron (+-45 deg)
+//! yaw rate r --washout--> yaw damper ------------------------------------------> rudder
+//! altitude h_c (held to h +- band) --PI--> pitch theta_c (+ climb feed-forward, +-30 deg)
+//!                                                 --PD, rate q--> elevator (+-45 deg)
+//! airspeed Va_c --PI--> throttle [0, 1]
+//! ```
+//!
+//! The design trim's controls, roll and pitch are feed-forward offsets, so the integrators carry only
+//! the departure from the design point and a start at trim is free of transients.
+
+use crate::design::{DesignError, DesignParams, Gains, design};
+use crate::pid::{Pid, Washout};
+use shared::{ActuatorCommand, AircraftParams, GuidanceCommand, VehicleState};
+use std::f64::consts::PI;
+use thiserror::Error;
+
+/// Why an autopilot could not be built.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum AutopilotError {
+    /// The gain design failed.
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    /// The control step is not a positive finite number.
+    #[error("autopilot step must be a finite number > 0 s, got {0}")]
+    BadStep(f64),
+}
+
+/// The inner-loop set-points of one step, for telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct InnerTargets {
+    /// Bank command (rad).
+    pub roll_cmd_rad: f64,
+    /// Pitch command (rad).
+    pub pitch_cmd_rad: f64,
+    /// Altitude command after the band (m).
+    pub altitude_cmd_m: f64,
+}
+
+/// The autopilot of one aircraft.
+#[derive(Debug, Clone)]
+pub struct Autopilot {
+    gains: Gains,
+    design: DesignParams,
+    trim_command: ActuatorCommand,
+    trim_pitch_rad: f64,
+    trim_roll_rad: f64,
+    roll: Pid,
+    course: Pid,
+    yaw_washout: Washout,
+    pitch: Pid,
+    altitude: Pid,
+    airspeed: Pid,
+    targets: InnerTargets,
+}
+
+/// Wraps an angle to [-pi, pi).
+pub fn wrap_angle(a: f64) -> f64 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+impl Autopilot {
+    /// Designs the gains for `params` with `design` and builds the loops for a step of `step_s`.
+    pub fn new(
+        params: &AircraftParams,
+        design_params: &DesignParams,
+        step_s: f64,
+    ) -> Result<Self, AutopilotError> {
+        if !step_s.is_finite() || step_s <= 0.0 {
+            return Err(AutopilotError::BadStep(step_s));
+        }
+        let (gains, trim) = design(params, design_params)?;
+        let g = &gains;
+        let lim = &params.limits;
+        let d = design_params;
+        Ok(Self {
+            roll: Pid::new(
+                g.roll_kp,
+                0.0,
+                g.roll_kd,
+                -lim.aileron_max_rad,
+                lim.aileron_max_rad,
+                step_s,
+            ),
+            course: Pid::new(
+                g.course_kp,
+                g.course_ki,
+                0.0,
+                -d.bank_limit_rad,
+                d.bank_limit_rad,
+                step_s,
+            ),
+            yaw_washout: Washout::new(d.yaw_washout_rps, step_s),
+            pitch: Pid::new(
+                g.pitch_kp,
+                0.0,
+                g.pitch_kd,
+                -lim.elevator_max_rad,
+                lim.elevator_max_rad,
+                step_s,
+            ),
+            altitude: Pid::new(
+                g.altitude_kp,
+                g.altitude_ki,
+                0.0,
+                -d.pitch_limit_rad,
+                d.pitch_limit_rad,
+                step_s,
+            ),
+            airspeed: Pid::new(g.airspeed_kp, g.airspeed_ki, 0.0, 0.0, 1.0, step_s),
+            gains,
+            design: *design_params,
+            trim_command: trim.command,
+            trim_pitch_rad: trim.euler.pitch_rad,
+            trim_roll_rad: trim.euler.roll_rad,
+            targets: InnerTargets::default(),
+        })
+    }
+
+    /// The designed gains.
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The design parameters.
+    pub fn design(&self) -> &DesignParams {
+        &self.design
+    }
+
+    /// The inner set-points of the last step.
+    pub fn targets(&self) -> &InnerTargets {
+        &self.targets
+    }
+
+    /// Clears every integrator and filter; the yaw damper starts from the current yaw rate.
+    pub fn reset(&mut self, state: &VehicleState) {
+        self.roll.reset();
+        self.course.reset();
+        self.pitch.reset();
+        self.altitude.reset();
+        self.airspeed.reset();
+        self.yaw_washout.reset(state.omega_body_rps.z);
+    }
+
+    /// One control step. Allocation-free; pure given its inputs and the loops' own state.
+    pub fn step(&mut self, cmd: &GuidanceCommand, state: &VehicleState) -> ActuatorCommand {
+        let (p, q, r) = (
+            state.omega_body_rps.x,
+            state.omega_body_rps.y,
+            state.omega_body_rps.z,
+        );
+
+        // Lateral: course -> bank -> aileron; yaw damper on the rudder.
+        let course_error = wrap_angle(cmd.course_rad - state.course_rad);
+        let roll_cmd = self.course.update(
+            course_error,
+            0.0,
+            self.trim_roll_rad + cmd.roll_feedforward_rad.unwrap_or(0.0),
+        );
+        let aileron = self
+            .roll
+            .update(roll_cmd - state.roll_rad, p, self.trim_command.aileron_rad);
+        let rudder = (self.trim_command.rudder_rad
+            - self.gains.yaw_damper_kr * self.yaw_washout.update(r))
+        .clamp(-self.roll.max, self.roll.max);
+
+        // Longitudinal: altitude (held to a band) -> pitch -> elevator; airspeed -> throttle.
+        let h = state.altitude_m();
+        let band = self.design.altitude_band_m;
+        let altitude_cmd = cmd.altitude_m.clamp(h - band, h + band);
+        let va = state.airspeed_mps.max(1.0);
+        let climb_ff = cmd.climb_rate_mps.map_or(0.0, |c| {
+            (c / va).clamp(-1.0, 1.0).asin() / self.gains.pitch_dc_gain
+        });
+        let pitch_cmd = self
+            .altitude
+            .update(altitude_cmd - h, 0.0, self.trim_pitch_rad + climb_ff)
+            .clamp(-self.design.pitch_limit_rad, self.design.pitch_limit_rad);
+        let elevator = self.pitch.update(
+            pitch_cmd - state.pitch_rad,
+            q,
+            self.trim_command.elevator_rad,
+        );
+        let throttle = self.airspeed.update(
+            cmd.airspeed_mps - state.airspeed_mps,
+            0.0,
+            self.trim_command.throttle,
+        );
+
+        self.targets = InnerTargets {
+            roll_cmd_rad: roll_cmd,
+            pitch_cmd_rad: pitch_cmd,
+            altitude_cmd_m: altitude_cmd,
+        };
+        ActuatorCommand {
+            elevator_rad: elevator,
+            aileron_rad: aileron,
+            rudder_rad: rudder,
+            throttle,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wrap_angle_takes_the_short_way_round() {
+        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
+        assert!((wrap_angle(-3.0 * PI / 2.0) - PI / 2.0).abs() < 1e-12);
+        assert!((wrap_angle(0.1) - 0.1).abs() < 1e-12);
+    }
+}
