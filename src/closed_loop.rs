@@ -69,6 +69,7 @@ pub struct ClosedLoop {
     plant: Aircraft,
     autopilot: Autopilot,
     rates: LoopRates,
+    refused_commands: u64,
 }
 
 impl ClosedLoop {
@@ -97,6 +98,7 @@ impl ClosedLoop {
             plant,
             autopilot,
             rates,
+            refused_commands: 0,
         })
     }
 
@@ -104,9 +106,10 @@ impl ClosedLoop {
     pub fn step(&mut self, guidance: &GuidanceCommand) -> LoopSample {
         let state = self.plant.vehicle_state();
         let actuators = self.autopilot.step(guidance, &state);
-        // The autopilot's outputs are finite by construction for finite inputs; a non-finite one
-        // is refused by the plant, which keeps its previous command.
-        let _ = self.plant.set_command(&actuators);
+        // A non-finite command is refused by the plant, which keeps its previous one; counted.
+        if self.plant.set_command(&actuators).is_err() {
+            self.refused_commands += 1;
+        }
         for _ in 0..self.rates.physics_steps_per_control {
             self.plant.step();
         }
@@ -132,6 +135,11 @@ impl ClosedLoop {
             out.push(self.step(&cmd));
         }
         out
+    }
+
+    /// Actuator commands the plant refused as non-finite so far.
+    pub fn refused_commands(&self) -> u64 {
+        self.refused_commands
     }
 
     /// The plant.

@@ -103,34 +103,40 @@ pub struct Run {
     pub samples: Vec<LoopSample>,
 }
 
-/// Flies `experiment` with the Aerosonde and the default design.
-pub fn fly(experiment: Experiment) -> Result<Run, DemoError> {
+/// The Aerosonde with the default autopilot design, at trim at 25 m/s and 100 m heading north,
+/// in still air plus Dryden gusts of `gusts` (seed [`TURBULENCE_SEED`]).
+pub fn trimmed_loop(gusts: &DrydenParams) -> Result<ClosedLoop, DemoError> {
     let params = AircraftParams::aerosonde();
     let rates = LoopRates::default();
     let t = trim(&params, &TrimRequest::level(START_AIRSPEED_MPS))?;
     let mut initial = t.state;
     initial.position_ned_m = Vector3::new(0.0, 0.0, -START_ALTITUDE_M);
-    let gusts = match experiment {
-        Experiment::LightTurbulence => DrydenParams::LIGHT,
-        _ => DrydenParams::NONE,
-    };
     let wind = WindModel::new(
         Vector3::zeros(),
         DrydenGust::new(
-            &gusts,
+            gusts,
             START_AIRSPEED_MPS,
             rates.physics_step_s,
             TURBULENCE_SEED,
         )?,
     )?;
-    let mut lp = ClosedLoop::new(
+    Ok(ClosedLoop::new(
         &params,
         &DesignParams::default(),
         initial,
         t.command,
         wind,
         rates,
-    )?;
+    )?)
+}
+
+/// Flies `experiment` with the Aerosonde and the default design.
+pub fn fly(experiment: Experiment) -> Result<Run, DemoError> {
+    let gusts = match experiment {
+        Experiment::LightTurbulence => DrydenParams::LIGHT,
+        _ => DrydenParams::NONE,
+    };
+    let mut lp = trimmed_loop(&gusts)?;
     let duration = match experiment {
         Experiment::LightTurbulence => TURBULENCE_S,
         _ => STEP_TIME_S + AFTER_STEP_S,

@@ -104,6 +104,7 @@ fn run_demo() -> ExitCode {
         demo::START_AIRSPEED_MPS,
         demo::START_ALTITUDE_M
     );
+    let started = std::time::Instant::now();
     let mut runs = Vec::new();
     for experiment in Experiment::ALL {
         match demo::fly(experiment) {
@@ -114,6 +115,17 @@ fn run_demo() -> ExitCode {
             }
         }
     }
+    let wall_s = started.elapsed().as_secs_f64();
     print!("{}", demo::report(&runs));
+    let simulated_s: f64 = runs
+        .iter()
+        .filter_map(|r| r.samples.last())
+        .map(|s| s.state.time_s)
+        .sum();
+    println!(
+        "\nFlew {simulated_s:.0} s of simulated time in {wall_s:.2} s of wall time \
+         ({:.0}x real time, one core).",
+        simulated_s / wall_s
+    );
     ExitCode::SUCCESS
 }

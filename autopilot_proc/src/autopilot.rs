@@ -48,6 +48,8 @@ pub struct Autopilot {
     trim_command: ActuatorCommand,
     trim_pitch_rad: f64,
     trim_roll_rad: f64,
+    rudder_limit_rad: f64,
+    gravity_mps2: f64,
     roll: Pid,
     course: Pid,
     yaw_washout: Washout,
@@ -116,6 +118,8 @@ impl Autopilot {
             trim_command: trim.command,
             trim_pitch_rad: trim.euler.pitch_rad,
             trim_roll_rad: trim.euler.roll_rad,
+            rudder_limit_rad: lim.rudder_max_rad,
+            gravity_mps2: params.gravity_mps2,
             targets: InnerTargets::default(),
         })
     }
@@ -146,6 +150,9 @@ impl Autopilot {
     }
 
     /// One control step. Allocation-free; pure given its inputs and the loops' own state.
+    ///
+    /// The inputs are trusted to be finite: the process boundary validates every received sample
+    /// (and the plant refuses a non-finite actuator command).
     pub fn step(&mut self, cmd: &GuidanceCommand, state: &VehicleState) -> ActuatorCommand {
         let (p, q, r) = (
             state.omega_body_rps.x,
@@ -165,30 +172,33 @@ impl Autopilot {
             .update(roll_cmd - state.roll_rad, p, self.trim_command.aileron_rad);
         let rudder = (self.trim_command.rudder_rad
             - self.gains.yaw_damper_kr * self.yaw_washout.update(r))
-        .clamp(-self.roll.max, self.roll.max);
+        .clamp(-self.rudder_limit_rad, self.rudder_limit_rad);
 
         // Longitudinal: altitude (held to a band) -> pitch -> elevator; airspeed -> throttle.
         let h = state.altitude_m();
         let band = self.design.altitude_band_m;
         let altitude_cmd = cmd.altitude_m.clamp(h - band, h + band);
         let va = state.airspeed_mps.max(1.0);
-        let climb_ff = cmd.climb_rate_mps.map_or(0.0, |c| {
-            (c / va).clamp(-1.0, 1.0).asin() / self.gains.pitch_dc_gain
-        });
-        let pitch_cmd = self
-            .altitude
-            .update(altitude_cmd - h, 0.0, self.trim_pitch_rad + climb_ff)
-            .clamp(-self.design.pitch_limit_rad, self.design.pitch_limit_rad);
+        // A steady climb at the trim's angle of attack pitches up by the flight-path angle
+        // gamma = asin(h_dot / Va) and needs no more elevator than level flight, so gamma itself
+        // is the pitch feed-forward; the weight's component along the path, m g sin(gamma), is
+        // the extra thrust, g sin(gamma) / a_V2 of throttle.
+        let climb_gamma = cmd
+            .climb_rate_mps
+            .map_or(0.0, |c| (c / va).clamp(-1.0, 1.0).asin());
+        let pitch_cmd =
+            self.altitude
+                .update(altitude_cmd - h, 0.0, self.trim_pitch_rad + climb_gamma);
+        let throttle_ff = self.trim_command.throttle
+            + self.gravity_mps2 * climb_gamma.sin() / self.gains.transfer_functions.a_v2;
         let elevator = self.pitch.update(
             pitch_cmd - state.pitch_rad,
             q,
             self.trim_command.elevator_rad,
         );
-        let throttle = self.airspeed.update(
-            cmd.airspeed_mps - state.airspeed_mps,
-            0.0,
-            self.trim_command.throttle,
-        );
+        let throttle =
+            self.airspeed
+                .update(cmd.airspeed_mps - state.airspeed_mps, 0.0, throttle_ff);
 
         self.targets = InnerTargets {
             roll_cmd_rad: roll_cmd,

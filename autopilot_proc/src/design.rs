@@ -3,14 +3,16 @@
 //! bandwidth separation), each documented in [`DesignParams`].
 
 use nalgebra::{Matrix4, Vector4};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use shared::AircraftParams;
 use sim_proc::linear::{LinearModel, TransferFunctions, u as input, x as state};
 use sim_proc::trim::{Trim, TrimError, TrimRequest, trim};
 use thiserror::Error;
 
 /// The choices a control engineer makes; the gains follow from them and the aircraft model.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// Deserialisable, with every field defaulted, so that a scenario can override a few.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct DesignParams {
     /// Airspeed of the design trim (m/s).
     pub design_airspeed_mps: f64,

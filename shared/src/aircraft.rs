@@ -370,6 +370,17 @@ mod tests {
     }
 
     #[test]
+    fn parameters_round_trip_through_toml_and_unknown_keys_are_refused() {
+        let p = AircraftParams::aerosonde();
+        let text = toml::to_string(&p).unwrap();
+        let back: AircraftParams = toml::from_str(&text).unwrap();
+        assert_eq!(back, p);
+        let typo = text.replace("mass_kg", "mass_kgs");
+        let err = toml::from_str::<AircraftParams>(&typo).unwrap_err();
+        assert!(err.to_string().contains("mass_kgs"), "{err}");
+    }
+
+    #[test]
     fn nan_and_non_positive_parameters_are_rejected() {
         let mut p = AircraftParams::aerosonde();
         p.mass_kg = 0.0;
