@@ -59,6 +59,8 @@ pub struct LoopSample {
     pub guidance: GuidanceCommand,
     /// The actuator command the autopilot produced (before the plant's saturation).
     pub actuators: ActuatorCommand,
+    /// The command the plant applied over the period (after its saturation).
+    pub applied: ActuatorCommand,
     /// The autopilot's inner set-points.
     pub targets: InnerTargets,
 }
@@ -102,23 +104,25 @@ impl ClosedLoop {
         })
     }
 
-    /// One control period under `guidance`.
-    pub fn step(&mut self, guidance: &GuidanceCommand) -> LoopSample {
+    /// One control period under `guidance`. An autopilot that refuses its input, or a plant
+    /// that diverges, ends the flight with the error.
+    pub fn step(&mut self, guidance: &GuidanceCommand) -> Result<LoopSample, LoopError> {
         let state = self.plant.vehicle_state();
-        let actuators = self.autopilot.step(guidance, &state);
+        let actuators = self.autopilot.step(guidance, &state)?;
         // A non-finite command is refused by the plant, which keeps its previous one; counted.
         if self.plant.set_command(&actuators).is_err() {
             self.refused_commands += 1;
         }
         for _ in 0..self.rates.physics_steps_per_control {
-            self.plant.step();
+            self.plant.step()?;
         }
-        LoopSample {
+        Ok(LoopSample {
             state,
             guidance: *guidance,
             actuators,
+            applied: *self.plant.command(),
             targets: *self.autopilot.targets(),
-        }
+        })
     }
 
     /// Flies for `duration_s` with the guidance `schedule(t)` gives at each period's start,
@@ -127,14 +131,14 @@ impl ClosedLoop {
         &mut self,
         duration_s: f64,
         mut schedule: impl FnMut(f64) -> GuidanceCommand,
-    ) -> Vec<LoopSample> {
+    ) -> Result<Vec<LoopSample>, LoopError> {
         let periods = (duration_s / self.rates.control_period_s()).round() as usize;
         let mut out = Vec::with_capacity(periods);
         for _ in 0..periods {
             let cmd = schedule(self.plant.time_s());
-            out.push(self.step(&cmd));
+            out.push(self.step(&cmd)?);
         }
-        out
+        Ok(out)
     }
 
     /// Actuator commands the plant refused as non-finite so far.

@@ -101,6 +101,8 @@ pub struct Run {
     pub experiment: Experiment,
     /// One sample per autopilot period.
     pub samples: Vec<LoopSample>,
+    /// Actuator commands the plant refused as non-finite.
+    pub refused_commands: u64,
 }
 
 /// The Aerosonde with the default autopilot design, at trim at 25 m/s and 100 m heading north,
@@ -141,10 +143,11 @@ pub fn fly(experiment: Experiment) -> Result<Run, DemoError> {
         Experiment::LightTurbulence => TURBULENCE_S,
         _ => STEP_TIME_S + AFTER_STEP_S,
     };
-    let samples = lp.fly(duration, |time| experiment.command(time));
+    let samples = lp.fly(duration, |time| experiment.command(time))?;
     Ok(Run {
         experiment,
         samples,
+        refused_commands: lp.refused_commands(),
     })
 }
 
@@ -161,13 +164,37 @@ pub struct RunFigures {
     pub max_course_deviation_deg: f64,
     /// Throttle range commanded.
     pub throttle_range: (f64, f64),
-    /// Largest |elevator|, |aileron|, |rudder| commanded (deg).
+    /// Largest |elevator|, |aileron|, |rudder| the plant applied (deg).
     pub max_surface_deg: [f64; 3],
+    /// Time the autopilot's elevator, aileron, rudder and throttle commands spent at a limit (s).
+    pub saturated_s: [f64; 4],
     /// Every state and command sample finite.
     pub all_finite: bool,
 }
 
 impl Run {
+    fn saturated_s(&self) -> [f64; 4] {
+        let limits = AircraftParams::aerosonde().limits;
+        let period = crate::closed_loop::LoopRates::default().control_period_s();
+        let at = |v: f64, max: f64| v.abs() >= max;
+        let mut out = [0.0; 4];
+        for s in &self.samples {
+            let a = &s.actuators;
+            let hits = [
+                at(a.elevator_rad, limits.elevator_max_rad),
+                at(a.aileron_rad, limits.aileron_max_rad),
+                at(a.rudder_rad, limits.rudder_max_rad),
+                a.throttle <= 0.0 || a.throttle >= 1.0,
+            ];
+            for (t, hit) in out.iter_mut().zip(hits) {
+                if hit {
+                    *t += period;
+                }
+            }
+        }
+        out
+    }
+
     /// `(t, y)` pairs of one quantity.
     pub fn series(&self, f: impl Fn(&LoopSample) -> f64) -> Vec<(f64, f64)> {
         self.samples
@@ -230,14 +257,15 @@ impl Run {
                     (lo.min(s.actuators.throttle), hi.max(s.actuators.throttle))
                 }),
             max_surface_deg: [
-                fold_max(&|s| s.actuators.elevator_rad.abs().to_degrees()),
-                fold_max(&|s| s.actuators.aileron_rad.abs().to_degrees()),
-                fold_max(&|s| s.actuators.rudder_rad.abs().to_degrees()),
+                fold_max(&|s| s.applied.elevator_rad.abs().to_degrees()),
+                fold_max(&|s| s.applied.aileron_rad.abs().to_degrees()),
+                fold_max(&|s| s.applied.rudder_rad.abs().to_degrees()),
             ],
+            saturated_s: self.saturated_s(),
             all_finite: self
                 .samples
                 .iter()
-                .all(|s| s.state.is_finite() && s.actuators.is_finite()),
+                .all(|s| s.state.is_finite() && s.actuators.is_finite() && s.applied.is_finite()),
         }
     }
 }
@@ -328,10 +356,19 @@ impl Run {
         out.push(check(
             "no NaN or infinity; surfaces within limits",
             format!(
-                "finite: {}, max |de|,|da|,|dr| = {:.1}, {:.1}, {:.1} deg",
-                f.all_finite, f.max_surface_deg[0], f.max_surface_deg[1], f.max_surface_deg[2]
+                "finite: {}, max |de|,|da|,|dr| = {:.1}, {:.1}, {:.1} deg; at a limit for \
+                 de {:.2} s, da {:.2} s, dr {:.2} s, throttle {:.2} s; {} commands refused",
+                f.all_finite,
+                f.max_surface_deg[0],
+                f.max_surface_deg[1],
+                f.max_surface_deg[2],
+                f.saturated_s[0],
+                f.saturated_s[1],
+                f.saturated_s[2],
+                f.saturated_s[3],
+                self.refused_commands
             ),
-            f.all_finite && surfaces_ok,
+            f.all_finite && surfaces_ok && self.refused_commands == 0,
         ));
         out
     }
@@ -403,7 +440,7 @@ pub fn report(runs: &[Run]) -> String {
         out.push_str(&format!(
             "Gains from the trim's transfer functions: roll kp {:.3} kd {:.4} | course kp {:.3} \
              ki {:.3} | yaw damper kr {:.4} (Dutch roll zeta {:.2})\n  pitch kp {:.3} kd {:.4} \
-             (DC gain {:.3}) | altitude kp {:.4} ki {:.4} | airspeed kp {:.4} ki {:.4}\n\n",
+             (DC gain {:.3}) | altitude kp {:.4} ki {:.4} band +-{:.2} m | airspeed kp {:.4} ki {:.4}\n\n",
             g.roll_kp,
             g.roll_kd,
             g.course_kp,
@@ -415,6 +452,7 @@ pub fn report(runs: &[Run]) -> String {
             g.pitch_dc_gain,
             g.altitude_kp,
             g.altitude_ki,
+            g.altitude_band_m,
             g.airspeed_kp,
             g.airspeed_ki
         ));

@@ -92,7 +92,11 @@ fn run_trim(airspeed: f64, gamma_deg: f64, radius: Option<f64>, json: bool) -> E
             }
             ExitCode::SUCCESS
         }
-        Err(e) => usage_error(format!("no trim: {e}")),
+        Err(e) if e.is_request_error() => usage_error(format!("no trim: {e}")),
+        Err(e) => {
+            eprintln!("formation: trim failed: {e}");
+            ExitCode::FAILURE
+        }
     }
 }
 

@@ -16,13 +16,15 @@ fn climb_ramp_rms_error_m(with_feedforward: bool) -> f64 {
     let reference = |t: f64| {
         START_ALTITUDE_M + CLIMB_RATE_MPS * (t.clamp(RAMP_START_S, RAMP_END_S) - RAMP_START_S)
     };
-    let samples = lp.fly(RAMP_END_S, |t| {
-        let climbing = (RAMP_START_S..RAMP_END_S).contains(&t);
-        GuidanceCommand {
-            climb_rate_mps: (with_feedforward && climbing).then_some(CLIMB_RATE_MPS),
-            ..GuidanceCommand::hold(START_AIRSPEED_MPS, 0.0, reference(t))
-        }
-    });
+    let samples = lp
+        .fly(RAMP_END_S, |t| {
+            let climbing = (RAMP_START_S..RAMP_END_S).contains(&t);
+            GuidanceCommand {
+                climb_rate_mps: (with_feedforward && climbing).then_some(CLIMB_RATE_MPS),
+                ..GuidanceCommand::hold(START_AIRSPEED_MPS, 0.0, reference(t))
+            }
+        })
+        .unwrap();
     let errors: Vec<f64> = samples
         .iter()
         .filter(|s| s.state.time_s >= RAMP_START_S)
@@ -54,10 +56,12 @@ fn steady_turn_rms_course_error_rad(with_feedforward: bool) -> f64 {
     let rate = START_AIRSPEED_MPS / TURN_RADIUS_M;
     let bank = (START_AIRSPEED_MPS * START_AIRSPEED_MPS / (9.81 * TURN_RADIUS_M)).atan();
     let reference = |t: f64| rate * (t - 1.0).max(0.0);
-    let samples = lp.fly(30.0, |t| GuidanceCommand {
-        roll_feedforward_rad: (with_feedforward && t >= 1.0).then_some(bank),
-        ..GuidanceCommand::hold(START_AIRSPEED_MPS, reference(t), START_ALTITUDE_M)
-    });
+    let samples = lp
+        .fly(30.0, |t| GuidanceCommand {
+            roll_feedforward_rad: (with_feedforward && t >= 1.0).then_some(bank),
+            ..GuidanceCommand::hold(START_AIRSPEED_MPS, reference(t), START_ALTITUDE_M)
+        })
+        .unwrap();
     let errors: Vec<f64> = samples
         .iter()
         .filter(|s| s.state.time_s >= 1.0)

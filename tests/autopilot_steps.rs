@@ -12,6 +12,7 @@ fn figures(e: Experiment) -> (Run, formation::demo::RunFigures) {
 
 fn assert_finite_and_within_limits(run: &Run) {
     let limits = AircraftParams::aerosonde().limits;
+    assert_eq!(run.refused_commands, 0, "the plant refused commands");
     for s in &run.samples {
         assert!(
             s.state.is_finite(),
@@ -23,10 +24,15 @@ fn assert_finite_and_within_limits(run: &Run) {
             "non-finite command at {}",
             s.state.time_s
         );
-        assert!(s.actuators.elevator_rad.abs() <= limits.elevator_max_rad);
-        assert!(s.actuators.aileron_rad.abs() <= limits.aileron_max_rad);
-        assert!(s.actuators.rudder_rad.abs() <= limits.rudder_max_rad);
-        assert!((0.0..=1.0).contains(&s.actuators.throttle));
+        // What the plant applied, and what the autopilot asked: the autopilot saturates its own
+        // outputs, so the plant's saturation never has to act.
+        for c in [&s.applied, &s.actuators] {
+            assert!(c.elevator_rad.abs() <= limits.elevator_max_rad);
+            assert!(c.aileron_rad.abs() <= limits.aileron_max_rad);
+            assert!(c.rudder_rad.abs() <= limits.rudder_max_rad);
+            assert!((0.0..=1.0).contains(&c.throttle));
+        }
+        assert_eq!(s.applied, s.actuators);
     }
 }
 

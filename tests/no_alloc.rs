@@ -53,10 +53,10 @@ fn autopilot_and_plant_steps_do_not_allocate() {
     let mut fly = |periods: usize| {
         for _ in 0..periods {
             let state = plant.vehicle_state();
-            let out = autopilot.step(&cmd, &state);
+            let out = autopilot.step(&cmd, &state).unwrap();
             plant.set_command(&out).unwrap();
             for _ in 0..5 {
-                plant.step();
+                plant.step().unwrap();
             }
         }
     };

@@ -27,6 +27,10 @@ pub enum AutopilotError {
     /// The control step is not a positive finite number.
     #[error("autopilot step must be a finite number > 0 s, got {0}")]
     BadStep(f64),
+    /// A state or command given to a step held NaN or infinity, or a non-positive airspeed; the
+    /// step was refused and no loop state changed.
+    #[error("autopilot input is not finite (or airspeed not positive); step refused")]
+    BadInput,
 }
 
 /// The inner-loop set-points of one step, for telemetry.
@@ -151,9 +155,17 @@ impl Autopilot {
 
     /// One control step. Allocation-free; pure given its inputs and the loops' own state.
     ///
-    /// The inputs are trusted to be finite: the process boundary validates every received sample
-    /// (and the plant refuses a non-finite actuator command).
-    pub fn step(&mut self, cmd: &GuidanceCommand, state: &VehicleState) -> ActuatorCommand {
+    /// A non-finite state or command (or a non-positive airspeed) is refused with
+    /// [`AutopilotError::BadInput`] before any integrator or filter moves, so one bad sample
+    /// cannot poison the loops.
+    pub fn step(
+        &mut self,
+        cmd: &GuidanceCommand,
+        state: &VehicleState,
+    ) -> Result<ActuatorCommand, AutopilotError> {
+        if !cmd.is_finite() || !state.is_finite() || state.airspeed_mps <= 0.0 {
+            return Err(AutopilotError::BadInput);
+        }
         let (p, q, r) = (
             state.omega_body_rps.x,
             state.omega_body_rps.y,
@@ -176,9 +188,9 @@ impl Autopilot {
 
         // Longitudinal: altitude (held to a band) -> pitch -> elevator; airspeed -> throttle.
         let h = state.altitude_m();
-        let band = self.design.altitude_band_m;
+        let band = self.gains.altitude_band_m;
         let altitude_cmd = cmd.altitude_m.clamp(h - band, h + band);
-        let va = state.airspeed_mps.max(1.0);
+        let va = state.airspeed_mps;
         // A steady climb at the trim's angle of attack pitches up by the flight-path angle
         // gamma = asin(h_dot / Va) and needs no more elevator than level flight, so gamma itself
         // is the pitch feed-forward; the weight's component along the path, m g sin(gamma), is
@@ -186,9 +198,15 @@ impl Autopilot {
         let climb_gamma = cmd
             .climb_rate_mps
             .map_or(0.0, |c| (c / va).clamp(-1.0, 1.0).asin());
-        let pitch_cmd =
-            self.altitude
-                .update(altitude_cmd - h, 0.0, self.trim_pitch_rad + climb_gamma);
+        // While the command is clipped to the band the aircraft is climbing or descending toward
+        // it, not holding it: the integrator waits, so that it does not wind up over a long climb.
+        let inside_band = altitude_cmd == cmd.altitude_m;
+        let pitch_cmd = self.altitude.update_with(
+            altitude_cmd - h,
+            0.0,
+            self.trim_pitch_rad + climb_gamma,
+            inside_band,
+        );
         let throttle_ff = self.trim_command.throttle
             + self.gravity_mps2 * climb_gamma.sin() / self.gains.transfer_functions.a_v2;
         let elevator = self.pitch.update(
@@ -205,18 +223,57 @@ impl Autopilot {
             pitch_cmd_rad: pitch_cmd,
             altitude_cmd_m: altitude_cmd,
         };
-        ActuatorCommand {
+        Ok(ActuatorCommand {
             elevator_rad: elevator,
             aileron_rad: aileron,
             rudder_rad: rudder,
             throttle,
-        }
+        })
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bad_sample_is_refused_and_leaves_the_loops_untouched() {
+        use nalgebra::Vector3;
+        let params = AircraftParams::aerosonde();
+        let mut ap = Autopilot::new(&params, &DesignParams::default(), 0.005).unwrap();
+        let state = VehicleState {
+            time_s: 0.0,
+            position_ned_m: Vector3::new(0.0, 0.0, -100.0),
+            velocity_ned_mps: Vector3::new(25.0, 0.0, 0.0),
+            roll_rad: 0.0,
+            pitch_rad: 0.05,
+            yaw_rad: 0.0,
+            omega_body_rps: Vector3::zeros(),
+            airspeed_mps: 25.0,
+            alpha_rad: 0.05,
+            beta_rad: 0.0,
+            course_rad: 0.0,
+            flight_path_rad: 0.0,
+            ground_speed_mps: 25.0,
+        };
+        let cmd = GuidanceCommand::hold(27.0, 0.3, 105.0);
+        let mut twin = ap.clone();
+        let bad_state = VehicleState {
+            airspeed_mps: f64::NAN,
+            ..state
+        };
+        assert_eq!(ap.step(&cmd, &bad_state), Err(AutopilotError::BadInput));
+        let bad_cmd = GuidanceCommand {
+            course_rad: f64::INFINITY,
+            ..cmd
+        };
+        assert_eq!(ap.step(&bad_cmd, &state), Err(AutopilotError::BadInput));
+        // Afterwards it answers exactly as an autopilot that never saw the bad samples.
+        for _ in 0..100 {
+            assert_eq!(ap.step(&cmd, &state), twin.step(&cmd, &state));
+        }
+        assert!(ap.step(&cmd, &state).unwrap().is_finite());
+    }
 
     #[test]
     fn wrap_angle_takes_the_short_way_round() {

@@ -27,7 +27,9 @@ pub struct DesignParams {
     pub course_bandwidth_separation: f64,
     /// Course loop damping ratio.
     pub course_damping: f64,
-    /// Dutch-roll damping ratio the yaw damper aims for (open loop about 0.24).
+    /// Dutch-roll damping ratio the yaw damper aims for (open loop about 0.24), on the linear
+    /// lateral model without the washout (which only acts below its corner frequency, well under
+    /// the Dutch-roll frequency of about 4.8 rad/s).
     pub dutch_roll_damping: f64,
     /// Yaw-damper washout corner (rad/s): rates slower than this (steady turns) pass undamped.
     pub yaw_washout_rps: f64,
@@ -47,9 +49,12 @@ pub struct DesignParams {
     pub bank_limit_rad: f64,
     /// Pitch command limit (rad).
     pub pitch_limit_rad: f64,
-    /// Half-width of the band around the current altitude to which the altitude command is held
-    /// (m): a large altitude change becomes a steady climb instead of a saturated pitch-up.
-    pub altitude_band_m: f64,
+    /// Sizes the altitude band, the half-width around the current altitude to which the altitude
+    /// command is held: the band is the altitude error at which the proportional term asks for
+    /// this much extra pitch (rad), `band = angle / altitude_kp`. Outside the band the altitude
+    /// integrator waits, so a large altitude change becomes a climb at about this flight-path
+    /// angle, not a pitch-up to the limit with a wound-up integrator.
+    pub altitude_band_climb_angle_rad: f64,
 }
 
 impl Default for DesignParams {
@@ -70,7 +75,7 @@ impl Default for DesignParams {
             airspeed_damping: 1.0,
             bank_limit_rad: 30f64.to_radians(),
             pitch_limit_rad: 30f64.to_radians(),
-            altitude_band_m: 10.0,
+            altitude_band_climb_angle_rad: 8f64.to_radians(),
         }
     }
 }
@@ -82,6 +87,9 @@ pub struct Gains {
     pub roll_kp: f64,
     /// Roll rate damping.
     pub roll_kd: f64,
+    /// Roll-loop damping ratio achieved: the requested one, or more where the open loop already
+    /// damps more than asked (the rate gain is never negative).
+    pub roll_damping_achieved: f64,
     /// Course: phi_c = kp (chi_c - chi) + ki integral.
     pub course_kp: f64,
     /// Course integral gain.
@@ -98,6 +106,8 @@ pub struct Gains {
     pub altitude_kp: f64,
     /// Altitude integral gain.
     pub altitude_ki: f64,
+    /// Half-width of the altitude band (m), from `altitude_band_climb_angle_rad`.
+    pub altitude_band_m: f64,
     /// Airspeed: throttle = kp (Va_c - Va) + ki integral (plus trim throttle).
     pub airspeed_kp: f64,
     /// Airspeed integral gain.
@@ -122,6 +132,23 @@ pub enum DesignError {
         /// The value given.
         value: f64,
     },
+    /// A limit is out of its physical range.
+    #[error("design parameter `{name}` must be below {max}, got {value}")]
+    TooLarge {
+        /// Which parameter.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Its upper bound.
+        max: f64,
+    },
+    /// A control has (next to) no effect on the quantity its loop controls, so no gain can
+    /// close the loop.
+    #[error("the {0} has no authority in the aircraft model (transfer-function gain {1:e})")]
+    NoAuthority(&'static str, f64),
+    /// The design produced a gain that is not a finite number.
+    #[error("gain `{0}` came out non-finite")]
+    NonFiniteGain(&'static str),
     /// The yaw damper cannot reach the requested Dutch-roll damping.
     #[error("yaw damper cannot reach Dutch-roll damping {wanted}; best {best}")]
     DutchRollUnreachable {
@@ -146,6 +173,25 @@ fn dutch_roll_damping(a: &Matrix4<f64>, b_rudder: &Vector4<f64>, k: f64) -> Opti
         .filter(|e| e.im.abs() > 1e-6)
         .map(|e| -e.re / e.norm())
         .reduce(f64::min)
+}
+
+/// Refuses a model in which the aileron, the elevator or the throttle has no effect on what its
+/// loop controls: every gain divides by that effect. (Usually the trim fails first; this catches
+/// the aircraft that trims without the control.)
+fn check_authority(tf: &TransferFunctions) -> Result<(), DesignError> {
+    // Effectiveness below this (1/s^2 per rad, m/s^2 per throttle) is none: the Aerosonde's are
+    // 8 to 131.
+    const MIN_AUTHORITY: f64 = 1e-6;
+    for (control, gain) in [
+        ("aileron (roll)", tf.a_phi2),
+        ("elevator (pitch)", tf.a_theta3),
+        ("throttle (airspeed)", tf.a_v2),
+    ] {
+        if gain.is_nan() || gain.abs() < MIN_AUTHORITY {
+            return Err(DesignError::NoAuthority(control, gain));
+        }
+    }
+    Ok(())
 }
 
 /// Designs every gain at the trim for `design`.
@@ -184,17 +230,42 @@ pub fn design(
         ("airspeed_damping", design.airspeed_damping),
         ("bank_limit_rad", design.bank_limit_rad),
         ("pitch_limit_rad", design.pitch_limit_rad),
-        ("altitude_band_m", design.altitude_band_m),
+        (
+            "altitude_band_climb_angle_rad",
+            design.altitude_band_climb_angle_rad,
+        ),
     ];
     for (name, value) in checks {
         if !value.is_finite() || value <= 0.0 {
             return Err(DesignError::BadParameter { name, value });
         }
     }
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    let upper = [
+        ("roll_damping", design.roll_damping, 10.0),
+        ("course_damping", design.course_damping, 10.0),
+        ("dutch_roll_damping", design.dutch_roll_damping, 1.0),
+        ("pitch_damping", design.pitch_damping, 10.0),
+        ("altitude_damping", design.altitude_damping, 10.0),
+        ("airspeed_damping", design.airspeed_damping, 10.0),
+        ("bank_limit_rad", design.bank_limit_rad, half_pi),
+        ("pitch_limit_rad", design.pitch_limit_rad, half_pi),
+        (
+            "altitude_band_climb_angle_rad",
+            design.altitude_band_climb_angle_rad,
+            design.pitch_limit_rad,
+        ),
+    ];
+    for (name, value, max) in upper {
+        if value >= max {
+            return Err(DesignError::TooLarge { name, value, max });
+        }
+    }
     let t = trim(params, &TrimRequest::level(design.design_airspeed_mps))?;
     let tf = TransferFunctions::at(params, &t);
     let va = design.design_airspeed_mps;
     let g = params.gravity_mps2;
+    check_authority(&tf)?;
 
     // Roll: phi/delta_a = a_phi2 / (s (s + a_phi1)); closing delta_a = kp e - kd p gives
     // s^2 + (a_phi1 + a_phi2 kd) s + a_phi2 kp. Where the open loop already damps more than asked,
@@ -202,6 +273,7 @@ pub fn design(
     let (w_phi, z_phi) = (design.roll_natural_frequency_rps, design.roll_damping);
     let roll_kp = w_phi * w_phi / tf.a_phi2;
     let roll_kd = ((2.0 * z_phi * w_phi - tf.a_phi1) / tf.a_phi2).max(0.0);
+    let roll_damping_achieved = (tf.a_phi1 + tf.a_phi2 * roll_kd) / (2.0 * w_phi);
 
     // Course: chi/phi = (g/Va)/s with the roll loop taken as unity; PI gives
     // s^2 + (g/Va) kp s + (g/Va) ki.
@@ -264,6 +336,7 @@ pub fn design(
     let w_h = w_th / design.altitude_bandwidth_separation;
     let altitude_kp = 2.0 * design.altitude_damping * w_h / (pitch_dc_gain * va);
     let altitude_ki = w_h * w_h / (pitch_dc_gain * va);
+    let altitude_band_m = design.altitude_band_climb_angle_rad / altitude_kp;
 
     // Airspeed: Va/delta_t = a_V2 / (s + a_V1); PI gives s^2 + (a_V1 + a_V2 kp) s + a_V2 ki.
     let (w_v, z_v) = (
@@ -273,10 +346,29 @@ pub fn design(
     let airspeed_kp = (2.0 * z_v * w_v - tf.a_v1) / tf.a_v2;
     let airspeed_ki = w_v * w_v / tf.a_v2;
 
+    let gains = [
+        ("roll_kp", roll_kp),
+        ("roll_kd", roll_kd),
+        ("course_kp", course_kp),
+        ("course_ki", course_ki),
+        ("yaw_damper_kr", yaw_damper_kr),
+        ("pitch_kp", pitch_kp),
+        ("pitch_kd", pitch_kd),
+        ("pitch_dc_gain", pitch_dc_gain),
+        ("altitude_kp", altitude_kp),
+        ("altitude_ki", altitude_ki),
+        ("altitude_band_m", altitude_band_m),
+        ("airspeed_kp", airspeed_kp),
+        ("airspeed_ki", airspeed_ki),
+    ];
+    if let Some((name, _)) = gains.iter().find(|(_, g)| !g.is_finite()) {
+        return Err(DesignError::NonFiniteGain(name));
+    }
     Ok((
         Gains {
             roll_kp,
             roll_kd,
+            roll_damping_achieved,
             course_kp,
             course_ki,
             yaw_damper_kr,
@@ -285,6 +377,7 @@ pub fn design(
             pitch_dc_gain,
             altitude_kp,
             altitude_ki,
+            altitude_band_m,
             airspeed_kp,
             airspeed_ki,
             dutch_roll_damping_achieved,
@@ -315,6 +408,11 @@ mod tests {
         assert!(g.pitch_kp < 0.0 && g.roll_kp > 0.0);
         assert!(g.pitch_dc_gain > 0.0 && g.pitch_dc_gain < 1.0);
         assert!((g.dutch_roll_damping_achieved - d.dutch_roll_damping).abs() < 1e-6);
+        assert!(g.roll_damping_achieved >= d.roll_damping - 1e-12);
+        // The band: the P term at its edge asks for the design climb angle.
+        assert!(
+            (g.altitude_kp * g.altitude_band_m - d.altitude_band_climb_angle_rad).abs() < 1e-12
+        );
         assert!(g.airspeed_kp > 0.0 && g.airspeed_ki > 0.0);
     }
 
@@ -332,5 +430,27 @@ mod tests {
                 value: -1.0
             }
         );
+        let d = DesignParams {
+            bank_limit_rad: 3.0,
+            ..DesignParams::default()
+        };
+        assert!(matches!(
+            design(&p, &d),
+            Err(DesignError::TooLarge {
+                name: "bank_limit_rad",
+                ..
+            })
+        ));
+        // A control without effect: refused before any gain divides by it.
+        let (_, t) = design(&p, &DesignParams::default()).unwrap();
+        let mut tf = TransferFunctions::at(&p, &t);
+        assert_eq!(check_authority(&tf), Ok(()));
+        tf.a_phi2 = 0.0;
+        assert_eq!(
+            check_authority(&tf),
+            Err(DesignError::NoAuthority("aileron (roll)", 0.0))
+        );
+        tf.a_phi2 = f64::NAN;
+        assert!(check_authority(&tf).is_err());
     }
 }

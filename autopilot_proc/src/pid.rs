@@ -2,13 +2,16 @@
 //! rate (a rate gyro, not a differentiated error), output saturation, and anti-windup by
 //! conditional integration.
 
-/// `u = ff + kp e + ki integral(e) - kd rate`, saturated to `[-limit, limit]` around zero
-/// (or to `[min, max]`).
+/// `u = ff + kp e + ki integral(e) - kd rate`, saturated to `[min, max]`.
 ///
 /// The integral uses the trapezoidal rule over the fixed step. Anti-windup by clamping: the
 /// integrator does not move on a step where the output is saturated and the error would push it
 /// further into saturation, so after saturation the loop recovers without overshoot from a
-/// wound-up integrator.
+/// wound-up integrator. A caller can also hold the integrator for a step (`integrate = false`),
+/// as the altitude loop does while its command is clipped to the altitude band. A block with
+/// `ki = 0` keeps no integral. A non-finite result never enters the integrator.
+///
+/// The step must be a positive finite number; [`crate::Autopilot::new`] checks it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pid {
     /// Proportional gain.
@@ -23,7 +26,9 @@ pub struct Pid {
     pub max: f64,
     step_s: f64,
     integrator: f64,
-    previous_error: f64,
+    /// The error of the previous step; `None` right after construction or reset, so that the
+    /// first trapezoid does not average with a made-up zero.
+    previous_error: Option<f64>,
 }
 
 impl Pid {
@@ -37,19 +42,29 @@ impl Pid {
             max,
             step_s,
             integrator: 0.0,
-            previous_error: 0.0,
+            previous_error: None,
         }
     }
 
     /// One step: error `e`, measured rate `rate` of the controlled quantity, feed-forward `ff`.
     pub fn update(&mut self, e: f64, rate: f64, ff: f64) -> f64 {
-        let candidate = self.integrator + 0.5 * self.step_s * (e + self.previous_error);
-        self.previous_error = e;
+        self.update_with(e, rate, ff, true)
+    }
+
+    /// One step, integrating only if `integrate`.
+    pub fn update_with(&mut self, e: f64, rate: f64, ff: f64, integrate: bool) -> f64 {
+        let previous = self.previous_error.unwrap_or(e);
+        self.previous_error = Some(e);
+        let candidate = if self.ki != 0.0 && integrate {
+            self.integrator + 0.5 * self.step_s * (e + previous)
+        } else {
+            self.integrator
+        };
         let unsaturated = ff + self.kp * e + self.ki * candidate - self.kd * rate;
         let output = unsaturated.clamp(self.min, self.max);
         let pushing_further = (unsaturated > self.max && e * self.ki > 0.0)
             || (unsaturated < self.min && e * self.ki < 0.0);
-        if !pushing_further {
+        if !pushing_further && candidate.is_finite() {
             self.integrator = candidate;
         }
         output
@@ -63,7 +78,7 @@ impl Pid {
     /// Clears the integral and the remembered error.
     pub fn reset(&mut self) {
         self.integrator = 0.0;
-        self.previous_error = 0.0;
+        self.previous_error = None;
     }
 }
 
@@ -127,9 +142,27 @@ mod tests {
         for _ in 0..10 {
             u = pid.update(1.0, 0.0, 0.0);
         }
-        // kp e + ki * (t = 1 s minus half a step from the trapezoid's start) = 2 + 0.5 * 0.95.
-        assert!((u - 2.475).abs() < 1e-12, "{u}");
-        assert!((pid.update(0.0, 1.0, 0.0) - (0.5 * 1.0 - 0.3)).abs() < 1e-12);
+        // kp e + ki * (ten steps of 0.1 s at e = 1) = 2 + 0.5 * 1.0.
+        assert!((u - 2.5).abs() < 1e-12, "{u}");
+        // Trapezoid from e = 1 to e = 0 adds 0.05; the rate term takes 0.3 off.
+        assert!((pid.update(0.0, 1.0, 0.0) - (0.5 * 1.05 - 0.3)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn held_integrator_and_non_finite_errors_leave_the_integral_alone() {
+        let mut pid = Pid::new(1.0, 1.0, 0.0, -10.0, 10.0, 0.1);
+        pid.update(1.0, 0.0, 0.0);
+        let before = pid.integrator();
+        pid.update_with(1.0, 0.0, 0.0, false);
+        assert_eq!(pid.integrator(), before);
+        assert!(pid.update(f64::NAN, 0.0, 0.0).is_nan());
+        assert_eq!(pid.integrator(), before);
+        // A proportional-only block keeps no integral.
+        let mut p_only = Pid::new(1.0, 0.0, 0.0, -10.0, 10.0, 0.1);
+        for _ in 0..100 {
+            p_only.update(1.0, 0.0, 0.0);
+        }
+        assert_eq!(p_only.integrator(), 0.0);
     }
 
     #[test]

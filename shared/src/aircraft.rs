@@ -290,6 +290,8 @@ impl AircraftParams {
                 self.propulsion.motor_resistance_ohm,
             ),
             ("propulsion.max_voltage_v", self.propulsion.max_voltage_v),
+            // The motor-speed quadratic divides by C_Q0; a propeller without it has no torque.
+            ("propulsion.c_q[0]", self.propulsion.c_q[0]),
             ("limits.elevator_max_rad", self.limits.elevator_max_rad),
             ("limits.aileron_max_rad", self.limits.aileron_max_rad),
             ("limits.rudder_max_rad", self.limits.rudder_max_rad),
@@ -341,7 +343,6 @@ impl AircraftParams {
             ("lateral.c_ell_delta_r", la.c_ell_delta_r),
             ("lateral.c_n_delta_r", la.c_n_delta_r),
             ("propulsion.no_load_current_a", p.no_load_current_a),
-            ("propulsion.c_q[0]", p.c_q[0]),
             ("propulsion.c_q[1]", p.c_q[1]),
             ("propulsion.c_q[2]", p.c_q[2]),
             ("propulsion.c_t[0]", p.c_t[0]),

@@ -4,8 +4,9 @@
 use serde::{Deserialize, Serialize};
 
 /// Control-surface deflections and throttle, as the autopilot commands them and the plant applies
-/// them. Sign conventions of Beard & McLain: positive elevator is trailing edge down (nose down),
-/// positive aileron rolls left, positive rudder yaws left.
+/// them. Sign conventions of Beard & McLain's Aerosonde coefficients: positive elevator pitches
+/// nose down (C_m_delta_e < 0), positive aileron rolls right wing down (C_ell_delta_a > 0),
+/// positive rudder yaws nose left (C_n_delta_r < 0).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct ActuatorCommand {
     /// Elevator deflection (rad).

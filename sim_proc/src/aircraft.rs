@@ -28,6 +28,20 @@ pub enum PlantError {
     /// An actuator command holds NaN or infinity; the previous command stays in force.
     #[error("actuator command is not finite: {0:?}")]
     NonFiniteCommand(ActuatorCommand),
+    /// The gust filters were discretised for another step than the plant's.
+    #[error("wind model steps every {wind_step_s} s but the plant every {physics_step_s} s")]
+    WindStepMismatch {
+        /// The wind model's step (s).
+        wind_step_s: f64,
+        /// The plant's physics step (s).
+        physics_step_s: f64,
+    },
+    /// A step produced a non-finite state; the plant keeps the last finite one.
+    #[error("the state diverged (not finite) at t = {time_s} s; last finite state kept")]
+    Diverged {
+        /// Simulated time of the failed step (s).
+        time_s: f64,
+    },
 }
 
 /// Clamps each surface to its deflection limit and the throttle to [0, 1].
@@ -78,6 +92,12 @@ impl Aircraft {
         if !command.is_finite() {
             return Err(PlantError::NonFiniteCommand(command));
         }
+        if wind.step_s() != step_s {
+            return Err(PlantError::WindStepMismatch {
+                wind_step_s: wind.step_s(),
+                physics_step_s: step_s,
+            });
+        }
         let mut state = initial;
         state.attitude = state.attitude.normalize();
         let wind_now = wind.sample();
@@ -103,14 +123,23 @@ impl Aircraft {
         Ok(())
     }
 
-    /// Advances one physics step: RK4 with the wind and controls held over the step.
-    pub fn step(&mut self) {
+    /// Advances one physics step: RK4 with the wind and controls held over the step. A step
+    /// that would leave a non-finite state is refused: the state and the clock stay where they
+    /// were.
+    pub fn step(&mut self) -> Result<(), PlantError> {
         let (params, mass, wind, cmd) = (&self.params, &self.mass, &self.wind_now, &self.command);
-        self.state = rk4_step(&self.state, self.step_s, |x| {
+        let next = rk4_step(&self.state, self.step_s, |x| {
             derivatives(mass, x, &forces_moments(params, x, wind, cmd).total)
         });
+        if !next.is_finite() {
+            return Err(PlantError::Diverged {
+                time_s: self.time_s() + self.step_s,
+            });
+        }
+        self.state = next;
         self.steps += 1;
         self.wind_now = self.wind.step();
+        Ok(())
     }
 
     /// Simulated time (s): steps taken times the step, so it never drifts.
@@ -243,6 +272,37 @@ mod tests {
         };
         assert!(plant.set_command(&bad).is_err());
         assert_eq!(*plant.command(), c);
+    }
+
+    #[test]
+    fn a_diverging_step_is_refused_and_the_last_finite_state_kept() {
+        let (mut x, cmd) = reference();
+        x.velocity_body_mps = Vector3::new(1e200, 0.0, 0.0);
+        let mut plant = Aircraft::new(
+            AircraftParams::aerosonde(),
+            x,
+            cmd,
+            WindModel::calm(0.001).unwrap(),
+            0.001,
+        )
+        .unwrap();
+        assert_eq!(plant.step(), Err(PlantError::Diverged { time_s: 0.001 }));
+        assert_eq!(plant.state().velocity_body_mps.x, 1e200);
+        assert_eq!(plant.time_s(), 0.0);
+    }
+
+    #[test]
+    fn wind_discretised_for_another_step_is_refused() {
+        let (x, cmd) = reference();
+        let err = Aircraft::new(
+            AircraftParams::aerosonde(),
+            x,
+            cmd,
+            WindModel::calm(0.1).unwrap(),
+            0.001,
+        )
+        .unwrap_err();
+        assert!(matches!(err, PlantError::WindStepMismatch { .. }));
     }
 
     #[test]

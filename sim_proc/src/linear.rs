@@ -298,6 +298,34 @@ mod tests {
             tf.a_v2,
             1e-6,
         );
+        // Sideslip: beta_dot = v_dot / Va at beta = 0.
+        let va = t.request.airspeed_mps;
+        close("dv_dot/dv", lin.a[(x::V, x::V)], -tf.a_beta1, 1e-6);
+        close(
+            "dv_dot/d_delta_r / Va",
+            lin.b[(x::V, u::RUDDER)] / va,
+            tf.a_beta2,
+            1e-6,
+        );
+        // Airspeed: V_dot = (u u_dot + w w_dot) / Va; along the velocity (alpha fixed), its
+        // derivative with respect to Va is -a_V1, drag and thrust both, except that the book takes
+        // the thrust along the velocity where the model has it along body x, cos(alpha) off.
+        let (sa, ca) = t.alpha_rad.sin_cos();
+        let dir = [(x::U, ca), (x::W, sa)];
+        let dva_dot_dva: f64 = dir
+            .iter()
+            .map(|&(j, dj)| dj * (ca * lin.a[(x::U, j)] + sa * lin.a[(x::W, j)]))
+            .sum();
+        close("dVa_dot/dVa", dva_dot_dva, -tf.a_v1, 1.0 - ca + 1e-6);
+        // Pitch stiffness: q_dot depends on alpha, and d alpha / dw = cos(alpha) / Va. The book's
+        // coefficient leaves out that w also changes the dynamic pressure (through Va), a
+        // sin(alpha)-sized effect: 1 % covers it at this trim.
+        close(
+            "dq_dot/dalpha",
+            lin.a[(x::Q, x::W)] * va / ca,
+            -tf.a_theta2,
+            1e-2,
+        );
         // Signs the autopilot design depends on.
         assert!(tf.a_phi1 > 0.0 && tf.a_phi2 > 0.0);
         assert!(tf.a_theta1 > 0.0 && tf.a_theta2 > 0.0 && tf.a_theta3 < 0.0);
@@ -357,6 +385,9 @@ mod tests {
             "fast roll subsidence: {evs}"
         );
         let spiral = real.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
-        assert!(spiral < 0.2, "spiral doubling time over 3.5 s: {evs}");
+        assert!(
+            spiral > 0.08 && spiral < 0.10,
+            "slowly divergent spiral near +0.089/s: {evs}"
+        );
     }
 }

@@ -39,10 +39,12 @@ pub fn thrust_and_torque(
     let c = c_q2 * rho * d.powi(3) * va * va - prop.kq_nm_per_a / prop.motor_resistance_ohm * v_in
         + prop.kq_nm_per_a * prop.no_load_current_a;
     let discriminant = b * b - 4.0 * a * c;
-    let omega = if discriminant >= 0.0 {
-        ((-b + discriminant.sqrt()) / (2.0 * a)).max(0.0)
-    } else {
+    let omega = if discriminant < 0.0 {
         0.0
+    } else {
+        // NaN inputs stay NaN (f64::max would turn them into 0 and hide them).
+        let root = (-b + discriminant.sqrt()) / (2.0 * a);
+        if root < 0.0 { 0.0 } else { root }
     };
     // With n = Omega / (2 pi) and the advance ratio J = Va / (n D), rho n^2 D^4 C_T(J) expands to
     // rho (C_T0 n^2 D^4 + C_T1 n Va D^3 + C_T2 Va^2 D^2): the same thrust without dividing by n,

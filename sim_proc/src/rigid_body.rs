@@ -13,14 +13,14 @@ use shared::AircraftParams;
 pub struct MassProperties {
     /// Mass (kg).
     pub mass_kg: f64,
-    /// Jx, Jy, Jz, Jxz (kg m^2).
-    pub jx: f64,
+    /// Moment of inertia about body x (kg m^2).
+    pub jx_kgm2: f64,
     /// Moment of inertia about body y (kg m^2).
-    pub jy: f64,
+    pub jy_kgm2: f64,
     /// Moment of inertia about body z (kg m^2).
-    pub jz: f64,
-    /// Product of inertia (kg m^2).
-    pub jxz: f64,
+    pub jz_kgm2: f64,
+    /// Product of inertia J_xz (kg m^2).
+    pub jxz_kgm2: f64,
     /// Gamma_1 .. Gamma_8 (index 0 is Gamma_1).
     pub gamma: [f64; 8],
 }
@@ -41,10 +41,10 @@ impl MassProperties {
         ];
         Self {
             mass_kg,
-            jx,
-            jy,
-            jz,
-            jxz,
+            jx_kgm2: jx,
+            jy_kgm2: jy,
+            jz_kgm2: jz,
+            jxz_kgm2: jxz,
             gamma,
         }
     }
@@ -63,9 +63,9 @@ impl MassProperties {
     /// Angular momentum J * omega in body axes (kg m^2/s).
     pub fn angular_momentum_body(&self, omega: &Vector3<f64>) -> Vector3<f64> {
         Vector3::new(
-            self.jx * omega.x - self.jxz * omega.z,
-            self.jy * omega.y,
-            -self.jxz * omega.x + self.jz * omega.z,
+            self.jx_kgm2 * omega.x - self.jxz_kgm2 * omega.z,
+            self.jy_kgm2 * omega.y,
+            -self.jxz_kgm2 * omega.x + self.jz_kgm2 * omega.z,
         )
     }
 
@@ -117,7 +117,7 @@ pub fn derivatives(mp: &MassProperties, x: &RigidBodyState, wrench: &Wrench) -> 
     let attitude_per_s = x.attitude * Quaternion::new(0.0, p, q, r) * 0.5;
     let omega_body_rps2 = Vector3::new(
         g[0] * p * q - g[1] * q * r + g[2] * l + g[3] * n,
-        g[4] * p * r - g[5] * (p * p - r * r) + m / mp.jy,
+        g[4] * p * r - g[5] * (p * p - r * r) + m / mp.jy_kgm2,
         g[6] * p * q - g[0] * q * r + g[3] * l + g[7] * n,
     );
     StateDerivative {

@@ -104,6 +104,9 @@ impl std::fmt::Display for TrimLimit {
 /// Why no trim was found.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum TrimError {
+    /// The aircraft parameters are not physical.
+    #[error("aircraft parameters: {0}")]
+    Params(#[from] shared::ParamsError),
     /// Airspeed not a positive finite number.
     #[error("airspeed must be a finite number > 0 m/s, got {0}")]
     BadAirspeed(f64),
@@ -130,6 +133,21 @@ pub enum TrimError {
         value: f64,
         /// The limit (rad, or throttle 1 or 0).
         max: f64,
+    },
+    /// The wing cannot give the lift the flight needs before it stalls (a turn too tight, or a
+    /// speed too low).
+    #[error(
+        "the aircraft cannot fly this: it needs lift coefficient {lift_coefficient:.2} \
+         (load factor {load_factor:.2}), the wing gives at most {max_lift_coefficient:.2} before \
+         the stall"
+    )]
+    NeedsTooMuchLift {
+        /// Lift coefficient the flight needs.
+        lift_coefficient: f64,
+        /// Largest lift coefficient below the stall.
+        max_lift_coefficient: f64,
+        /// Load factor of the turn, 1 / cos(bank).
+        load_factor: f64,
     },
     /// The solution lies at or past the stall.
     #[error(
@@ -166,12 +184,16 @@ fn candidate(request: &TrimRequest, z: &Unknowns) -> (RigidBodyState, ActuatorCo
         position_ned_m: Vector3::zeros(),
         velocity_body_mps: Vector3::new(va * alpha.cos(), 0.0, va * alpha.sin()),
         attitude: euler.to_quaternion(),
-        omega_body_rps: turn_rate
-            * Vector3::new(
-                -theta.sin(),
-                phi.sin() * theta.cos(),
-                phi.cos() * theta.cos(),
-            ),
+        omega_body_rps: if turn_rate == 0.0 {
+            Vector3::zeros()
+        } else {
+            turn_rate
+                * Vector3::new(
+                    -theta.sin(),
+                    phi.sin() * theta.cos(),
+                    phi.cos() * theta.cos(),
+                )
+        },
     };
     let command = ActuatorCommand {
         elevator_rad: z[3],
@@ -228,8 +250,32 @@ fn full_residual(
     (eq.norm_squared() + extra.norm_squared()).sqrt()
 }
 
+impl TrimError {
+    /// True when the request itself is at fault (bad numbers, or a flight the aircraft cannot
+    /// fly); false when the solver or the parameters failed.
+    pub fn is_request_error(&self) -> bool {
+        !matches!(self, TrimError::Params(_) | TrimError::NotConverged { .. })
+    }
+}
+
+/// The largest lift coefficient of the wing before the stall blend sets in: C_L at the largest
+/// angle of attack whose blend sigma(alpha) stays under the stall limit (found by bisection).
+pub fn max_unstalled_lift_coefficient(params: &AircraftParams) -> f64 {
+    let (mut lo, mut hi) = (0.0, params.longitudinal.stall_alpha_rad.max(0.0) + 0.5);
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if stall_blend(params, mid) > STALL_BLEND_LIMIT {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    crate::aero::lift_coefficient(params, lo)
+}
+
 /// Trims `params` for `request`.
 pub fn trim(params: &AircraftParams, request: &TrimRequest) -> Result<Trim, TrimError> {
+    params.validate()?;
     let va = request.airspeed_mps;
     if !va.is_finite() || va <= 0.0 {
         return Err(TrimError::BadAirspeed(va));
@@ -245,6 +291,24 @@ pub fn trim(params: &AircraftParams, request: &TrimRequest) -> Result<Trim, Trim
     }
     let mp = MassProperties::of(params);
     let lo = &params.longitudinal;
+
+    // A coordinated turn banks to tan(phi) = Va^2 cos(gamma) / (g R); the wing must then carry the
+    // load factor 1/cos(phi). If that takes more lift than the wing gives below the stall, no trim
+    // exists: say so rather than let Newton wander.
+    let g = params.gravity_mps2;
+    let turn_bank =
+        (va * va * gamma.cos() / (g * request.turn_radius_m.unwrap_or(f64::INFINITY))).atan();
+    let load_factor = 1.0 / turn_bank.cos();
+    let q_bar_s = 0.5 * params.air_density_kgm3 * va * va * params.wing_area_m2;
+    let cl_needed = load_factor * params.mass_kg * g * gamma.cos() / q_bar_s;
+    let cl_max = max_unstalled_lift_coefficient(params);
+    if cl_needed > cl_max {
+        return Err(TrimError::NeedsTooMuchLift {
+            lift_coefficient: cl_needed,
+            max_lift_coefficient: cl_max,
+            load_factor,
+        });
+    }
 
     // Initial guess from the textbook balances: lift carries the load factor of the bank,
     // the pitching moment is balanced by the elevator.
@@ -436,25 +500,33 @@ mod tests {
         // Far too slow: the wing cannot carry the weight below stall.
         assert!(matches!(
             trim(&p, &TrimRequest::level(8.0)),
-            Err(TrimError::Stalled { .. }
-                | TrimError::NotConverged { .. }
-                | TrimError::BeyondLimit { .. })
+            Err(TrimError::NeedsTooMuchLift { .. })
         ));
         // Far too fast for the motor.
         assert!(matches!(
             trim(&p, &TrimRequest::level(80.0)),
             Err(TrimError::BeyondLimit {
                 limit: TrimLimit::Throttle,
+                value,
                 ..
-            } | TrimError::BeyondLimit { .. })
+            }) if value > 1.0
         ));
-        // A 10 m turn at 25 m/s needs a bank near 81 deg: not flyable.
+        // A 10 m turn at 25 m/s needs a bank near 81 deg and a load factor above 6.
         let tight = TrimRequest {
             airspeed_mps: 25.0,
             flight_path_rad: 0.0,
             turn_radius_m: Some(10.0),
         };
-        assert!(trim(&p, &tight).is_err());
+        let err = trim(&p, &tight).unwrap_err();
+        assert!(err.is_request_error(), "{err}");
+        assert!(
+            matches!(err, TrimError::NeedsTooMuchLift { load_factor, .. } if load_factor > 6.0),
+            "{err}"
+        );
+        let mut nan_mass = p.clone();
+        nan_mass.mass_kg = f64::NAN;
+        let err = trim(&nan_mass, &TrimRequest::level(25.0)).unwrap_err();
+        assert!(matches!(err, TrimError::Params(_)) && !err.is_request_error());
         let zero = TrimRequest {
             turn_radius_m: Some(0.0),
             ..tight

@@ -123,6 +123,7 @@ impl ShapingFilter {
 #[derive(Debug, Clone)]
 pub struct DrydenGust {
     filters: [ShapingFilter; 3],
+    step_s: f64,
     rng: Pcg64,
     gust_body_mps: Vector3<f64>,
 }
@@ -185,6 +186,7 @@ impl DrydenGust {
                 second_order(params.sigma_mps[1], params.length_m[1]),
                 second_order(params.sigma_mps[2], params.length_m[2]),
             ],
+            step_s,
             rng: Pcg64::seed_from_u64(seed),
             gust_body_mps: Vector3::zeros(),
         })
@@ -203,6 +205,11 @@ impl DrydenGust {
     /// The gust of the last step (body axes, m/s).
     pub fn gust_body_mps(&self) -> Vector3<f64> {
         self.gust_body_mps
+    }
+
+    /// The step the filters were discretised for (s).
+    pub fn step_s(&self) -> f64 {
+        self.step_s
     }
 }
 
@@ -237,6 +244,11 @@ impl WindModel {
     pub fn step(&mut self) -> WindSample {
         self.gust.step();
         self.sample()
+    }
+
+    /// The step the gusts were discretised for (s); the plant must step at the same rate.
+    pub fn step_s(&self) -> f64 {
+        self.gust.step_s()
     }
 
     /// The wind of the current step.
@@ -283,6 +295,41 @@ mod tests {
     #[test]
     fn moderate_gust_rms_matches_sigma() {
         assert_rms_within_10_percent(DrydenParams::MODERATE, 0.005, 20_000.0, 9);
+    }
+
+    /// RMS alone cannot see a wrong scale length (the exact discretisation makes the variance
+    /// independent of the bandwidth); the correlation one scale length downwind can. Dryden:
+    /// R_u(L_u/Va) = e^-1 = 0.368, R_v(L_v/Va) = R_w(L_w/Va) = (1 - 1/2) e^-1 = 0.184, normalised.
+    #[test]
+    fn gust_correlation_one_scale_length_downwind_matches_dryden() {
+        let params = DrydenParams::LIGHT;
+        let (va, step_s) = (25.0, 0.01);
+        let mut gust = DrydenGust::new(&params, va, step_s, 11).unwrap();
+        let lags = params.length_m.map(|l| (l / va / step_s).round() as usize);
+        let depth = lags.iter().copied().max().unwrap() + 1;
+        let mut history = vec![Vector3::zeros(); depth];
+        let (mut product, mut square) = ([0.0; 3], [0.0; 3]);
+        let steps = 5_000_000;
+        for k in 0..steps {
+            let g = gust.step();
+            history[k % depth] = g;
+            if k >= depth {
+                for i in 0..3 {
+                    product[i] += g[i] * history[(k + depth - lags[i]) % depth][i];
+                    square[i] += g[i] * g[i];
+                }
+            }
+        }
+        let expected = [(-1f64).exp(), 0.5 * (-1f64).exp(), 0.5 * (-1f64).exp()];
+        for i in 0..3 {
+            let rho = product[i] / square[i];
+            assert!(
+                (rho - expected[i]).abs() < 0.04,
+                "component {i}: correlation {rho} at lag {} s, Dryden {}",
+                lags[i] as f64 * step_s,
+                expected[i]
+            );
+        }
     }
 
     #[test]
