@@ -199,13 +199,18 @@ impl Autopilot {
             .climb_rate_mps
             .map_or(0.0, |c| (c / va).clamp(-1.0, 1.0).asin());
         // While the command is clipped to the band the aircraft is climbing or descending toward
-        // it, not holding it: the integrator waits, so that it does not wind up over a long climb.
+        // it, not holding it: the integrator does not wind up over a long climb. It may still
+        // unwind (integrate an error of the opposite sign to its value): an integral built up in
+        // other conditions (say, holding altitude slow, nose high) and then frozen could otherwise
+        // outweigh the band's proportional term and hold the aircraft outside the band for good.
+        let altitude_error = altitude_cmd - h;
         let inside_band = altitude_cmd == cmd.altitude_m;
+        let unwinding = altitude_error * self.altitude.integrator() < 0.0;
         let pitch_cmd = self.altitude.update_with(
-            altitude_cmd - h,
+            altitude_error,
             0.0,
             self.trim_pitch_rad + climb_gamma,
-            inside_band,
+            inside_band || unwinding,
         );
         let throttle_ff = self.trim_command.throttle
             + self.gravity_mps2 * climb_gamma.sin() / self.gains.transfer_functions.a_v2;
@@ -273,6 +278,53 @@ mod tests {
             assert_eq!(ap.step(&cmd, &state), twin.step(&cmd, &state));
         }
         assert!(ap.step(&cmd, &state).unwrap().is_finite());
+    }
+
+    #[test]
+    fn outside_the_band_the_altitude_integrator_unwinds_but_does_not_wind_up() {
+        use nalgebra::Vector3;
+        let params = AircraftParams::aerosonde();
+        let mut ap = Autopilot::new(&params, &DesignParams::default(), 0.005).unwrap();
+        let band = ap.gains().altitude_band_m;
+        let state = VehicleState {
+            time_s: 0.0,
+            position_ned_m: Vector3::new(0.0, 0.0, -100.0),
+            velocity_ned_mps: Vector3::new(25.0, 0.0, 0.0),
+            roll_rad: 0.0,
+            pitch_rad: 0.05,
+            yaw_rad: 0.0,
+            omega_body_rps: Vector3::zeros(),
+            airspeed_mps: 25.0,
+            alpha_rad: 0.05,
+            beta_rad: 0.0,
+            course_rad: 0.0,
+            flight_path_rad: 0.0,
+            ground_speed_mps: 25.0,
+        };
+        // Held inside the band above the aircraft for 20 s, the integral builds up nose-up.
+        let hold_above = GuidanceCommand::hold(25.0, 0.0, 100.0 + 0.5 * band);
+        for _ in 0..4000 {
+            ap.step(&hold_above, &state).unwrap();
+        }
+        let wound = ap.altitude.integrator();
+        assert!(wound > 5.0, "integral {wound}");
+        // Far above (clipped to the band): the integral must not grow further.
+        for _ in 0..400 {
+            ap.step(&GuidanceCommand::hold(25.0, 0.0, 150.0), &state)
+                .unwrap();
+        }
+        assert_eq!(ap.altitude.integrator(), wound);
+        // Far below: it unwinds at the band's rate. Over 400 steps of 5 ms the trapezoid gives
+        // 399 full steps of -band (the first averages the error of +band before it).
+        for _ in 0..400 {
+            ap.step(&GuidanceCommand::hold(25.0, 0.0, 50.0), &state)
+                .unwrap();
+        }
+        let unwound = ap.altitude.integrator();
+        assert!(
+            (wound - unwound - 399.0 * 0.005 * band).abs() < 1e-9,
+            "{wound} -> {unwound}"
+        );
     }
 
     #[test]
