@@ -6,8 +6,14 @@
 
 pub mod aircraft;
 pub mod command;
+pub mod formation;
+pub mod route;
+pub mod scenario;
 pub mod vehicle;
 
 pub use aircraft::{AircraftParams, ParamsError};
 pub use command::{ActuatorCommand, GuidanceCommand};
+pub use formation::{Architecture, FormationShape};
+pub use route::{Route, RoutePoint, Waypoint};
+pub use scenario::{Scenario, ScenarioError};
 pub use vehicle::VehicleState;

@@ -1,0 +1,376 @@
+//! The scenario file as written: serde structs that mirror the TOML layout one to one, refuse
+//! unknown keys and fill in defaults. [`super::Scenario::from_toml_str`] validates them into the
+//! typed [`super::Scenario`]. Defaults live here, next to the keys they belong to.
+
+use super::{GustLevel, MpcMode, MpcWeights};
+use crate::AircraftParams;
+use crate::formation::{Architecture, FormationShape};
+use crate::route::Waypoint;
+use serde::Deserialize;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawScenario {
+    pub name: String,
+    pub duration_s: f64,
+    #[serde(default)]
+    pub aircraft: RawAircraft,
+    pub formation: RawFormation,
+    #[serde(default)]
+    pub vehicles: RawVehicles,
+    pub route: RawRoute,
+    #[serde(default)]
+    pub obstacles: Vec<RawObstacle>,
+    #[serde(default)]
+    pub wind: RawWind,
+    #[serde(default)]
+    pub rates: RawRates,
+    #[serde(default)]
+    pub mpc: RawMpc,
+}
+
+/// The built-in aircraft models.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(super) enum AircraftModel {
+    #[default]
+    Aerosonde,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawAircraft {
+    #[serde(default)]
+    pub model: AircraftModel,
+    pub params: Option<AircraftParams>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawFormation {
+    pub shape: FormationShape,
+    pub spacing_m: Option<f64>,
+    #[serde(default = "default_architecture")]
+    pub architecture: Architecture,
+    pub offsets: Option<Vec<[f64; 3]>>,
+    #[serde(default)]
+    pub events: Vec<RawEvent>,
+}
+
+fn default_architecture() -> Architecture {
+    Architecture::LeaderFollower
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawEvent {
+    pub at_s: f64,
+    pub shape: Option<FormationShape>,
+    pub spacing_m: Option<f64>,
+    pub offsets: Option<Vec<[f64; 3]>>,
+    pub swap: Option<[usize; 2]>,
+    pub description: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawVehicles {
+    #[serde(default = "default_count")]
+    pub count: usize,
+    pub initial: Option<Vec<RawInitial>>,
+}
+
+impl Default for RawVehicles {
+    fn default() -> Self {
+        Self {
+            count: default_count(),
+            initial: None,
+        }
+    }
+}
+
+/// Three aircraft: the default triangle of the design (DESIGN section 1).
+fn default_count() -> usize {
+    3
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawInitial {
+    pub north_m: f64,
+    pub east_m: f64,
+    pub altitude_m: f64,
+    pub course_deg: f64,
+    pub airspeed_mps: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(super) enum RouteKind {
+    Waypoints,
+    Racetrack,
+    FigureEight,
+}
+
+impl RouteKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            RouteKind::Waypoints => "waypoints",
+            RouteKind::Racetrack => "racetrack",
+            RouteKind::FigureEight => "figure_eight",
+        }
+    }
+}
+
+/// One flat table for every kind of route, so that the parser can point at an unknown key
+/// exactly; which keys each kind needs (and refuses) is checked in validation.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRoute {
+    pub kind: RouteKind,
+    // waypoints
+    pub waypoints: Option<Vec<Waypoint>>,
+    pub closed: Option<bool>,
+    // waypoints and racetrack
+    pub turn_radius_m: Option<f64>,
+    // racetrack and figure_eight
+    pub center_north_m: Option<f64>,
+    pub center_east_m: Option<f64>,
+    pub heading_deg: Option<f64>,
+    pub altitude_m: Option<f64>,
+    pub airspeed_mps: Option<f64>,
+    // racetrack
+    pub straight_length_m: Option<f64>,
+    pub clockwise: Option<bool>,
+    // figure_eight
+    pub loop_radius_m: Option<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawObstacle {
+    pub north_m: f64,
+    pub east_m: f64,
+    pub radius_m: f64,
+    pub top_altitude_m: Option<f64>,
+    #[serde(default)]
+    pub velocity_north_mps: f64,
+    #[serde(default)]
+    pub velocity_east_mps: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawWind {
+    #[serde(default)]
+    pub north_mps: f64,
+    #[serde(default)]
+    pub east_mps: f64,
+    #[serde(default)]
+    pub down_mps: f64,
+    #[serde(default = "default_gusts")]
+    pub gusts: GustLevel,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+}
+
+impl Default for RawWind {
+    fn default() -> Self {
+        Self {
+            north_mps: 0.0,
+            east_mps: 0.0,
+            down_mps: 0.0,
+            gusts: default_gusts(),
+            seed: default_seed(),
+        }
+    }
+}
+
+fn default_gusts() -> GustLevel {
+    GustLevel::None
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+/// DESIGN section 3: physics 1 kHz, autopilot 200 Hz, MPC 10 Hz.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRates {
+    #[serde(default = "default_physics_hz")]
+    pub physics_hz: f64,
+    #[serde(default = "default_autopilot_hz")]
+    pub autopilot_hz: f64,
+    #[serde(default = "default_mpc_hz")]
+    pub mpc_hz: f64,
+}
+
+impl Default for RawRates {
+    fn default() -> Self {
+        Self {
+            physics_hz: default_physics_hz(),
+            autopilot_hz: default_autopilot_hz(),
+            mpc_hz: default_mpc_hz(),
+        }
+    }
+}
+
+fn default_physics_hz() -> f64 {
+    1000.0
+}
+
+fn default_autopilot_hz() -> f64 {
+    200.0
+}
+
+fn default_mpc_hz() -> f64 {
+    10.0
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawMpc {
+    #[serde(default = "default_prediction_step_s")]
+    pub prediction_step_s: f64,
+    #[serde(default = "default_horizon")]
+    pub horizon: usize,
+    #[serde(default = "default_control_horizon")]
+    pub control_horizon: usize,
+    #[serde(default = "default_horizon")]
+    pub constraint_horizon: usize,
+    #[serde(default)]
+    pub weights: MpcWeights,
+    #[serde(default)]
+    pub bounds: RawBounds,
+    #[serde(default = "default_d_min_m")]
+    pub d_min_m: f64,
+    #[serde(default = "default_obstacle_margin_m")]
+    pub obstacle_margin_m: f64,
+    #[serde(default = "default_slack_penalty")]
+    pub slack_penalty: f64,
+    #[serde(default = "default_mode")]
+    pub mode: MpcMode,
+    /// `None`: one autopilot period.
+    pub compute_delay_s: Option<f64>,
+}
+
+impl Default for RawMpc {
+    fn default() -> Self {
+        Self {
+            prediction_step_s: default_prediction_step_s(),
+            horizon: default_horizon(),
+            control_horizon: default_control_horizon(),
+            constraint_horizon: default_horizon(),
+            weights: MpcWeights::default(),
+            bounds: RawBounds::default(),
+            d_min_m: default_d_min_m(),
+            obstacle_margin_m: default_obstacle_margin_m(),
+            slack_penalty: default_slack_penalty(),
+            mode: default_mode(),
+            compute_delay_s: None,
+        }
+    }
+}
+
+/// 20 steps of 0.5 s: a 10 s horizon sees 250 m ahead at 25 m/s, several seconds before an
+/// obstacle as DESIGN section 3 asks.
+fn default_prediction_step_s() -> f64 {
+    0.5
+}
+
+fn default_horizon() -> usize {
+    20
+}
+
+fn default_control_horizon() -> usize {
+    10
+}
+
+fn default_d_min_m() -> f64 {
+    10.0
+}
+
+fn default_obstacle_margin_m() -> f64 {
+    10.0
+}
+
+/// An exact (L1) penalty is exact once it exceeds the largest Lagrange multiplier of the hard
+/// constraint (Nocedal & Wright, "Numerical Optimization", theorem 17.3); 1e4 per metre is far
+/// above what the tracking costs of a few metres weigh.
+fn default_slack_penalty() -> f64 {
+    1e4
+}
+
+fn default_mode() -> MpcMode {
+    MpcMode::Centralized
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawBounds {
+    #[serde(default = "default_airspeed_min")]
+    pub airspeed_min_mps: f64,
+    #[serde(default = "default_airspeed_max")]
+    pub airspeed_max_mps: f64,
+    #[serde(default = "default_bank_max_deg")]
+    pub bank_max_deg: f64,
+    #[serde(default = "default_climb_rate_max")]
+    pub climb_rate_max_mps: f64,
+    #[serde(default = "default_accel")]
+    pub accel_along_max_mps2: f64,
+    #[serde(default = "default_accel")]
+    pub accel_vertical_max_mps2: f64,
+    #[serde(default = "default_altitude_min")]
+    pub altitude_min_m: f64,
+    #[serde(default = "default_altitude_max")]
+    pub altitude_max_m: f64,
+}
+
+impl Default for RawBounds {
+    fn default() -> Self {
+        Self {
+            airspeed_min_mps: default_airspeed_min(),
+            airspeed_max_mps: default_airspeed_max(),
+            bank_max_deg: default_bank_max_deg(),
+            climb_rate_max_mps: default_climb_rate_max(),
+            accel_along_max_mps2: default_accel(),
+            accel_vertical_max_mps2: default_accel(),
+            altitude_min_m: default_altitude_min(),
+            altitude_max_m: default_altitude_max(),
+        }
+    }
+}
+
+/// The band over which the trim and the autopilot were checked (README, "Trim": 18-35 m/s).
+fn default_airspeed_min() -> f64 {
+    18.0
+}
+
+fn default_airspeed_max() -> f64 {
+    35.0
+}
+
+/// The autopilot's bank limit (README, "Autopilot": bank +-30 deg).
+fn default_bank_max_deg() -> f64 {
+    30.0
+}
+
+/// 5 m/s is 11.5 deg of flight-path angle at 25 m/s, beyond the +-5 deg over which the trim was
+/// checked (README, "Trim"): a bound on the plan, not a rate to fly routes at. The shipped routes
+/// climb at 2 m/s or less.
+fn default_climb_rate_max() -> f64 {
+    5.0
+}
+
+fn default_accel() -> f64 {
+    2.0
+}
+
+fn default_altitude_min() -> f64 {
+    20.0
+}
+
+fn default_altitude_max() -> f64 {
+    1000.0
+}

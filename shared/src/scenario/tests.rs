@@ -1,0 +1,1533 @@
+use super::*;
+use proptest::prelude::*;
+use std::f64::consts::PI;
+
+/// A valid scenario that spells out every table, so that each test can change one line.
+const BASE: &str = r#"name = "base"
+duration_s = 120.0
+
+[aircraft]
+model = "aerosonde"
+
+[formation]
+shape = "triangle"
+spacing_m = 35.0
+architecture = "leader_follower"
+
+[vehicles]
+count = 3
+
+[route]
+kind = "waypoints"
+turn_radius_m = 300.0
+closed = false
+waypoints = [
+    { north_m = 0.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 25.0 },
+    { north_m = 1500.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 24.0 },
+    { north_m = 1500.0, east_m = 1500.0, altitude_m = 130.0, airspeed_mps = 26.0 },
+]
+
+[[obstacles]]
+north_m = 800.0
+east_m = 100.0
+radius_m = 30.0
+
+[wind]
+north_mps = 0.0
+east_mps = 0.0
+down_mps = 0.0
+gusts = "light"
+seed = 3
+
+[rates]
+physics_hz = 1000.0
+autopilot_hz = 200.0
+mpc_hz = 10.0
+
+[mpc]
+prediction_step_s = 0.5
+horizon = 20
+control_horizon = 10
+constraint_horizon = 20
+d_min_m = 10.0
+obstacle_margin_m = 10.0
+slack_penalty = 10000.0
+mode = "centralized"
+
+[mpc.weights]
+position = 1.0
+velocity = 0.5
+acceleration = 2.0
+terminal_position = 5.0
+terminal_velocity = 2.5
+vertical_scale = 1.0
+
+[mpc.bounds]
+airspeed_min_mps = 18.0
+airspeed_max_mps = 35.0
+bank_max_deg = 30.0
+climb_rate_max_mps = 5.0
+accel_along_max_mps2 = 2.0
+accel_vertical_max_mps2 = 2.0
+altitude_min_m = 20.0
+altitude_max_m = 1000.0
+"#;
+
+const FILE: &str = "test.toml";
+
+/// BASE with the first occurrence of `from` replaced by `to`.
+fn edit(from: &str, to: &str) -> String {
+    edit_text(BASE, from, to)
+}
+
+fn edit_text(text: &str, from: &str, to: &str) -> String {
+    assert!(text.contains(from), "the base scenario has no `{from}`");
+    text.replacen(from, to, 1)
+}
+
+fn load(text: &str) -> std::result::Result<Scenario, ScenarioError> {
+    Scenario::from_toml_str(text, FILE)
+}
+
+fn error_of(text: &str) -> ScenarioError {
+    match load(text) {
+        Ok(_) => panic!("accepted:\n{text}"),
+        Err(e) => e,
+    }
+}
+
+/// The text fails validation on `field`, and the message names the file and the field and
+/// contains `needle`.
+fn assert_invalid(text: &str, field: &str, needle: &str) -> ScenarioError {
+    let e = error_of(text);
+    let msg = e.to_string();
+    assert!(
+        matches!(e, ScenarioError::Invalid { .. }),
+        "not a semantic error: {msg}"
+    );
+    assert_eq!(e.field(), Some(field), "{msg}");
+    assert!(msg.starts_with(FILE), "{msg}");
+    assert!(msg.contains(&format!("`{field}`")), "{msg}");
+    assert!(msg.contains(needle), "`{needle}` not in: {msg}");
+    e
+}
+
+/// 1-based line of the first line of BASE containing `needle`.
+fn base_line(needle: &str) -> usize {
+    BASE.lines().position(|l| l.contains(needle)).unwrap() + 1
+}
+
+#[test]
+fn the_base_scenario_is_valid_and_resolved() {
+    let s = load(BASE).unwrap();
+    assert_eq!(s.name, "base");
+    assert_eq!(s.duration_s, 120.0);
+    assert_eq!(s.aircraft, AircraftParams::aerosonde());
+    assert_eq!(s.formation.shape, FormationShape::Triangle);
+    assert_eq!(s.formation.architecture, Architecture::LeaderFollower);
+    assert_eq!(s.formation.spacing_m, 35.0);
+    assert_eq!(s.formation.slots[2], Vector3::new(-35.0, 35.0, 0.0));
+    assert_eq!(s.vehicle_count(), 3);
+    // Each vehicle starts in its slot around the route's start, on its course, at its speed
+    // (the first leg flies at the second waypoint's 24 m/s).
+    for (v, slot) in s.vehicles.iter().zip(&s.formation.slots) {
+        assert_eq!(v.position_ned_m, Vector3::new(slot.x, slot.y, -100.0));
+        assert_eq!(v.course_rad, 0.0);
+        assert_eq!(v.airspeed_mps, 24.0);
+    }
+    assert_eq!(s.obstacles.len(), 1);
+    assert_eq!(s.obstacles[0].center_ne_m, Vector2::new(800.0, 100.0));
+    assert_eq!(s.obstacles[0].top_altitude_m, None);
+    assert_eq!(s.wind.gusts, GustLevel::Light);
+    assert_eq!(s.wind.seed, 3);
+    assert_eq!(s.rates.physics_steps_per_autopilot_period(), 5);
+    assert_eq!(s.rates.autopilot_periods_per_mpc_period(), 20);
+    assert_eq!(s.mpc.bounds.bank_max_rad, 30f64.to_radians());
+    assert_eq!(s.mpc.compute_delay_s, 0.005);
+    assert!(s.events.is_empty());
+    assert!(!s.route.is_closed());
+}
+
+#[test]
+fn everything_but_name_duration_formation_and_route_has_defaults() {
+    let text = r#"
+name = "minimal"
+duration_s = 60
+[formation]
+shape = "column"
+spacing_m = 30
+[route]
+kind = "racetrack"
+straight_length_m = 1000
+turn_radius_m = 300
+altitude_m = 100
+airspeed_mps = 25
+"#;
+    let s = load(text).unwrap();
+    assert_eq!(s.vehicle_count(), 3);
+    assert_eq!(s.aircraft, AircraftParams::aerosonde());
+    assert_eq!(s.formation.architecture, Architecture::LeaderFollower);
+    assert!(s.obstacles.is_empty());
+    assert_eq!(
+        s.wind,
+        WindSpec {
+            steady_ned_mps: Vector3::zeros(),
+            gusts: GustLevel::None,
+            seed: 1
+        }
+    );
+    assert_eq!(
+        s.rates,
+        Rates {
+            physics_step_s: 0.001,
+            autopilot_period_s: 0.005,
+            mpc_period_s: 0.1
+        }
+    );
+    let m = s.mpc;
+    assert_eq!(
+        (
+            m.prediction_step_s,
+            m.horizon,
+            m.control_horizon,
+            m.constraint_horizon
+        ),
+        (0.5, 20, 10, 20)
+    );
+    assert_eq!(m.weights, MpcWeights::default());
+    assert_eq!(
+        (
+            m.weights.position,
+            m.weights.velocity,
+            m.weights.acceleration
+        ),
+        (1.0, 0.5, 2.0)
+    );
+    assert_eq!(
+        (
+            m.weights.terminal_position,
+            m.weights.terminal_velocity,
+            m.weights.vertical_scale
+        ),
+        (5.0, 2.5, 1.0)
+    );
+    let b = m.bounds;
+    assert_eq!(
+        (b.airspeed_min_mps, b.airspeed_max_mps, b.climb_rate_max_mps),
+        (18.0, 35.0, 5.0)
+    );
+    assert!((b.bank_max_rad - PI / 6.0).abs() < 1e-15);
+    assert_eq!(
+        (
+            b.accel_along_max_mps2,
+            b.accel_vertical_max_mps2,
+            b.altitude_min_m,
+            b.altitude_max_m
+        ),
+        (2.0, 2.0, 20.0, 1000.0)
+    );
+    assert_eq!(
+        (m.d_min_m, m.obstacle_margin_m, m.slack_penalty),
+        (10.0, 10.0, 1e4)
+    );
+    assert_eq!(m.mode, MpcMode::Centralized);
+    assert_eq!(m.compute_delay_s, s.rates.autopilot_period_s);
+    assert!(s.route.is_closed());
+}
+
+#[test]
+fn the_annotated_example_in_the_module_doc_is_a_valid_scenario() {
+    let source = include_str!("mod.rs");
+    let example: String = source
+        .lines()
+        .skip_while(|l| *l != "//! ```toml")
+        .skip(1)
+        .take_while(|l| *l != "//! ```")
+        .map(|l| {
+            l.strip_prefix("//! ")
+                .unwrap_or(l.trim_start_matches("//!"))
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert!(example.contains("[mpc.bounds]"), "{example}");
+    let s = Scenario::from_toml_str(&example, "doc.toml").unwrap();
+    assert_eq!(s.name, "triangle");
+    assert_eq!(s.events.len(), 2);
+    assert_eq!(s.mpc, load(BASE).unwrap().mpc);
+}
+
+#[test]
+fn the_scenario_serializes_to_json_with_its_name() {
+    let s = load(BASE).unwrap();
+    let json = serde_json::to_value(&s).unwrap();
+    assert_eq!(json["name"], "base");
+}
+
+// ---- parse errors: file, line, column and field ----
+
+fn assert_parse_error(text: &str, line: usize, field: Option<&str>, needle: &str) {
+    let e = error_of(text);
+    let msg = e.to_string();
+    let ScenarioError::Parse {
+        file,
+        line: l,
+        column,
+        field: f,
+        ..
+    } = &e
+    else {
+        panic!("not a parse error: {msg}");
+    };
+    assert_eq!(file, FILE);
+    assert_eq!(*l, line, "{msg}");
+    assert_eq!(f.as_deref(), field, "{msg}");
+    assert!(
+        msg.starts_with(&format!("{FILE}:{line}:{column}: ")),
+        "{msg}"
+    );
+    if let Some(f) = field {
+        assert!(msg.contains(&format!("`{f}`")), "{msg}");
+    }
+    assert!(msg.contains(needle), "`{needle}` not in: {msg}");
+}
+
+#[test]
+fn unknown_keys_are_refused_with_file_line_column_and_field() {
+    let line = base_line("control_horizon");
+    let text = edit("control_horizon = 10", "control_horizn = 10");
+    assert_parse_error(&text, line, Some("mpc.control_horizn"), "unknown field");
+    let e = error_of(&text);
+    assert!(matches!(e, ScenarioError::Parse { column: 1, .. }));
+
+    let line = base_line("terminal_velocity");
+    let text = edit("terminal_velocity = 2.5", "terminal_velocty = 2.5");
+    assert_parse_error(
+        &text,
+        line,
+        Some("mpc.weights.terminal_velocty"),
+        "unknown field",
+    );
+
+    let line = base_line("north_m = 1500.0, east_m = 0.0");
+    let text = edit(
+        "altitude_m = 100.0, airspeed_mps = 24.0",
+        "alt_m = 100.0, airspeed_mps = 24.0",
+    );
+    assert_parse_error(&text, line, Some("route.waypoints[1].alt_m"), "alt_m");
+
+    let text = format!("{BASE}\n[extra]\nkey = 1\n");
+    let line = text.lines().count() - 1;
+    assert_parse_error(&text, line, Some("extra"), "unknown field");
+}
+
+#[test]
+fn wrong_types_and_values_are_refused_with_the_field() {
+    let line = base_line("count = 3");
+    assert_parse_error(
+        &edit("count = 3", "count = \"three\""),
+        line,
+        Some("vehicles.count"),
+        "invalid type",
+    );
+    assert_parse_error(
+        &edit("count = 3", "count = -1"),
+        line,
+        Some("vehicles.count"),
+        "-1",
+    );
+    assert_parse_error(
+        &edit("count = 3", "count = 3.5"),
+        line,
+        Some("vehicles.count"),
+        "floating point",
+    );
+    let line = base_line("shape = \"triangle\"");
+    assert_parse_error(
+        &edit("shape = \"triangle\"", "shape = \"diamond\""),
+        line,
+        Some("formation.shape"),
+        "diamond",
+    );
+    let line = base_line("gusts");
+    assert_parse_error(
+        &edit("gusts = \"light\"", "gusts = \"severe\""),
+        line,
+        Some("wind.gusts"),
+        "severe",
+    );
+    let line = base_line("model");
+    assert_parse_error(
+        &edit("model = \"aerosonde\"", "model = \"cessna\""),
+        line,
+        Some("aircraft.model"),
+        "cessna",
+    );
+}
+
+#[test]
+fn missing_keys_and_broken_toml_are_refused() {
+    let e = error_of(&edit("duration_s = 120.0\n", ""));
+    assert!(e.to_string().contains("duration_s"), "{e}");
+    assert!(e.to_string().starts_with("test.toml:1:1: "), "{e}");
+    let line = base_line("[formation]");
+    assert_parse_error(
+        &edit("shape = \"triangle\"\n", ""),
+        line,
+        Some("formation"),
+        "shape",
+    );
+    assert_parse_error(&edit("[mpc]", "[mpc"), base_line("[mpc]"), None, "");
+    assert_parse_error("name = \"unterminated\n", 1, None, "");
+    assert_parse_error(
+        &edit("horizon = 20", "horizon = 20\nhorizon = 21"),
+        base_line("horizon = 20") + 1,
+        None,
+        "duplicate",
+    );
+    // A partial aircraft table is refused by the schema, naming what is missing.
+    let e = error_of(&edit(
+        "model = \"aerosonde\"",
+        "model = \"aerosonde\"\n[aircraft.params]\nmass_kg = 3.0",
+    ));
+    assert_eq!(e.field(), Some("aircraft.params"), "{e}");
+    assert!(e.to_string().contains("missing field"), "{e}");
+}
+
+// ---- semantic checks: each names the field ----
+
+#[test]
+fn name_and_duration_are_checked() {
+    assert_invalid(&edit("name = \"base\"", "name = \" \""), "name", "empty");
+    for bad in ["0.0", "-5.0"] {
+        assert_invalid(
+            &edit("duration_s = 120.0", &format!("duration_s = {bad}")),
+            "duration_s",
+            "must be positive",
+        );
+    }
+}
+
+#[test]
+fn vehicle_count_must_be_between_one_and_the_limit() {
+    for bad in [0, 17, 1000] {
+        assert_invalid(
+            &edit("count = 3", &format!("count = {bad}")),
+            "vehicles.count",
+            "1..=16",
+        );
+    }
+    assert!(load(&edit("count = 3", "count = 1")).is_ok());
+    // Sixteen in a chevron of 10 m (rank 8 is 80 m out) still hold their slots in 300 m turns.
+    let text = edit("count = 3", "count = 16");
+    let s = load(&edit_text(&text, "spacing_m = 35.0", "spacing_m = 10.0")).unwrap();
+    assert_eq!(s.vehicle_count(), MAX_VEHICLES);
+}
+
+#[test]
+fn formation_slots_closer_than_d_min_are_refused() {
+    let line = base_line("spacing_m = 35.0");
+    // A triangle's nearest slots are spacing * sqrt(2) apart: 7.1 m < 10 m.
+    let e = assert_invalid(
+        &edit("spacing_m = 35.0", "spacing_m = 5.0"),
+        "formation.spacing_m",
+        "closer than mpc.d_min_m",
+    );
+    assert_eq!(e.line(), Some(line));
+    assert!(matches!(
+        e.problem(),
+        Some(Problem::SlotsTooClose { a: 0, b: 1, .. })
+    ));
+    assert_invalid(
+        &edit("d_min_m = 10.0", "d_min_m = 50.0"),
+        "formation.spacing_m",
+        "closer than mpc.d_min_m (50 m)",
+    );
+    let custom = edit(
+        "shape = \"triangle\"\nspacing_m = 35.0",
+        "shape = \"custom\"\noffsets = [[0, 0, 0], [-30, -30, 0], [-30, -25, 5]]",
+    );
+    assert_invalid(&custom, "formation.offsets", "slots 1 and 2");
+}
+
+#[test]
+fn event_slots_closer_than_d_min_are_refused() {
+    let text = format!("{BASE}\n[[formation.events]]\nat_s = 30.0\nspacing_m = 6.0\n");
+    assert_invalid(
+        &text,
+        "formation.events[0].spacing_m",
+        "closer than mpc.d_min_m",
+    );
+    let text = format!(
+        "{BASE}\n[[formation.events]]\nat_s = 30.0\nshape = \"custom\"\noffsets = [[0, 0, 0], [-20, 0, 0], [-25, 0, 0]]\n"
+    );
+    assert_invalid(&text, "formation.events[0].offsets", "slots 1 and 2");
+}
+
+#[test]
+fn horizons_must_fit_inside_the_prediction_horizon() {
+    let line = base_line("control_horizon");
+    let e = assert_invalid(
+        &edit("control_horizon = 10", "control_horizon = 25"),
+        "mpc.control_horizon",
+        "is 25, must be in 1..=20 (mpc.horizon)",
+    );
+    assert_eq!(e.line(), Some(line));
+    assert_invalid(
+        &edit("control_horizon = 10", "control_horizon = 0"),
+        "mpc.control_horizon",
+        "1..=20",
+    );
+    assert_invalid(
+        &edit("constraint_horizon = 20", "constraint_horizon = 21"),
+        "mpc.constraint_horizon",
+        "1..=20",
+    );
+    assert_invalid(
+        &edit("constraint_horizon = 20", "constraint_horizon = 0"),
+        "mpc.constraint_horizon",
+        "1..=20",
+    );
+    for bad in [0, 201] {
+        assert_invalid(
+            &edit("horizon = 20", &format!("horizon = {bad}")),
+            "mpc.horizon",
+            "1..=200",
+        );
+    }
+    // Np below the default Nu: Nu is then the one out of range.
+    assert_invalid(
+        &edit("horizon = 20", "horizon = 5"),
+        "mpc.control_horizon",
+        "1..=5",
+    );
+}
+
+#[test]
+fn the_prediction_step_must_be_positive() {
+    for bad in ["0.0", "-0.1"] {
+        assert_invalid(
+            &edit(
+                "prediction_step_s = 0.5",
+                &format!("prediction_step_s = {bad}"),
+            ),
+            "mpc.prediction_step_s",
+            "must be positive",
+        );
+    }
+}
+
+#[test]
+fn a_vehicle_starting_inside_an_obstacle_and_its_margin_is_refused() {
+    // The right wingman starts at (-35, 35); a 10 m cylinder 5 m from it, margin 10 m.
+    let text = edit(
+        "north_m = 800.0\neast_m = 100.0\nradius_m = 30.0",
+        "north_m = -35.0\neast_m = 50.0\nradius_m = 10.0",
+    );
+    let e = assert_invalid(
+        &text,
+        "obstacles[0]",
+        "vehicle 2 start 5.0 m from its surface",
+    );
+    assert_eq!(e.line(), Some(base_line("[[obstacles]]")));
+    // Outside the radius but inside the margin counts too; beyond it is fine.
+    let text = edit(
+        "north_m = 800.0\neast_m = 100.0\nradius_m = 30.0",
+        "north_m = -35.0\neast_m = 54.0\nradius_m = 10.0",
+    );
+    assert_invalid(
+        &text,
+        "obstacles[0]",
+        "start 9.0 m from its surface, inside mpc.obstacle_margin_m",
+    );
+    let text = edit(
+        "north_m = 800.0\neast_m = 100.0\nradius_m = 30.0",
+        "north_m = -35.0\neast_m = 66.0\nradius_m = 10.0",
+    );
+    assert!(load(&text).is_ok());
+    // Under the top it counts; above it the cylinder is no obstacle.
+    let text = edit(
+        "north_m = 800.0\neast_m = 100.0\nradius_m = 30.0",
+        "north_m = -35.0\neast_m = 40.0\nradius_m = 10.0\ntop_altitude_m = 90.0",
+    );
+    assert!(load(&text).is_ok());
+}
+
+#[test]
+fn rates_must_be_whole_multiples_of_the_physics_step() {
+    assert_invalid(
+        &edit("autopilot_hz = 200.0", "autopilot_hz = 300.0"),
+        "rates.autopilot_hz",
+        "not a whole multiple of the physics step",
+    );
+    // Faster than the physics: a period below one step.
+    assert_invalid(
+        &edit("autopilot_hz = 200.0", "autopilot_hz = 2500.0"),
+        "rates.autopilot_hz",
+        "not a whole multiple",
+    );
+    assert_invalid(
+        &edit("mpc_hz = 10.0", "mpc_hz = 30.0"),
+        "rates.mpc_hz",
+        "not a whole multiple of the autopilot period",
+    );
+    assert_invalid(
+        &edit("physics_hz = 1000.0", "physics_hz = 1e6"),
+        "rates.physics_hz",
+        "at most 100000 Hz",
+    );
+    // 1200 Hz, 200 Hz (6 steps), 8 Hz (25 periods): whole multiples, though 1/1200 is not exact.
+    let text = edit("physics_hz = 1000.0", "physics_hz = 1200.0");
+    let s = load(&edit_text(&text, "mpc_hz = 10.0", "mpc_hz = 8.0")).unwrap();
+    assert_eq!(s.rates.physics_steps_per_autopilot_period(), 6);
+    assert_eq!(s.rates.autopilot_periods_per_mpc_period(), 25);
+    for (key, line) in [
+        ("physics_hz = 1000.0", "rates.physics_hz"),
+        ("autopilot_hz = 200.0", "rates.autopilot_hz"),
+        ("mpc_hz = 10.0", "rates.mpc_hz"),
+    ] {
+        let (name, _) = key.split_once(" = ").unwrap();
+        assert_invalid(
+            &edit(key, &format!("{name} = 0.0")),
+            line,
+            "must be positive",
+        );
+    }
+}
+
+#[test]
+fn non_positive_speeds_radii_and_spacings_are_refused() {
+    let cases = [
+        (
+            "altitude_m = 100.0, airspeed_mps = 24.0",
+            "altitude_m = 100.0, airspeed_mps = 0.0",
+            "route.waypoints[1].airspeed_mps",
+        ),
+        (
+            "altitude_m = 100.0, airspeed_mps = 24.0",
+            "altitude_m = 100.0, airspeed_mps = -24.0",
+            "route.waypoints[1].airspeed_mps",
+        ),
+        (
+            "turn_radius_m = 300.0",
+            "turn_radius_m = 0.0",
+            "route.turn_radius_m",
+        ),
+        (
+            "spacing_m = 35.0",
+            "spacing_m = -35.0",
+            "formation.spacing_m",
+        ),
+        ("radius_m = 30.0", "radius_m = 0.0", "obstacles[0].radius_m"),
+        (
+            "slack_penalty = 10000.0",
+            "slack_penalty = 0.0",
+            "mpc.slack_penalty",
+        ),
+        (
+            "climb_rate_max_mps = 5.0",
+            "climb_rate_max_mps = 0.0",
+            "mpc.bounds.climb_rate_max_mps",
+        ),
+        (
+            "accel_along_max_mps2 = 2.0",
+            "accel_along_max_mps2 = -1.0",
+            "mpc.bounds.accel_along_max_mps2",
+        ),
+        (
+            "airspeed_min_mps = 18.0",
+            "airspeed_min_mps = 0.0",
+            "mpc.bounds.airspeed_min_mps",
+        ),
+    ];
+    for (from, to, field) in cases {
+        assert_invalid(&edit(from, to), field, "must be positive");
+    }
+    assert_invalid(
+        &edit("obstacle_margin_m = 10.0", "obstacle_margin_m = -1.0"),
+        "mpc.obstacle_margin_m",
+        "must not be negative",
+    );
+    let racetrack = r#"[route]
+kind = "racetrack"
+straight_length_m = 1000
+turn_radius_m = 300
+altitude_m = 100
+airspeed_mps = 0
+"#;
+    let start = BASE.find("[route]").unwrap();
+    let end = BASE.find("[[obstacles]]").unwrap();
+    let text = format!("{}{racetrack}\n{}", &BASE[..start], &BASE[end..]);
+    assert_invalid(&text, "route.airspeed_mps", "must be positive");
+    let text = edit_text(&text, "airspeed_mps = 0", "airspeed_mps = 25");
+    assert!(load(&text).is_ok());
+    assert_invalid(
+        &edit_text(&text, "straight_length_m = 1000", "straight_length_m = -1"),
+        "route.straight_length_m",
+        "must not be negative",
+    );
+}
+
+#[test]
+fn route_airspeeds_outside_the_band_are_refused() {
+    let e = assert_invalid(
+        &edit(
+            "altitude_m = 130.0, airspeed_mps = 26.0",
+            "altitude_m = 130.0, airspeed_mps = 40.0",
+        ),
+        "route.waypoints[2].airspeed_mps",
+        "outside the airspeed band [18, 35]",
+    );
+    assert_eq!(
+        e.line(),
+        Some(base_line("north_m = 1500.0, east_m = 1500.0"))
+    );
+    assert_invalid(
+        &edit("airspeed_min_mps = 18.0", "airspeed_min_mps = 24.5"),
+        "route.waypoints[1].airspeed_mps",
+        "outside the airspeed band",
+    );
+    assert_invalid(
+        &edit("airspeed_max_mps = 35.0", "airspeed_max_mps = 15.0"),
+        "mpc.bounds.airspeed_max_mps",
+        "not above mpc.bounds.airspeed_min_mps",
+    );
+}
+
+#[test]
+fn turns_tighter_than_the_bank_limit_allows_are_refused() {
+    // At 24 m/s, 30 deg of bank allows 101.7 m.
+    let e = assert_invalid(
+        &edit("turn_radius_m = 300.0", "turn_radius_m = 90.0"),
+        "route.turn_radius_m",
+        "tighter than the 101.7 m that 24 m/s at waypoint 1 allows",
+    );
+    assert!(e.to_string().contains("R >= V^2 / (g tan bank_max)"), "{e}");
+    assert_invalid(
+        &edit("bank_max_deg = 30.0", "bank_max_deg = 5.0"),
+        "route.turn_radius_m",
+        "tighter than",
+    );
+    for bad in ["0.0", "90.0", "-10.0"] {
+        assert_invalid(
+            &edit("bank_max_deg = 30.0", &format!("bank_max_deg = {bad}")),
+            "mpc.bounds.bank_max_deg",
+            "between 0 and 90",
+        );
+    }
+}
+
+#[test]
+fn climbs_steeper_than_the_limit_are_refused() {
+    // 600 m up over about 1.4 km at 26 m/s: about 11 m/s.
+    assert_invalid(
+        &edit("altitude_m = 130.0", "altitude_m = 700.0"),
+        "route.waypoints[2].altitude_m",
+        "above mpc.bounds.climb_rate_max_mps (5 m/s)",
+    );
+    assert_invalid(
+        &edit("climb_rate_max_mps = 5.0", "climb_rate_max_mps = 0.3"),
+        "route.waypoints[2].altitude_m",
+        "vertical rate of 0.5",
+    );
+}
+
+#[test]
+fn route_altitudes_outside_the_band_are_refused() {
+    assert_invalid(
+        &edit("altitude_m = 130.0", "altitude_m = 1500.0"),
+        "route.waypoints[2].altitude_m",
+        "outside the altitude band",
+    );
+    assert_invalid(
+        &edit("altitude_max_m = 1000.0", "altitude_max_m = 10.0"),
+        "mpc.bounds.altitude_max_m",
+        "not above",
+    );
+}
+
+const INITIAL: &str = r#"
+[[vehicles.initial]]
+north_m = 0.0
+east_m = 0.0
+altitude_m = 100.0
+course_deg = 370.0
+airspeed_mps = 25.0
+
+[[vehicles.initial]]
+north_m = -40.0
+east_m = -40.0
+altitude_m = 100.0
+course_deg = 0.0
+airspeed_mps = 25.0
+
+[[vehicles.initial]]
+north_m = -40.0
+east_m = 40.0
+altitude_m = 110.0
+course_deg = -90.0
+airspeed_mps = 25.0
+"#;
+
+fn with_initial(initial: &str) -> String {
+    edit("count = 3\n", &format!("count = 3\n{initial}"))
+}
+
+#[test]
+fn explicit_initial_states_are_taken_and_checked() {
+    let s = load(&with_initial(INITIAL)).unwrap();
+    assert_eq!(
+        s.vehicles[2].position_ned_m,
+        Vector3::new(-40.0, 40.0, -110.0)
+    );
+    assert!((s.vehicles[0].course_rad - 10f64.to_radians()).abs() < 1e-12);
+    assert!((s.vehicles[2].course_rad + PI / 2.0).abs() < 1e-12);
+    // Count mismatch.
+    let two = INITIAL.rsplit_once("[[vehicles.initial]]").unwrap().0;
+    assert_invalid(
+        &with_initial(two),
+        "vehicles.initial",
+        "has 2 entries but vehicles.count is 3",
+    );
+    assert_invalid(
+        &with_initial(&INITIAL.replacen("airspeed_mps = 25.0", "airspeed_mps = 12.0", 1)),
+        "vehicles.initial[0].airspeed_mps",
+        "outside the airspeed band",
+    );
+    assert_invalid(
+        &with_initial(&INITIAL.replacen("airspeed_mps = 25.0", "airspeed_mps = 0.0", 1)),
+        "vehicles.initial[0].airspeed_mps",
+        "must be positive",
+    );
+    assert_invalid(
+        &with_initial(&INITIAL.replacen("altitude_m = 100.0", "altitude_m = 5.0", 1)),
+        "vehicles.initial[0].altitude_m",
+        "outside the altitude band",
+    );
+    assert_invalid(
+        &with_initial(&INITIAL.replacen(
+            "north_m = -40.0\neast_m = -40.0",
+            "north_m = -5.0\neast_m = -5.0",
+            1,
+        )),
+        "vehicles.initial[1]",
+        "vehicles 0 and 1",
+    );
+}
+
+#[test]
+fn custom_offsets_are_counted_and_the_leader_stays_at_the_origin() {
+    let custom = |offsets: &str| {
+        edit(
+            "shape = \"triangle\"\nspacing_m = 35.0",
+            &format!("shape = \"custom\"\noffsets = {offsets}"),
+        )
+    };
+    let s = load(&custom("[[0, 0, 0], [-30, -30, 0], [-30, 30, -5]]")).unwrap();
+    assert_eq!(s.formation.slots[2], Vector3::new(-30.0, 30.0, -5.0));
+    assert!((s.formation.spacing_m - 30.0 * 2f64.sqrt()).abs() < 1e-12);
+    assert_invalid(
+        &custom("[[0, 0, 0], [-30, -30, 0]]"),
+        "formation.offsets",
+        "has 2 entries but vehicles.count is 3",
+    );
+    assert_invalid(
+        &custom("[[10, 0, 0], [-30, -30, 0], [-30, 30, 0]]"),
+        "formation.offsets",
+        "slot 0 the offset [10, 0, 0]",
+    );
+    let vs = edit_text(
+        &custom("[[10, 0, 0], [-30, -30, 0], [-30, 30, 0]]"),
+        "\"leader_follower\"",
+        "\"virtual_structure\"",
+    );
+    assert!(load(&vs).is_ok(), "any offsets under virtual_structure");
+    assert_invalid(
+        &edit(
+            "shape = \"triangle\"\nspacing_m = 35.0",
+            "shape = \"custom\"",
+        ),
+        "formation.offsets",
+        "is required for shape custom",
+    );
+    assert_invalid(
+        &edit("shape = \"triangle\"", "shape = \"custom\""),
+        "formation.spacing_m",
+        "does not apply to shape custom",
+    );
+    assert_invalid(
+        &edit(
+            "spacing_m = 35.0",
+            "spacing_m = 35.0\noffsets = [[0, 0, 0], [-30, -30, 0], [-30, 30, 0]]",
+        ),
+        "formation.offsets",
+        "does not apply to shape triangle",
+    );
+    assert_invalid(
+        &edit("spacing_m = 35.0\n", ""),
+        "formation.spacing_m",
+        "is required for shape triangle",
+    );
+}
+
+fn with_events(events: &str) -> String {
+    format!("{BASE}\n{events}")
+}
+
+#[test]
+fn events_change_the_slots_in_time_order() {
+    let s = load(&with_events(
+        r#"
+[[formation.events]]
+at_s = 10.0
+shape = "line_abreast"
+
+[[formation.events]]
+at_s = 20.0
+swap = [1, 2]
+
+[[formation.events]]
+at_s = 30.0
+spacing_m = 40.0
+description = "open up"
+"#,
+    ))
+    .unwrap();
+    assert_eq!(s.events.len(), 3);
+    assert_eq!(s.slots_at(0.0), s.formation.slots.as_slice());
+    assert_eq!(s.slots_at(9.999), s.formation.slots.as_slice());
+    assert_eq!(s.slots_at(10.0)[1], Vector3::new(0.0, -35.0, 0.0));
+    assert_eq!(
+        s.events[0].description,
+        "line_abreast formation, spacing 35 m"
+    );
+    assert_eq!(s.slots_at(25.0)[1], Vector3::new(0.0, 35.0, 0.0));
+    assert_eq!(s.slots_at(25.0)[2], Vector3::new(0.0, -35.0, 0.0));
+    assert_eq!(s.events[1].description, "vehicles 1 and 2 swap slots");
+    // A spacing change keeps the shape and lays it out afresh.
+    assert_eq!(s.slots_at(1e9)[1], Vector3::new(0.0, -40.0, 0.0));
+    assert_eq!(s.events[2].description, "open up");
+}
+
+#[test]
+fn event_times_must_lie_in_the_run_and_be_sorted() {
+    for bad in ["120.0", "-1.0", "500.0"] {
+        assert_invalid(
+            &with_events(&format!(
+                "[[formation.events]]\nat_s = {bad}\nspacing_m = 40.0\n"
+            )),
+            "formation.events[0].at_s",
+            "outside [0, duration_s = 120) s",
+        );
+    }
+    let two = |a: f64, b: f64| {
+        with_events(&format!(
+            "[[formation.events]]\nat_s = {a:?}\nspacing_m = 40.0\n\
+             [[formation.events]]\nat_s = {b:?}\nspacing_m = 45.0\n"
+        ))
+    };
+    let e = assert_invalid(
+        &two(50.0, 40.0),
+        "formation.events[1].at_s",
+        "not after the previous event at 50 s",
+    );
+    let text = two(50.0, 40.0);
+    let line = text.lines().position(|l| l == "at_s = 40.0").unwrap() + 1;
+    assert_eq!(e.line(), Some(line));
+    assert_invalid(&two(50.0, 50.0), "formation.events[1].at_s", "not after");
+    assert!(load(&two(0.0, 50.0)).is_ok());
+}
+
+#[test]
+fn bad_events_are_refused() {
+    let event = |body: &str| with_events(&format!("[[formation.events]]\nat_s = 10.0\n{body}\n"));
+    assert_invalid(
+        &event("swap = [0, 1]"),
+        "formation.events[0].swap",
+        "the leader",
+    );
+    assert_invalid(
+        &event("swap = [1, 3]"),
+        "formation.events[0].swap",
+        "below vehicles.count (3)",
+    );
+    assert_invalid(
+        &event("swap = [2, 2]"),
+        "formation.events[0].swap",
+        "two different vehicles",
+    );
+    assert_invalid(
+        &event("swap = [1, 2]\nspacing_m = 40.0"),
+        "formation.events[0].spacing_m",
+        "together with swap",
+    );
+    assert_invalid(&event(""), "formation.events[0]", "changes nothing");
+    assert_invalid(
+        &event("shape = \"custom\""),
+        "formation.events[0].offsets",
+        "required for shape custom",
+    );
+    let vs = edit_text(
+        &event("swap = [0, 1]"),
+        "\"leader_follower\"",
+        "\"virtual_structure\"",
+    );
+    assert!(load(&vs).is_ok(), "virtual structure may swap any two");
+}
+
+#[test]
+fn nan_and_infinity_are_refused_everywhere() {
+    let cases = [
+        ("duration_s = 120.0", "duration_s = nan", "duration_s"),
+        ("spacing_m = 35.0", "spacing_m = nan", "formation.spacing_m"),
+        (
+            "turn_radius_m = 300.0",
+            "turn_radius_m = inf",
+            "route.turn_radius_m",
+        ),
+        (
+            "north_m = 1500.0, east_m = 0.0",
+            "north_m = nan, east_m = 0.0",
+            "route.waypoints[1].north_m",
+        ),
+        (
+            "east_m = 1500.0, altitude_m = 130.0",
+            "east_m = 1500.0, altitude_m = -inf",
+            "route.waypoints[2].altitude_m",
+        ),
+        ("north_m = 800.0", "north_m = nan", "obstacles[0].north_m"),
+        (
+            "radius_m = 30.0",
+            "radius_m = 30.0\ntop_altitude_m = nan",
+            "obstacles[0].top_altitude_m",
+        ),
+        (
+            "radius_m = 30.0",
+            "radius_m = 30.0\nvelocity_east_mps = inf",
+            "obstacles[0].velocity_east_mps",
+        ),
+        ("north_mps = 0.0", "north_mps = nan", "wind.north_mps"),
+        ("down_mps = 0.0", "down_mps = inf", "wind.down_mps"),
+        (
+            "physics_hz = 1000.0",
+            "physics_hz = nan",
+            "rates.physics_hz",
+        ),
+        ("mpc_hz = 10.0", "mpc_hz = inf", "rates.mpc_hz"),
+        (
+            "prediction_step_s = 0.5",
+            "prediction_step_s = nan",
+            "mpc.prediction_step_s",
+        ),
+        ("d_min_m = 10.0", "d_min_m = nan", "mpc.d_min_m"),
+        (
+            "slack_penalty = 10000.0",
+            "slack_penalty = inf",
+            "mpc.slack_penalty",
+        ),
+        (
+            "mode = \"centralized\"",
+            "mode = \"centralized\"\ncompute_delay_s = nan",
+            "mpc.compute_delay_s",
+        ),
+        ("position = 1.0", "position = nan", "mpc.weights.position"),
+        (
+            "vertical_scale = 1.0",
+            "vertical_scale = inf",
+            "mpc.weights.vertical_scale",
+        ),
+        (
+            "bank_max_deg = 30.0",
+            "bank_max_deg = nan",
+            "mpc.bounds.bank_max_deg",
+        ),
+        (
+            "altitude_min_m = 20.0",
+            "altitude_min_m = -inf",
+            "mpc.bounds.altitude_min_m",
+        ),
+        (
+            "airspeed_max_mps = 35.0",
+            "airspeed_max_mps = nan",
+            "mpc.bounds.airspeed_max_mps",
+        ),
+    ];
+    for (from, to, field) in cases {
+        assert_invalid(&edit(from, to), field, "is not a finite number");
+    }
+    assert_invalid(
+        &with_initial(&INITIAL.replacen("course_deg = 0.0", "course_deg = nan", 1)),
+        "vehicles.initial[1].course_deg",
+        "not a finite number",
+    );
+    assert_invalid(
+        &with_events("[[formation.events]]\nat_s = nan\nspacing_m = 40.0\n"),
+        "formation.events[0].at_s",
+        "not a finite number",
+    );
+    assert_invalid(
+        &edit(
+            "shape = \"triangle\"\nspacing_m = 35.0",
+            "shape = \"custom\"\noffsets = [[0, 0, 0], [-30, nan, 0], [-30, 30, 0]]",
+        ),
+        "formation.offsets[1]",
+        "not a finite number",
+    );
+}
+
+#[test]
+fn mpc_settings_are_checked() {
+    assert_invalid(
+        &edit("acceleration = 2.0", "acceleration = 0.0"),
+        "mpc.weights.acceleration",
+        "must be positive",
+    );
+    assert_invalid(
+        &edit("position = 1.0", "position = -1.0"),
+        "mpc.weights.position",
+        "must not be negative",
+    );
+    assert_invalid(
+        &edit("d_min_m = 10.0", "d_min_m = 2.0"),
+        "mpc.d_min_m",
+        "at least the collision distance, 3 m",
+    );
+    assert_invalid(
+        &edit(
+            "mode = \"centralized\"",
+            "mode = \"centralized\"\ncompute_delay_s = 0.1",
+        ),
+        "mpc.compute_delay_s",
+        "less than one MPC period (0.1 s)",
+    );
+    assert_invalid(
+        &edit(
+            "mode = \"centralized\"",
+            "mode = \"centralized\"\ncompute_delay_s = -0.01",
+        ),
+        "mpc.compute_delay_s",
+        "must not be negative",
+    );
+    let s = load(&edit(
+        "mode = \"centralized\"",
+        "mode = \"decentralized\"\ncompute_delay_s = 0.02",
+    ))
+    .unwrap();
+    assert_eq!(s.mpc.mode, MpcMode::Decentralized);
+    assert_eq!(s.mpc.compute_delay_s, 0.02);
+}
+
+#[test]
+fn route_keys_must_fit_the_route_kind() {
+    assert_invalid(
+        &edit("kind = \"waypoints\"", "kind = \"racetrack\""),
+        "route.waypoints",
+        "does not apply to route kind racetrack",
+    );
+    assert_invalid(
+        &edit("closed = false", "closed = false\nloop_radius_m = 300.0"),
+        "route.loop_radius_m",
+        "does not apply to route kind waypoints",
+    );
+    let start = BASE.find("[route]").unwrap();
+    let end = BASE.find("[[obstacles]]").unwrap();
+    let with_route = |route: &str| format!("{}{route}\n{}", &BASE[..start], &BASE[end..]);
+    assert_invalid(
+        &with_route(
+            "[route]\nkind = \"racetrack\"\nturn_radius_m = 300\naltitude_m = 100\nairspeed_mps = 25\n",
+        ),
+        "route.straight_length_m",
+        "is required for route kind racetrack",
+    );
+    assert_invalid(
+        &with_route("[route]\nkind = \"waypoints\"\nturn_radius_m = 300\n"),
+        "route.waypoints",
+        "is required for route kind waypoints",
+    );
+    assert_invalid(
+        &with_route("[route]\nkind = \"figure_eight\"\naltitude_m = 100\nairspeed_mps = 25\n"),
+        "route.loop_radius_m",
+        "is required",
+    );
+    let eight = with_route(
+        "[route]\nkind = \"figure_eight\"\ncenter_north_m = 500\nheading_deg = 90\nloop_radius_m = 300\naltitude_m = 100\nairspeed_mps = 25\n",
+    );
+    let s = load(&eight).unwrap();
+    assert!((s.vehicles[0].course_rad - PI / 2.0).abs() < 1e-12);
+    assert!((s.vehicles[0].position_ned_m - Vector3::new(500.0, 0.0, -100.0)).norm() < 1e-9);
+}
+
+#[test]
+fn route_geometry_errors_point_at_the_waypoint() {
+    // Two 90-degree fillets of 300 m need 600 m of a 500 m leg.
+    let text = edit(
+        "north_m = 1500.0, east_m = 1500.0, altitude_m = 130.0",
+        "north_m = 1500.0, east_m = 500.0, altitude_m = 130.0, airspeed_mps = 26.0 },\n    { north_m = 0.0, east_m = 500.0, altitude_m = 130.0",
+    );
+    let e = assert_invalid(&text, "route.waypoints[2]", "need 600.0 m of it");
+    assert_eq!(
+        e.line(),
+        Some(base_line("north_m = 1500.0, east_m = 1500.0"))
+    );
+    let text = edit(
+        "north_m = 1500.0, east_m = 0.0",
+        "north_m = 0.0, east_m = 0.0",
+    );
+    assert_invalid(&text, "route.waypoints[1]", "coincide");
+    let text = edit(
+        "waypoints = [\n    { north_m = 0.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 25.0 },\n",
+        "waypoints = [\n",
+    );
+    let text = edit_text(&text, "closed = false", "closed = true");
+    assert_invalid(&text, "route", "at least 3 waypoints");
+}
+
+#[test]
+fn formations_that_cannot_hold_their_slots_in_the_turns_are_refused() {
+    // 150 m out, the outer wingman of a 300 m turn at 24 m/s would fly at 38 m/s.
+    assert_invalid(
+        &edit("spacing_m = 35.0", "spacing_m = 150.0"),
+        "formation.spacing_m",
+        "outside the airspeed band",
+    );
+    // In a 110 m turn (the leader needs 27.6 deg of bank) the outer wingman of a 20 m triangle
+    // needs 32.5 deg.
+    let text = edit("spacing_m = 35.0", "spacing_m = 20.0");
+    let e = assert_invalid(
+        &edit_text(&text, "turn_radius_m = 300.0", "turn_radius_m = 110.0"),
+        "formation.spacing_m",
+        "deg of bank",
+    );
+    assert!(matches!(
+        e.problem(),
+        Some(Problem::SlotBankInTurn { slot: 1, .. })
+    ));
+    // Events are held to the same standard.
+    assert_invalid(
+        &with_events("[[formation.events]]\nat_s = 10.0\nspacing_m = 150.0\n"),
+        "formation.events[0]",
+        "outside the airspeed band",
+    );
+    // A steady wind counts from any side: 4 m/s takes the inner wingman's 21.4 m/s under 18,
+    // though the route's own 24 and 26 m/s stay inside the band.
+    assert_invalid(
+        &edit("east_mps = 0.0", "east_mps = 4.0"),
+        "formation.spacing_m",
+        "4.0 m/s of wind",
+    );
+    assert_invalid(
+        &edit("east_mps = 0.0", "east_mps = 12.0"),
+        "wind",
+        "against or behind the route's",
+    );
+}
+
+#[test]
+fn aircraft_parameters_can_be_replaced_and_are_validated() {
+    let mut table = String::from("[aircraft.params]\n");
+    for line in toml::to_string(&AircraftParams::aerosonde())
+        .unwrap()
+        .lines()
+    {
+        match line.strip_prefix('[') {
+            Some(rest) => table.push_str(&format!("[aircraft.params.{rest}\n")),
+            None => table.push_str(&format!("{line}\n")),
+        }
+    }
+    let heavy = table.replacen("mass_kg = 11.0", "mass_kg = 13.5", 1);
+    let text = edit(
+        "model = \"aerosonde\"\n",
+        &format!("model = \"aerosonde\"\n{heavy}"),
+    );
+    let s = load(&text).unwrap();
+    assert_eq!(s.aircraft.mass_kg, 13.5);
+    let bad = table.replacen("mass_kg = 11.0", "mass_kg = 0.0", 1);
+    let text = edit(
+        "model = \"aerosonde\"\n",
+        &format!("model = \"aerosonde\"\n{bad}"),
+    );
+    let e = assert_invalid(&text, "aircraft.params.mass_kg", "must be positive");
+    assert_eq!(
+        e.line(),
+        Some(text.lines().position(|l| l == "mass_kg = 0.0").unwrap() + 1)
+    );
+}
+
+#[test]
+fn obstacles_move_and_measure_clearance_from_their_surface() {
+    let o = Obstacle {
+        center_ne_m: Vector2::new(100.0, 0.0),
+        radius_m: 20.0,
+        top_altitude_m: Some(150.0),
+        velocity_ne_mps: Vector2::new(0.0, 2.5),
+    };
+    assert_eq!(o.center_at(4.0), Vector2::new(100.0, 10.0));
+    let p = Vector3::new(100.0, 50.0, -100.0);
+    assert_eq!(o.clearance_m(&p, 0.0), 30.0);
+    assert_eq!(o.clearance_m(&p, 20.0), -20.0);
+    assert_eq!(
+        o.clearance_m(&Vector3::new(100.0, 50.0, -151.0), 20.0),
+        f64::INFINITY
+    );
+    let tall = Obstacle {
+        top_altitude_m: None,
+        ..o
+    };
+    assert_eq!(
+        tall.clearance_m(&Vector3::new(100.0, 50.0, -5000.0), 0.0),
+        30.0
+    );
+}
+
+#[test]
+fn the_collision_distance_is_three_metres() {
+    assert_eq!(Scenario::COLLISION_DISTANCE_M, 3.0);
+}
+
+// ---- the shipped scenarios ----
+
+const SHIPPED: [(&str, &str); 6] = [
+    (
+        "triangle.toml",
+        include_str!("../../../scenarios/triangle.toml"),
+    ),
+    (
+        "obstacles.toml",
+        include_str!("../../../scenarios/obstacles.toml"),
+    ),
+    (
+        "crossing.toml",
+        include_str!("../../../scenarios/crossing.toml"),
+    ),
+    ("gusts.toml", include_str!("../../../scenarios/gusts.toml")),
+    (
+        "reconfigure.toml",
+        include_str!("../../../scenarios/reconfigure.toml"),
+    ),
+    (
+        "swarm9.toml",
+        include_str!("../../../scenarios/swarm9.toml"),
+    ),
+];
+
+fn shipped(name: &str) -> Scenario {
+    let (file, text) = SHIPPED.iter().find(|(f, _)| *f == name).unwrap();
+    match Scenario::from_toml_str(text, file) {
+        Ok(s) => s,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+#[test]
+fn every_shipped_scenario_validates() {
+    for (file, text) in SHIPPED {
+        let s = match Scenario::from_toml_str(text, file) {
+            Ok(s) => s,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(format!("{}.toml", s.name), file);
+        assert!(s.duration_s > 0.0);
+    }
+}
+
+#[test]
+fn the_scenario_folder_holds_only_files_this_test_knows() {
+    // Tests may read files; the library may not. A new scenario must join SHIPPED to be checked.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut found: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    found.sort();
+    let mut known: Vec<String> = SHIPPED.iter().map(|(f, _)| f.to_string()).collect();
+    known.sort();
+    assert_eq!(found, known);
+}
+
+#[test]
+fn shipped_scenarios_have_what_issue_3_asks_for() {
+    let tri = shipped("triangle.toml");
+    assert_eq!(tri.vehicle_count(), 3);
+    assert_eq!(tri.formation.shape, FormationShape::Triangle);
+    assert_eq!(tri.formation.architecture, Architecture::LeaderFollower);
+    assert!(tri.vehicles.iter().all(|v| v.airspeed_mps == 25.0));
+    // Turns both ways, a climb and a descent.
+    let rates: Vec<f64> = (0..2400)
+        .map(|k| tri.route.at_time(k as f64 * 0.1))
+        .map(|p| p.course_rate_rps)
+        .collect();
+    assert!(rates.iter().any(|r| *r > 0.0) && rates.iter().any(|r| *r < 0.0));
+    let vz: Vec<f64> = (0..2400)
+        .map(|k| tri.route.at_time(k as f64 * 0.1).velocity_ned_mps.z)
+        .collect();
+    assert!(vz.iter().any(|v| *v < -0.5) && vz.iter().any(|v| *v > 0.5));
+
+    let obs = shipped("obstacles.toml");
+    assert!(obs.obstacles.len() >= 2);
+    assert!(obs.obstacles.iter().any(|o| o.velocity_ne_mps.norm() > 0.0));
+    // At least one sits on the route: the reference passes inside it.
+    let on_route = obs.obstacles.iter().any(|o| {
+        (0..2400).any(|k| {
+            let t = k as f64 * 0.1;
+            o.clearance_m(&obs.route.at_time(t).position_ned_m, t) < 0.0
+        })
+    });
+    assert!(on_route);
+
+    let crossing = shipped("crossing.toml");
+    assert!(!crossing.events.is_empty());
+    let before = crossing.slots_at(0.0);
+    let after = crossing.slots_at(crossing.events[0].time_s);
+    assert_eq!((before[1], before[2]), (after[2], after[1]));
+
+    let gusts = shipped("gusts.toml");
+    assert_eq!(gusts.wind.gusts, GustLevel::Moderate);
+    assert!(gusts.wind.steady_ned_mps.norm() > 0.0);
+
+    let re = shipped("reconfigure.toml");
+    let shapes: Vec<Vector3<f64>> = re.events.iter().map(|e| e.slots[2]).collect();
+    assert_eq!(
+        shapes,
+        vec![
+            Vector3::new(0.0, 35.0, 0.0),
+            Vector3::new(-70.0, 0.0, 0.0),
+            Vector3::new(-35.0, 35.0, 0.0)
+        ]
+    );
+
+    let swarm = shipped("swarm9.toml");
+    assert_eq!(swarm.vehicle_count(), 9);
+}
+
+// ---- robustness ----
+
+fn mutate(text: &str, ops: &[(usize, usize, u8, String)]) -> String {
+    let mut chars: Vec<char> = text.chars().collect();
+    for (at, len, kind, insert) in ops {
+        if chars.is_empty() {
+            chars.extend(insert.chars());
+            continue;
+        }
+        let at = at % chars.len();
+        let end = (at + len % 12).min(chars.len());
+        match kind % 4 {
+            0 => {
+                chars.drain(at..end);
+            }
+            1 => {
+                let tail: Vec<char> = chars.split_off(at);
+                chars.extend(insert.chars());
+                chars.extend(tail);
+            }
+            2 => {
+                let replacement: Vec<char> = insert.chars().collect();
+                chars.splice(at..end, replacement);
+            }
+            _ => {
+                // Duplicate a stretch, as a careless paste would.
+                let piece: Vec<char> = chars[at..end].to_vec();
+                let tail: Vec<char> = chars.split_off(end);
+                chars.extend(piece);
+                chars.extend(tail);
+            }
+        }
+    }
+    chars.into_iter().collect()
+}
+
+/// Values that probe the validation: numbers at the edges, wrong types, TOML specials.
+fn nasty_value() -> impl Strategy<Value = String> {
+    prop_oneof![
+        Just("nan".to_string()),
+        Just("inf".to_string()),
+        Just("-inf".to_string()),
+        Just("0".to_string()),
+        Just("-0.0".to_string()),
+        Just("1e308".to_string()),
+        Just("-1e308".to_string()),
+        Just("5e-324".to_string()),
+        Just("9223372036854775807".to_string()),
+        Just("-9223372036854775808".to_string()),
+        Just("\"text\"".to_string()),
+        Just("true".to_string()),
+        Just("[]".to_string()),
+        Just("{}".to_string()),
+        Just("[1, 2]".to_string()),
+        (-1e6f64..1e6).prop_map(|v| format!("{v:?}")),
+        (0u64..40).prop_map(|v| v.to_string()),
+    ]
+}
+
+/// Replaces what follows the first ` = ` of the `n`-th line that has one with `value`.
+fn replace_value(text: &str, n: usize, value: &str) -> String {
+    let lines: Vec<&str> = text.lines().collect();
+    let assignments: Vec<usize> = lines
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.contains(" = ") && !l.trim_start().starts_with('#'))
+        .map(|(i, _)| i)
+        .collect();
+    let target = assignments[n % assignments.len()];
+    lines
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == target {
+                let key = l.split(" = ").next().unwrap_or("");
+                format!("{key} = {value}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+fn seeds() -> Vec<&'static str> {
+    let mut s: Vec<&str> = SHIPPED.iter().map(|(_, t)| *t).collect();
+    s.push(BASE);
+    s
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, failure_persistence: None, ..ProptestConfig::default() })]
+
+    #[test]
+    fn arbitrary_text_never_panics(text in "\\PC*") {
+        let _ = Scenario::from_toml_str(&text, "fuzz.toml");
+    }
+
+    #[test]
+    fn toml_like_text_never_panics(text in "[a-z_\\[\\]\\.=\" 0-9\n{},-]{0,200}") {
+        let _ = Scenario::from_toml_str(&text, "fuzz.toml");
+    }
+
+    #[test]
+    fn mutated_scenarios_never_panic(
+        seed in 0usize..7,
+        ops in prop::collection::vec((any::<usize>(), any::<usize>(), any::<u8>(), "\\PC{0,8}"), 1..6),
+    ) {
+        let text = mutate(seeds()[seed % 7], &ops);
+        let _ = Scenario::from_toml_str(&text, "fuzz.toml");
+    }
+
+    #[test]
+    fn scenarios_with_odd_values_never_panic_and_errors_name_a_field(
+        seed in 0usize..7,
+        edits in prop::collection::vec((any::<usize>(), nasty_value()), 1..4),
+    ) {
+        let mut text = seeds()[seed % 7].to_string();
+        for (n, value) in &edits {
+            text = replace_value(&text, *n, value);
+        }
+        if let Err(e) = Scenario::from_toml_str(&text, "fuzz.toml") {
+            let msg = e.to_string();
+            prop_assert!(msg.starts_with("fuzz.toml:"), "{}", msg);
+            // A semantic error always names its field; so does a parse error inside a key.
+            if let ScenarioError::Invalid { field, .. } = &e {
+                prop_assert!(msg.contains(&format!("`{field}`")), "{}", msg);
+            }
+        }
+    }
+}
