@@ -1,5 +1,22 @@
 //! The outer loop of the formation stack: model predictive control for trajectory tracking,
-//! formation keeping and collision and obstacle avoidance.
+//! formation keeping and collision and obstacle avoidance, after Celik & Kilinc (eq. 4: terminal
+//! weight P, stage weights Q and R, prediction, control and constraint horizons Np, Nu, Nc,
+//! bounds on inputs and outputs).
 //!
-//! Not built yet: issue 3 fills this crate (guidance model, formation geometry, QP assembly and the
-//! clarabel solver). It holds no code until then, so that nothing pretends to plan.
+//! `mpc_proc` plans; it never reads a clock, a file or a socket. Time comes in with the states.
+
+pub mod config;
+pub mod controller;
+pub mod guidance;
+pub mod problem;
+pub mod sparse;
+
+pub use config::{ConfigError, MpcConfig};
+pub use controller::{
+    AltitudeLoopModel, FormationMpc, MpcError, MpcOutput, SolveFailure, SolveRecord,
+};
+pub use guidance::{TimedPlan, command_from_plan};
+pub use problem::{
+    AgentInput, AgentPlan, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape,
+    Solution, Tracking,
+};

@@ -1,0 +1,532 @@
+//! The formation MPC as a whole: from the aircraft's states and the scenario's route, formation
+//! and obstacles to one guidance command per aircraft, every MPC period.
+//!
+//! Architectures (the scenario's `formation.architecture`):
+//! - leader-follower: aircraft 0 tracks the route; every other aircraft tracks its slot, an offset
+//!   in the leader's frame, along the leader's predicted path (its plan, heading and turn rate at
+//!   every step), not only its current state;
+//! - virtual structure: every aircraft tracks its slot around a virtual point that moves along the
+//!   route.
+//!
+//! Modes (`mpc.mode`):
+//! - centralized: one QP for the whole formation; in leader-follower the wingmen's errors are
+//!   relative to the leader's decision variables, so leader and wingmen plan together;
+//! - decentralized: one QP per aircraft, as each aircraft's own computer would solve it, with its
+//!   neighbours' latest published plans (the previous cycle's) as moving constraints and, for a
+//!   wingman, the leader's latest published plan as the reference.
+//!
+//! Every plan starts from the state predicted to the moment its command takes effect (the
+//! compute delay), along the previous plan. A QP that fails leaves the aircraft on its previous
+//! plan, which is carried forward in time; the failure is counted.
+
+use crate::config::{ConfigError, MpcConfig};
+use crate::guidance::{
+    MeasuredSpeeds, TimedPlan, command_from_plan, course_rate, horizontal_direction,
+};
+use crate::problem::{
+    AgentInput, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape, Tracking,
+};
+use nalgebra::{Vector2, Vector3};
+use shared::formation::{Architecture, slot_to_ned};
+use shared::scenario::{MpcMode, Scenario};
+use shared::{GuidanceCommand, VehicleState};
+use thiserror::Error;
+
+/// Fraction of the bank limit's lateral acceleration a plan may use; the rest is the autopilot's
+/// headroom for correcting its own errors.
+pub const PLAN_BANK_FRACTION: f64 = 0.85;
+
+/// Added to the scenario's d_min in the plans (m): the autopilot follows a plan to within about
+/// 1-2 m (the formation error of the triangle run), and a neighbour's published plan is one MPC
+/// period old, so plans that just touch d_min would let the aircraft themselves pass closer.
+pub const SEPARATION_TRACKING_MARGIN_M: f64 = 2.0;
+
+/// Why the MPC could not be built or stepped.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MpcError {
+    /// The scenario's MPC settings are unusable.
+    #[error("MPC settings: {0}")]
+    Config(#[from] ConfigError),
+    /// A QP could not be built.
+    #[error("building the QP: {0}")]
+    Build(ProblemError),
+    /// The step got a different number of states than the scenario has aircraft.
+    #[error("expected {expected} vehicle states, got {got}")]
+    VehicleCount {
+        /// Aircraft in the scenario.
+        expected: usize,
+        /// States given.
+        got: usize,
+    },
+    /// A state held NaN or infinity.
+    #[error("vehicle state {0} is not finite")]
+    BadState(usize),
+}
+
+/// Why a solve gave no usable plan.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SolveFailure {
+    /// Clarabel ended with this status.
+    Solver(clarabel::solver::SolverStatus),
+    /// The data could not be passed to the solver (a non-finite number, or clarabel refused it).
+    Data,
+}
+
+/// What one QP solve did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveRecord {
+    /// Whether a usable solution came back.
+    pub solved: bool,
+    /// Why not, when it did not.
+    pub failure: Option<SolveFailure>,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Largest slack (m).
+    pub max_slack_m: f64,
+    /// Clarabel's own measurement of its solve time (s).
+    pub solver_time_s: f64,
+}
+
+/// The result of one MPC cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcOutput {
+    /// One command per aircraft, to take effect at `effective_time_s`.
+    pub commands: Vec<GuidanceCommand>,
+    /// When the commands take effect (s): the cycle's time plus the compute delay.
+    pub effective_time_s: f64,
+    /// One record per QP solved this cycle (one centralized, or one per aircraft).
+    pub solves: Vec<SolveRecord>,
+}
+
+/// How the autopilot's closed altitude loop answers an altitude command: the vertical channel of
+/// the guidance model. The launcher takes it from the autopilot's design.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AltitudeLoopModel {
+    /// Natural frequency (rad/s).
+    pub natural_frequency_rps: f64,
+    /// Damping ratio.
+    pub damping: f64,
+    /// Half-width of the autopilot's altitude band (m).
+    pub band_m: f64,
+}
+
+/// The formation MPC.
+pub struct FormationMpc {
+    scenario: Scenario,
+    config: MpcConfig,
+    mode: MpcMode,
+    qps: Vec<Option<FormationQp>>,
+    plans: Vec<Option<TimedPlan>>,
+    /// The last command sent to each aircraft: what its autopilot holds when the next plan starts.
+    last_commands: Vec<Option<GuidanceCommand>>,
+}
+
+impl std::fmt::Debug for FormationMpc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FormationMpc")
+            .field("config", &self.config)
+            .field("mode", &self.mode)
+            .finish()
+    }
+}
+
+/// How far ahead of the command's effective time the autopilot's set-points are taken from the
+/// plan (s): about 1/omega of the autopilot's course and airspeed loops (1 rad/s).
+pub const COMMAND_LOOKAHEAD_S: f64 = 1.0;
+
+/// Slack above this (m) counts as a constraint that had to give.
+pub const SLACK_USED_M: f64 = 1e-3;
+
+impl FormationMpc {
+    /// The MPC of `scenario`, for aircraft whose autopilots answer altitude commands as
+    /// `altitude_loop` says.
+    pub fn new(scenario: &Scenario, altitude_loop: AltitudeLoopModel) -> Result<Self, MpcError> {
+        let s = &scenario.mpc;
+        let g = scenario.aircraft.gravity_mps2;
+        let config = MpcConfig {
+            step_s: s.prediction_step_s,
+            horizon: s.horizon,
+            control_horizon: s.control_horizon,
+            constraint_horizon: s.constraint_horizon,
+            weight_position: s.weights.position,
+            weight_velocity: s.weights.velocity,
+            weight_acceleration: s.weights.acceleration,
+            weight_terminal_position: s.weights.terminal_position,
+            weight_terminal_velocity: s.weights.terminal_velocity,
+            vertical_weight_scale: s.weights.vertical_scale,
+            airspeed_min_mps: s.bounds.airspeed_min_mps,
+            airspeed_max_mps: s.bounds.airspeed_max_mps,
+            lateral_accel_max_mps2: PLAN_BANK_FRACTION * g * s.bounds.bank_max_rad.tan(),
+            along_accel_max_mps2: s.bounds.accel_along_max_mps2,
+            vertical_accel_max_mps2: s.bounds.accel_vertical_max_mps2,
+            altitude_loop_natural_frequency_rps: altitude_loop.natural_frequency_rps,
+            altitude_loop_damping: altitude_loop.damping,
+            altitude_band_m: altitude_loop.band_m,
+            climb_rate_max_mps: s.bounds.climb_rate_max_mps,
+            altitude_min_m: s.bounds.altitude_min_m,
+            altitude_max_m: s.bounds.altitude_max_m,
+            separation_min_m: s.d_min_m + SEPARATION_TRACKING_MARGIN_M,
+            obstacle_margin_m: s.obstacle_margin_m,
+            slack_penalty: s.slack_penalty,
+            activation_distance_m: 60.0 + 2.0 * s.d_min_m,
+        };
+        config.validate()?;
+        let n = scenario.vehicles.len();
+        let qp_count = match s.mode {
+            MpcMode::Centralized => 1,
+            MpcMode::Decentralized => n,
+        };
+        Ok(Self {
+            scenario: scenario.clone(),
+            config,
+            mode: s.mode,
+            qps: (0..qp_count).map(|_| None).collect(),
+            plans: vec![None; n],
+            last_commands: vec![None; n],
+        })
+    }
+
+    /// The QP configuration in force.
+    pub fn config(&self) -> &MpcConfig {
+        &self.config
+    }
+
+    /// The latest plan of every aircraft (`None` before the first cycle).
+    pub fn plans(&self) -> &[Option<TimedPlan>] {
+        &self.plans
+    }
+
+    /// One MPC cycle at simulated time `time_s` with the aircraft's current states.
+    pub fn step(&mut self, time_s: f64, states: &[VehicleState]) -> Result<MpcOutput, MpcError> {
+        let n = self.scenario.vehicles.len();
+        if states.len() != n {
+            return Err(MpcError::VehicleCount {
+                expected: n,
+                got: states.len(),
+            });
+        }
+        if let Some(i) = states.iter().position(|s| !s.is_finite()) {
+            return Err(MpcError::BadState(i));
+        }
+        let t0 = time_s + self.scenario.mpc.compute_delay_s;
+        let starts: Vec<(Vector3<f64>, Vector3<f64>)> = (0..n)
+            .map(|i| self.predicted_start(i, &states[i], time_s, t0))
+            .collect();
+        let mut solves = Vec::new();
+        match self.mode {
+            MpcMode::Centralized => {
+                let agents: Vec<AgentInput> = (0..n)
+                    .map(|i| self.agent_input(i, t0, starts[i], true))
+                    .collect();
+                let leader_of = (0..n).map(|i| self.centralized_leader(i)).collect();
+                let input = self.problem_input(agents, vec![], t0);
+                let shape = ProblemShape {
+                    agents: n,
+                    leader_of,
+                    neighbours: 0,
+                    obstacles: self.scenario.obstacles.len(),
+                };
+                let record = self.solve_qp(0, shape, &input, t0, &(0..n).collect::<Vec<_>>())?;
+                solves.push(record);
+            }
+            MpcMode::Decentralized => {
+                // Every aircraft plans against the others' plans of the previous cycle, as
+                // separate computers running at once would: decide all, then publish all.
+                let previous = self.plans.clone();
+                for i in 0..n {
+                    let agent = self.agent_input_with(i, t0, starts[i], false, &previous);
+                    let neighbours = (0..n)
+                        .filter(|&j| j != i)
+                        .map(|j| self.published_path(j, t0, &starts[j], &previous))
+                        .collect();
+                    let input = self.problem_input(vec![agent], neighbours, t0);
+                    let shape = ProblemShape {
+                        agents: 1,
+                        leader_of: vec![None],
+                        neighbours: n - 1,
+                        obstacles: self.scenario.obstacles.len(),
+                    };
+                    solves.push(self.solve_qp(i, shape, &input, t0, &[i])?);
+                }
+            }
+        }
+        let g = self.scenario.aircraft.gravity_mps2;
+        let commands: Vec<GuidanceCommand> = (0..n)
+            .map(|i| match &self.plans[i] {
+                Some(plan) => {
+                    let now = MeasuredSpeeds {
+                        airspeed_mps: states[i].airspeed_mps,
+                        ground_speed_mps: Vector2::new(
+                            states[i].velocity_ned_mps.x,
+                            states[i].velocity_ned_mps.y,
+                        )
+                        .norm(),
+                    };
+                    command_from_plan(plan, t0, COMMAND_LOOKAHEAD_S, &now, g)
+                }
+                // No plan has ever been solved: hold what the aircraft is doing.
+                None => GuidanceCommand::hold(
+                    states[i].airspeed_mps,
+                    states[i].course_rad,
+                    states[i].altitude_m(),
+                ),
+            })
+            .collect();
+        self.last_commands = commands.iter().copied().map(Some).collect();
+        Ok(MpcOutput {
+            commands,
+            effective_time_s: t0,
+            solves,
+        })
+    }
+
+    /// Builds the QP on first use, solves it, and stores the plans of `vehicles` on success.
+    fn solve_qp(
+        &mut self,
+        qp_index: usize,
+        shape: ProblemShape,
+        input: &ProblemInput,
+        t0: f64,
+        vehicles: &[usize],
+    ) -> Result<SolveRecord, MpcError> {
+        if self.qps[qp_index].is_none() {
+            let qp =
+                FormationQp::new(self.config.clone(), shape, input).map_err(MpcError::Build)?;
+            self.qps[qp_index] = Some(qp);
+        }
+        let qp = self.qps[qp_index].as_mut().expect("built above");
+        match qp.solve(input) {
+            Ok(solution) => {
+                for (plan, &i) in solution.plans.into_iter().zip(vehicles) {
+                    self.plans[i] = Some(TimedPlan {
+                        start_time_s: t0,
+                        step_s: self.config.step_s,
+                        plan,
+                    });
+                }
+                Ok(SolveRecord {
+                    solved: true,
+                    failure: None,
+                    iterations: solution.iterations,
+                    max_slack_m: solution.max_slack_m,
+                    solver_time_s: solution.solver_time_s,
+                })
+            }
+            // The previous plan stays and is carried forward in time: the fallback.
+            Err(e) => Ok(SolveRecord {
+                solved: false,
+                failure: Some(match e {
+                    ProblemError::NotSolved(status) => SolveFailure::Solver(status),
+                    _ => SolveFailure::Data,
+                }),
+                iterations: 0,
+                max_slack_m: 0.0,
+                solver_time_s: 0.0,
+            }),
+        }
+    }
+
+    fn centralized_leader(&self, i: usize) -> Option<usize> {
+        match self.scenario.formation.architecture {
+            Architecture::LeaderFollower if i != 0 => Some(0),
+            _ => None,
+        }
+    }
+
+    /// The state at the plan's start, predicted along the previous plan's acceleration.
+    fn predicted_start(
+        &self,
+        i: usize,
+        state: &VehicleState,
+        time_s: f64,
+        t0: f64,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let delay = t0 - time_s;
+        let a = self.plans[i]
+            .as_ref()
+            .map_or_else(Vector3::zeros, |p| p.acceleration_at(time_s));
+        let p = state.position_ned_m + state.velocity_ned_mps * delay + a * (0.5 * delay * delay);
+        let v = state.velocity_ned_mps + a * delay;
+        (p, v)
+    }
+
+    fn step_times(&self, t0: f64) -> impl Iterator<Item = f64> + '_ {
+        (1..=self.config.horizon).map(move |k| t0 + self.config.step_s * k as f64)
+    }
+
+    /// A path for aircraft `j` at steps 1..=Np: its published plan, or straight on from its
+    /// start if it has none yet.
+    fn published_path(
+        &self,
+        j: usize,
+        t0: f64,
+        start: &(Vector3<f64>, Vector3<f64>),
+        plans: &[Option<TimedPlan>],
+    ) -> Vec<Vector3<f64>> {
+        match &plans[j] {
+            Some(p) => p.positions_from(t0, self.config.step_s, self.config.horizon),
+            None => self
+                .step_times(t0)
+                .map(|t| start.0 + start.1 * (t - t0))
+                .collect(),
+        }
+    }
+
+    fn agent_input(
+        &self,
+        i: usize,
+        t0: f64,
+        start: (Vector3<f64>, Vector3<f64>),
+        centralized: bool,
+    ) -> AgentInput {
+        self.agent_input_with(i, t0, start, centralized, &self.plans)
+    }
+
+    fn agent_input_with(
+        &self,
+        i: usize,
+        t0: f64,
+        start: (Vector3<f64>, Vector3<f64>),
+        centralized: bool,
+        plans: &[Option<TimedPlan>],
+    ) -> AgentInput {
+        let (np, dt) = (self.config.horizon, self.config.step_s);
+        let (linearisation_positions, linearisation_directions) = match &plans[i] {
+            Some(p) => (p.positions_from(t0, dt, np), p.directions_from(t0, dt, np)),
+            None => {
+                let d = horizontal_direction(&start.1);
+                (
+                    self.step_times(t0)
+                        .map(|t| start.0 + start.1 * (t - t0))
+                        .collect(),
+                    vec![d; np + 1],
+                )
+            }
+        };
+        let tracking = self.tracking(i, t0, centralized, plans);
+        AgentInput {
+            position_ned_m: start.0,
+            velocity_ned_mps: start.1,
+            tracking,
+            linearisation_positions,
+            linearisation_directions,
+            altitude_command_in_force_m: self.last_commands[i].map_or(-start.0.z, |c| c.altitude_m),
+            altitude_loop_integral: None,
+        }
+    }
+
+    /// What aircraft `i` tracks over the horizon starting at `t0`.
+    fn tracking(
+        &self,
+        i: usize,
+        t0: f64,
+        centralized: bool,
+        plans: &[Option<TimedPlan>],
+    ) -> Tracking {
+        let route = &self.scenario.route;
+        let times: Vec<f64> = self.step_times(t0).collect();
+        let slot = |t: f64| self.scenario.slots_at(t)[i];
+        let leader_follower = self.scenario.formation.architecture == Architecture::LeaderFollower;
+        if leader_follower && i != 0 {
+            // The slot turns with the leader's predicted heading and moves with its turn rate.
+            let leader_plan = plans[0].as_ref();
+            let heading_and_rate = |t: f64| match leader_plan {
+                Some(p) => {
+                    let v = p.velocity_at(t);
+                    (v.y.atan2(v.x), course_rate(&v, &p.acceleration_at(t)))
+                }
+                None => {
+                    let r = route.at_time(t);
+                    (r.course_rad, r.course_rate_rps)
+                }
+            };
+            let offsets: Vec<Vector3<f64>> = times
+                .iter()
+                .map(|&t| slot_to_ned(&slot(t), heading_and_rate(t).0))
+                .collect();
+            let offset_rates: Vec<Vector3<f64>> = times
+                .iter()
+                .map(|&t| {
+                    let (chi, rate) = heading_and_rate(t);
+                    rotated_offset_rate(&slot(t), chi, rate)
+                })
+                .collect();
+            if centralized {
+                return Tracking::Relative {
+                    leader: 0,
+                    offsets,
+                    offset_rates,
+                };
+            }
+            let (positions, velocities) = times
+                .iter()
+                .zip(offsets.iter().zip(&offset_rates))
+                .map(|(&t, (o, o_rate))| match leader_plan {
+                    Some(p) => (p.position_at(t) + o, p.velocity_at(t) + o_rate),
+                    None => {
+                        let r = route.at_time(t);
+                        (r.position_ned_m + o, r.velocity_ned_mps + o_rate)
+                    }
+                })
+                .unzip();
+            return Tracking::Absolute {
+                positions,
+                velocities,
+            };
+        }
+        // The leader, or any aircraft of a virtual structure: the route's point (the virtual
+        // point) plus the slot turned with the route's heading.
+        let (positions, velocities) = times
+            .iter()
+            .map(|&t| {
+                let r = route.at_time(t);
+                let o = slot(t);
+                (
+                    r.position_ned_m + slot_to_ned(&o, r.course_rad),
+                    r.velocity_ned_mps + rotated_offset_rate(&o, r.course_rad, r.course_rate_rps),
+                )
+            })
+            .unzip();
+        Tracking::Absolute {
+            positions,
+            velocities,
+        }
+    }
+
+    fn problem_input(
+        &self,
+        agents: Vec<AgentInput>,
+        neighbours: Vec<Vec<Vector3<f64>>>,
+        t0: f64,
+    ) -> ProblemInput {
+        let obstacles = self
+            .scenario
+            .obstacles
+            .iter()
+            .map(|o| ObstacleInput {
+                centers_ne_m: self
+                    .step_times(t0)
+                    .map(|t| o.center_at(t))
+                    .collect::<Vec<Vector2<f64>>>(),
+                radius_m: o.radius_m,
+                top_altitude_m: o.top_altitude_m,
+            })
+            .collect();
+        ProblemInput {
+            agents,
+            neighbours,
+            obstacles,
+            wind_ned_mps: self.scenario.wind.steady_ned_mps,
+        }
+    }
+}
+
+/// d/dt of a formation-frame offset turned to NED at course `chi` turning at `rate`.
+fn rotated_offset_rate(offset: &Vector3<f64>, chi: f64, rate: f64) -> Vector3<f64> {
+    let (s, c) = chi.sin_cos();
+    Vector3::new(
+        (-offset.x * s - offset.y * c) * rate,
+        (offset.x * c - offset.y * s) * rate,
+        0.0,
+    )
+}

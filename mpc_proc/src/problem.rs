@@ -1,0 +1,1178 @@
+//! The formation QP: the paper's eq. 4 over a horizon of Np steps for one or more aircraft, with
+//! the guidance model as equality constraints and the envelope, separation and obstacle limits as
+//! inequalities, solved by clarabel.
+//!
+//! Decision variables, per aircraft: the states x_k = (p_k, v_k) in NED for k = 1..Np and the
+//! inputs u_j for j = 0..Nu-1 (u_k = u_{Nu-1} for k >= Nu): the horizontal acceleration
+//! (north, east) and the commanded down position (minus the altitude command); then one slack per separation
+//! or obstacle constraint row, and one per aircraft and step for its state limits (airspeed band,
+//! climb rate, altitude band), which are soft so that a plan exists from any state a disturbance
+//! can leave the aircraft in. Input limits (turn, along-track, vertical acceleration) are hard.
+//! The cost is
+//!
+//! ```text
+//!   sum_{k=1}^{Np-1} |p_k - r_k|^2_Q + |v_k - rv_k|^2_Qv  +  |p_Np - r_Np|^2_P + |v_Np - rv_Np|^2_Pv
+//!   + sum_{k=0}^{Np-1} |a_k|^2_R  +  rho * sum(slack)
+//! ```
+//!
+//! where the reference (r, rv) is either absolute (the route, or a leader's published plan plus a
+//! slot offset) or relative to another aircraft's decision variables in the same QP (centralized
+//! leader-follower: p_w - p_l - o_k), which keeps the cost matrix constant.
+//!
+//! The structure (sparsity of P and A, cone sizes) is fixed when the problem is built; every cycle
+//! overwrites q, A and b in place (clarabel's `update_q`, `update_A`, `update_b`). Nothing in a
+//! scenario changes the structure: constraints that are not needed at a step (pairs far apart, an
+//! obstacle the aircraft flies above) keep their row with zero coefficients. So no case rebuilds.
+
+use crate::config::MpcConfig;
+use crate::sparse::{Pattern, Triplets};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use thiserror::Error;
+
+/// How an aircraft's position is scored.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Tracking {
+    /// Towards fixed reference positions and velocities at steps 1..=Np.
+    Absolute {
+        /// Reference positions, NED (m), one per step 1..=Np.
+        positions: Vec<Vector3<f64>>,
+        /// Reference velocities, NED (m/s), one per step 1..=Np.
+        velocities: Vec<Vector3<f64>>,
+    },
+    /// Towards another aircraft of the same QP plus an offset: p - p_leader - offset_k.
+    Relative {
+        /// Index of the leader among the QP's aircraft.
+        leader: usize,
+        /// Slot offsets in NED (m), one per step 1..=Np.
+        offsets: Vec<Vector3<f64>>,
+        /// Time derivatives of the offsets (m/s), one per step 1..=Np.
+        offset_rates: Vec<Vector3<f64>>,
+    },
+}
+
+/// One aircraft's data for a cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentInput {
+    /// Position at the start of the plan, NED (m).
+    pub position_ned_m: Vector3<f64>,
+    /// Velocity at the start of the plan, NED (m/s).
+    pub velocity_ned_mps: Vector3<f64>,
+    /// What it tracks.
+    pub tracking: Tracking,
+    /// The previous plan's positions at steps 1..=Np (shifted to this cycle): where the
+    /// separation and obstacle constraints are linearised.
+    pub linearisation_positions: Vec<Vector3<f64>>,
+    /// The previous plan's horizontal direction of travel (unit) at steps 0..=Np: where the
+    /// airspeed and turn limits are linearised.
+    pub linearisation_directions: Vec<Vector2<f64>>,
+    /// The altitude command the autopilot holds at the start of the plan (m): with the measured
+    /// climb rate it gives the altitude loop's integral state when no previous plan carries it.
+    pub altitude_command_in_force_m: f64,
+    /// The altitude loop's integral state at the start, carried by the previous plan (m s);
+    /// `None` on the first cycle, when it is estimated from the measured climb rate. Carrying it
+    /// keeps gust-driven climb-rate noise out of the plan.
+    pub altitude_loop_integral: Option<f64>,
+}
+
+/// A moving circle in the horizontal plane to stay out of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObstacleInput {
+    /// Centre at steps 1..=Np, north-east (m).
+    pub centers_ne_m: Vec<Vector2<f64>>,
+    /// Radius (m), before the margin.
+    pub radius_m: f64,
+    /// Top altitude (m); above it plus the margin there is nothing to avoid.
+    pub top_altitude_m: Option<f64>,
+}
+
+/// Everything that changes from cycle to cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProblemInput {
+    /// The QP's aircraft.
+    pub agents: Vec<AgentInput>,
+    /// Other aircraft's published paths (steps 1..=Np, NED) to keep clear of (decentralized).
+    pub neighbours: Vec<Vec<Vector3<f64>>>,
+    /// Obstacles.
+    pub obstacles: Vec<ObstacleInput>,
+    /// Steady wind, NED (m/s): the airspeed band applies to velocity minus wind.
+    pub wind_ned_mps: Vector3<f64>,
+}
+
+/// The fixed shape of a problem.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ProblemShape {
+    /// Aircraft whose plans are decided in this QP.
+    pub agents: usize,
+    /// For each, `Some(l)` if it tracks an offset from agent `l` (centralized leader-follower).
+    pub leader_of: Vec<Option<usize>>,
+    /// External paths to keep clear of.
+    pub neighbours: usize,
+    /// Obstacles.
+    pub obstacles: usize,
+}
+
+/// One aircraft's plan: the guidance model's trajectory from the start state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentPlan {
+    /// Positions at steps 0..=Np, NED (m); step 0 is the start state.
+    pub positions_ned_m: Vec<Vector3<f64>>,
+    /// Velocities at steps 0..=Np, NED (m/s).
+    pub velocities_ned_mps: Vec<Vector3<f64>>,
+    /// Accelerations over steps 0..Np-1, NED (m/s^2): the horizontal input, and the vertical
+    /// acceleration the altitude loop gives at the start of each step.
+    pub accelerations_ned_mps2: Vec<Vector3<f64>>,
+    /// Altitude commands over steps 0..Np-1 (m): the vertical input.
+    pub altitude_commands_m: Vec<f64>,
+    /// The altitude loop's integral state at steps 0..=Np (m s).
+    pub altitude_loop_integrals: Vec<f64>,
+}
+
+/// The outcome of one solve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solution {
+    /// One plan per agent.
+    pub plans: Vec<AgentPlan>,
+    /// Solver status.
+    pub status: SolverStatus,
+    /// Interior-point iterations.
+    pub iterations: u32,
+    /// Largest slack (m): above zero, a separation or obstacle constraint had to give.
+    pub max_slack_m: f64,
+    /// Largest slack on a state limit (airspeed m/s, climb rate m/s or altitude m).
+    pub max_state_slack: f64,
+    /// Objective value.
+    pub objective: f64,
+    /// Clarabel's own measurement of its solve time (s).
+    pub solver_time_s: f64,
+}
+
+/// Why a problem could not be built or solved.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum ProblemError {
+    /// The input's sizes do not match the problem's shape.
+    #[error("problem input does not match its shape: {0}")]
+    Shape(&'static str),
+    /// A leader index is out of range or an agent leads itself.
+    #[error("agent {agent} follows leader {leader}, which is not another agent of this QP")]
+    BadLeader {
+        /// The follower.
+        agent: usize,
+        /// Its leader index.
+        leader: usize,
+    },
+    /// Clarabel refused the problem data.
+    #[error("clarabel: {0}")]
+    Solver(String),
+    /// The solver ended without a usable solution.
+    #[error("QP not solved: {0:?}")]
+    NotSolved(SolverStatus),
+    /// An input number is NaN or infinite.
+    #[error("problem input holds a non-finite number")]
+    NotFinite,
+}
+
+const STATE: usize = 6;
+const INPUT: usize = 3;
+
+/// Exact zero-order-hold discretisation over `dt` of the autopilot's closed altitude loop, in
+/// down position z and the loop's integral state xi = integral of (z_c - z):
+///
+/// ```text
+/// z'  = 2 zeta w_n (z_c - z) + w_n^2 xi       (the PI altitude loop with the pitch loop taken as fast)
+/// xi' = z_c - z
+/// ```
+///
+/// whose transfer function z/z_c = (2 zeta w_n s + w_n^2) / (s^2 + 2 zeta w_n s + w_n^2) is the
+/// design model of the altitude loop (`autopilot_proc::design`). Returns (Phi, Gamma) with
+/// (z, xi)_{k+1} = Phi (z, xi)_k + Gamma z_c,k.
+pub fn altitude_loop_discrete(
+    natural_frequency_rps: f64,
+    damping: f64,
+    dt_s: f64,
+) -> (Matrix2<f64>, Vector2<f64>) {
+    let (a1, a2) = altitude_loop_coefficients(natural_frequency_rps, damping);
+    let mut m = Matrix3::zeros();
+    m[(0, 0)] = -a1;
+    m[(0, 1)] = a2;
+    m[(0, 2)] = a1;
+    m[(1, 0)] = -1.0;
+    m[(1, 2)] = 1.0;
+    let e = (m * dt_s).exp();
+    (
+        e.fixed_view::<2, 2>(0, 0).into_owned(),
+        e.fixed_view::<2, 1>(0, 2).into_owned(),
+    )
+}
+
+/// (2 zeta w_n, w_n^2): the proportional and integral coefficients of the altitude loop.
+pub fn altitude_loop_coefficients(natural_frequency_rps: f64, damping: f64) -> (f64, f64) {
+    (
+        2.0 * damping * natural_frequency_rps,
+        natural_frequency_rps * natural_frequency_rps,
+    )
+}
+
+/// Weight on the altitude command's distance from the previous plan's altitude (1/m^2): small
+/// against the position weights, so the command is decided by tracking, not by this term.
+const ALTITUDE_COMMAND_WEIGHT: f64 = 0.0001;
+
+/// The QP of one MPC instance: structure built once, data updated every cycle.
+pub struct FormationQp {
+    config: MpcConfig,
+    shape: ProblemShape,
+    n_vars: usize,
+    n_eq: usize,
+    n_rows: usize,
+    pairs: Vec<(usize, usize)>,
+    a_pattern: Pattern,
+    p_matrix: CscMatrix<f64>,
+    solver: DefaultSolver<f64>,
+    vertical_phi: Matrix2<f64>,
+    vertical_gamma: Vector2<f64>,
+    // Scratch, reused every cycle.
+    a_triplets: Triplets,
+    a_values: Vec<f64>,
+    q: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl std::fmt::Debug for FormationQp {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FormationQp")
+            .field("shape", &self.shape)
+            .field("n_vars", &self.n_vars)
+            .field("n_rows", &self.n_rows)
+            .finish()
+    }
+}
+
+fn settings() -> DefaultSettings<f64> {
+    // Presolve off and structural zeros kept: both are required for in-place data updates.
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .presolve_enable(false)
+        .input_sparse_dropzeros(false)
+        .max_iter(100)
+        .build()
+        .expect("static clarabel settings are valid")
+}
+
+impl FormationQp {
+    /// Builds the structure for `shape` and sets it up with `input`'s data.
+    pub fn new(
+        config: MpcConfig,
+        shape: ProblemShape,
+        input: &ProblemInput,
+    ) -> Result<Self, ProblemError> {
+        if shape.leader_of.len() != shape.agents {
+            return Err(ProblemError::Shape("leader_of has one entry per agent"));
+        }
+        for (agent, l) in shape.leader_of.iter().enumerate() {
+            if let Some(leader) = *l
+                && (leader >= shape.agents || leader == agent)
+            {
+                return Err(ProblemError::BadLeader { agent, leader });
+            }
+        }
+        let pairs: Vec<(usize, usize)> = (0..shape.agents)
+            .flat_map(|a| ((a + 1)..shape.agents).map(move |b| (a, b)))
+            .collect();
+        let np = config.horizon;
+        let nc = config.constraint_horizon;
+        let per_agent = STATE * np + INPUT * config.control_horizon;
+        let n_separation_slacks =
+            nc * (pairs.len() + shape.agents * (shape.neighbours + shape.obstacles));
+        let n_vars = per_agent * shape.agents + n_separation_slacks + shape.agents * np;
+        let (vertical_phi, vertical_gamma) = altitude_loop_discrete(
+            config.altitude_loop_natural_frequency_rps,
+            config.altitude_loop_damping,
+            config.step_s,
+        );
+        let mut qp = Self {
+            vertical_phi,
+            vertical_gamma,
+            n_vars,
+            n_eq: 0,
+            n_rows: 0,
+            pairs,
+            a_pattern: Pattern::new(&Triplets::default(), 0, 0),
+            p_matrix: CscMatrix::zeros((0, 0)),
+            solver: placeholder_solver()?,
+            a_triplets: Triplets::default(),
+            a_values: Vec::new(),
+            q: vec![0.0; n_vars],
+            b: Vec::new(),
+            config,
+            shape,
+        };
+        qp.check_input(input)?;
+        let p_triplets = qp.cost_matrix();
+        let p_pattern = Pattern::new(&p_triplets, n_vars, n_vars);
+        qp.p_matrix = p_pattern.matrix(&p_triplets);
+        qp.assemble(input);
+        qp.a_pattern = Pattern::new(&qp.a_triplets, qp.n_rows, n_vars);
+        let a = qp.a_pattern.matrix(&qp.a_triplets);
+        let cones = [
+            SupportedConeT::ZeroConeT(qp.n_eq),
+            SupportedConeT::NonnegativeConeT(qp.n_rows - qp.n_eq),
+        ];
+        qp.solver = DefaultSolver::new(&qp.p_matrix, &qp.q, &a, &qp.b, &cones, settings())
+            .map_err(|e| ProblemError::Solver(e.to_string()))?;
+        Ok(qp)
+    }
+
+    /// Number of decision variables.
+    pub fn variables(&self) -> usize {
+        self.n_vars
+    }
+
+    /// Number of constraint rows (equalities first).
+    pub fn constraints(&self) -> usize {
+        self.n_rows
+    }
+
+    /// The fixed shape.
+    pub fn shape(&self) -> &ProblemShape {
+        &self.shape
+    }
+
+    fn state_var(&self, agent: usize, k: usize, component: usize) -> usize {
+        debug_assert!(k >= 1 && k <= self.config.horizon);
+        agent * (STATE * self.config.horizon + INPUT * self.config.control_horizon)
+            + STATE * (k - 1)
+            + component
+    }
+
+    /// The input variable applied over step k (held after the control horizon).
+    fn input_var(&self, agent: usize, k: usize, component: usize) -> usize {
+        let j = k.min(self.config.control_horizon - 1);
+        agent * (STATE * self.config.horizon + INPUT * self.config.control_horizon)
+            + STATE * self.config.horizon
+            + INPUT * j
+            + component
+    }
+
+    fn slack_base(&self) -> usize {
+        self.shape.agents * (STATE * self.config.horizon + INPUT * self.config.control_horizon)
+    }
+
+    /// The slack shared by agent `a`'s state limits (airspeed, climb rate, altitude) at step k:
+    /// after the separation and obstacle slacks.
+    fn state_slack(&self, a: usize, k: usize) -> usize {
+        self.n_vars - self.shape.agents * self.config.horizon + a * self.config.horizon + (k - 1)
+    }
+
+    /// Down position and altitude-loop integral state at the plan's start. The integral is not
+    /// measured: it follows from the measured climb rate and the command in force, through
+    /// z' = a1 (z_c - z) + a2 xi.
+    fn vertical_start(&self, ag: &AgentInput) -> (f64, f64) {
+        let (a1, a2) = altitude_loop_coefficients(
+            self.config.altitude_loop_natural_frequency_rps,
+            self.config.altitude_loop_damping,
+        );
+        let z0 = ag.position_ned_m.z;
+        let zc = -ag.altitude_command_in_force_m;
+        let xi0 = ag
+            .altitude_loop_integral
+            .unwrap_or((ag.velocity_ned_mps.z - a1 * (zc - z0)) / a2);
+        (z0, xi0)
+    }
+
+    fn check_input(&self, input: &ProblemInput) -> Result<(), ProblemError> {
+        let np = self.config.horizon;
+        if input.agents.len() != self.shape.agents {
+            return Err(ProblemError::Shape("one AgentInput per agent"));
+        }
+        if input.neighbours.len() != self.shape.neighbours
+            || input.neighbours.iter().any(|n| n.len() != np)
+        {
+            return Err(ProblemError::Shape("one path of Np points per neighbour"));
+        }
+        if input.obstacles.len() != self.shape.obstacles
+            || input.obstacles.iter().any(|o| o.centers_ne_m.len() != np)
+        {
+            return Err(ProblemError::Shape("one centre per step per obstacle"));
+        }
+        let finite3 = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
+        let finite2 = |v: &Vector2<f64>| v.iter().all(|x| x.is_finite());
+        for (a, agent) in input.agents.iter().enumerate() {
+            if agent.linearisation_positions.len() != np
+                || agent.linearisation_directions.len() != np + 1
+            {
+                return Err(ProblemError::Shape("linearisation points per step"));
+            }
+            let ok = match &agent.tracking {
+                Tracking::Absolute {
+                    positions,
+                    velocities,
+                } => {
+                    if positions.len() != np || velocities.len() != np {
+                        return Err(ProblemError::Shape("one reference per step"));
+                    }
+                    if self.shape.leader_of[a].is_some() {
+                        return Err(ProblemError::Shape("a follower needs relative tracking"));
+                    }
+                    positions.iter().all(finite3) && velocities.iter().all(finite3)
+                }
+                Tracking::Relative {
+                    leader,
+                    offsets,
+                    offset_rates,
+                } => {
+                    if offsets.len() != np || offset_rates.len() != np {
+                        return Err(ProblemError::Shape("one offset per step"));
+                    }
+                    if self.shape.leader_of[a] != Some(*leader) {
+                        return Err(ProblemError::Shape(
+                            "relative tracking must follow the shape's leader",
+                        ));
+                    }
+                    offsets.iter().all(finite3) && offset_rates.iter().all(finite3)
+                }
+            };
+            let ok = ok
+                && finite3(&agent.position_ned_m)
+                && finite3(&agent.velocity_ned_mps)
+                && agent.altitude_command_in_force_m.is_finite()
+                && agent.altitude_loop_integral.is_none_or(f64::is_finite)
+                && agent.linearisation_positions.iter().all(finite3)
+                && agent.linearisation_directions.iter().all(finite2);
+            if !ok {
+                return Err(ProblemError::NotFinite);
+            }
+        }
+        let ok = input.neighbours.iter().flatten().all(finite3)
+            && input
+                .obstacles
+                .iter()
+                .all(|o| o.centers_ne_m.iter().all(finite2) && o.radius_m.is_finite())
+            && finite3(&input.wind_ned_mps);
+        if ok {
+            Ok(())
+        } else {
+            Err(ProblemError::NotFinite)
+        }
+    }
+
+    /// Diagonal weight of state component `c` (0..3 position, 3..5 horizontal velocity) at step
+    /// k. Component 5 is the altitude loop's integral state, which is not scored: the vertical is
+    /// tracked by position.
+    fn state_weight(&self, k: usize, c: usize) -> f64 {
+        let cfg = &self.config;
+        if c == 5 {
+            return 0.0;
+        }
+        let terminal = k == cfg.horizon;
+        let w = match (c < 3, terminal) {
+            (true, false) => cfg.weight_position,
+            (true, true) => cfg.weight_terminal_position,
+            (false, false) => cfg.weight_velocity,
+            (false, true) => cfg.weight_terminal_velocity,
+        };
+        if c % 3 == 2 {
+            w * cfg.vertical_weight_scale
+        } else {
+            w
+        }
+    }
+
+    /// The constant cost matrix P (upper triangle): 2 x the quadratic weights.
+    fn cost_matrix(&self) -> Triplets {
+        let mut t = Triplets::default();
+        let cfg = &self.config;
+        let upper = |t: &mut Triplets, i: usize, j: usize, v: f64| {
+            t.push(i.min(j), i.max(j), v);
+        };
+        for a in 0..self.shape.agents {
+            for k in 1..=cfg.horizon {
+                for c in 0..STATE {
+                    let w = 2.0 * self.state_weight(k, c);
+                    let i = self.state_var(a, k, c);
+                    upper(&mut t, i, i, w);
+                    if let Some(l) = self.shape.leader_of[a] {
+                        let j = self.state_var(l, k, c);
+                        upper(&mut t, j, j, w);
+                        upper(&mut t, i, j, -w);
+                    }
+                }
+            }
+            for j in 0..cfg.control_horizon {
+                // The last free input is applied for every step from Nu-1 to Np-1.
+                let uses = if j + 1 == cfg.control_horizon {
+                    cfg.horizon - cfg.control_horizon + 1
+                } else {
+                    1
+                };
+                for c in 0..2 {
+                    let i = self.input_var(a, j, c);
+                    upper(&mut t, i, i, 2.0 * cfg.weight_acceleration * uses as f64);
+                }
+                // The altitude command is kept near where the plan goes (a small effort term;
+                // the band constraint bounds it).
+                let i = self.input_var(a, j, 2);
+                upper(&mut t, i, i, 2.0 * ALTITUDE_COMMAND_WEIGHT * uses as f64);
+            }
+        }
+        // A whisker of curvature on the slacks keeps the KKT system quasi-definite.
+        for s in self.slack_base()..self.n_vars {
+            upper(&mut t, s, s, 1e-6);
+        }
+        t
+    }
+
+    /// Fills the constraint triplets, b and q for `input`, in a fixed order.
+    fn assemble(&mut self, input: &ProblemInput) {
+        let cfg = self.config.clone();
+        let (np, nc, dt) = (cfg.horizon, cfg.constraint_horizon, cfg.step_s);
+        let mut t = std::mem::take(&mut self.a_triplets);
+        t.clear();
+        let mut b = std::mem::take(&mut self.b);
+        b.clear();
+        let mut row = 0usize;
+
+        // Equalities: the guidance model. Horizontally a double integrator driven by the
+        // acceleration; vertically the closed altitude loop driven by the altitude command.
+        let (phi, gamma) = (self.vertical_phi, self.vertical_gamma);
+        for a in 0..self.shape.agents {
+            let ag = &input.agents[a];
+            for k in 0..np {
+                for c in 0..2 {
+                    // Position: p_{k+1} - p_k - dt v_k - dt^2/2 a_k = 0.
+                    t.push(row, self.state_var(a, k + 1, c), 1.0);
+                    t.push(row, self.input_var(a, k, c), -0.5 * dt * dt);
+                    if k == 0 {
+                        b.push(ag.position_ned_m[c] + dt * ag.velocity_ned_mps[c]);
+                    } else {
+                        t.push(row, self.state_var(a, k, c), -1.0);
+                        t.push(row, self.state_var(a, k, 3 + c), -dt);
+                        b.push(0.0);
+                    }
+                    row += 1;
+                    // Velocity: v_{k+1} - v_k - dt a_k = 0.
+                    t.push(row, self.state_var(a, k + 1, 3 + c), 1.0);
+                    t.push(row, self.input_var(a, k, c), -dt);
+                    if k == 0 {
+                        b.push(ag.velocity_ned_mps[c]);
+                    } else {
+                        t.push(row, self.state_var(a, k, 3 + c), -1.0);
+                        b.push(0.0);
+                    }
+                    row += 1;
+                }
+                // Vertical: (z, xi)_{k+1} = Phi (z, xi)_k + Gamma z_c,k.
+                let (z0, xi0) = self.vertical_start(ag);
+                for (r, var_next) in [
+                    (0, self.state_var(a, k + 1, 2)),
+                    (1, self.state_var(a, k + 1, 5)),
+                ] {
+                    t.push(row, var_next, 1.0);
+                    t.push(row, self.input_var(a, k, 2), -gamma[r]);
+                    if k == 0 {
+                        b.push(phi[(r, 0)] * z0 + phi[(r, 1)] * xi0);
+                    } else {
+                        t.push(row, self.state_var(a, k, 2), -phi[(r, 0)]);
+                        t.push(row, self.state_var(a, k, 5), -phi[(r, 1)]);
+                        b.push(0.0);
+                    }
+                    row += 1;
+                }
+            }
+        }
+        self.n_eq = row;
+
+        // Inequalities, G x <= h.
+        let wind_h = Vector2::new(input.wind_ned_mps.x, input.wind_ned_mps.y);
+        for a in 0..self.shape.agents {
+            let ag = &input.agents[a];
+            for k in 1..=np {
+                let d = ag.linearisation_directions[k];
+                let (vn, ve) = (self.state_var(a, k, 3), self.state_var(a, k, 4));
+                // Airspeed band along the direction of travel: Vmin <= d.(v - w) <= Vmax.
+                // The state limits are soft, with one slack per step: a gust or the autopilot's
+                // own error can put the aircraft outside them, and the plan must still exist.
+                let s_k = self.state_slack(a, k);
+                let d_wind = d.dot(&wind_h);
+                let pd = self.state_var(a, k, 2);
+                // Airspeed band, altitude band (altitude = -down).
+                let rows: [(&[(usize, f64)], f64); 4] = [
+                    (&[(vn, d.x), (ve, d.y)], cfg.airspeed_max_mps + d_wind),
+                    (&[(vn, -d.x), (ve, -d.y)], -(cfg.airspeed_min_mps + d_wind)),
+                    (&[(pd, -1.0)], cfg.altitude_max_m),
+                    (&[(pd, 1.0)], -cfg.altitude_min_m),
+                ];
+                for (coefs, bound) in rows {
+                    for &(var, c) in coefs {
+                        t.push(row, var, c);
+                    }
+                    t.push(row, s_k, -1.0);
+                    b.push(bound);
+                    row += 1;
+                }
+            }
+            for k in 0..np {
+                let d = ag.linearisation_directions[k];
+                let n = Vector2::new(-d.y, d.x);
+                let (an, ae, ad) = (
+                    self.input_var(a, k, 0),
+                    self.input_var(a, k, 1),
+                    self.input_var(a, k, 2),
+                );
+                // Turn limit: |n.a| <= g tan(bank limit); along-track: |d.a| <= limit.
+                for (dir, limit) in [
+                    (n, cfg.lateral_accel_max_mps2),
+                    (d, cfg.along_accel_max_mps2),
+                ] {
+                    t.push(row, an, dir.x);
+                    t.push(row, ae, dir.y);
+                    b.push(limit);
+                    row += 1;
+                    t.push(row, an, -dir.x);
+                    t.push(row, ae, -dir.y);
+                    b.push(limit);
+                    row += 1;
+                }
+                // Vertical: the climb rate under the step's command, z'_k = a1 (z_c,k - z_k) +
+                // a2 xi_k, within the climb limit, and its change per step within the vertical
+                // acceleration limit (both soft, on the next step's state slack: a disturbance can
+                // leave the aircraft climbing faster than the limits allow); the command within
+                // the autopilot's band of the predicted altitude (hard: commanding the predicted
+                // altitude always meets it).
+                let (a1, a2) = altitude_loop_coefficients(
+                    cfg.altitude_loop_natural_frequency_rps,
+                    cfg.altitude_loop_damping,
+                );
+                let (z0, xi0) = self.vertical_start(ag);
+                let s_next = self.state_slack(a, k + 1);
+                // Pushes coef * z'_k into `row` and returns the constant part it contributes.
+                let climb_rate = |t: &mut Triplets, row: usize, k: usize, coef: f64| -> f64 {
+                    t.push(row, self.input_var(a, k, 2), coef * a1);
+                    if k == 0 {
+                        coef * (-a1 * z0 + a2 * xi0)
+                    } else {
+                        t.push(row, self.state_var(a, k, 2), -coef * a1);
+                        t.push(row, self.state_var(a, k, 5), coef * a2);
+                        0.0
+                    }
+                };
+                for sign in [1.0, -1.0] {
+                    let constant = climb_rate(&mut t, row, k, sign);
+                    t.push(row, s_next, -1.0);
+                    b.push(cfg.climb_rate_max_mps - constant);
+                    row += 1;
+                }
+                let step_change = cfg.vertical_accel_max_mps2 * dt;
+                for sign in [1.0, -1.0] {
+                    let mut constant = climb_rate(&mut t, row, k, sign);
+                    if k == 0 {
+                        constant -= sign * ag.velocity_ned_mps.z;
+                    } else {
+                        constant += climb_rate(&mut t, row, k - 1, -sign);
+                    }
+                    t.push(row, s_next, -1.0);
+                    b.push(step_change - constant);
+                    row += 1;
+                }
+                if k < cfg.control_horizon {
+                    for sign in [1.0, -1.0] {
+                        // sign (z_c,k - z_k) <= band.
+                        t.push(row, ad, sign);
+                        if k == 0 {
+                            b.push(cfg.altitude_band_m + sign * z0);
+                        } else {
+                            t.push(row, self.state_var(a, k, 2), -sign);
+                            b.push(cfg.altitude_band_m);
+                        }
+                        row += 1;
+                    }
+                }
+            }
+        }
+
+        // Separation and obstacle rows: -n.(p - p_other) - s <= -d_min, linearised about the
+        // previous plan, with n the unit vector between the linearisation points. Rows that are
+        // not needed keep zero coefficients and read -s <= 0.
+        let mut slack = self.slack_base();
+        let activation = cfg.activation_distance_m;
+        for &(i, j) in &self.pairs {
+            for k in 1..=nc {
+                let pi = input.agents[i].linearisation_positions[k - 1];
+                let pj = input.agents[j].linearisation_positions[k - 1];
+                let diff = pi - pj;
+                let dist = diff.norm();
+                let active = dist < activation;
+                let n = if dist > 1e-6 {
+                    diff / dist
+                } else {
+                    Vector3::x()
+                };
+                for c in 0..3 {
+                    let coef = if active { n[c] } else { 0.0 };
+                    t.push(row, self.state_var(i, k, c), -coef);
+                    t.push(row, self.state_var(j, k, c), coef);
+                }
+                t.push(row, slack, -1.0);
+                b.push(if active { -cfg.separation_min_m } else { 0.0 });
+                row += 1;
+                slack += 1;
+            }
+        }
+        for a in 0..self.shape.agents {
+            for path in &input.neighbours {
+                for k in 1..=nc {
+                    let pa = input.agents[a].linearisation_positions[k - 1];
+                    let pn = path[k - 1];
+                    let diff = pa - pn;
+                    let dist = diff.norm();
+                    let active = dist < activation;
+                    let n = if dist > 1e-6 {
+                        diff / dist
+                    } else {
+                        Vector3::x()
+                    };
+                    for c in 0..3 {
+                        let coef = if active { n[c] } else { 0.0 };
+                        t.push(row, self.state_var(a, k, c), -coef);
+                    }
+                    t.push(row, slack, -1.0);
+                    b.push(if active {
+                        -cfg.separation_min_m - n.dot(&pn)
+                    } else {
+                        0.0
+                    });
+                    row += 1;
+                    slack += 1;
+                }
+            }
+            for obstacle in &input.obstacles {
+                let keep_out = obstacle.radius_m + cfg.obstacle_margin_m;
+                for k in 1..=nc {
+                    let pa = input.agents[a].linearisation_positions[k - 1];
+                    let c_ne = obstacle.centers_ne_m[k - 1];
+                    let diff = Vector2::new(pa.x, pa.y) - c_ne;
+                    let dist = diff.norm();
+                    let above = obstacle
+                        .top_altitude_m
+                        .is_some_and(|top| -pa.z > top + cfg.obstacle_margin_m);
+                    let active = !above && dist < keep_out + activation;
+                    let m = if dist > 1e-6 {
+                        diff / dist
+                    } else {
+                        Vector2::x()
+                    };
+                    for c in 0..2 {
+                        let coef = if active { m[c] } else { 0.0 };
+                        t.push(row, self.state_var(a, k, c), -coef);
+                    }
+                    t.push(row, slack, -1.0);
+                    b.push(if active {
+                        -keep_out - m.dot(&c_ne)
+                    } else {
+                        0.0
+                    });
+                    row += 1;
+                    slack += 1;
+                }
+            }
+        }
+        // Slacks are non-negative.
+        for s in self.slack_base()..self.n_vars {
+            t.push(row, s, -1.0);
+            b.push(0.0);
+            row += 1;
+        }
+        debug_assert_eq!(slack, self.n_vars - self.shape.agents * np);
+        self.n_rows = row;
+
+        // Linear cost: -2 Q r for absolute references, +-2 Q o for relative ones, rho per slack.
+        self.q.iter_mut().for_each(|v| *v = 0.0);
+        for (a, ag) in input.agents.iter().enumerate() {
+            for k in 1..=np {
+                for c in 0..STATE {
+                    let w2 = 2.0 * self.state_weight(k, c);
+                    let i = self.state_var(a, k, c);
+                    match &ag.tracking {
+                        Tracking::Absolute {
+                            positions,
+                            velocities,
+                        } => {
+                            let r = if c < 3 {
+                                positions[k - 1][c]
+                            } else {
+                                velocities[k - 1][c - 3]
+                            };
+                            self.q[i] -= w2 * r;
+                        }
+                        Tracking::Relative {
+                            leader,
+                            offsets,
+                            offset_rates,
+                        } => {
+                            let o = if c < 3 {
+                                offsets[k - 1][c]
+                            } else {
+                                offset_rates[k - 1][c - 3]
+                            };
+                            self.q[i] -= w2 * o;
+                            let l = self.state_var(*leader, k, c);
+                            self.q[l] += w2 * o;
+                        }
+                    }
+                }
+            }
+        }
+        for (a, ag) in input.agents.iter().enumerate() {
+            for j in 0..cfg.control_horizon {
+                let uses = if j + 1 == cfg.control_horizon {
+                    np - cfg.control_horizon + 1
+                } else {
+                    1
+                };
+                let z_lin = ag.linearisation_positions[j].z;
+                let i = self.input_var(a, j, 2);
+                self.q[i] -= 2.0 * ALTITUDE_COMMAND_WEIGHT * uses as f64 * z_lin;
+            }
+        }
+        for s in self.slack_base()..self.n_vars {
+            self.q[s] = cfg.slack_penalty;
+        }
+        self.a_triplets = t;
+        self.b = b;
+    }
+
+    /// Updates the data in place for `input` and solves.
+    pub fn solve(&mut self, input: &ProblemInput) -> Result<Solution, ProblemError> {
+        self.check_input(input)?;
+        self.assemble(input);
+        self.a_pattern
+            .values_into(&self.a_triplets, &mut self.a_values);
+        let update = |r: Result<(), clarabel::solver::DataUpdateError>| {
+            r.map_err(|e| ProblemError::Solver(format!("{e:?}")))
+        };
+        update(self.solver.update_q(&self.q))?;
+        update(self.solver.update_A(&self.a_values))?;
+        update(self.solver.update_b(&self.b))?;
+        // Clarabel's reported solve time is the sum of all its timers, which includes the one-off
+        // setup and a post-processing timer that accumulates over solves; clearing both leaves
+        // this solve's own time (the timers are clarabel's, so the library reads no clock).
+        if let Some(timers) = self.solver.timers.as_mut() {
+            timers.reset_timer("setup");
+            timers.reset_timer("post-process");
+        }
+        self.solver.solve();
+        let sol = &self.solver.solution;
+        let status = sol.status;
+        if !matches!(status, SolverStatus::Solved | SolverStatus::AlmostSolved) {
+            return Err(ProblemError::NotSolved(status));
+        }
+        let x = &sol.x;
+        let np = self.config.horizon;
+        let plans = input
+            .agents
+            .iter()
+            .enumerate()
+            .map(|(a, ag)| {
+                let mut positions_ned_m = vec![ag.position_ned_m];
+                let mut velocities_ned_mps = vec![ag.velocity_ned_mps];
+                for k in 1..=np {
+                    positions_ned_m.push(Vector3::from_fn(|c, _| x[self.state_var(a, k, c)]));
+                    velocities_ned_mps
+                        .push(Vector3::from_fn(|c, _| x[self.state_var(a, k, 3 + c)]));
+                }
+                let (a1, a2) = altitude_loop_coefficients(
+                    self.config.altitude_loop_natural_frequency_rps,
+                    self.config.altitude_loop_damping,
+                );
+                let z_cmd = |k: usize| x[self.input_var(a, k.min(np - 1), 2)];
+                let xi = |k: usize| {
+                    if k == 0 {
+                        self.vertical_start(ag).1
+                    } else {
+                        x[self.state_var(a, k, 5)]
+                    }
+                };
+                // The vertical velocity slot holds the integral state in the QP; the plan gets the
+                // climb rate it implies.
+                for k in 0..=np {
+                    let z = positions_ned_m[k].z;
+                    velocities_ned_mps[k].z = a1 * (z_cmd(k) - z) + a2 * xi(k);
+                }
+                let altitude_commands_m: Vec<f64> = (0..np).map(|k| -z_cmd(k)).collect();
+                let altitude_loop_integrals: Vec<f64> = (0..=np).map(xi).collect();
+                let accelerations_ned_mps2 = (0..np)
+                    .map(|k| {
+                        let vertical = (velocities_ned_mps[k + 1].z - velocities_ned_mps[k].z)
+                            / self.config.step_s;
+                        Vector3::new(
+                            x[self.input_var(a, k, 0)],
+                            x[self.input_var(a, k, 1)],
+                            vertical,
+                        )
+                    })
+                    .collect();
+                AgentPlan {
+                    positions_ned_m,
+                    velocities_ned_mps,
+                    accelerations_ned_mps2,
+                    altitude_commands_m,
+                    altitude_loop_integrals,
+                }
+            })
+            .collect();
+        let state_slacks = self.n_vars - self.shape.agents * np;
+        let max_slack_m = x[self.slack_base()..state_slacks]
+            .iter()
+            .cloned()
+            .fold(0.0, f64::max);
+        let max_state_slack = x[state_slacks..].iter().cloned().fold(0.0, f64::max);
+        Ok(Solution {
+            plans,
+            status,
+            iterations: sol.iterations,
+            max_slack_m,
+            max_state_slack,
+            objective: sol.obj_val,
+            solver_time_s: sol.solve_time,
+        })
+    }
+}
+
+/// A one-variable solver to hold the place until the real one is built.
+fn placeholder_solver() -> Result<DefaultSolver<f64>, ProblemError> {
+    let p = CscMatrix::identity(1);
+    let a = CscMatrix::identity(1);
+    DefaultSolver::new(
+        &p,
+        &[0.0],
+        &a,
+        &[1.0],
+        &[SupportedConeT::NonnegativeConeT(1)],
+        settings(),
+    )
+    .map_err(|e| ProblemError::Solver(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::test_config;
+
+    const V: f64 = 25.0;
+
+    /// An aircraft at `start` flying north at 25 m/s, tracking the northbound line through
+    /// `line_east_m` at altitude 100 m; linearised about straight flight from its own position.
+    fn northbound(start: Vector3<f64>, line_east_m: f64, cfg: &MpcConfig) -> AgentInput {
+        let np = cfg.horizon;
+        let dt = cfg.step_s;
+        let positions = (1..=np)
+            .map(|k| Vector3::new(start.x + V * dt * k as f64, line_east_m, -100.0))
+            .collect();
+        AgentInput {
+            position_ned_m: start,
+            velocity_ned_mps: Vector3::new(V, 0.0, 0.0),
+            tracking: Tracking::Absolute {
+                positions,
+                velocities: vec![Vector3::new(V, 0.0, 0.0); np],
+            },
+            linearisation_positions: (1..=np)
+                .map(|k| start + Vector3::new(V * dt * k as f64, 0.0, 0.0))
+                .collect(),
+            linearisation_directions: vec![Vector2::new(1.0, 0.0); np + 1],
+            altitude_command_in_force_m: -start.z,
+            altitude_loop_integral: None,
+        }
+    }
+
+    fn input(agents: Vec<AgentInput>) -> ProblemInput {
+        ProblemInput {
+            agents,
+            neighbours: vec![],
+            obstacles: vec![],
+            wind_ned_mps: Vector3::zeros(),
+        }
+    }
+
+    fn shape(agents: usize, obstacles: usize) -> ProblemShape {
+        ProblemShape {
+            agents,
+            leader_of: vec![None; agents],
+            neighbours: 0,
+            obstacles,
+        }
+    }
+
+    #[test]
+    fn on_the_reference_the_plan_stays_on_it() {
+        let cfg = test_config();
+        let inp = input(vec![northbound(Vector3::new(0.0, 0.0, -100.0), 0.0, &cfg)]);
+        let mut qp = FormationQp::new(cfg.clone(), shape(1, 0), &inp).unwrap();
+        let sol = qp.solve(&inp).unwrap();
+        let plan = &sol.plans[0];
+        for (k, p) in plan.positions_ned_m.iter().enumerate() {
+            assert!((p.x - V * cfg.step_s * k as f64).abs() < 1e-4, "{p}");
+            assert!(p.y.abs() < 1e-4 && (p.z + 100.0).abs() < 1e-4);
+        }
+        assert!(sol.max_slack_m < 1e-6);
+    }
+
+    #[test]
+    fn an_offset_start_converges_within_the_turn_limit() {
+        let cfg = test_config();
+        let inp = input(vec![northbound(
+            Vector3::new(0.0, -40.0, -100.0),
+            0.0,
+            &cfg,
+        )]);
+        let mut qp = FormationQp::new(cfg.clone(), shape(1, 0), &inp).unwrap();
+        let plan = qp.solve(&inp).unwrap().plans.remove(0);
+        let last = plan.positions_ned_m.last().unwrap();
+        assert!(
+            last.y.abs() < 5.0,
+            "still {} m off the line after 10 s",
+            last.y
+        );
+        for a in &plan.accelerations_ned_mps2 {
+            assert!(
+                a.y.abs() <= cfg.lateral_accel_max_mps2 + 1e-6,
+                "lateral {}",
+                a.y
+            );
+            assert!(a.x.abs() <= cfg.along_accel_max_mps2 + 1e-6);
+        }
+        for v in &plan.velocities_ned_mps[1..] {
+            assert!(v.x >= cfg.airspeed_min_mps - 1e-6 && v.x <= cfg.airspeed_max_mps + 1e-6);
+        }
+    }
+
+    #[test]
+    fn two_aircraft_too_close_are_pushed_to_the_minimum_separation() {
+        let cfg = test_config();
+        // Both track the same line, 4 m apart side by side: the cost pulls them together, the
+        // separation constraint keeps them d_min apart.
+        let inp = input(vec![
+            northbound(Vector3::new(0.0, -2.0, -100.0), 0.0, &cfg),
+            northbound(Vector3::new(0.0, 2.0, -100.0), 0.0, &cfg),
+        ]);
+        let mut qp = FormationQp::new(cfg.clone(), shape(2, 0), &inp).unwrap();
+        let sol = qp.solve(&inp).unwrap();
+        // Turning apart at the lateral limit each gains a t^2 / 2, so 4 m grows to 10 m only after
+        // t = sqrt(6 / a) = 1.17 s: from step 3 (1.5 s) the hard constraint holds; before it the
+        // slack takes up what no flyable plan can give.
+        let feasible_from = (6.0 / cfg.lateral_accel_max_mps2).sqrt() / cfg.step_s;
+        let first = feasible_from.ceil() as usize;
+        assert_eq!(first, 3);
+        for k in first..=cfg.constraint_horizon {
+            let d = (sol.plans[0].positions_ned_m[k] - sol.plans[1].positions_ned_m[k]).norm();
+            assert!(d >= cfg.separation_min_m - 1e-4, "step {k}: {d} m");
+        }
+        assert!(sol.max_slack_m > 0.0 && sol.max_slack_m < cfg.separation_min_m);
+    }
+
+    #[test]
+    fn an_obstacle_on_the_line_is_passed_outside_its_margin() {
+        let cfg = test_config();
+        let obstacle = ObstacleInput {
+            centers_ne_m: vec![Vector2::new(150.0, 3.0); cfg.horizon],
+            radius_m: 20.0,
+            top_altitude_m: None,
+        };
+        let mut agent = northbound(Vector3::new(0.0, 0.0, -100.0), 0.0, &cfg);
+        // Linearise about a path already bent round it, as the previous cycle's plan would be.
+        agent.linearisation_positions = (1..=cfg.horizon)
+            .map(|k| {
+                let n = V * cfg.step_s * k as f64;
+                let bend = (40.0 - (n - 150.0).abs() * 0.3).max(0.0);
+                Vector3::new(n, -bend, -100.0)
+            })
+            .collect();
+        let mut inp = input(vec![agent]);
+        inp.obstacles.push(obstacle.clone());
+        let mut qp = FormationQp::new(cfg.clone(), shape(1, 1), &inp).unwrap();
+        let sol = qp.solve(&inp).unwrap();
+        assert!(sol.max_slack_m < 1e-5, "slack {}", sol.max_slack_m);
+        for p in &sol.plans[0].positions_ned_m[1..] {
+            let d = (Vector2::new(p.x, p.y) - obstacle.centers_ne_m[0]).norm();
+            assert!(
+                d >= obstacle.radius_m + cfg.obstacle_margin_m - 1e-4,
+                "{d} m at {p}"
+            );
+        }
+        // An obstacle with its top below the flight is ignored.
+        inp.obstacles[0].top_altitude_m = Some(50.0);
+        let sol = qp.solve(&inp).unwrap();
+        assert!(
+            sol.plans[0]
+                .positions_ned_m
+                .iter()
+                .all(|p| p.y.abs() < 1e-3)
+        );
+    }
+
+    #[test]
+    fn a_relative_follower_holds_its_offset_from_the_leader_plan() {
+        let cfg = test_config();
+        let np = cfg.horizon;
+        let leader = northbound(Vector3::new(0.0, 0.0, -100.0), 0.0, &cfg);
+        let offset = Vector3::new(-30.0, 30.0, 0.0);
+        let mut wingman = northbound(Vector3::new(-30.0, 30.0, -100.0), 0.0, &cfg);
+        wingman.tracking = Tracking::Relative {
+            leader: 0,
+            offsets: vec![offset; np],
+            offset_rates: vec![Vector3::zeros(); np],
+        };
+        let inp = input(vec![leader, wingman]);
+        let shape = ProblemShape {
+            agents: 2,
+            leader_of: vec![None, Some(0)],
+            neighbours: 0,
+            obstacles: 0,
+        };
+        let mut qp = FormationQp::new(cfg, shape, &inp).unwrap();
+        let sol = qp.solve(&inp).unwrap();
+        for k in 0..=np {
+            let rel = sol.plans[1].positions_ned_m[k] - sol.plans[0].positions_ned_m[k];
+            assert!((rel - offset).norm() < 1e-3, "step {k}: {rel}");
+        }
+    }
+
+    #[test]
+    fn updating_in_place_gives_the_solution_of_a_fresh_build() {
+        let cfg = test_config();
+        let first = input(vec![
+            northbound(Vector3::new(0.0, -2.0, -100.0), 0.0, &cfg),
+            northbound(Vector3::new(0.0, 25.0, -100.0), 30.0, &cfg),
+        ]);
+        let mut second = first.clone();
+        second.agents[0] = northbound(Vector3::new(5.0, -12.0, -98.0), 3.0, &cfg);
+        second.agents[0].linearisation_directions[3] = Vector2::new(0.8, 0.6);
+        let mut updated = FormationQp::new(cfg.clone(), shape(2, 0), &first).unwrap();
+        updated.solve(&first).unwrap();
+        let a = updated.solve(&second).unwrap();
+        let b = FormationQp::new(cfg, shape(2, 0), &second)
+            .unwrap()
+            .solve(&second)
+            .unwrap();
+        for (pa, pb) in a.plans.iter().zip(&b.plans) {
+            for (x, y) in pa.positions_ned_m.iter().zip(&pb.positions_ned_m) {
+                assert!((x - y).norm() < 1e-5, "{x} vs {y}");
+            }
+        }
+    }
+
+    #[test]
+    fn mismatched_or_non_finite_input_is_refused() {
+        let cfg = test_config();
+        let inp = input(vec![northbound(Vector3::new(0.0, 0.0, -100.0), 0.0, &cfg)]);
+        let mut qp = FormationQp::new(cfg.clone(), shape(1, 0), &inp).unwrap();
+        let mut bad = inp.clone();
+        bad.agents[0].position_ned_m.x = f64::NAN;
+        assert_eq!(qp.solve(&bad).unwrap_err(), ProblemError::NotFinite);
+        let two = input(vec![inp.agents[0].clone(), inp.agents[0].clone()]);
+        assert!(matches!(qp.solve(&two), Err(ProblemError::Shape(_))));
+        // The solver is still usable afterwards.
+        assert!(qp.solve(&inp).is_ok());
+    }
+}
