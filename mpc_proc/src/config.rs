@@ -120,10 +120,13 @@ impl MpcConfig {
         if !self.obstacle_margin_m.is_finite() || self.obstacle_margin_m < 0.0 {
             return Err(ConfigError::NotPositive("obstacle_margin_m"));
         }
-        if !(self.airspeed_min_mps < self.airspeed_max_mps) {
+        if !self.airspeed_max_mps.is_finite() || self.airspeed_min_mps >= self.airspeed_max_mps {
             return Err(ConfigError::EmptyBand("airspeed"));
         }
-        if !(self.altitude_min_m < self.altitude_max_m) {
+        if !self.altitude_min_m.is_finite()
+            || !self.altitude_max_m.is_finite()
+            || self.altitude_min_m >= self.altitude_max_m
+        {
             return Err(ConfigError::EmptyBand("altitude"));
         }
         Ok(())

@@ -530,3 +530,143 @@ fn rotated_offset_rate(offset: &Vector3<f64>, chi: f64, rate: f64) -> Vector3<f6
         0.0,
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SCENARIO: &str = r#"
+name = "unit"
+duration_s = 60.0
+[formation]
+shape = "triangle"
+spacing_m = 35.0
+[route]
+kind = "waypoints"
+turn_radius_m = 300.0
+waypoints = [
+    { north_m = 0.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 25.0 },
+    { north_m = 3000.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 25.0 },
+]
+"#;
+
+    fn altitude_loop() -> AltitudeLoopModel {
+        AltitudeLoopModel {
+            natural_frequency_rps: 0.75,
+            damping: 1.0,
+            band_m: 1.3,
+        }
+    }
+
+    /// Every aircraft at its start, flying its start course and speed, level.
+    fn start_states(scenario: &Scenario) -> Vec<VehicleState> {
+        scenario
+            .vehicles
+            .iter()
+            .map(|v| {
+                let (s, c) = v.course_rad.sin_cos();
+                VehicleState {
+                    time_s: 0.0,
+                    position_ned_m: v.position_ned_m,
+                    velocity_ned_mps: Vector3::new(c, s, 0.0) * v.airspeed_mps,
+                    roll_rad: 0.0,
+                    pitch_rad: 0.05,
+                    yaw_rad: v.course_rad,
+                    omega_body_rps: Vector3::zeros(),
+                    airspeed_mps: v.airspeed_mps,
+                    alpha_rad: 0.05,
+                    beta_rad: 0.0,
+                    course_rad: v.course_rad,
+                    flight_path_rad: 0.0,
+                    ground_speed_mps: v.airspeed_mps,
+                }
+            })
+            .collect()
+    }
+
+    fn force_failures(mpc: &mut FormationMpc) {
+        for qp in mpc.qps.iter_mut().flatten() {
+            qp.set_max_iterations(1);
+        }
+    }
+
+    #[test]
+    fn a_failed_solve_keeps_the_previous_plan_carried_forward_and_is_counted() {
+        for mode in [MpcMode::Centralized, MpcMode::Decentralized] {
+            let mut scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
+            scenario.mpc.mode = mode;
+            let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+            let states = start_states(&scenario);
+            let first = mpc.step(0.0, &states).unwrap();
+            assert!(first.solves.iter().all(|s| s.solved && s.failure.is_none()));
+            let plans = mpc.plans().to_vec();
+            assert!(plans.iter().all(Option::is_some));
+
+            force_failures(&mut mpc);
+            let t = 0.1;
+            let second = mpc.step(t, &states).unwrap();
+            let expected_solves = match mode {
+                MpcMode::Centralized => 1,
+                MpcMode::Decentralized => 3,
+            };
+            assert_eq!(second.solves.len(), expected_solves);
+            for s in &second.solves {
+                assert!(!s.solved);
+                assert_eq!(
+                    s.failure,
+                    Some(SolveFailure::Solver(
+                        clarabel::solver::SolverStatus::MaxIterations
+                    ))
+                );
+            }
+            // The plans are the first cycle's, and the commands are those plans read at the new
+            // cycle's effective time.
+            assert_eq!(mpc.plans(), plans.as_slice());
+            for (i, cmd) in second.commands.iter().enumerate() {
+                let now = MeasuredSpeeds {
+                    airspeed_mps: states[i].airspeed_mps,
+                    ground_speed_mps: states[i].ground_speed_mps,
+                };
+                let plan = plans[i].as_ref().unwrap();
+                let carried = command_from_plan(
+                    plan,
+                    second.effective_time_s,
+                    COMMAND_LOOKAHEAD_S,
+                    &now,
+                    scenario.aircraft.gravity_mps2,
+                );
+                assert_eq!(*cmd, carried, "{mode:?} vehicle {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn commands_take_effect_one_compute_delay_later_and_follow_the_route() {
+        let scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
+        let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+        let out = mpc.step(2.0, &start_states(&scenario)).unwrap();
+        assert_eq!(out.effective_time_s, 2.0 + scenario.mpc.compute_delay_s);
+        for cmd in &out.commands {
+            // The route runs due north at 100 m, 25 m/s.
+            assert!(cmd.course_rad.abs() < 0.05, "course {}", cmd.course_rad);
+            assert!((cmd.altitude_m - 100.0).abs() <= 1.3 + 1e-9);
+            assert!((cmd.airspeed_mps - 25.0).abs() < 3.0);
+        }
+    }
+
+    #[test]
+    fn a_state_count_or_a_bad_state_is_an_error() {
+        let scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
+        let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+        let mut states = start_states(&scenario);
+        assert_eq!(
+            mpc.step(0.0, &states[..2]),
+            Err(MpcError::VehicleCount {
+                expected: 3,
+                got: 2
+            })
+        );
+        states[1].position_ned_m.x = f64::NAN;
+        assert_eq!(mpc.step(0.0, &states), Err(MpcError::BadState(1)));
+    }
+}

@@ -72,9 +72,10 @@ pub struct AgentInput {
     /// The altitude command the autopilot holds at the start of the plan (m): with the measured
     /// climb rate it gives the altitude loop's integral state when no previous plan carries it.
     pub altitude_command_in_force_m: f64,
-    /// The altitude loop's integral state at the start, carried by the previous plan (m s);
-    /// `None` on the first cycle, when it is estimated from the measured climb rate. Carrying it
-    /// keeps gust-driven climb-rate noise out of the plan.
+    /// The altitude loop's integral state at the start (m s), if the caller knows it; `None`
+    /// estimates it from the measured climb rate and the command in force, which is what the
+    /// controller does: a value carried along the previous plan drifts away from the autopilot's
+    /// real integrator, which the climb rate measures.
     pub altitude_loop_integral: Option<f64>,
 }
 
@@ -262,6 +263,16 @@ fn settings() -> DefaultSettings<f64> {
 }
 
 impl FormationQp {
+    /// Sets clarabel's iteration limit (tests force failed solves with it).
+    #[cfg(test)]
+    pub(crate) fn set_max_iterations(&mut self, max_iter: u32) {
+        let mut settings = self.solver.settings().clone();
+        settings.max_iter = max_iter;
+        self.solver
+            .update_settings(settings)
+            .expect("the iteration limit may change between solves");
+    }
+
     /// Builds the structure for `shape` and sets it up with `input`'s data.
     pub fn new(
         config: MpcConfig,
