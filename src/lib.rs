@@ -7,5 +7,9 @@
 
 pub mod closed_loop;
 pub mod demo;
+pub mod formation_run;
+pub mod metrics;
+pub mod report;
+pub mod scenario_files;
 pub mod step_response;
 pub mod trim_report;

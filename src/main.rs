@@ -3,7 +3,10 @@
 use clap::{Parser, Subcommand};
 use formation::demo::{self, Experiment};
 use formation::trim_report::TrimReport;
+use formation::{formation_run, metrics, report, scenario_files};
 use shared::AircraftParams;
+use shared::formation::Architecture;
+use shared::scenario::MpcMode;
 use sim_proc::{TrimRequest, trim};
 use std::process::ExitCode;
 
@@ -20,7 +23,29 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Fly the autopilot flight demo (the default until the MPC and the process stack exist).
+    /// Fly a scenario with the formation MPC (the default command, with the `triangle` scenario).
+    Run {
+        /// A shipped scenario's name (triangle, obstacles, crossing, gusts, reconfigure, swarm9)
+        /// or a scenario file.
+        scenario: Option<String>,
+        /// Step sim, autopilot and MPC in this one process on simulated time. Today the only way:
+        /// the multi-process stack comes with issue 4.
+        #[arg(long)]
+        inprocess: bool,
+        /// Simulated seconds to fly (default: the scenario's duration).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Write the JSON report here.
+        #[arg(long)]
+        report: Option<std::path::PathBuf>,
+        /// Override the scenario's MPC mode.
+        #[arg(long, value_enum)]
+        mode: Option<ModeArg>,
+        /// Override the scenario's formation architecture.
+        #[arg(long, value_enum)]
+        architecture: Option<ArchitectureArg>,
+    },
+    /// Fly the autopilot flight demo: one aircraft through course, altitude and airspeed steps.
     Demo,
     /// Trim the Aerosonde for a straight or turning, level, climbing or descending flight.
     Trim {
@@ -37,6 +62,20 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// `--mode`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ModeArg {
+    Centralized,
+    Decentralized,
+}
+
+/// `--architecture`.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ArchitectureArg {
+    LeaderFollower,
+    VirtualStructure,
 }
 
 /// A user's mistake: one line on stderr, exit status 2.
@@ -59,7 +98,30 @@ fn main() -> ExitCode {
             }
         },
     };
-    match cli.command.unwrap_or(Command::Demo) {
+    let command = cli.command.unwrap_or(Command::Run {
+        scenario: None,
+        inprocess: true,
+        duration: None,
+        report: None,
+        mode: None,
+        architecture: None,
+    });
+    match command {
+        Command::Run {
+            scenario,
+            inprocess,
+            duration,
+            report,
+            mode,
+            architecture,
+        } => run_scenario(
+            scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
+            inprocess,
+            duration,
+            report.as_deref(),
+            mode,
+            architecture,
+        ),
         Command::Demo => run_demo(),
         Command::Trim {
             airspeed,
@@ -68,6 +130,67 @@ fn main() -> ExitCode {
             json,
         } => run_trim(airspeed, gamma, radius, json),
     }
+}
+
+fn run_scenario(
+    name: &str,
+    inprocess: bool,
+    duration: Option<f64>,
+    report_path: Option<&std::path::Path>,
+    mode: Option<ModeArg>,
+    architecture: Option<ArchitectureArg>,
+) -> ExitCode {
+    let mut scenario = match scenario_files::load(name) {
+        Ok(s) => s,
+        Err(e) => return usage_error(e),
+    };
+    if let Some(m) = mode {
+        scenario.mpc.mode = match m {
+            ModeArg::Centralized => MpcMode::Centralized,
+            ModeArg::Decentralized => MpcMode::Decentralized,
+        };
+    }
+    if let Some(a) = architecture {
+        scenario.formation.architecture = match a {
+            ArchitectureArg::LeaderFollower => Architecture::LeaderFollower,
+            ArchitectureArg::VirtualStructure => Architecture::VirtualStructure,
+        };
+    }
+    let duration_s = duration.unwrap_or(scenario.duration_s);
+    if !duration_s.is_finite() || duration_s <= 0.0 {
+        return usage_error(format!(
+            "--duration must be a positive number of seconds, got {duration_s}"
+        ));
+    }
+    if !inprocess {
+        eprintln!(
+            "formation: the multi-process stack is not built yet (issue 4); flying in process on \
+             simulated time"
+        );
+    }
+    let recording = match formation_run::run(&scenario, duration_s) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("formation: run failed: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let report = report::build(&scenario, &recording, &metrics, "inprocess");
+    print!("{}", report::summary(&report));
+    if let Some(path) = report_path {
+        let json = match serde_json::to_string_pretty(&report) {
+            Ok(j) => j,
+            Err(e) => {
+                eprintln!("formation: cannot encode the report: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        if let Err(e) = std::fs::write(path, json + "\n") {
+            return usage_error(format!("cannot write report {}: {e}", path.display()));
+        }
+    }
+    ExitCode::SUCCESS
 }
 
 fn run_trim(airspeed: f64, gamma_deg: f64, radius: Option<f64>, json: bool) -> ExitCode {
@@ -102,9 +225,8 @@ fn run_trim(airspeed: f64, gamma_deg: f64, radius: Option<f64>, json: bool) -> E
 
 fn run_demo() -> ExitCode {
     println!(
-        "Flight demo (issue 2): one Aerosonde, 6-DOF plant at 1 kHz (RK4) under the PID autopilot \
-         at 200 Hz,\nstarted at trim at {} m/s, {} m. This is not yet the formation: the MPC and \
-         the multi-process\nstack come in later issues.\n",
+        "Autopilot flight demo: one Aerosonde, 6-DOF plant at 1 kHz (RK4) under the PID autopilot \
+         at 200 Hz,\nstarted at trim at {} m/s, {} m, in process on simulated time.\n",
         demo::START_AIRSPEED_MPS,
         demo::START_ALTITUDE_M
     );

@@ -1,0 +1,212 @@
+//! The formation flown in one process on simulated time: one plant and autopilot per aircraft
+//! (the same [`ClosedLoop`] as the autopilot demo) and the formation MPC, stepped together.
+//! Deterministic: nothing here reads a clock except to measure compute time, which never feeds
+//! back into the flight.
+//!
+//! Timing per autopilot period T_ap (5 ms by default): every MPC period the MPC reads all states
+//! and plans; its commands take effect one compute delay later (the scenario's
+//! `mpc.compute_delay_s`, one autopilot period by default), as they would arrive from another
+//! process; then every aircraft's autopilot and plant advance one period.
+
+use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
+use autopilot_proc::DesignParams;
+use hdrhistogram::Histogram;
+use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
+use shared::scenario::{GustLevel, Scenario};
+use shared::{GuidanceCommand, VehicleState};
+use sim_proc::wind::WindError;
+use sim_proc::{DrydenGust, DrydenParams, EulerAngles, TrimError, TrimRequest, WindModel, trim};
+use std::time::Instant;
+use thiserror::Error;
+
+/// Why a run could not start or go on.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum RunError {
+    /// No trim for a vehicle's start condition.
+    #[error("vehicle {vehicle}: start trim: {source}")]
+    Trim {
+        /// The vehicle.
+        vehicle: usize,
+        /// Why.
+        source: TrimError,
+    },
+    /// A wind model could not be built.
+    #[error("wind: {0}")]
+    Wind(#[from] WindError),
+    /// A closed loop failed.
+    #[error("vehicle {vehicle}: {source}")]
+    Loop {
+        /// The vehicle.
+        vehicle: usize,
+        /// Why.
+        source: LoopError,
+    },
+    /// The MPC failed (a configuration error; failed solves are counted, not errors).
+    #[error("MPC: {0}")]
+    Mpc(#[from] MpcError),
+    /// The autopilot could not be designed for the scenario's aircraft.
+    #[error("autopilot design: {0}")]
+    Design(String),
+    /// The rates do not divide.
+    #[error(
+        "the MPC period must be a whole number of autopilot periods and the autopilot period a whole number of physics steps"
+    )]
+    Rates,
+}
+
+/// One MPC cycle as run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcCycle {
+    /// Simulated time of the cycle (s).
+    pub time_s: f64,
+    /// The QP solves of the cycle.
+    pub solves: Vec<SolveRecord>,
+    /// Wall time of the whole cycle (s).
+    pub compute_s: f64,
+}
+
+/// Everything a run recorded: the input of the metrics.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    /// Autopilot period (s): the recording's sample interval.
+    pub sample_period_s: f64,
+    /// `states[k][i]`: vehicle i at sample k (time k * sample_period_s).
+    pub states: Vec<Vec<VehicleState>>,
+    /// Every MPC cycle.
+    pub mpc_cycles: Vec<MpcCycle>,
+    /// Wall time of one aircraft's autopilot period: its autopilot step and the period's physics
+    /// steps (ns).
+    pub vehicle_period_ns: Histogram<u64>,
+}
+
+fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static histogram bounds are valid")
+}
+
+fn whole_ratio(a: f64, b: f64) -> Option<u64> {
+    let r = (a / b).round();
+    ((r - a / b).abs() < 1e-6 && r >= 1.0).then_some(r as u64)
+}
+
+/// Builds one closed loop per vehicle at its start condition.
+pub fn build_loops(scenario: &Scenario) -> Result<Vec<ClosedLoop>, RunError> {
+    let rates = &scenario.rates;
+    let per_control =
+        whole_ratio(rates.autopilot_period_s, rates.physics_step_s).ok_or(RunError::Rates)?;
+    let loop_rates = LoopRates {
+        physics_step_s: rates.physics_step_s,
+        physics_steps_per_control: u32::try_from(per_control).map_err(|_| RunError::Rates)?,
+    };
+    let gusts = match scenario.wind.gusts {
+        GustLevel::None => DrydenParams::NONE,
+        GustLevel::Light => DrydenParams::LIGHT,
+        GustLevel::Moderate => DrydenParams::MODERATE,
+    };
+    let design = DesignParams::default();
+    scenario
+        .vehicles
+        .iter()
+        .enumerate()
+        .map(|(i, start)| {
+            let t = trim(&scenario.aircraft, &TrimRequest::level(start.airspeed_mps))
+                .map_err(|source| RunError::Trim { vehicle: i, source })?;
+            let mut initial = t.state;
+            initial.position_ned_m = start.position_ned_m;
+            initial.attitude = EulerAngles {
+                roll_rad: t.euler.roll_rad,
+                pitch_rad: t.euler.pitch_rad,
+                yaw_rad: start.course_rad,
+            }
+            .to_quaternion();
+            // In steady wind the trim's air-relative velocity rides on the wind.
+            let wind_body = initial.unit_attitude().inverse() * scenario.wind.steady_ned_mps;
+            initial.velocity_body_mps += wind_body;
+            // Each aircraft meets its own gusts: seed + index.
+            let gust = DrydenGust::new(
+                &gusts,
+                design.design_airspeed_mps,
+                rates.physics_step_s,
+                scenario.wind.seed.wrapping_add(i as u64),
+            )?;
+            let wind = WindModel::new(scenario.wind.steady_ned_mps, gust)?;
+            ClosedLoop::new(
+                &scenario.aircraft,
+                &design,
+                initial,
+                t.command,
+                wind,
+                loop_rates,
+            )
+            .map_err(|source| RunError::Loop { vehicle: i, source })
+        })
+        .collect()
+}
+
+/// The MPC's model of the autopilot's altitude loop, from the autopilot's own design: natural
+/// frequency omega_theta / separation, its damping, and its band.
+pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, RunError> {
+    let design = DesignParams::default();
+    let (gains, _) = autopilot_proc::design(&scenario.aircraft, &design)
+        .map_err(|e| RunError::Design(e.to_string()))?;
+    Ok(AltitudeLoopModel {
+        natural_frequency_rps: design.pitch_natural_frequency_rps
+            / design.altitude_bandwidth_separation,
+        damping: design.altitude_damping,
+        band_m: gains.altitude_band_m,
+    })
+}
+
+/// Flies `scenario` for `duration_s` of simulated time.
+pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> {
+    let mut loops = build_loops(scenario)?;
+    let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
+    let rates = &scenario.rates;
+    let period = rates.autopilot_period_s;
+    let mpc_every = whole_ratio(rates.mpc_period_s, period).ok_or(RunError::Rates)?;
+    let cycles = (duration_s / period).round() as u64;
+    let n = loops.len();
+    let mut guidance: Vec<GuidanceCommand> = loops
+        .iter()
+        .map(|l| {
+            let s = l.plant().vehicle_state();
+            GuidanceCommand::hold(s.airspeed_mps, s.course_rad, s.altitude_m())
+        })
+        .collect();
+    let mut pending: Option<(f64, Vec<GuidanceCommand>)> = None;
+    let mut recording = Recording {
+        sample_period_s: period,
+        states: Vec::with_capacity(cycles as usize),
+        mpc_cycles: Vec::new(),
+        vehicle_period_ns: histogram(),
+    };
+    for cycle in 0..cycles {
+        let t = cycle as f64 * period;
+        let states: Vec<VehicleState> = loops.iter().map(|l| l.plant().vehicle_state()).collect();
+        if cycle % mpc_every == 0 {
+            let started = Instant::now();
+            let out = mpc.step(t, &states)?;
+            recording.mpc_cycles.push(MpcCycle {
+                time_s: t,
+                solves: out.solves,
+                compute_s: started.elapsed().as_secs_f64(),
+            });
+            pending = Some((out.effective_time_s, out.commands));
+        }
+        if let Some((effective, _)) = &pending
+            && *effective <= t + 1e-9
+        {
+            guidance = pending.take().map(|(_, c)| c).unwrap_or(guidance);
+        }
+        for (i, lp) in loops.iter_mut().enumerate() {
+            let started = Instant::now();
+            lp.step(&guidance[i])
+                .map_err(|source| RunError::Loop { vehicle: i, source })?;
+            let _ = recording
+                .vehicle_period_ns
+                .record(started.elapsed().as_nanos().max(1) as u64);
+        }
+        recording.states.push(states);
+        debug_assert_eq!(recording.states.last().map(Vec::len), Some(n));
+    }
+    Ok(recording)
+}

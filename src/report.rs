@@ -1,0 +1,226 @@
+//! The run report: one JSON object with the scenario, the metrics, the MPC's accounting and
+//! compute times, and a digest of the trajectories; and the summary printed at the end of a run.
+
+use crate::formation_run::Recording;
+use crate::metrics::Metrics;
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+use shared::formation::Architecture;
+use shared::scenario::{MpcMode, Scenario};
+
+/// p50, p99 and max of a distribution.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Percentiles {
+    fn of_histogram(h: &Histogram<u64>, scale: f64) -> Self {
+        Self {
+            p50: h.value_at_quantile(0.5) as f64 * scale,
+            p99: h.value_at_quantile(0.99) as f64 * scale,
+            max: h.max() as f64 * scale,
+        }
+    }
+}
+
+/// The MPC's side of the report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MpcReport {
+    /// MPC cycles run.
+    pub cycles: usize,
+    /// QP solves attempted (one per cycle centralized, one per aircraft per cycle decentralized).
+    pub solves: usize,
+    /// Solves that failed and fell back to the previous plan.
+    pub failures: usize,
+    /// Solves in which a slack carried a violation (a separation or obstacle constraint gave).
+    pub slack_used: usize,
+    /// Median interior-point iterations.
+    pub iterations_p50: u64,
+    /// Most interior-point iterations.
+    pub iterations_max: u64,
+    /// Time of one QP solve as clarabel measures it (ms).
+    pub solve_ms: Percentiles,
+    /// Wall time of a whole MPC cycle: assembling and solving every QP of the cycle (ms).
+    pub cycle_ms: Percentiles,
+    /// The MPC period (ms).
+    pub period_ms: f64,
+    /// p99 cycle time over the period: above 1, the MPC would not keep up in real time.
+    pub realtime_ratio: f64,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// Scenario name.
+    pub scenario: String,
+    /// How time advanced: "inprocess" (simulated time, one process).
+    pub clock: String,
+    /// Number of aircraft.
+    pub vehicles: usize,
+    /// leader_follower or virtual_structure.
+    pub architecture: String,
+    /// centralized or decentralized.
+    pub mode: String,
+    /// The scenario's minimum separation (m).
+    pub d_min_m: f64,
+    /// The flight figures (collisions, separation, clearance, formation and tracking errors),
+    /// flattened into the report's top level.
+    #[serde(flatten)]
+    pub metrics: Metrics,
+    /// The MPC's accounting.
+    pub mpc: MpcReport,
+    /// Wall time of one aircraft's autopilot period (autopilot step and physics), in us.
+    pub vehicle_period_us: Percentiles,
+    /// SHA-256 of every vehicle's recorded state sequence (hex), for determinism checks.
+    pub trajectory_digest: String,
+}
+
+/// SHA-256 over every recorded state's numbers, in order.
+pub fn trajectory_digest(recording: &Recording) -> String {
+    let mut h = Sha256::new();
+    for row in &recording.states {
+        for s in row {
+            let numbers = [
+                s.time_s,
+                s.position_ned_m.x,
+                s.position_ned_m.y,
+                s.position_ned_m.z,
+                s.velocity_ned_mps.x,
+                s.velocity_ned_mps.y,
+                s.velocity_ned_mps.z,
+                s.roll_rad,
+                s.pitch_rad,
+                s.yaw_rad,
+                s.omega_body_rps.x,
+                s.omega_body_rps.y,
+                s.omega_body_rps.z,
+                s.airspeed_mps,
+            ];
+            for v in numbers {
+                h.update(v.to_le_bytes());
+            }
+        }
+    }
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The report of a run.
+pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, clock: &str) -> Report {
+    let mut iterations = Histogram::<u64>::new(3).expect("static histogram precision is valid");
+    let mut solve_us = Histogram::<u64>::new_with_bounds(1, 600_000_000, 3)
+        .expect("static histogram bounds are valid");
+    let mut cycle_us = solve_us.clone();
+    let (mut solves, mut failures, mut slack_used) = (0, 0, 0);
+    for c in &recording.mpc_cycles {
+        let _ = cycle_us.record((c.compute_s * 1e6).round().max(1.0) as u64);
+        for s in &c.solves {
+            solves += 1;
+            if s.solved {
+                let _ = iterations.record(u64::from(s.iterations));
+                let _ = solve_us.record((s.solver_time_s * 1e6).round().max(1.0) as u64);
+                if s.max_slack_m > mpc_proc::controller::SLACK_USED_M {
+                    slack_used += 1;
+                }
+            } else {
+                failures += 1;
+            }
+        }
+    }
+    let cycle_ms = Percentiles::of_histogram(&cycle_us, 1e-3);
+    let period_ms = scenario.rates.mpc_period_s * 1e3;
+    Report {
+        scenario: scenario.name.clone(),
+        clock: clock.to_string(),
+        vehicles: scenario.vehicles.len(),
+        architecture: match scenario.formation.architecture {
+            Architecture::LeaderFollower => "leader_follower",
+            Architecture::VirtualStructure => "virtual_structure",
+        }
+        .to_string(),
+        mode: match scenario.mpc.mode {
+            MpcMode::Centralized => "centralized",
+            MpcMode::Decentralized => "decentralized",
+        }
+        .to_string(),
+        d_min_m: scenario.mpc.d_min_m,
+        metrics: metrics.clone(),
+        mpc: MpcReport {
+            cycles: recording.mpc_cycles.len(),
+            solves,
+            failures,
+            slack_used,
+            iterations_p50: iterations.value_at_quantile(0.5),
+            iterations_max: iterations.max(),
+            solve_ms: Percentiles::of_histogram(&solve_us, 1e-3),
+            cycle_ms,
+            period_ms,
+            realtime_ratio: cycle_ms.p99 / period_ms,
+        },
+        vehicle_period_us: Percentiles::of_histogram(&recording.vehicle_period_ns, 1e-3),
+        trajectory_digest: trajectory_digest(recording),
+    }
+}
+
+/// The summary printed at the end of a run.
+pub fn summary(r: &Report) -> String {
+    let f = &r.metrics;
+    let clearance = f
+        .min_obstacle_clearance_m
+        .map_or_else(|| "no obstacles".to_string(), |c| format!("{c:.2} m"));
+    let mut out = format!(
+        "Scenario {} ({} aircraft, {}, {}), {:.0} s flown, clock {}\n\
+         collisions           {}\n\
+         min separation       {:.2} m (d_min {:.1} m)\n\
+         min obstacle clear.  {}\n\
+         formation error      rms {:.2} m, max {:.2} m (after 20 s); last 20 s rms {:.2} m\n\
+         tracking error       rms {:.2} m\n",
+        r.scenario,
+        r.vehicles,
+        r.architecture,
+        r.mode,
+        f.sim_time_s,
+        r.clock,
+        f.collisions,
+        f.min_separation_m,
+        r.d_min_m,
+        clearance,
+        f.formation_error_rms_m,
+        f.formation_error_max_m,
+        f.formation_error_final_rms_m,
+        f.tracking_error_rms_m,
+    );
+    let m = &r.mpc;
+    out.push_str(&format!(
+        "MPC                  {} cycles, {} solves, {} failed, {} used slack; iterations p50 {} max {}\n\
+         QP solve             p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms\n\
+         MPC cycle            p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms of a {:.0} ms period (p99/period {:.3})\n\
+         aircraft period      p50 {:.1} us, p99 {:.1} us, max {:.1} us (autopilot + physics)\n\
+         trajectory digest    {}\n",
+        m.cycles,
+        m.solves,
+        m.failures,
+        m.slack_used,
+        m.iterations_p50,
+        m.iterations_max,
+        m.solve_ms.p50,
+        m.solve_ms.p99,
+        m.solve_ms.max,
+        m.cycle_ms.p50,
+        m.cycle_ms.p99,
+        m.cycle_ms.max,
+        m.period_ms,
+        m.realtime_ratio,
+        r.vehicle_period_us.p50,
+        r.vehicle_period_us.p99,
+        r.vehicle_period_us.max,
+        r.trajectory_digest,
+    ));
+    out
+}

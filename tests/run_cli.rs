@@ -1,0 +1,109 @@
+//! `formation run`: the scenario run as a user starts it, its report file and its errors.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn formation(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(args)
+        .output()
+        .expect("run formation")
+}
+
+/// A path of this test's own under the target directory's temporary folder.
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("run_cli");
+    std::fs::create_dir_all(&dir).expect("scratch directory");
+    dir.join(name)
+}
+
+#[test]
+fn a_short_run_writes_a_report_with_every_key() {
+    let path = scratch("triangle-5s.json");
+    let out = formation(&[
+        "run",
+        "triangle",
+        "--inprocess",
+        "--duration",
+        "5",
+        "--report",
+        path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(summary.contains("Scenario triangle"), "{summary}");
+    assert!(summary.contains("QP solve"), "{summary}");
+    let text = std::fs::read_to_string(&path).expect("report written");
+    let r: serde_json::Value = serde_json::from_str(&text).expect("report is JSON");
+    for key in [
+        "scenario",
+        "clock",
+        "sim_time_s",
+        "vehicles",
+        "collisions",
+        "min_separation_m",
+        "min_obstacle_clearance_m",
+        "formation_error_rms_m",
+        "formation_error_max_m",
+        "formation_error_final_rms_m",
+        "tracking_error_rms_m",
+        "mpc",
+        "trajectory_digest",
+    ] {
+        assert!(r.get(key).is_some(), "report lacks {key}: {text}");
+    }
+    for key in [
+        "solves",
+        "failures",
+        "slack_used",
+        "iterations_p50",
+        "iterations_max",
+        "solve_ms",
+    ] {
+        assert!(r["mpc"].get(key).is_some(), "report lacks mpc.{key}");
+    }
+    for key in ["p50", "p99", "max"] {
+        assert!(r["mpc"]["solve_ms"][key].as_f64().is_some_and(|v| v > 0.0));
+    }
+    assert_eq!(r["scenario"], "triangle");
+    assert_eq!(r["clock"], "inprocess");
+    assert_eq!(r["vehicles"], 3);
+    assert!((r["sim_time_s"].as_f64().unwrap() - 5.0).abs() < 1e-9);
+    assert!(r["min_obstacle_clearance_m"].is_null());
+    // 5 s at 10 Hz, one QP per cycle centralized.
+    assert_eq!(r["mpc"]["solves"], 50);
+    let digest = r["trajectory_digest"].as_str().unwrap();
+    assert_eq!(digest.len(), 64);
+    assert!(digest.chars().all(|c| c.is_ascii_hexdigit()));
+}
+
+#[test]
+fn a_bad_scenario_file_names_file_line_and_field_and_exits_2() {
+    let path = scratch("bad.toml");
+    std::fs::write(
+        &path,
+        "name = \"bad\"\nduration_s = 60.0\n\n[formation]\nshape = \"triangle\"\nspacingg_m = 35.0\n",
+    )
+    .unwrap();
+    let out = formation(&["run", path.to_str().unwrap(), "--inprocess"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("bad.toml"), "{err}");
+    assert!(err.contains(":6"), "{err}");
+    assert!(err.contains("spacingg_m"), "{err}");
+}
+
+#[test]
+fn an_unknown_scenario_and_a_bad_duration_exit_2() {
+    let out = formation(&["run", "no-such-scenario", "--inprocess"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no-such-scenario"));
+    let out = formation(&["run", "triangle", "--inprocess", "--duration=-3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
+}

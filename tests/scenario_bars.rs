@@ -1,0 +1,158 @@
+//! Issue 3's bars: every shipped scenario flown in process on simulated time, centralized and
+//! decentralized (triangle also as a virtual structure), judged by the metrics module.
+
+use formation::report::Report;
+use formation::{formation_run, metrics, report, scenario_files};
+use shared::formation::Architecture;
+use shared::scenario::{MpcMode, Scenario};
+
+fn fly(name: &str, mode: MpcMode, architecture: Option<Architecture>) -> (Scenario, Report) {
+    let mut scenario = scenario_files::load(name).expect("shipped scenario");
+    scenario.mpc.mode = mode;
+    if let Some(a) = architecture {
+        scenario.formation.architecture = a;
+    }
+    let recording = formation_run::run(&scenario, scenario.duration_s).expect("run");
+    let m = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let r = report::build(&scenario, &recording, &m, "inprocess");
+    println!("{}", report::summary(&r));
+    (scenario, r)
+}
+
+/// Every MPC cycle solved its QPs (one, or one per aircraft), and every failure is counted.
+fn assert_accounted(scenario: &Scenario, r: &Report) {
+    let per_cycle = match scenario.mpc.mode {
+        MpcMode::Centralized => 1,
+        MpcMode::Decentralized => scenario.vehicles.len(),
+    };
+    let expected_cycles =
+        (r.metrics.sim_time_s / scenario.rates.mpc_period_s - 1e-9).ceil() as usize;
+    assert_eq!(r.mpc.cycles, expected_cycles);
+    assert_eq!(r.mpc.solves, r.mpc.cycles * per_cycle);
+    assert!(r.mpc.failures <= r.mpc.solves);
+}
+
+fn triangle_bars(mode: MpcMode, architecture: Option<Architecture>) {
+    let (s, r) = fly("triangle", mode, architecture);
+    assert_eq!(r.metrics.collisions, 0);
+    assert!(
+        r.metrics.formation_error_rms_m <= 3.0,
+        "formation rms {}",
+        r.metrics.formation_error_rms_m
+    );
+    assert!(
+        r.metrics.formation_error_max_m <= 10.0,
+        "formation max {}",
+        r.metrics.formation_error_max_m
+    );
+    assert!(
+        r.metrics.tracking_error_rms_m <= 5.0,
+        "tracking rms {}",
+        r.metrics.tracking_error_rms_m
+    );
+    assert!(
+        r.metrics.min_separation_m >= s.mpc.d_min_m - 0.5,
+        "separation {}",
+        r.metrics.min_separation_m
+    );
+    assert_accounted(&s, &r);
+}
+
+/// One test per MPC mode of `$bars(mode, args...)`.
+macro_rules! in_both_modes {
+    ($centralized:ident, $decentralized:ident, $bars:ident $(, $arg:expr)*) => {
+        #[test]
+        fn $centralized() {
+            $bars(MpcMode::Centralized $(, $arg)*);
+        }
+
+        #[test]
+        fn $decentralized() {
+            $bars(MpcMode::Decentralized $(, $arg)*);
+        }
+    };
+}
+
+in_both_modes!(
+    triangle_centralized,
+    triangle_decentralized,
+    triangle_bars,
+    None
+);
+in_both_modes!(
+    triangle_virtual_structure_centralized,
+    triangle_virtual_structure_decentralized,
+    triangle_bars,
+    Some(Architecture::VirtualStructure)
+);
+
+fn obstacles_bars(mode: MpcMode) {
+    let (s, r) = fly("obstacles", mode, None);
+    assert_eq!(r.metrics.collisions, 0);
+    let clearance = r
+        .metrics
+        .min_obstacle_clearance_m
+        .expect("the scenario has obstacles");
+    assert!(clearance >= 0.0, "obstacle clearance {clearance}");
+    assert!(
+        r.metrics.formation_error_final_rms_m <= 3.0,
+        "final formation rms {}",
+        r.metrics.formation_error_final_rms_m
+    );
+    assert_accounted(&s, &r);
+}
+
+fn crossing_bars(mode: MpcMode) {
+    let (s, r) = fly("crossing", mode, None);
+    assert_eq!(r.metrics.collisions, 0);
+    assert!(
+        r.metrics.min_separation_m >= s.mpc.d_min_m - 0.5,
+        "separation {}",
+        r.metrics.min_separation_m
+    );
+    assert_accounted(&s, &r);
+}
+
+fn safe_and_accounted(mode: MpcMode, name: &str) {
+    let (s, r) = fly(name, mode, None);
+    assert_eq!(r.metrics.collisions, 0);
+    assert_accounted(&s, &r);
+}
+
+in_both_modes!(
+    obstacles_centralized,
+    obstacles_decentralized,
+    obstacles_bars
+);
+in_both_modes!(crossing_centralized, crossing_decentralized, crossing_bars);
+in_both_modes!(
+    gusts_centralized,
+    gusts_decentralized,
+    safe_and_accounted,
+    "gusts"
+);
+in_both_modes!(
+    reconfigure_centralized,
+    reconfigure_decentralized,
+    safe_and_accounted,
+    "reconfigure"
+);
+in_both_modes!(
+    swarm9_centralized,
+    swarm9_decentralized,
+    safe_and_accounted,
+    "swarm9"
+);
+
+#[test]
+fn the_same_scenario_gives_bit_identical_trajectories() {
+    for mode in [MpcMode::Centralized, MpcMode::Decentralized] {
+        let mut scenario = scenario_files::load("gusts").unwrap();
+        scenario.mpc.mode = mode;
+        let digest = || {
+            let rec = formation_run::run(&scenario, 30.0).unwrap();
+            report::trajectory_digest(&rec)
+        };
+        assert_eq!(digest(), digest(), "{mode:?}");
+    }
+}
