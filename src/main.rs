@@ -168,6 +168,16 @@ fn run_scenario(
              simulated time"
         );
     }
+    println!(
+        "Flying scenario {} ({} aircraft, {} MPC) for {duration_s} s of simulated time, in \
+         process...",
+        scenario.name,
+        scenario.vehicles.len(),
+        match scenario.mpc.mode {
+            MpcMode::Centralized => "centralized",
+            MpcMode::Decentralized => "decentralized",
+        }
+    );
     let recording = match formation_run::run(&scenario, duration_s) {
         Ok(r) => r,
         Err(e) => {

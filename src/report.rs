@@ -41,6 +41,8 @@ pub struct MpcReport {
     pub failures: usize,
     /// Solves in which a slack carried a violation (a separation or obstacle constraint gave).
     pub slack_used: usize,
+    /// The largest such slack (m): how far a plan had to cut into d_min or an obstacle's margin.
+    pub slack_max_m: f64,
     /// Median interior-point iterations.
     pub iterations_p50: u64,
     /// Most interior-point iterations.
@@ -118,6 +120,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         .expect("static histogram bounds are valid");
     let mut cycle_us = solve_us.clone();
     let (mut solves, mut failures, mut slack_used) = (0, 0, 0);
+    let mut slack_max_m = 0.0f64;
     for c in &recording.mpc_cycles {
         let _ = cycle_us.record((c.compute_s * 1e6).round().max(1.0) as u64);
         for s in &c.solves {
@@ -127,6 +130,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
                 let _ = solve_us.record((s.solver_time_s * 1e6).round().max(1.0) as u64);
                 if s.max_slack_m > mpc_proc::controller::SLACK_USED_M {
                     slack_used += 1;
+                    slack_max_m = slack_max_m.max(s.max_slack_m);
                 }
             } else {
                 failures += 1;
@@ -156,6 +160,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
             solves,
             failures,
             slack_used,
+            slack_max_m,
             iterations_p50: iterations.value_at_quantile(0.5),
             iterations_max: iterations.max(),
             solve_ms: Percentiles::of_histogram(&solve_us, 1e-3),
@@ -198,7 +203,7 @@ pub fn summary(r: &Report) -> String {
     );
     let m = &r.mpc;
     out.push_str(&format!(
-        "MPC                  {} cycles, {} solves, {} failed, {} used slack; iterations p50 {} max {}\n\
+        "MPC                  {} cycles, {} solves, {} failed, {} used slack (max {:.2} m); iterations p50 {} max {}\n\
          QP solve             p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms\n\
          MPC cycle            p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms of a {:.0} ms period (p99/period {:.3})\n\
          aircraft period      p50 {:.1} us, p99 {:.1} us, max {:.1} us (autopilot + physics)\n\
@@ -207,6 +212,7 @@ pub fn summary(r: &Report) -> String {
         m.solves,
         m.failures,
         m.slack_used,
+        m.slack_max_m,
         m.iterations_p50,
         m.iterations_max,
         m.solve_ms.p50,

@@ -60,6 +60,7 @@ fn a_short_run_writes_a_report_with_every_key() {
         "solves",
         "failures",
         "slack_used",
+        "slack_max_m",
         "iterations_p50",
         "iterations_max",
         "solve_ms",
