@@ -241,12 +241,10 @@ impl Autopilot {
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_bad_sample_is_refused_and_leaves_the_loops_untouched() {
+    /// Level at 100 m, 25 m/s, heading north.
+    fn level_state() -> VehicleState {
         use nalgebra::Vector3;
-        let params = AircraftParams::aerosonde();
-        let mut ap = Autopilot::new(&params, &DesignParams::default(), 0.005).unwrap();
-        let state = VehicleState {
+        VehicleState {
             time_s: 0.0,
             position_ned_m: Vector3::new(0.0, 0.0, -100.0),
             velocity_ned_mps: Vector3::new(25.0, 0.0, 0.0),
@@ -260,7 +258,14 @@ mod tests {
             course_rad: 0.0,
             flight_path_rad: 0.0,
             ground_speed_mps: 25.0,
-        };
+        }
+    }
+
+    #[test]
+    fn a_bad_sample_is_refused_and_leaves_the_loops_untouched() {
+        let params = AircraftParams::aerosonde();
+        let mut ap = Autopilot::new(&params, &DesignParams::default(), 0.005).unwrap();
+        let state = level_state();
         let cmd = GuidanceCommand::hold(27.0, 0.3, 105.0);
         let mut twin = ap.clone();
         let bad_state = VehicleState {
@@ -282,25 +287,10 @@ mod tests {
 
     #[test]
     fn outside_the_band_the_altitude_integrator_unwinds_but_does_not_wind_up() {
-        use nalgebra::Vector3;
         let params = AircraftParams::aerosonde();
         let mut ap = Autopilot::new(&params, &DesignParams::default(), 0.005).unwrap();
         let band = ap.gains().altitude_band_m;
-        let state = VehicleState {
-            time_s: 0.0,
-            position_ned_m: Vector3::new(0.0, 0.0, -100.0),
-            velocity_ned_mps: Vector3::new(25.0, 0.0, 0.0),
-            roll_rad: 0.0,
-            pitch_rad: 0.05,
-            yaw_rad: 0.0,
-            omega_body_rps: Vector3::zeros(),
-            airspeed_mps: 25.0,
-            alpha_rad: 0.05,
-            beta_rad: 0.0,
-            course_rad: 0.0,
-            flight_path_rad: 0.0,
-            ground_speed_mps: 25.0,
-        };
+        let state = level_state();
         // Held inside the band above the aircraft for 20 s, the integral builds up nose-up.
         let hold_above = GuidanceCommand::hold(25.0, 0.0, 100.0 + 0.5 * band);
         for _ in 0..4000 {

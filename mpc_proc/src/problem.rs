@@ -712,21 +712,18 @@ impl FormationQp {
             for k in 1..=nc {
                 let pi = input.agents[i].linearisation_positions[k - 1];
                 let pj = input.agents[j].linearisation_positions[k - 1];
-                let diff = pi - pj;
-                let dist = diff.norm();
-                let active = dist < activation;
-                let n = if dist > 1e-6 {
-                    diff / dist
-                } else {
-                    Vector3::x()
-                };
+                let n = separation_normal(&(pi - pj), activation);
                 for c in 0..3 {
-                    let coef = if active { n[c] } else { 0.0 };
+                    let coef = n.map_or(0.0, |n| n[c]);
                     t.push(row, self.state_var(i, k, c), -coef);
                     t.push(row, self.state_var(j, k, c), coef);
                 }
                 t.push(row, slack, -1.0);
-                b.push(if active { -cfg.separation_min_m } else { 0.0 });
+                b.push(if n.is_some() {
+                    -cfg.separation_min_m
+                } else {
+                    0.0
+                });
                 row += 1;
                 slack += 1;
             }
@@ -736,24 +733,13 @@ impl FormationQp {
                 for k in 1..=nc {
                     let pa = input.agents[a].linearisation_positions[k - 1];
                     let pn = path[k - 1];
-                    let diff = pa - pn;
-                    let dist = diff.norm();
-                    let active = dist < activation;
-                    let n = if dist > 1e-6 {
-                        diff / dist
-                    } else {
-                        Vector3::x()
-                    };
+                    let n = separation_normal(&(pa - pn), activation);
                     for c in 0..3 {
-                        let coef = if active { n[c] } else { 0.0 };
+                        let coef = n.map_or(0.0, |n| n[c]);
                         t.push(row, self.state_var(a, k, c), -coef);
                     }
                     t.push(row, slack, -1.0);
-                    b.push(if active {
-                        -cfg.separation_min_m - n.dot(&pn)
-                    } else {
-                        0.0
-                    });
+                    b.push(n.map_or(0.0, |n| -cfg.separation_min_m - n.dot(&pn)));
                     row += 1;
                     slack += 1;
                 }
@@ -949,6 +935,19 @@ impl FormationQp {
             solver_time_s: sol.solve_time,
         })
     }
+}
+
+/// The unit normal of a separation row between two linearisation points `diff = p - p_other`
+/// apart, or `None` when they are too far apart for the row to be needed this cycle.
+fn separation_normal(diff: &Vector3<f64>, activation_m: f64) -> Option<Vector3<f64>> {
+    let dist = diff.norm();
+    (dist < activation_m).then(|| {
+        if dist > 1e-6 {
+            diff / dist
+        } else {
+            Vector3::x()
+        }
+    })
 }
 
 /// A one-variable solver to hold the place until the real one is built.
