@@ -61,6 +61,15 @@ pub enum MpcError {
     /// A state held NaN or infinity.
     #[error("vehicle state {0} is not finite")]
     BadState(usize),
+    /// An aircraft index outside the scenario.
+    #[error("aircraft {0} is not in the scenario")]
+    NoSuchAircraft(usize),
+    /// A plan was offered for an aircraft this MPC plans for itself.
+    #[error("aircraft {0} is planned here; its plan cannot be set from outside")]
+    OwnAircraft(usize),
+    /// A one-aircraft MPC needs the decentralized mode.
+    #[error("an MPC for one aircraft of several needs mpc.mode = decentralized")]
+    NotDecentralized,
 }
 
 /// Why a solve gave no usable plan.
@@ -90,7 +99,8 @@ pub struct SolveRecord {
 /// The result of one MPC cycle.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MpcOutput {
-    /// One command per aircraft, to take effect at `effective_time_s`.
+    /// One command per aircraft this MPC plans for ([`FormationMpc::owned`], in that order), to
+    /// take effect at `effective_time_s`.
     pub commands: Vec<GuidanceCommand>,
     /// When the commands take effect (s): the cycle's time plus the compute delay.
     pub effective_time_s: f64,
@@ -110,12 +120,23 @@ pub struct AltitudeLoopModel {
     pub band_m: f64,
 }
 
-/// The formation MPC.
+/// The formation MPC, for the whole formation or for one aircraft of it.
+///
+/// [`FormationMpc::new`] plans for every aircraft: one QP (centralized) or one QP per aircraft
+/// (decentralized), all in this instance. [`FormationMpc::for_aircraft`] plans for one aircraft
+/// only, as that aircraft's own computer would (decentralized): the others' plans come in through
+/// [`FormationMpc::set_published_plan`]. Both run the same per-aircraft code, so N one-aircraft
+/// instances that exchange their plans every cycle fly exactly as one instance for all.
 pub struct FormationMpc {
     scenario: Scenario,
     config: MpcConfig,
     mode: MpcMode,
+    /// The aircraft planned here, ascending.
+    owned: Vec<usize>,
+    /// One QP (centralized), or one per owned aircraft (decentralized), built on first use.
     qps: Vec<Option<FormationQp>>,
+    /// The latest plan of every aircraft: computed here for the owned ones, published by the
+    /// others' MPCs for the rest.
     plans: Vec<Option<TimedPlan>>,
     /// The last command sent to each aircraft: what its autopilot holds when the next plan starts.
     last_commands: Vec<Option<GuidanceCommand>>,
@@ -180,10 +201,47 @@ impl FormationMpc {
             scenario: scenario.clone(),
             config,
             mode: s.mode,
+            owned: (0..n).collect(),
             qps: (0..qp_count).map(|_| None).collect(),
             plans: vec![None; n],
             last_commands: vec![None; n],
         })
+    }
+
+    /// The MPC of aircraft `vehicle` alone (decentralized mode only).
+    pub fn for_aircraft(
+        scenario: &Scenario,
+        altitude_loop: AltitudeLoopModel,
+        vehicle: usize,
+    ) -> Result<Self, MpcError> {
+        if scenario.mpc.mode != MpcMode::Decentralized {
+            return Err(MpcError::NotDecentralized);
+        }
+        if vehicle >= scenario.vehicles.len() {
+            return Err(MpcError::NoSuchAircraft(vehicle));
+        }
+        let mut mpc = Self::new(scenario, altitude_loop)?;
+        mpc.owned = vec![vehicle];
+        mpc.qps = vec![None];
+        Ok(mpc)
+    }
+
+    /// The aircraft this MPC plans for, ascending: the order of [`MpcOutput::commands`].
+    pub fn owned(&self) -> &[usize] {
+        &self.owned
+    }
+
+    /// Takes aircraft `vehicle`'s latest published plan (from its own MPC): the moving constraint
+    /// and, for a wingman of that leader, the reference of the next cycle.
+    pub fn set_published_plan(&mut self, vehicle: usize, plan: TimedPlan) -> Result<(), MpcError> {
+        if vehicle >= self.plans.len() {
+            return Err(MpcError::NoSuchAircraft(vehicle));
+        }
+        if self.owned.contains(&vehicle) {
+            return Err(MpcError::OwnAircraft(vehicle));
+        }
+        self.plans[vehicle] = Some(plan);
+        Ok(())
     }
 
     /// The QP configuration in force.
@@ -233,7 +291,7 @@ impl FormationMpc {
                 // Every aircraft plans against the others' plans of the previous cycle, as
                 // separate computers running at once would: decide all, then publish all.
                 let previous = self.plans.clone();
-                for i in 0..n {
+                for (qp_index, i) in self.owned.clone().into_iter().enumerate() {
                     let agent = self.agent_input_with(i, t0, starts[i], false, &previous);
                     let neighbours = (0..n)
                         .filter(|&j| j != i)
@@ -246,13 +304,15 @@ impl FormationMpc {
                         neighbours: n - 1,
                         obstacles: self.scenario.obstacles.len(),
                     };
-                    solves.push(self.solve_qp(i, shape, &input, t0, &[i])?);
+                    solves.push(self.solve_qp(qp_index, shape, &input, t0, &[i])?);
                 }
             }
         }
         let g = self.scenario.aircraft.gravity_mps2;
-        let commands: Vec<GuidanceCommand> = (0..n)
-            .map(|i| match &self.plans[i] {
+        let commands: Vec<GuidanceCommand> = self
+            .owned
+            .iter()
+            .map(|&i| match &self.plans[i] {
                 Some(plan) => {
                     let now = MeasuredSpeeds {
                         airspeed_mps: states[i].airspeed_mps,
@@ -272,7 +332,9 @@ impl FormationMpc {
                 ),
             })
             .collect();
-        self.last_commands = commands.iter().copied().map(Some).collect();
+        for (&i, c) in self.owned.iter().zip(&commands) {
+            self.last_commands[i] = Some(*c);
+        }
         Ok(MpcOutput {
             commands,
             effective_time_s: t0,
@@ -638,6 +700,72 @@ waypoints = [
                 assert_eq!(*cmd, carried, "{mode:?} vehicle {i}");
             }
         }
+    }
+
+    #[test]
+    fn one_mpc_per_aircraft_exchanging_plans_flies_as_one_mpc_for_all() {
+        let mut scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
+        scenario.mpc.mode = MpcMode::Decentralized;
+        let mut all = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+        let mut each: Vec<FormationMpc> = (0..3)
+            .map(|i| FormationMpc::for_aircraft(&scenario, altitude_loop(), i).unwrap())
+            .collect();
+        let start = start_states(&scenario);
+        for cycle in 0..6 {
+            let t = 0.1 * f64::from(cycle);
+            // The aircraft fly on straight; a wingman drifts 2 m right so the plans differ.
+            let states: Vec<VehicleState> = start
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let mut s = *s;
+                    s.position_ned_m += s.velocity_ned_mps * t;
+                    if i == 1 {
+                        s.position_ned_m.y += 2.0 * t;
+                    }
+                    s
+                })
+                .collect();
+            let together = all.step(t, &states).unwrap();
+            for (i, mpc) in each.iter_mut().enumerate() {
+                let alone = mpc.step(t, &states).unwrap();
+                assert_eq!(alone.commands, vec![together.commands[i]], "cycle {cycle}");
+                // Everything but the measured solve time.
+                let (a, b) = (alone.solves[0], together.solves[i]);
+                assert_eq!(
+                    (a.solved, a.iterations, a.max_slack_m),
+                    (b.solved, b.iterations, b.max_slack_m)
+                );
+            }
+            // Publish: every aircraft's plan to every other aircraft's MPC.
+            let published: Vec<TimedPlan> = (0..3)
+                .map(|i| each[i].plans()[i].clone().unwrap())
+                .collect();
+            for (i, mpc) in each.iter_mut().enumerate() {
+                for (j, plan) in published.iter().enumerate() {
+                    if i != j {
+                        mpc.set_published_plan(j, plan.clone()).unwrap();
+                    }
+                }
+            }
+            assert_eq!(
+                all.plans(),
+                published
+                    .into_iter()
+                    .map(Some)
+                    .collect::<Vec<_>>()
+                    .as_slice()
+            );
+        }
+        assert_eq!(
+            each[0].set_published_plan(0, all.plans()[0].clone().unwrap()),
+            Err(MpcError::OwnAircraft(0))
+        );
+        scenario.mpc.mode = MpcMode::Centralized;
+        assert!(matches!(
+            FormationMpc::for_aircraft(&scenario, altitude_loop(), 0),
+            Err(MpcError::NotDecentralized)
+        ));
     }
 
     #[test]
