@@ -1,13 +1,16 @@
 //! Types that more than one part of the formation stack speaks: the aircraft's parameters, the
 //! actuator and guidance commands, and the vehicle state the plant reports.
 //!
-//! `shared` owns data and its validation only. It never computes physics or control, never reads a
-//! clock, a file or a socket; the crates that do depend on it, never the other way round.
+//! `shared` owns data and its validation: it never computes physics or control. The one exception
+//! to "no IO" is [`ipc`], the single place where a process opens the run's iceoryx2 services; the
+//! sample types it carries are in [`samples`].
 
 pub mod aircraft;
 pub mod command;
 pub mod formation;
+pub mod ipc;
 pub mod route;
+pub mod samples;
 pub mod scenario;
 pub mod vehicle;
 

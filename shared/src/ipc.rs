@@ -1,0 +1,617 @@
+//! The one place that opens iceoryx2 services: every process of a run calls [`RunIpc::open`] with
+//! the run's namespace and gets publishers and subscribers with identical QoS, so that no process
+//! can open a service with settings another refuses. This is the only module of `shared` that
+//! does IO.
+//!
+//! - Isolation: the namespace becomes iceoryx2's global prefix and its own root directory
+//!   (`/tmp/iceoryx2/<namespace>/`), so two runs (or two tests) on one machine never see each
+//!   other's services or shared memory.
+//! - QoS, the same for every service: sized for the largest run ([`MAX_VEHICLES`] aircraft, each
+//!   with its own autopilot and MPC process, plus the sim and the launcher), safe overflow (a slow
+//!   subscriber loses the oldest samples, a publisher never blocks), no history.
+//! - Received samples are checked ([`Checked`]): finite values, aircraft index in range, sequence
+//!   moving forward. A bad sample is dropped and counted; gaps in the sequence are counted as lost.
+//! - Signals: nodes do not install iceoryx2's SIGINT/SIGTERM handler; the processes handle
+//!   signals themselves.
+
+use crate::samples::{
+    ActuatorSample, GuidanceSample, LoopStatsSample, PredictedPathSample, SampleError, Stamp,
+    VehicleStateSample,
+};
+use crate::scenario::MAX_VEHICLES;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+use std::time::Duration;
+use thiserror::Error;
+
+/// Publishers per service: one, plus one for a restarted process while the dead one's port is
+/// being cleaned up.
+pub const MAX_PUBLISHERS: usize = 2;
+/// Subscribers per service: every MPC (decentralized, one per aircraft), an autopilot, the sim
+/// and the launcher, with room for restarts.
+pub const MAX_SUBSCRIBERS: usize = MAX_VEHICLES + 8;
+/// Nodes per service: every process of the largest run, with room for restarts.
+pub const MAX_NODES: usize = 2 * MAX_VEHICLES + 8;
+/// Samples a subscriber's queue holds before the oldest is overwritten: 1 s of states at 200 Hz
+/// for a recorder that reads every sample.
+pub const SUBSCRIBER_BUFFER: usize = 256;
+
+/// Why an IPC operation failed.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum IpcError {
+    /// The namespace cannot name iceoryx2 files.
+    #[error(
+        "namespace '{0}' is not usable: 1 to 64 characters of letters, digits, '-' and '_' only"
+    )]
+    BadNamespace(String),
+    /// iceoryx2 refused the node, a service or a port.
+    #[error("iceoryx2: {what}: {detail}")]
+    Iceoryx {
+        /// What was being done.
+        what: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+fn iox(what: impl Into<String>) -> impl FnOnce(&dyn Debug) -> IpcError {
+    let what = what.into();
+    move |e| IpcError::Iceoryx {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Every stream of a run: what flows, and for which aircraft.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Topic {
+    /// [`VehicleStateSample`]s of one aircraft, from the sim.
+    State(u32),
+    /// [`ActuatorSample`]s of one aircraft, from its autopilot.
+    Actuator(u32),
+    /// [`GuidanceSample`]s of one aircraft, from the MPC.
+    Guidance(u32),
+    /// [`PredictedPathSample`]s of one aircraft, from the MPC.
+    Path(u32),
+    /// [`LoopStatsSample`]s of every loop.
+    LoopStats,
+}
+
+impl Topic {
+    /// The iceoryx2 service name.
+    pub fn service_name(&self) -> String {
+        match self {
+            Topic::State(i) => format!("formation/vehicle/{i}/state"),
+            Topic::Actuator(i) => format!("formation/vehicle/{i}/actuator"),
+            Topic::Guidance(i) => format!("formation/vehicle/{i}/guidance"),
+            Topic::Path(i) => format!("formation/vehicle/{i}/path"),
+            Topic::LoopStats => "formation/loop_stats".to_string(),
+        }
+    }
+}
+
+/// A sample type that crosses processes: its stamp and its validation.
+pub trait Sample: Debug + Copy + ZeroCopySend + 'static {
+    /// A short name for counters and messages.
+    const KIND: &'static str;
+    /// Its stamp.
+    fn stamp(&self) -> &Stamp;
+    /// Checks a received sample for a run of `vehicle_count` aircraft.
+    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError>;
+}
+
+impl Sample for VehicleStateSample {
+    const KIND: &'static str = "vehicle_state";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
+        VehicleStateSample::validate(self, vehicle_count)
+    }
+}
+
+impl Sample for ActuatorSample {
+    const KIND: &'static str = "actuator_command";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
+        ActuatorSample::validate(self, vehicle_count)
+    }
+}
+
+impl Sample for GuidanceSample {
+    const KIND: &'static str = "guidance_command";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
+        GuidanceSample::validate(self, vehicle_count)
+    }
+}
+
+impl Sample for PredictedPathSample {
+    const KIND: &'static str = "predicted_path";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
+        PredictedPathSample::validate(self, vehicle_count)
+    }
+}
+
+impl Sample for LoopStatsSample {
+    const KIND: &'static str = "loop_stats";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
+        LoopStatsSample::validate(self)
+    }
+}
+
+/// The iceoryx2 configuration of a run: its prefix and root directory.
+pub fn run_config(namespace: &str) -> Result<Config, IpcError> {
+    let usable = !namespace.is_empty()
+        && namespace.len() <= 64
+        && namespace
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if !usable {
+        return Err(IpcError::BadNamespace(namespace.to_string()));
+    }
+    let bad = |_: &dyn Debug| IpcError::BadNamespace(namespace.to_string());
+    // Not Config::global_config(): that one reads config files from the working directory and
+    // the user's home, which would make a run depend on where it was started.
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(format!("{namespace}_").as_bytes()).map_err(|e| bad(&e))?;
+    let root = run_root(namespace);
+    config
+        .global
+        .set_root_path(&Path::new(format!("{root}/").as_bytes()).map_err(|e| bad(&e))?);
+    Ok(config)
+}
+
+/// The directory holding a run's iceoryx2 files.
+pub fn run_root(namespace: &str) -> String {
+    format!("/tmp/iceoryx2/{namespace}")
+}
+
+/// One process's connection to a run.
+pub struct RunIpc {
+    node: Node<ipc::Service>,
+    vehicle_count: usize,
+}
+
+impl Debug for RunIpc {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RunIpc")
+            .field("node", &self.node.name())
+            .field("vehicle_count", &self.vehicle_count)
+            .finish()
+    }
+}
+
+impl RunIpc {
+    /// Joins the run `namespace` as node `node_name`, for a run of `vehicle_count` aircraft
+    /// (received samples naming another aircraft are refused).
+    pub fn open(namespace: &str, node_name: &str, vehicle_count: usize) -> Result<Self, IpcError> {
+        let config = run_config(namespace)?;
+        let name = NodeName::new(node_name).map_err(|e| iox("node name")(&e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| iox("creating the node")(&e))?;
+        Ok(Self {
+            node,
+            vehicle_count,
+        })
+    }
+
+    fn service<T: Sample>(
+        &self,
+        topic: Topic,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        IpcError,
+    > {
+        let name = topic.service_name();
+        let service_name =
+            ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(&e))?;
+        self.node
+            .service_builder(&service_name)
+            .publish_subscribe::<T>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| iox(format!("opening {name}"))(&e))
+    }
+
+    fn event(
+        &self,
+        topic: Topic,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+        let name = format!("{}/ready", topic.service_name());
+        let service_name =
+            ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(&e))?;
+        self.node
+            .service_builder(&service_name)
+            .event()
+            .max_notifiers(MAX_PUBLISHERS)
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| iox(format!("opening {name}"))(&e))
+    }
+
+    /// A publisher of `topic`. With `wake`, every publish also notifies the topic's event, for
+    /// subscribers that sleep until a sample arrives ([`Checked::wait`]).
+    pub fn publisher<T: Sample>(&self, topic: Topic, wake: bool) -> Result<Outbox<T>, IpcError> {
+        let publisher = self
+            .service::<T>(topic)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| iox(format!("publisher of {}", topic.service_name()))(&e))?;
+        let notifier = if wake {
+            Some(
+                self.event(topic)?
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| iox(format!("notifier of {}", topic.service_name()))(&e))?,
+            )
+        } else {
+            None
+        };
+        Ok(Outbox {
+            publisher,
+            notifier,
+            topic,
+            published: 0,
+        })
+    }
+
+    /// A checked subscriber of `topic`. With `wake`, it can sleep until a sample arrives.
+    pub fn subscriber<T: Sample>(&self, topic: Topic, wake: bool) -> Result<Checked<T>, IpcError> {
+        let subscriber = self
+            .service::<T>(topic)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| iox(format!("subscriber of {}", topic.service_name()))(&e))?;
+        let listener = if wake {
+            Some(
+                self.event(topic)?
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| iox(format!("listener of {}", topic.service_name()))(&e))?,
+            )
+        } else {
+            None
+        };
+        Ok(Checked {
+            subscriber,
+            listener,
+            topic,
+            vehicle_count: self.vehicle_count,
+            last_seq: None,
+            counts: Counts::default(),
+        })
+    }
+}
+
+/// A publisher of one topic, counting what it sends.
+pub struct Outbox<T: Sample> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Option<Notifier<ipc::Service>>,
+    topic: Topic,
+    published: u64,
+}
+
+impl<T: Sample> Debug for Outbox<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Outbox")
+            .field("topic", &self.topic)
+            .field("published", &self.published)
+            .finish()
+    }
+}
+
+impl<T: Sample> Outbox<T> {
+    /// Publishes `sample` (copied into shared memory; nothing is allocated) and wakes the
+    /// sleeping subscribers if this outbox was opened with `wake`.
+    pub fn publish(&mut self, sample: T) -> Result<(), IpcError> {
+        let loan = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| iox(format!("loan on {}", self.topic.service_name()))(&e))?;
+        loan.write_payload(sample)
+            .send()
+            .map_err(|e| iox(format!("send on {}", self.topic.service_name()))(&e))?;
+        self.published += 1;
+        if let Some(n) = &self.notifier {
+            n.notify()
+                .map_err(|e| iox(format!("notify on {}", self.topic.service_name()))(&e))?;
+        }
+        Ok(())
+    }
+
+    /// Samples published so far.
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+}
+
+/// What a subscriber saw.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Counts {
+    /// Samples that passed the checks.
+    pub received: u64,
+    /// Samples dropped: not finite, another run's aircraft, or a sequence number not after the
+    /// previous one.
+    pub dropped_invalid: u64,
+    /// Sequence numbers skipped between two accepted samples: samples lost on the way (overwritten
+    /// in a full queue, or never sent).
+    pub lost: u64,
+}
+
+/// A subscriber that checks every sample before handing it on.
+pub struct Checked<T: Sample> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Option<Listener<ipc::Service>>,
+    topic: Topic,
+    vehicle_count: usize,
+    last_seq: Option<u64>,
+    counts: Counts,
+}
+
+impl<T: Sample> Debug for Checked<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Checked")
+            .field("topic", &self.topic)
+            .field("counts", &self.counts)
+            .finish()
+    }
+}
+
+impl<T: Sample> Checked<T> {
+    /// The next valid sample in arrival order, or `None` when the queue is empty. Invalid ones
+    /// on the way are dropped and counted.
+    pub fn take(&mut self) -> Result<Option<T>, IpcError> {
+        loop {
+            let Some(sample) = self
+                .subscriber
+                .receive()
+                .map_err(|e| iox(format!("receive on {}", self.topic.service_name()))(&e))?
+            else {
+                return Ok(None);
+            };
+            let value: T = *sample.payload();
+            drop(sample);
+            if let Some(v) = self.accept(value) {
+                return Ok(Some(v));
+            }
+        }
+    }
+
+    /// The newest valid sample, dropping (and counting as received) the older ones queued before
+    /// it; `None` when nothing new has arrived.
+    pub fn latest(&mut self) -> Result<Option<T>, IpcError> {
+        let mut newest = None;
+        while let Some(v) = self.take()? {
+            newest = Some(v);
+        }
+        Ok(newest)
+    }
+
+    fn accept(&mut self, value: T) -> Option<T> {
+        if value.validate(self.vehicle_count).is_err() {
+            self.counts.dropped_invalid += 1;
+            return None;
+        }
+        let seq = value.stamp().seq;
+        match self.last_seq {
+            Some(last) if seq <= last => {
+                self.counts.dropped_invalid += 1;
+                return None;
+            }
+            Some(last) => self.counts.lost += seq - last - 1,
+            None => {}
+        }
+        self.last_seq = Some(seq);
+        self.counts.received += 1;
+        Some(value)
+    }
+
+    /// Sleeps until the topic's publisher signals a new sample or `timeout` passes (needs `wake`
+    /// on both ends; without a listener it returns at once). True if woken by a sample.
+    pub fn wait(&mut self, timeout: Duration) -> Result<bool, IpcError> {
+        let Some(listener) = &self.listener else {
+            return Ok(false);
+        };
+        let woken = listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(|e| iox(format!("wait on {}", self.topic.service_name()))(&e))?;
+        Ok(woken > 0)
+    }
+
+    /// What this subscriber has seen.
+    pub fn counts(&self) -> Counts {
+        self.counts
+    }
+
+    /// The topic.
+    pub fn topic(&self) -> Topic {
+        self.topic
+    }
+}
+
+/// Removes what a run may leave behind once none of its processes is alive: the shared-memory
+/// objects of its prefix (iceoryx2 keeps one per prefix on purpose, and a killed process leaves
+/// its own) and its root directory. Returns how many entries were removed.
+pub fn remove_run_files(namespace: &str) -> Result<usize, IpcError> {
+    run_config(namespace)?;
+    let io = |what: &str, e: std::io::Error| IpcError::Iceoryx {
+        what: what.to_string(),
+        detail: e.to_string(),
+    };
+    let prefix = format!("{namespace}_");
+    let mut removed = 0;
+    match std::fs::read_dir("/dev/shm") {
+        Ok(entries) => {
+            for entry in entries.flatten() {
+                if entry.file_name().to_string_lossy().starts_with(&prefix) {
+                    std::fs::remove_file(entry.path()).map_err(|e| io("removing shm", e))?;
+                    removed += 1;
+                }
+            }
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(io("listing /dev/shm", e)),
+    }
+    let root = run_root(namespace);
+    match std::fs::remove_dir_all(&root) {
+        Ok(()) => removed += 1,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(io("removing the run directory", e)),
+    }
+    Ok(removed)
+}
+
+/// Every file of a run still present: shared-memory objects of its prefix and files under its
+/// root directory (for tests that prove a clean exit leaves nothing).
+pub fn run_files(namespace: &str) -> Vec<String> {
+    let prefix = format!("{namespace}_");
+    let mut found: Vec<String> = std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.path().display().to_string())
+        .collect();
+    let mut stack = vec![std::path::PathBuf::from(run_root(namespace))];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                found.push(path.display().to_string());
+            }
+        }
+    }
+    found.sort();
+    found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ActuatorCommand;
+    use crate::samples::ActuatorSample;
+
+    fn namespace(test: &str) -> String {
+        format!("t{}_{test}", std::process::id())
+    }
+
+    fn command(seq: u64, throttle: f64) -> ActuatorSample {
+        ActuatorSample::new(
+            Stamp {
+                seq,
+                ..Stamp::default()
+            },
+            1,
+            &ActuatorCommand {
+                elevator_rad: 0.0,
+                aileron_rad: 0.0,
+                rudder_rad: 0.0,
+                throttle,
+            },
+        )
+    }
+
+    #[test]
+    fn samples_arrive_checked_and_counted() {
+        let ns = namespace("arrive");
+        {
+            let sender = RunIpc::open(&ns, "sender", 3).unwrap();
+            let receiver = RunIpc::open(&ns, "receiver", 3).unwrap();
+            let mut inbox = receiver
+                .subscriber::<ActuatorSample>(Topic::Actuator(1), true)
+                .unwrap();
+            let mut outbox = sender
+                .publisher::<ActuatorSample>(Topic::Actuator(1), true)
+                .unwrap();
+            outbox.publish(command(0, 0.5)).unwrap();
+            outbox.publish(command(1, f64::NAN)).unwrap(); // invalid: dropped
+            outbox.publish(command(3, 0.6)).unwrap(); // seq 2 lost
+            outbox.publish(command(3, 0.7)).unwrap(); // seq not moving forward: dropped
+            outbox.publish(command(4, 0.8)).unwrap();
+            assert_eq!(outbox.published(), 5);
+            assert!(inbox.wait(Duration::from_secs(5)).unwrap());
+            let got: Vec<f64> = std::iter::from_fn(|| inbox.take().unwrap())
+                .map(|s| s.command().throttle)
+                .collect();
+            assert_eq!(got, vec![0.5, 0.6, 0.8]);
+            assert_eq!(
+                inbox.counts(),
+                Counts {
+                    received: 3,
+                    dropped_invalid: 2,
+                    lost: 2
+                }
+            );
+            outbox.publish(command(5, 0.1)).unwrap();
+            outbox.publish(command(6, 0.2)).unwrap();
+            assert_eq!(inbox.latest().unwrap().map(|s| s.stamp.seq), Some(6));
+            assert_eq!(inbox.latest().unwrap(), None);
+        }
+        remove_run_files(&ns).unwrap();
+        assert_eq!(run_files(&ns), Vec::<String>::new());
+    }
+
+    #[test]
+    fn two_namespaces_do_not_see_each_other() {
+        let (a, b) = (namespace("iso_a"), namespace("iso_b"));
+        {
+            let run_a = RunIpc::open(&a, "a", 3).unwrap();
+            let run_b = RunIpc::open(&b, "b", 3).unwrap();
+            let mut inbox_b = run_b
+                .subscriber::<ActuatorSample>(Topic::Actuator(1), false)
+                .unwrap();
+            let mut outbox_a = run_a
+                .publisher::<ActuatorSample>(Topic::Actuator(1), false)
+                .unwrap();
+            outbox_a.publish(command(0, 0.5)).unwrap();
+            assert_eq!(inbox_b.take().unwrap(), None);
+        }
+        for ns in [a, b] {
+            remove_run_files(&ns).unwrap();
+            assert!(run_files(&ns).is_empty());
+        }
+    }
+
+    #[test]
+    fn a_bad_namespace_is_refused() {
+        for bad in ["", "has/slash", "space here", &"x".repeat(65)] {
+            assert!(matches!(
+                RunIpc::open(bad, "n", 3),
+                Err(IpcError::BadNamespace(_))
+            ));
+        }
+    }
+}

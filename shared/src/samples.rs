@@ -1,0 +1,585 @@
+//! The fixed-layout samples the processes exchange over iceoryx2 shared memory: `#[repr(C)]`,
+//! plain numbers and fixed-size arrays only (no pointer, no heap), each with an explicit
+//! `#[type_name]` so that every binary names it the same, and a compile-time check of its size.
+//!
+//! Every sample starts with a [`Stamp`]: its sequence number, the simulated time it refers to,
+//! when it was published (CLOCK_MONOTONIC, ns), and the sequence number and publish time of the
+//! input it was computed from, so that latency along a chain of samples is measured, not guessed.
+//!
+//! Conversions to and from the library types ([`VehicleState`], [`ActuatorCommand`],
+//! [`GuidanceCommand`]) copy the numbers bit for bit, so a run across processes can match the
+//! in-process run exactly. [`validate`](VehicleStateSample::validate) checks what a subscriber
+//! receives: finite values and an aircraft index in range.
+
+use crate::scenario::{MAX_HORIZON, MAX_VEHICLES};
+use crate::{ActuatorCommand, GuidanceCommand, VehicleState};
+use iceoryx2::prelude::ZeroCopySend;
+use nalgebra::Vector3;
+use thiserror::Error;
+
+/// Why a received sample was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum SampleError {
+    /// A number is NaN or infinite.
+    #[error("a field is not a finite number")]
+    NotFinite,
+    /// The aircraft index is not one of the run's.
+    #[error("aircraft index {vehicle} is outside 0..{count}")]
+    VehicleOutOfRange {
+        /// The index carried.
+        vehicle: u32,
+        /// Aircraft in the run.
+        count: usize,
+    },
+    /// A path claims more steps than it can hold, or none.
+    #[error("a path of {steps} steps (capacity {capacity})")]
+    BadLength {
+        /// Steps claimed.
+        steps: u32,
+        /// Capacity of the sample.
+        capacity: usize,
+    },
+    /// An enumeration field holds no known value.
+    #[error("unknown {0} code")]
+    UnknownCode(&'static str),
+}
+
+/// What every sample carries first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::Stamp")]
+pub struct Stamp {
+    /// Sequence number of this sample in its stream, from 0.
+    pub seq: u64,
+    /// Simulated time the sample refers to (ns since the run's start).
+    pub sim_time_ns: u64,
+    /// When it was published (CLOCK_MONOTONIC, ns).
+    pub publish_ns: u64,
+    /// Sequence number of the input it was computed from (`u64::MAX`: none).
+    pub source_seq: u64,
+    /// When that input was published (CLOCK_MONOTONIC, ns; 0: none).
+    pub source_publish_ns: u64,
+}
+
+impl Stamp {
+    /// No input: the value of `source_seq` for a sample computed from nothing.
+    pub const NO_SOURCE: u64 = u64::MAX;
+}
+
+/// Simulated seconds as the integer nanoseconds the stamps carry (rounded).
+pub fn sim_time_to_ns(time_s: f64) -> u64 {
+    (time_s * 1e9).round().max(0.0) as u64
+}
+
+fn finite(values: &[f64]) -> Result<(), SampleError> {
+    if values.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(SampleError::NotFinite)
+    }
+}
+
+fn in_range(vehicle: u32, count: usize) -> Result<(), SampleError> {
+    if (vehicle as usize) < count.min(MAX_VEHICLES) {
+        Ok(())
+    } else {
+        Err(SampleError::VehicleOutOfRange { vehicle, count })
+    }
+}
+
+/// One aircraft's state, as the sim publishes it every autopilot period.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::VehicleStateSample")]
+pub struct VehicleStateSample {
+    /// Stamp.
+    pub stamp: Stamp,
+    /// Aircraft index.
+    pub vehicle: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// [`VehicleState::time_s`].
+    pub time_s: f64,
+    /// [`VehicleState::position_ned_m`].
+    pub position_ned_m: [f64; 3],
+    /// [`VehicleState::velocity_ned_mps`].
+    pub velocity_ned_mps: [f64; 3],
+    /// [`VehicleState::omega_body_rps`].
+    pub omega_body_rps: [f64; 3],
+    /// Roll, pitch, yaw (rad).
+    pub attitude_rad: [f64; 3],
+    /// Airspeed, alpha, beta, course, flight-path angle, ground speed.
+    pub air_data: [f64; 6],
+}
+
+impl VehicleStateSample {
+    /// The sample of `state` for aircraft `vehicle`.
+    pub fn new(stamp: Stamp, vehicle: u32, state: &VehicleState) -> Self {
+        Self {
+            stamp,
+            vehicle,
+            reserved: 0,
+            time_s: state.time_s,
+            position_ned_m: state.position_ned_m.into(),
+            velocity_ned_mps: state.velocity_ned_mps.into(),
+            omega_body_rps: state.omega_body_rps.into(),
+            attitude_rad: [state.roll_rad, state.pitch_rad, state.yaw_rad],
+            air_data: [
+                state.airspeed_mps,
+                state.alpha_rad,
+                state.beta_rad,
+                state.course_rad,
+                state.flight_path_rad,
+                state.ground_speed_mps,
+            ],
+        }
+    }
+
+    /// The state it carries.
+    pub fn state(&self) -> VehicleState {
+        let [roll_rad, pitch_rad, yaw_rad] = self.attitude_rad;
+        let [
+            airspeed_mps,
+            alpha_rad,
+            beta_rad,
+            course_rad,
+            flight_path_rad,
+            ground_speed_mps,
+        ] = self.air_data;
+        VehicleState {
+            time_s: self.time_s,
+            position_ned_m: Vector3::from(self.position_ned_m),
+            velocity_ned_mps: Vector3::from(self.velocity_ned_mps),
+            roll_rad,
+            pitch_rad,
+            yaw_rad,
+            omega_body_rps: Vector3::from(self.omega_body_rps),
+            airspeed_mps,
+            alpha_rad,
+            beta_rad,
+            course_rad,
+            flight_path_rad,
+            ground_speed_mps,
+        }
+    }
+
+    /// Finite numbers and an aircraft of the run's `count`.
+    pub fn validate(&self, count: usize) -> Result<(), SampleError> {
+        in_range(self.vehicle, count)?;
+        finite(&[self.time_s])?;
+        finite(&self.position_ned_m)?;
+        finite(&self.velocity_ned_mps)?;
+        finite(&self.omega_body_rps)?;
+        finite(&self.attitude_rad)?;
+        finite(&self.air_data)
+    }
+}
+
+/// One aircraft's surface and throttle command, from its autopilot to the sim.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::ActuatorSample")]
+pub struct ActuatorSample {
+    /// Stamp; its source is the state the command was computed from.
+    pub stamp: Stamp,
+    /// Aircraft index.
+    pub vehicle: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// Elevator, aileron, rudder (rad), throttle (0..1).
+    pub command: [f64; 4],
+}
+
+impl ActuatorSample {
+    /// The sample of `command` for aircraft `vehicle`.
+    pub fn new(stamp: Stamp, vehicle: u32, command: &ActuatorCommand) -> Self {
+        Self {
+            stamp,
+            vehicle,
+            reserved: 0,
+            command: [
+                command.elevator_rad,
+                command.aileron_rad,
+                command.rudder_rad,
+                command.throttle,
+            ],
+        }
+    }
+
+    /// The command it carries.
+    pub fn command(&self) -> ActuatorCommand {
+        let [elevator_rad, aileron_rad, rudder_rad, throttle] = self.command;
+        ActuatorCommand {
+            elevator_rad,
+            aileron_rad,
+            rudder_rad,
+            throttle,
+        }
+    }
+
+    /// Finite numbers and an aircraft of the run's `count`.
+    pub fn validate(&self, count: usize) -> Result<(), SampleError> {
+        in_range(self.vehicle, count)?;
+        finite(&self.command)
+    }
+}
+
+/// One aircraft's guidance command, from the MPC to its autopilot.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::GuidanceSample")]
+pub struct GuidanceSample {
+    /// Stamp; its source is the state of this aircraft the MPC cycle started from.
+    pub stamp: Stamp,
+    /// Aircraft index.
+    pub vehicle: u32,
+    /// Which optional fields are present: bit 0 climb rate, bit 1 roll feed-forward.
+    pub present: u32,
+    /// Simulated time at which the command takes effect (ns since the run's start).
+    pub effective_ns: u64,
+    /// Airspeed (m/s), course (rad), altitude (m), climb rate (m/s), roll feed-forward (rad).
+    pub command: [f64; 5],
+}
+
+impl GuidanceSample {
+    const CLIMB: u32 = 1;
+    const ROLL: u32 = 2;
+
+    /// The sample of `command` for aircraft `vehicle`, in force from `effective_ns`.
+    pub fn new(stamp: Stamp, vehicle: u32, effective_ns: u64, command: &GuidanceCommand) -> Self {
+        let present = command.climb_rate_mps.map_or(0, |_| Self::CLIMB)
+            | command.roll_feedforward_rad.map_or(0, |_| Self::ROLL);
+        Self {
+            stamp,
+            vehicle,
+            present,
+            effective_ns,
+            command: [
+                command.airspeed_mps,
+                command.course_rad,
+                command.altitude_m,
+                command.climb_rate_mps.unwrap_or(0.0),
+                command.roll_feedforward_rad.unwrap_or(0.0),
+            ],
+        }
+    }
+
+    /// The command it carries.
+    pub fn command(&self) -> GuidanceCommand {
+        let [airspeed_mps, course_rad, altitude_m, climb, roll] = self.command;
+        GuidanceCommand {
+            airspeed_mps,
+            course_rad,
+            altitude_m,
+            climb_rate_mps: (self.present & Self::CLIMB != 0).then_some(climb),
+            roll_feedforward_rad: (self.present & Self::ROLL != 0).then_some(roll),
+        }
+    }
+
+    /// Finite numbers, known flags and an aircraft of the run's `count`.
+    pub fn validate(&self, count: usize) -> Result<(), SampleError> {
+        in_range(self.vehicle, count)?;
+        if self.present & !(Self::CLIMB | Self::ROLL) != 0 {
+            return Err(SampleError::UnknownCode("guidance field flags"));
+        }
+        finite(&self.command)
+    }
+}
+
+/// Steps a [`PredictedPathSample`] can hold: the longest horizon a scenario may ask for.
+pub const PATH_CAPACITY: usize = MAX_HORIZON;
+
+/// One aircraft's latest plan, from its MPC to the others (decentralized) and the launcher: the
+/// guidance model's trajectory over the horizon.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::PredictedPathSample")]
+pub struct PredictedPathSample {
+    /// Stamp; its source is the state of this aircraft the plan started from.
+    pub stamp: Stamp,
+    /// Aircraft index.
+    pub vehicle: u32,
+    /// Steps in the plan (Np); entries past it are zero.
+    pub steps: u32,
+    /// Simulated time of step 0 (s).
+    pub start_time_s: f64,
+    /// Prediction step (s).
+    pub step_s: f64,
+    /// Positions at steps 0..=Np, NED (m).
+    pub positions_ned_m: [[f64; 3]; PATH_CAPACITY + 1],
+    /// Velocities at steps 0..=Np, NED (m/s).
+    pub velocities_ned_mps: [[f64; 3]; PATH_CAPACITY + 1],
+    /// Accelerations over steps 0..Np-1, NED (m/s^2).
+    pub accelerations_ned_mps2: [[f64; 3]; PATH_CAPACITY],
+    /// Altitude commands over steps 0..Np-1 (m).
+    pub altitude_commands_m: [f64; PATH_CAPACITY],
+    /// The altitude loop's integral at steps 0..=Np (m s).
+    pub altitude_loop_integrals: [f64; PATH_CAPACITY + 1],
+}
+
+impl PredictedPathSample {
+    /// An empty path (zero steps) for aircraft `vehicle`: the start to fill in.
+    pub fn empty(stamp: Stamp, vehicle: u32) -> Self {
+        Self {
+            stamp,
+            vehicle,
+            steps: 0,
+            start_time_s: 0.0,
+            step_s: 0.0,
+            positions_ned_m: [[0.0; 3]; PATH_CAPACITY + 1],
+            velocities_ned_mps: [[0.0; 3]; PATH_CAPACITY + 1],
+            accelerations_ned_mps2: [[0.0; 3]; PATH_CAPACITY],
+            altitude_commands_m: [0.0; PATH_CAPACITY],
+            altitude_loop_integrals: [0.0; PATH_CAPACITY + 1],
+        }
+    }
+
+    /// Finite numbers over the steps in use, 1..=capacity steps, a positive step, and an aircraft
+    /// of the run's `count`.
+    pub fn validate(&self, count: usize) -> Result<(), SampleError> {
+        in_range(self.vehicle, count)?;
+        let n = self.steps as usize;
+        if n == 0 || n > PATH_CAPACITY {
+            return Err(SampleError::BadLength {
+                steps: self.steps,
+                capacity: PATH_CAPACITY,
+            });
+        }
+        finite(&[self.start_time_s, self.step_s])?;
+        if self.step_s <= 0.0 {
+            return Err(SampleError::NotFinite);
+        }
+        for p in &self.positions_ned_m[..=n] {
+            finite(p)?;
+        }
+        for v in &self.velocities_ned_mps[..=n] {
+            finite(v)?;
+        }
+        for a in &self.accelerations_ned_mps2[..n] {
+            finite(a)?;
+        }
+        finite(&self.altitude_commands_m[..n])?;
+        finite(&self.altitude_loop_integrals[..=n])
+    }
+}
+
+/// Which loop a [`LoopStatsSample`] describes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum LoopKind {
+    /// The sim's state-publishing loop.
+    Sim = 0,
+    /// An autopilot.
+    Autopilot = 1,
+    /// An MPC.
+    Mpc = 2,
+}
+
+impl LoopKind {
+    /// The kind of a code carried in a sample.
+    pub fn from_code(code: u32) -> Result<Self, SampleError> {
+        match code {
+            0 => Ok(Self::Sim),
+            1 => Ok(Self::Autopilot),
+            2 => Ok(Self::Mpc),
+            _ => Err(SampleError::UnknownCode("loop kind")),
+        }
+    }
+}
+
+/// A distribution's summary in ns: min, p50, p90, p99, p99.9, max.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::PercentilesNs")]
+pub struct PercentilesNs {
+    /// Smallest.
+    pub min: u64,
+    /// Median.
+    pub p50: u64,
+    /// 90th percentile.
+    pub p90: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// 99.9th percentile.
+    pub p999: u64,
+    /// Largest.
+    pub max: u64,
+}
+
+/// A periodic loop's deadline accounting (DESIGN section 5), published at 1 Hz and at exit.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::LoopStatsSample")]
+pub struct LoopStatsSample {
+    /// Stamp.
+    pub stamp: Stamp,
+    /// [`LoopKind`] code.
+    pub kind: u32,
+    /// Which instance of that kind: the aircraft index, or 0 for a loop of all aircraft.
+    pub instance: u32,
+    /// 1 in the last sample a loop publishes (at its exit), else 0.
+    pub is_final: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// The loop's period (ns).
+    pub period_ns: u64,
+    /// Its relative deadline (ns).
+    pub deadline_ns: u64,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles that finished after their deadline.
+    pub deadline_misses: u64,
+    /// Releases skipped because a cycle ran past them.
+    pub skipped_releases: u64,
+    /// Release jitter: start minus release.
+    pub jitter: PercentilesNs,
+    /// Execution time: finish minus start.
+    pub execution: PercentilesNs,
+    /// Age of the newest input when the cycle used it.
+    pub input_age: PercentilesNs,
+    /// Index of the cycle with the longest execution time.
+    pub worst_cycle: u64,
+    /// Its simulated time (ns).
+    pub worst_cycle_sim_time_ns: u64,
+    /// Its execution time (ns).
+    pub worst_cycle_ns: u64,
+    /// MPC only: QP solves, failed solves, and the most interior-point iterations of one solve.
+    pub solves: u64,
+    /// MPC only: solves that failed.
+    pub solve_failures: u64,
+    /// MPC only: the most iterations of one solve.
+    pub iterations_max: u64,
+}
+
+impl LoopStatsSample {
+    /// Known kind and flags.
+    pub fn validate(&self) -> Result<(), SampleError> {
+        LoopKind::from_code(self.kind)?;
+        if self.is_final > 1 {
+            return Err(SampleError::UnknownCode("final flag"));
+        }
+        Ok(())
+    }
+}
+
+// The layouts are part of the protocol between separately built binaries: any change must be
+// deliberate.
+const _: () = assert!(size_of::<Stamp>() == 40);
+const _: () = assert!(size_of::<VehicleStateSample>() == 40 + 8 + 8 + 8 * 18);
+const _: () = assert!(size_of::<ActuatorSample>() == 40 + 8 + 32);
+const _: () = assert!(size_of::<GuidanceSample>() == 40 + 8 + 8 + 40);
+const _: () = assert!(
+    size_of::<PredictedPathSample>()
+        == 40
+            + 8
+            + 16
+            + 8 * (3 * (PATH_CAPACITY + 1) * 2 + 3 * PATH_CAPACITY + PATH_CAPACITY)
+            + 8 * (PATH_CAPACITY + 1)
+);
+const _: () = assert!(size_of::<PercentilesNs>() == 48);
+const _: () = assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> VehicleState {
+        VehicleState {
+            time_s: 12.345,
+            position_ned_m: Vector3::new(1.0, -2.0, -100.0),
+            velocity_ned_mps: Vector3::new(24.0, 1.0, -0.5),
+            roll_rad: 0.1,
+            pitch_rad: 0.05,
+            yaw_rad: -3.0,
+            omega_body_rps: Vector3::new(0.01, -0.02, 0.03),
+            airspeed_mps: 25.1,
+            alpha_rad: 0.04,
+            beta_rad: -0.001,
+            course_rad: 0.0416,
+            flight_path_rad: 0.02,
+            ground_speed_mps: 24.02,
+        }
+    }
+
+    #[test]
+    fn samples_carry_the_library_types_bit_for_bit() {
+        let s = state();
+        let sample = VehicleStateSample::new(Stamp::default(), 2, &s);
+        assert_eq!(sample.state(), s);
+        assert_eq!(sample.validate(3), Ok(()));
+
+        let a = ActuatorCommand {
+            elevator_rad: -0.125,
+            aileron_rad: 0.003,
+            rudder_rad: -0.0003,
+            throttle: 0.6768,
+        };
+        assert_eq!(ActuatorSample::new(Stamp::default(), 0, &a).command(), a);
+
+        for (climb, roll) in [(None, None), (Some(1.5), None), (None, Some(-0.2))] {
+            let g = GuidanceCommand {
+                airspeed_mps: 26.0,
+                course_rad: 1.2,
+                altitude_m: 120.0,
+                climb_rate_mps: climb,
+                roll_feedforward_rad: roll,
+            };
+            let sample = GuidanceSample::new(Stamp::default(), 1, 5_000_000, &g);
+            assert_eq!(sample.command(), g);
+            assert_eq!(sample.validate(3), Ok(()));
+        }
+    }
+
+    #[test]
+    fn validation_refuses_non_finite_numbers_and_foreign_aircraft() {
+        let mut sample = VehicleStateSample::new(Stamp::default(), 1, &state());
+        assert_eq!(
+            sample.validate(1),
+            Err(SampleError::VehicleOutOfRange {
+                vehicle: 1,
+                count: 1
+            })
+        );
+        sample.air_data[3] = f64::NAN;
+        assert_eq!(sample.validate(3), Err(SampleError::NotFinite));
+
+        let mut g = GuidanceSample::new(
+            Stamp::default(),
+            0,
+            0,
+            &GuidanceCommand::hold(25.0, 0.0, 100.0),
+        );
+        g.present = 4;
+        assert_eq!(
+            g.validate(3),
+            Err(SampleError::UnknownCode("guidance field flags"))
+        );
+
+        let mut path = PredictedPathSample::empty(Stamp::default(), 0);
+        assert!(matches!(
+            path.validate(3),
+            Err(SampleError::BadLength { .. })
+        ));
+        path.steps = 2;
+        path.step_s = 0.5;
+        assert_eq!(path.validate(3), Ok(()));
+        path.altitude_commands_m[1] = f64::INFINITY;
+        assert_eq!(path.validate(3), Err(SampleError::NotFinite));
+        // Past the steps in use nothing is read.
+        path.altitude_commands_m[1] = 0.0;
+        path.altitude_commands_m[5] = f64::NAN;
+        assert_eq!(path.validate(3), Ok(()));
+
+        let mut stats = LoopStatsSample::default();
+        assert_eq!(stats.validate(), Ok(()));
+        stats.kind = 7;
+        assert_eq!(stats.validate(), Err(SampleError::UnknownCode("loop kind")));
+    }
+
+    #[test]
+    fn sim_time_rounds_to_whole_nanoseconds() {
+        assert_eq!(sim_time_to_ns(0.005), 5_000_000);
+        assert_eq!(sim_time_to_ns(240.0), 240_000_000_000);
+        assert_eq!(sim_time_to_ns(-1.0), 0);
+    }
+}
