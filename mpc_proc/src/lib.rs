@@ -9,6 +9,7 @@ pub mod config;
 pub mod controller;
 pub mod guidance;
 pub mod problem;
+pub mod published;
 pub mod sparse;
 
 pub use config::{ConfigError, MpcConfig};

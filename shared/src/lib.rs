@@ -9,6 +9,7 @@ pub mod aircraft;
 pub mod command;
 pub mod formation;
 pub mod ipc;
+pub mod loop_stats;
 pub mod route;
 pub mod samples;
 pub mod scenario;

@@ -1,0 +1,241 @@
+//! Deadline accounting for a periodic loop (DESIGN section 5), as pure arithmetic on times the
+//! loop measures itself: this module never reads a clock.
+//!
+//! For cycle k with period T: release r_k = t_0 + k T, start s_k, finish f_k, deadline
+//! d_k = r_k + D. A miss is f_k > d_k. A cycle that finishes past later releases skips them (the
+//! loop goes on at the next release still ahead, never with a burst of catch-up cycles) and each
+//! skipped release is counted. Release jitter s_k - r_k, execution time f_k - s_k and the age of
+//! the newest input are kept as histograms.
+
+use crate::samples::{LoopKind, LoopStatsSample, PercentilesNs, Stamp};
+use hdrhistogram::Histogram;
+
+/// The release schedule of a periodic loop: t_0 + k T.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Schedule {
+    /// First release (ns, on the loop's clock).
+    pub start_ns: u64,
+    /// Period (ns).
+    pub period_ns: u64,
+}
+
+impl Schedule {
+    /// Release time of cycle `k`.
+    pub fn release_ns(&self, k: u64) -> u64 {
+        self.start_ns + k * self.period_ns
+    }
+
+    /// The first release after `now_ns` strictly later than cycle `k`'s: the next cycle to run
+    /// once cycle `k` finished at `now_ns`, and how many releases in between were skipped.
+    pub fn next_after(&self, k: u64, now_ns: u64) -> (u64, u64) {
+        let next = k + 1;
+        let release = self.release_ns(next);
+        if now_ns <= release {
+            return (next, 0);
+        }
+        // The first release at or after `now_ns` is `behind` periods after release `next`.
+        let behind = (now_ns - release).div_ceil(self.period_ns);
+        (next + behind, behind)
+    }
+}
+
+fn histogram() -> Histogram<u64> {
+    // 1 ns to 1000 s at 3 significant digits.
+    Histogram::new_with_bounds(1, 1_000_000_000_000, 3).expect("static histogram bounds are valid")
+}
+
+fn percentiles(h: &Histogram<u64>) -> PercentilesNs {
+    if h.is_empty() {
+        return PercentilesNs::default();
+    }
+    PercentilesNs {
+        min: h.min(),
+        p50: h.value_at_quantile(0.5),
+        p90: h.value_at_quantile(0.9),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        max: h.max(),
+    }
+}
+
+/// One cycle as the loop measured it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CycleTimes {
+    /// Its release (ns).
+    pub release_ns: u64,
+    /// When it started (ns).
+    pub start_ns: u64,
+    /// When it finished (ns).
+    pub finish_ns: u64,
+    /// The simulated time it worked on (ns).
+    pub sim_time_ns: u64,
+    /// How old its newest input was when it started (ns), if it had one.
+    pub input_age_ns: Option<u64>,
+}
+
+/// The running account of one loop.
+#[derive(Debug, Clone)]
+pub struct LoopAccount {
+    kind: LoopKind,
+    instance: u32,
+    period_ns: u64,
+    deadline_ns: u64,
+    cycles: u64,
+    misses: u64,
+    skipped: u64,
+    jitter: Histogram<u64>,
+    execution: Histogram<u64>,
+    input_age: Histogram<u64>,
+    worst: (u64, u64, u64),
+    solves: u64,
+    solve_failures: u64,
+    iterations_max: u64,
+}
+
+impl LoopAccount {
+    /// The account of loop `kind` number `instance`, with its period and relative deadline.
+    pub fn new(kind: LoopKind, instance: u32, period_ns: u64, deadline_ns: u64) -> Self {
+        Self {
+            kind,
+            instance,
+            period_ns,
+            deadline_ns,
+            cycles: 0,
+            misses: 0,
+            skipped: 0,
+            jitter: histogram(),
+            execution: histogram(),
+            input_age: histogram(),
+            worst: (0, 0, 0),
+            solves: 0,
+            solve_failures: 0,
+            iterations_max: 0,
+        }
+    }
+
+    /// Counts one cycle.
+    pub fn record(&mut self, t: &CycleTimes) {
+        let jitter = t.start_ns.saturating_sub(t.release_ns);
+        let execution = t.finish_ns.saturating_sub(t.start_ns);
+        // Zero cannot be recorded with a lower bound of 1 ns: count it as 1 ns.
+        let _ = self.jitter.record(jitter.max(1));
+        let _ = self.execution.record(execution.max(1));
+        if let Some(age) = t.input_age_ns {
+            let _ = self.input_age.record(age.max(1));
+        }
+        if t.finish_ns > t.release_ns + self.deadline_ns {
+            self.misses += 1;
+        }
+        if execution > self.worst.2 || self.cycles == 0 {
+            self.worst = (self.cycles, t.sim_time_ns, execution);
+        }
+        self.cycles += 1;
+    }
+
+    /// Counts releases skipped because a cycle overran them.
+    pub fn skipped(&mut self, releases: u64) {
+        self.skipped += releases;
+    }
+
+    /// Counts an MPC cycle's solves: how many, how many failed, the most iterations of one.
+    pub fn record_solves(&mut self, solves: u64, failures: u64, iterations_max: u64) {
+        self.solves += solves;
+        self.solve_failures += failures;
+        self.iterations_max = self.iterations_max.max(iterations_max);
+    }
+
+    /// Cycles counted.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    /// Deadline misses counted.
+    pub fn misses(&self) -> u64 {
+        self.misses
+    }
+
+    /// The account as a sample, stamped `stamp`; `is_final` marks the loop's last one.
+    pub fn sample(&self, stamp: Stamp, is_final: bool) -> LoopStatsSample {
+        LoopStatsSample {
+            stamp,
+            kind: self.kind as u32,
+            instance: self.instance,
+            is_final: u32::from(is_final),
+            reserved: 0,
+            period_ns: self.period_ns,
+            deadline_ns: self.deadline_ns,
+            cycles: self.cycles,
+            deadline_misses: self.misses,
+            skipped_releases: self.skipped,
+            jitter: percentiles(&self.jitter),
+            execution: percentiles(&self.execution),
+            input_age: percentiles(&self.input_age),
+            worst_cycle: self.worst.0,
+            worst_cycle_sim_time_ns: self.worst.1,
+            worst_cycle_ns: self.worst.2,
+            solves: self.solves,
+            solve_failures: self.solve_failures,
+            iterations_max: self.iterations_max,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn an_overrun_skips_to_the_next_release_ahead_and_counts_what_it_skipped() {
+        let s = Schedule {
+            start_ns: 1_000 * MS,
+            period_ns: 5 * MS,
+        };
+        // Finished within its period: the next cycle, nothing skipped.
+        assert_eq!(s.next_after(0, s.release_ns(1) - 1), (1, 0));
+        assert_eq!(s.next_after(0, s.release_ns(1)), (1, 0));
+        // Finished just after release 1: release 1 is gone, run cycle 2.
+        assert_eq!(s.next_after(0, s.release_ns(1) + 1), (2, 1));
+        // Finished 12 ms late (past releases 1, 2 and 3): run cycle 4.
+        assert_eq!(s.next_after(0, s.release_ns(0) + 17 * MS), (4, 3));
+        // Exactly on release 3: that release still runs.
+        assert_eq!(s.next_after(0, s.release_ns(3)), (3, 2));
+    }
+
+    #[test]
+    fn misses_jitter_execution_and_the_worst_cycle_are_counted() {
+        let mut a = LoopAccount::new(LoopKind::Autopilot, 2, 5 * MS, 5 * MS);
+        for k in 0..100u64 {
+            let release = k * 5 * MS;
+            // Every cycle starts 10 us late and runs 1 ms, but cycle 42 runs 6 ms (a miss).
+            let exec = if k == 42 { 6 * MS } else { MS };
+            a.record(&CycleTimes {
+                release_ns: release,
+                start_ns: release + 10_000,
+                finish_ns: release + 10_000 + exec,
+                sim_time_ns: k * 5 * MS,
+                input_age_ns: Some(20_000),
+            });
+        }
+        a.skipped(1);
+        a.record_solves(3, 1, 17);
+        let s = a.sample(Stamp::default(), true);
+        assert_eq!(
+            (s.cycles, s.deadline_misses, s.skipped_releases),
+            (100, 1, 1)
+        );
+        assert_eq!((s.kind, s.instance, s.is_final), (1, 2, 1));
+        // 3 significant digits.
+        let near = |v: u64, want: u64| (v as f64 - want as f64).abs() <= want as f64 * 1e-3;
+        assert!(near(s.jitter.p50, 10_000) && near(s.jitter.max, 10_000));
+        assert!(near(s.execution.p50, MS) && near(s.execution.max, 6 * MS));
+        assert!(near(s.input_age.p99, 20_000));
+        assert_eq!(
+            (s.worst_cycle, s.worst_cycle_sim_time_ns, s.worst_cycle_ns),
+            (42, 210 * MS, 6 * MS)
+        );
+        assert_eq!((s.solves, s.solve_failures, s.iterations_max), (3, 1, 17));
+        assert_eq!(s.validate(), Ok(()));
+    }
+}
