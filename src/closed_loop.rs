@@ -94,7 +94,20 @@ impl ClosedLoop {
             wind,
             rates.physics_step_s,
         )?;
-        let mut autopilot = Autopilot::new(params, design, rates.control_period_s())?;
+        Self::from_plant(plant, design, rates)
+    }
+
+    /// A loop around a built `plant`: its autopilot designed from the plant's parameters and
+    /// reset to its current state (as an autopilot process resets to the first state it gets).
+    pub fn from_plant(
+        plant: Aircraft,
+        design: &DesignParams,
+        rates: LoopRates,
+    ) -> Result<Self, LoopError> {
+        if rates.physics_steps_per_control == 0 {
+            return Err(LoopError::NoPhysicsSteps);
+        }
+        let mut autopilot = Autopilot::new(plant.params(), design, rates.control_period_s())?;
         autopilot.reset(&plant.vehicle_state());
         Ok(Self {
             plant,

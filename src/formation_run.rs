@@ -12,27 +12,18 @@ use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use autopilot_proc::DesignParams;
 use hdrhistogram::Histogram;
 use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
-use shared::scenario::{GustLevel, Scenario};
+use shared::scenario::Scenario;
 use shared::{GuidanceCommand, VehicleState};
-use sim_proc::wind::WindError;
-use sim_proc::{DrydenGust, DrydenParams, EulerAngles, TrimError, TrimRequest, WindModel, trim};
+use sim_proc::{FleetError, start_plant};
 use std::time::Instant;
 use thiserror::Error;
 
 /// Why a run could not start or go on.
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum RunError {
-    /// No trim for a vehicle's start condition.
-    #[error("vehicle {vehicle}: start trim: {source}")]
-    Trim {
-        /// The vehicle.
-        vehicle: usize,
-        /// Why.
-        source: TrimError,
-    },
-    /// A wind model could not be built.
-    #[error("wind: {0}")]
-    Wind(#[from] WindError),
+    /// An aircraft could not be built at its start.
+    #[error(transparent)]
+    Fleet(#[from] FleetError),
     /// A closed loop failed.
     #[error("vehicle {vehicle}: {source}")]
     Loop {
@@ -88,58 +79,29 @@ fn whole_ratio(a: f64, b: f64) -> Option<u64> {
     ((r - a / b).abs() < 1e-6 && r >= 1.0).then_some(r as u64)
 }
 
-/// Builds one closed loop per vehicle at its start condition.
+/// Builds one closed loop per vehicle at its start condition (the sim process builds the same
+/// plants with [`sim_proc::start_plant`]).
 pub fn build_loops(scenario: &Scenario) -> Result<Vec<ClosedLoop>, RunError> {
+    let loop_rates = loop_rates(scenario)?;
+    let design = DesignParams::default();
+    (0..scenario.vehicles.len())
+        .map(|i| {
+            let (plant, _) = start_plant(scenario, i)?;
+            ClosedLoop::from_plant(plant, &design, loop_rates)
+                .map_err(|source| RunError::Loop { vehicle: i, source })
+        })
+        .collect()
+}
+
+/// The physics step and steps per autopilot period of `scenario`.
+pub fn loop_rates(scenario: &Scenario) -> Result<LoopRates, RunError> {
     let rates = &scenario.rates;
     let per_control =
         whole_ratio(rates.autopilot_period_s, rates.physics_step_s).ok_or(RunError::Rates)?;
-    let loop_rates = LoopRates {
+    Ok(LoopRates {
         physics_step_s: rates.physics_step_s,
         physics_steps_per_control: u32::try_from(per_control).map_err(|_| RunError::Rates)?,
-    };
-    let gusts = match scenario.wind.gusts {
-        GustLevel::None => DrydenParams::NONE,
-        GustLevel::Light => DrydenParams::LIGHT,
-        GustLevel::Moderate => DrydenParams::MODERATE,
-    };
-    let design = DesignParams::default();
-    scenario
-        .vehicles
-        .iter()
-        .enumerate()
-        .map(|(i, start)| {
-            let t = trim(&scenario.aircraft, &TrimRequest::level(start.airspeed_mps))
-                .map_err(|source| RunError::Trim { vehicle: i, source })?;
-            let mut initial = t.state;
-            initial.position_ned_m = start.position_ned_m;
-            initial.attitude = EulerAngles {
-                roll_rad: t.euler.roll_rad,
-                pitch_rad: t.euler.pitch_rad,
-                yaw_rad: start.course_rad,
-            }
-            .to_quaternion();
-            // In steady wind the trim's air-relative velocity rides on the wind.
-            let wind_body = initial.unit_attitude().inverse() * scenario.wind.steady_ned_mps;
-            initial.velocity_body_mps += wind_body;
-            // Each aircraft meets its own gusts: seed + index.
-            let gust = DrydenGust::new(
-                &gusts,
-                design.design_airspeed_mps,
-                rates.physics_step_s,
-                scenario.wind.seed.wrapping_add(i as u64),
-            )?;
-            let wind = WindModel::new(scenario.wind.steady_ned_mps, gust)?;
-            ClosedLoop::new(
-                &scenario.aircraft,
-                &design,
-                initial,
-                t.command,
-                wind,
-                loop_rates,
-            )
-            .map_err(|source| RunError::Loop { vehicle: i, source })
-        })
-        .collect()
+    })
 }
 
 /// The MPC's model of the autopilot's altitude loop, from the autopilot's own design: natural

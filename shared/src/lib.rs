@@ -1,9 +1,9 @@
 //! Types that more than one part of the formation stack speaks: the aircraft's parameters, the
 //! actuator and guidance commands, and the vehicle state the plant reports.
 //!
-//! `shared` owns data and its validation: it never computes physics or control. The one exception
-//! to "no IO" is [`ipc`], the single place where a process opens the run's iceoryx2 services; the
-//! sample types it carries are in [`samples`].
+//! `shared` owns data and its validation: it never computes physics or control. Two modules do
+//! IO: [`ipc`], the single place where a process opens the run's iceoryx2 services (the sample
+//! types it carries are in [`samples`]), and [`shipped`], which reads a scenario file.
 
 pub mod aircraft;
 pub mod command;
@@ -13,6 +13,7 @@ pub mod loop_stats;
 pub mod route;
 pub mod samples;
 pub mod scenario;
+pub mod shipped;
 pub mod vehicle;
 
 pub use aircraft::{AircraftParams, ParamsError};

@@ -13,6 +13,7 @@
 pub mod aero;
 pub mod air_data;
 pub mod aircraft;
+pub mod fleet;
 pub mod forces;
 pub mod linear;
 
@@ -24,6 +25,7 @@ pub mod wind;
 
 pub use air_data::{AirData, WindSample};
 pub use aircraft::{Aircraft, DEFAULT_PHYSICS_STEP_S, PlantError};
+pub use fleet::{FleetError, start_plant};
 pub use state::{EulerAngles, RigidBodyState};
 pub use trim::{Trim, TrimError, TrimRequest, trim};
 pub use wind::{DrydenGust, DrydenParams, WindModel};
