@@ -104,18 +104,10 @@ pub fn loop_rates(scenario: &Scenario) -> Result<LoopRates, RunError> {
     })
 }
 
-/// The MPC's model of the autopilot's altitude loop, from the autopilot's own design: natural
-/// frequency omega_theta / separation, its damping, and its band.
+/// The MPC's model of the autopilot's altitude loop, from the autopilot's own design.
 pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, RunError> {
-    let design = DesignParams::default();
-    let (gains, _) = autopilot_proc::design(&scenario.aircraft, &design)
-        .map_err(|e| RunError::Design(e.to_string()))?;
-    Ok(AltitudeLoopModel {
-        natural_frequency_rps: design.pitch_natural_frequency_rps
-            / design.altitude_bandwidth_separation,
-        damping: design.altitude_damping,
-        band_m: gains.altitude_band_m,
-    })
+    AltitudeLoopModel::of_autopilot(&scenario.aircraft, &DesignParams::default())
+        .map_err(|e| RunError::Design(e.to_string()))
 }
 
 /// Flies `scenario` for `duration_s` of simulated time.

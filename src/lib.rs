@@ -1,9 +1,9 @@
-//! The launcher of the formation stack, as a library: the in-process closed loop, step-response
-//! metrics and the flight demo that `formation` (the binary) runs.
+//! The launcher of the formation stack, as a library: the in-process run, the multi-process
+//! stack's launcher, the metrics and report, step-response metrics and the flight demo that
+//! `formation` (the binary) runs.
 //!
-//! This crate composes the physics (`sim_proc`) and the inner loop (`autopilot_proc`); it owns no
-//! physics or control law of its own. The multi-process stack and the MPC of later issues are
-//! launched from here too.
+//! This crate composes the physics (`sim_proc`), the inner loop (`autopilot_proc`) and the MPC
+//! (`mpc_proc`); it owns no physics or control law of its own.
 
 pub mod closed_loop;
 pub mod demo;
@@ -11,5 +11,6 @@ pub mod formation_run;
 pub mod metrics;
 pub mod report;
 pub mod scenario_files;
+pub mod stack;
 pub mod step_response;
 pub mod trim_report;

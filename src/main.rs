@@ -2,10 +2,11 @@
 
 use clap::{Parser, Subcommand};
 use formation::demo::{self, Experiment};
+use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, report, scenario_files};
 use shared::AircraftParams;
-use shared::formation::Architecture;
+use shared::process::{ArchitectureArg, ClockArg, ModeArg};
 use shared::scenario::MpcMode;
 use sim_proc::{TrimRequest, trim};
 use std::process::ExitCode;
@@ -28,10 +29,14 @@ enum Command {
         /// A shipped scenario's name (triangle, obstacles, crossing, gusts, reconfigure, swarm9)
         /// or a scenario file.
         scenario: Option<String>,
-        /// Step sim, autopilot and MPC in this one process on simulated time. Today the only way:
-        /// the multi-process stack comes with issue 4.
-        #[arg(long)]
+        /// Step sim, autopilot and MPC in this one process on simulated time (the reference the
+        /// process stack is checked against). The default until the realtime stack is built.
+        #[arg(long, conflicts_with = "clock")]
         inprocess: bool,
+        /// Run sim_proc, autopilot_proc and mpc_proc as separate processes over iceoryx2, on this
+        /// clock (lockstep: the sim is the clock master, as fast as the processes compute).
+        #[arg(long, value_enum)]
+        clock: Option<ClockArg>,
         /// Simulated seconds to fly (default: the scenario's duration).
         #[arg(long)]
         duration: Option<f64>,
@@ -64,20 +69,6 @@ enum Command {
     },
 }
 
-/// `--mode`.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum ModeArg {
-    Centralized,
-    Decentralized,
-}
-
-/// `--architecture`.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-enum ArchitectureArg {
-    LeaderFollower,
-    VirtualStructure,
-}
-
 /// A user's mistake: one line on stderr, exit status 2.
 fn usage_error(message: impl std::fmt::Display) -> ExitCode {
     eprintln!("formation: {message}");
@@ -85,6 +76,18 @@ fn usage_error(message: impl std::fmt::Display) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    // The launcher starts the stack's processes as this executable under their own names.
+    let argv0 = std::env::args_os().next().and_then(|a| {
+        std::path::Path::new(&a)
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+    });
+    match argv0.as_deref() {
+        Some("sim_proc") => return sim_proc::process_loop::process_main(),
+        Some("autopilot_proc") => return autopilot_proc::process_loop::process_main(),
+        Some("mpc_proc") => return mpc_proc::process_loop::process_main(),
+        _ => {}
+    }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => match e.kind() {
@@ -101,6 +104,7 @@ fn main() -> ExitCode {
     let command = cli.command.unwrap_or(Command::Run {
         scenario: None,
         inprocess: true,
+        clock: None,
         duration: None,
         report: None,
         mode: None,
@@ -109,14 +113,15 @@ fn main() -> ExitCode {
     match command {
         Command::Run {
             scenario,
-            inprocess,
+            inprocess: _,
+            clock,
             duration,
             report,
             mode,
             architecture,
         } => run_scenario(
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
-            inprocess,
+            clock,
             duration,
             report.as_deref(),
             mode,
@@ -134,7 +139,7 @@ fn main() -> ExitCode {
 
 fn run_scenario(
     name: &str,
-    inprocess: bool,
+    clock: Option<ClockArg>,
     duration: Option<f64>,
     report_path: Option<&std::path::Path>,
     mode: Option<ModeArg>,
@@ -145,16 +150,10 @@ fn run_scenario(
         Err(e) => return usage_error(e),
     };
     if let Some(m) = mode {
-        scenario.mpc.mode = match m {
-            ModeArg::Centralized => MpcMode::Centralized,
-            ModeArg::Decentralized => MpcMode::Decentralized,
-        };
+        scenario.mpc.mode = m.mode();
     }
     if let Some(a) = architecture {
-        scenario.formation.architecture = match a {
-            ArchitectureArg::LeaderFollower => Architecture::LeaderFollower,
-            ArchitectureArg::VirtualStructure => Architecture::VirtualStructure,
-        };
+        scenario.formation.architecture = a.architecture();
     }
     let duration_s = duration.unwrap_or(scenario.duration_s);
     if !duration_s.is_finite() || duration_s <= 0.0 {
@@ -162,32 +161,60 @@ fn run_scenario(
             "--duration must be a positive number of seconds, got {duration_s}"
         ));
     }
-    if !inprocess {
-        eprintln!(
-            "formation: the multi-process stack is not built yet (issue 4); flying in process on \
-             simulated time"
-        );
-    }
-    println!(
-        "Flying scenario {} ({} aircraft, {} MPC) for {duration_s} s of simulated time, in \
-         process...",
-        scenario.name,
-        scenario.vehicles.len(),
-        match scenario.mpc.mode {
-            MpcMode::Centralized => "centralized",
-            MpcMode::Decentralized => "decentralized",
+    let mode_name = match scenario.mpc.mode {
+        MpcMode::Centralized => "centralized",
+        MpcMode::Decentralized => "decentralized",
+    };
+    let (recording, clock_name, loops) = match clock {
+        None => {
+            println!(
+                "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
+                 time, in process...",
+                scenario.name,
+                scenario.vehicles.len(),
+            );
+            match formation_run::run(&scenario, duration_s) {
+                Ok(r) => (r, "inprocess", None),
+                Err(e) => {
+                    eprintln!("formation: run failed: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
         }
-    );
-    let recording = match formation_run::run(&scenario, duration_s) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("formation: run failed: {e}");
-            return ExitCode::FAILURE;
+        Some(ClockArg::Realtime) => {
+            return usage_error(
+                "--clock realtime is not built yet; use --clock lockstep or --inprocess",
+            );
+        }
+        Some(ClockArg::Lockstep) => {
+            println!(
+                "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
+                 time, as separate processes in lockstep...",
+                scenario.name,
+                scenario.vehicles.len(),
+            );
+            let spec = StackSpec {
+                scenario: name.to_string(),
+                mode,
+                architecture,
+                duration_s,
+                timeout_s: 60.0,
+            };
+            match stack::run_lockstep(&scenario, &spec) {
+                Ok((r, loops)) => (r, "lockstep", Some(loops)),
+                Err(e) => {
+                    eprintln!("formation: run failed: {e}");
+                    return ExitCode::FAILURE;
+                }
+            }
         }
     };
     let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
-    let report = report::build(&scenario, &recording, &metrics, "inprocess");
+    let report = report::build(&scenario, &recording, &metrics, clock_name);
     print!("{}", report::summary(&report));
+    if let Some(loops) = &loops {
+        print!("{}", stack::loops_table(loops));
+    }
     if let Some(path) = report_path {
         let json = match serde_json::to_string_pretty(&report) {
             Ok(j) => j,

@@ -4,12 +4,13 @@
 //!
 //! Gains are not pasted constants: [`design`] derives them from the aircraft model's trim and
 //! transfer functions (`sim_proc::linear`) and the design parameters in [`DesignParams`]. The
-//! library is pure (no IO, no clock, no IPC) and [`Autopilot::step`] allocates nothing; the
-//! process loop of a later issue wraps it, with the fail-safe on stale guidance.
+//! control code is pure (no IO, no clock, no IPC) and [`Autopilot::step`] allocates nothing; the
+//! one IO module, [`process_loop`], is the autopilot process's loop around it.
 
 pub mod autopilot;
 pub mod design;
 pub mod pid;
+pub mod process_loop;
 
 pub use autopilot::{Autopilot, AutopilotError, InnerTargets, wrap_angle};
 pub use design::{DesignError, DesignParams, Gains, design};

@@ -120,6 +120,23 @@ pub struct AltitudeLoopModel {
     pub band_m: f64,
 }
 
+impl AltitudeLoopModel {
+    /// The altitude loop of the autopilot `design` gives for `params`: natural frequency
+    /// omega_theta / separation, its damping, and its band.
+    pub fn of_autopilot(
+        params: &shared::AircraftParams,
+        design: &autopilot_proc::DesignParams,
+    ) -> Result<Self, autopilot_proc::DesignError> {
+        let (gains, _) = autopilot_proc::design(params, design)?;
+        Ok(Self {
+            natural_frequency_rps: design.pitch_natural_frequency_rps
+                / design.altitude_bandwidth_separation,
+            damping: design.altitude_damping,
+            band_m: gains.altitude_band_m,
+        })
+    }
+}
+
 /// The formation MPC, for the whole formation or for one aircraft of it.
 ///
 /// [`FormationMpc::new`] plans for every aircraft: one QP (centralized) or one QP per aircraft

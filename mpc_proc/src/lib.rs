@@ -3,12 +3,14 @@
 //! weight P, stage weights Q and R, prediction, control and constraint horizons Np, Nu, Nc,
 //! bounds on inputs and outputs).
 //!
-//! `mpc_proc` plans; it never reads a clock, a file or a socket. Time comes in with the states.
+//! `mpc_proc` plans; its controller never reads a clock, a file or a socket (time comes in with
+//! the states). The one IO module, [`process_loop`], is the MPC process's loop around it.
 
 pub mod config;
 pub mod controller;
 pub mod guidance;
 pub mod problem;
+pub mod process_loop;
 pub mod published;
 pub mod sparse;
 

@@ -14,9 +14,10 @@
 //! - Signals: nodes do not install iceoryx2's SIGINT/SIGTERM handler; the processes handle
 //!   signals themselves.
 
+use crate::samples::LoopKind;
 use crate::samples::{
-    ActuatorSample, GuidanceSample, LoopStatsSample, PredictedPathSample, SampleError, Stamp,
-    VehicleStateSample,
+    ActuatorSample, ControlSample, GuidanceSample, LoopStatsSample, MpcCycleSample,
+    PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
 };
 use crate::scenario::MAX_VEHICLES;
 use iceoryx2::port::listener::Listener;
@@ -66,7 +67,8 @@ fn iox(what: impl Into<String>) -> impl FnOnce(&dyn Debug) -> IpcError {
     }
 }
 
-/// Every stream of a run: what flows, and for which aircraft.
+/// Every stream of a run: what flows, and from which publisher. Every topic has one publishing
+/// process, so that sequence numbers per topic are meaningful.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Topic {
     /// [`VehicleStateSample`]s of one aircraft, from the sim.
@@ -77,8 +79,14 @@ pub enum Topic {
     Guidance(u32),
     /// [`PredictedPathSample`]s of one aircraft, from the MPC.
     Path(u32),
-    /// [`LoopStatsSample`]s of every loop.
-    LoopStats,
+    /// [`LoopStatsSample`]s of one process's loop (kind, instance).
+    LoopStats(LoopKind, u32),
+    /// [`MpcCycleSample`]s of one MPC process (its instance).
+    MpcCycles(u32),
+    /// [`ControlSample`]s from the launcher to every process.
+    Control,
+    /// [`StatusSample`]s of one process (kind, instance).
+    Status(LoopKind, u32),
 }
 
 impl Topic {
@@ -89,7 +97,10 @@ impl Topic {
             Topic::Actuator(i) => format!("formation/vehicle/{i}/actuator"),
             Topic::Guidance(i) => format!("formation/vehicle/{i}/guidance"),
             Topic::Path(i) => format!("formation/vehicle/{i}/path"),
-            Topic::LoopStats => "formation/loop_stats".to_string(),
+            Topic::LoopStats(kind, i) => format!("formation/{}/{i}/loop_stats", kind.name()),
+            Topic::MpcCycles(i) => format!("formation/mpc/{i}/cycles"),
+            Topic::Control => "formation/control".to_string(),
+            Topic::Status(kind, i) => format!("formation/{}/{i}/status", kind.name()),
         }
     }
 }
@@ -151,6 +162,37 @@ impl Sample for LoopStatsSample {
     }
     fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
         LoopStatsSample::validate(self)
+    }
+}
+
+impl Sample for MpcCycleSample {
+    const KIND: &'static str = "mpc_cycle";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
+        MpcCycleSample::validate(self, vehicle_count)
+    }
+}
+
+impl Sample for ControlSample {
+    const KIND: &'static str = "control";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
+        self.code().map(|_| ())
+    }
+}
+
+impl Sample for StatusSample {
+    const KIND: &'static str = "status";
+    fn stamp(&self) -> &Stamp {
+        &self.stamp
+    }
+    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
+        crate::samples::LoopKind::from_code(self.kind)?;
+        self.state().map(|_| ())
     }
 }
 

@@ -3,13 +3,15 @@
 //!
 //! `shared` owns data and its validation: it never computes physics or control. Two modules do
 //! IO: [`ipc`], the single place where a process opens the run's iceoryx2 services (the sample
-//! types it carries are in [`samples`]), and [`shipped`], which reads a scenario file.
+//! types it carries are in [`samples`]), [`shipped`], which reads a scenario file, and [`process`], what every process of the stack
+//! does the same way (command line, handshake with the launcher, the monotonic clock).
 
 pub mod aircraft;
 pub mod command;
 pub mod formation;
 pub mod ipc;
 pub mod loop_stats;
+pub mod process;
 pub mod route;
 pub mod samples;
 pub mod scenario;

@@ -334,16 +334,19 @@ impl PredictedPathSample {
         }
     }
 
-    /// Finite numbers over the steps in use, 1..=capacity steps, a positive step, and an aircraft
-    /// of the run's `count`.
+    /// Finite numbers over the steps in use, at most the capacity (0: the aircraft has no plan
+    /// yet), a positive step, and an aircraft of the run's `count`.
     pub fn validate(&self, count: usize) -> Result<(), SampleError> {
         in_range(self.vehicle, count)?;
         let n = self.steps as usize;
-        if n == 0 || n > PATH_CAPACITY {
+        if n > PATH_CAPACITY {
             return Err(SampleError::BadLength {
                 steps: self.steps,
                 capacity: PATH_CAPACITY,
             });
+        }
+        if n == 0 {
+            return Ok(());
         }
         finite(&[self.start_time_s, self.step_s])?;
         if self.step_s <= 0.0 {
@@ -376,6 +379,15 @@ pub enum LoopKind {
 }
 
 impl LoopKind {
+    /// Its name in service names, reports and process names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Sim => "sim",
+            Self::Autopilot => "autopilot",
+            Self::Mpc => "mpc",
+        }
+    }
+
     /// The kind of a code carried in a sample.
     pub fn from_code(code: u32) -> Result<Self, SampleError> {
         match code {
@@ -462,8 +474,136 @@ impl LoopStatsSample {
     }
 }
 
+/// What the launcher tells every process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ControlCode {
+    /// Start the run; `value` is the first release time (CLOCK_MONOTONIC, ns).
+    Start = 1,
+    /// Stop at the next chance and exit cleanly.
+    Stop = 2,
+    /// Lockstep flow control: the launcher has recorded every state up to tick `value`.
+    Recorded = 3,
+}
+
+/// A command from the launcher to the processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::ControlSample")]
+pub struct ControlSample {
+    /// Stamp.
+    pub stamp: Stamp,
+    /// [`ControlCode`].
+    pub code: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// The code's argument.
+    pub value: u64,
+}
+
+impl ControlSample {
+    /// The command it carries.
+    pub fn code(&self) -> Result<ControlCode, SampleError> {
+        match self.code {
+            1 => Ok(ControlCode::Start),
+            2 => Ok(ControlCode::Stop),
+            3 => Ok(ControlCode::Recorded),
+            _ => Err(SampleError::UnknownCode("control")),
+        }
+    }
+}
+
+/// Where a process is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ProcessState {
+    /// Its ports are open: it can be started.
+    Ready = 1,
+    /// It has finished its last cycle and published its final statistics.
+    Done = 2,
+    /// It stopped on an error (its stderr says which).
+    Failed = 3,
+}
+
+/// A process's report of its state to the launcher.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::StatusSample")]
+pub struct StatusSample {
+    /// Stamp.
+    pub stamp: Stamp,
+    /// [`LoopKind`] code of the process's loop.
+    pub kind: u32,
+    /// Its instance (aircraft index, or 0 for a process of all aircraft).
+    pub instance: u32,
+    /// [`ProcessState`] code.
+    pub state: u32,
+    /// Its process id.
+    pub pid: u32,
+}
+
+impl StatusSample {
+    /// The state it reports.
+    pub fn state(&self) -> Result<ProcessState, SampleError> {
+        match self.state {
+            1 => Ok(ProcessState::Ready),
+            2 => Ok(ProcessState::Done),
+            3 => Ok(ProcessState::Failed),
+            _ => Err(SampleError::UnknownCode("process state")),
+        }
+    }
+}
+
+/// QP solves one MPC cycle record can carry: one per aircraft of the largest run.
+pub const MAX_SOLVES: usize = MAX_VEHICLES;
+
+/// One MPC cycle, as the MPC process reports it for the run report: what each QP solve did.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::MpcCycleSample")]
+pub struct MpcCycleSample {
+    /// Stamp; its source is the state tick the cycle started from.
+    pub stamp: Stamp,
+    /// The MPC instance (aircraft index decentralized, 0 centralized).
+    pub instance: u32,
+    /// Solves in this cycle.
+    pub solves: u32,
+    /// Wall time of the whole cycle (ns).
+    pub compute_ns: u64,
+    /// Per solve: 1 if it gave a usable plan.
+    pub solved: [u32; MAX_SOLVES],
+    /// Per solve: interior-point iterations.
+    pub iterations: [u32; MAX_SOLVES],
+    /// Per solve: largest slack (m).
+    pub max_slack_m: [f64; MAX_SOLVES],
+    /// Per solve: clarabel's solve time (s).
+    pub solver_time_s: [f64; MAX_SOLVES],
+}
+
+impl MpcCycleSample {
+    /// At most [`MAX_SOLVES`] solves, flags 0 or 1, finite numbers.
+    pub fn validate(&self, count: usize) -> Result<(), SampleError> {
+        in_range(self.instance, count)?;
+        let n = self.solves as usize;
+        if n > MAX_SOLVES {
+            return Err(SampleError::BadLength {
+                steps: self.solves,
+                capacity: MAX_SOLVES,
+            });
+        }
+        if self.solved[..n].iter().any(|&f| f > 1) {
+            return Err(SampleError::UnknownCode("solved flag"));
+        }
+        finite(&self.max_slack_m[..n])?;
+        finite(&self.solver_time_s[..n])
+    }
+}
+
 // The layouts are part of the protocol between separately built binaries: any change must be
 // deliberate.
+const _: () = assert!(size_of::<ControlSample>() == 40 + 16);
+const _: () = assert!(size_of::<StatusSample>() == 40 + 16);
+const _: () = assert!(size_of::<MpcCycleSample>() == 40 + 16 + MAX_SOLVES * (4 + 4 + 8 + 8));
 const _: () = assert!(size_of::<Stamp>() == 40);
 const _: () = assert!(size_of::<VehicleStateSample>() == 40 + 8 + 8 + 8 * 18);
 const _: () = assert!(size_of::<ActuatorSample>() == 40 + 8 + 32);
@@ -556,6 +696,8 @@ mod tests {
         );
 
         let mut path = PredictedPathSample::empty(Stamp::default(), 0);
+        assert_eq!(path.validate(3), Ok(()));
+        path.steps = PATH_CAPACITY as u32 + 1;
         assert!(matches!(
             path.validate(3),
             Err(SampleError::BadLength { .. })

@@ -2,9 +2,9 @@
 //! model) flying through steady wind and Dryden gusts, integrated with RK4; and the trim solver and
 //! numerical linearisation that the autopilot's gain design uses.
 //!
-//! The library is pure: no IO, no clock, no IPC. Time is the number of physics steps taken. The
-//! process loop that publishes states and reads actuator commands (a later issue) wraps
-//! [`Aircraft`] without changing it.
+//! The model is pure: no IO, no clock, no IPC; time is the number of physics steps taken. The one
+//! IO module is [`process_loop`], the sim process's loop that publishes states and reads actuator
+//! commands over iceoryx2 around [`Aircraft`], without changing it.
 //!
 //! Where to look: lift and drag in [`aero`], thrust in [`propulsion`], airspeed, alpha, beta and
 //! course in [`air_data`] (and only there), the equations of motion in [`rigid_body`], gusts in
@@ -16,6 +16,7 @@ pub mod aircraft;
 pub mod fleet;
 pub mod forces;
 pub mod linear;
+pub mod process_loop;
 
 pub mod propulsion;
 pub mod rigid_body;

@@ -1,0 +1,165 @@
+//! The autopilot process of one aircraft: [`Autopilot`] behind iceoryx2. The thin IO loop around
+//! the pure autopilot, which never sees IPC or a clock.
+//!
+//! Lockstep: at tick k it waits for its aircraft's state of tick k; if an MPC command takes
+//! effect at tick k (the MPC cycle of tick m, effective one compute delay later, as in the
+//! in-process run) it waits for the guidance computed from tick m; then it steps the autopilot and
+//! publishes the actuator command, stamped with the state it answers.
+
+use crate::autopilot::Autopilot;
+use crate::design::DesignParams;
+use shared::GuidanceCommand;
+use shared::ipc::RunIpc;
+use shared::ipc::Topic;
+use shared::loop_stats::{CycleTimes, LoopAccount};
+use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
+use shared::samples::{
+    ActuatorSample, GuidanceSample, LoopKind, ProcessState, Stamp, VehicleStateSample,
+    sim_time_to_ns,
+};
+use shared::scenario::Scenario;
+
+/// The tick at which the command of the MPC cycle run at tick `mpc_tick` takes effect: the first
+/// tick whose time reaches the cycle's time plus the compute delay (the in-process run's rule).
+pub fn effective_tick(scenario: &Scenario, mpc_tick: u64) -> u64 {
+    let period = scenario.rates.autopilot_period_s;
+    let effective = mpc_tick as f64 * period + scenario.mpc.compute_delay_s;
+    let mut k = mpc_tick;
+    while effective > k as f64 * period + 1e-9 {
+        k += 1;
+    }
+    k
+}
+
+/// Runs the autopilot of aircraft `vehicle` to the end of the run.
+pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
+    let scenario = args.load_scenario()?;
+    let duration_s = args.duration_s(&scenario)?;
+    let timeout = args.timeout()?;
+    if args.clock == ClockArg::Realtime {
+        return Err(ProcessError::Argument(
+            "--clock realtime is not built yet; use --clock lockstep".into(),
+        ));
+    }
+    let n = scenario.vehicles.len();
+    if vehicle as usize >= n {
+        return Err(ProcessError::Argument(format!(
+            "--vehicle {vehicle}: the scenario has {n} aircraft"
+        )));
+    }
+    let period_s = scenario.rates.autopilot_period_s;
+    let period_ns = sim_time_to_ns(period_s);
+    let mpc_every = scenario.rates.autopilot_periods_per_mpc_period();
+    let mut autopilot = Autopilot::new(&scenario.aircraft, &DesignParams::default(), period_s)
+        .map_err(|e| ProcessError::Failed(e.to_string()))?;
+
+    let ipc = RunIpc::open(&args.namespace, &format!("autopilot_proc_{vehicle}"), n)?;
+    let mut state_in = ipc.subscriber::<VehicleStateSample>(Topic::State(vehicle), true)?;
+    let mut guidance_in = ipc.subscriber::<GuidanceSample>(Topic::Guidance(vehicle), true)?;
+    let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::Actuator(vehicle), true)?;
+    let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Autopilot, vehicle), false)?;
+    let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
+    link.ready_and_wait_for_start(timeout)?;
+
+    let ticks = (duration_s / period_s).round() as u64;
+    let mut account = LoopAccount::new(LoopKind::Autopilot, vehicle, period_ns, period_ns);
+    let stats_every = (1.0 / period_s).round().max(1.0) as u64;
+    let mut stats_seq = 0u64;
+    let mut guidance: Option<GuidanceCommand> = None;
+    for k in 0..ticks {
+        let sample = wait_for(
+            &mut state_in,
+            &mut link,
+            timeout,
+            || format!("vehicle {vehicle}'s state of tick {k}"),
+            |s| s.stamp.seq == k,
+        )?;
+        let state = sample.state();
+        let command = match guidance {
+            Some(g) => g,
+            None => {
+                // The first state: start as the in-process loop does, reset to it and holding it.
+                autopilot.reset(&state);
+                GuidanceCommand::hold(state.airspeed_mps, state.course_rad, state.altitude_m())
+            }
+        };
+        guidance = Some(command);
+        // Only the latest MPC cycle's command can take effect (in process a newer cycle
+        // replaces a command still pending).
+        let mpc_tick = k - k % mpc_every;
+        if effective_tick(&scenario, mpc_tick) == k {
+            let g = wait_for(
+                &mut guidance_in,
+                &mut link,
+                timeout,
+                || format!("vehicle {vehicle}'s guidance of the MPC cycle at tick {mpc_tick}"),
+                |g| g.stamp.source_seq == mpc_tick,
+            )?;
+            guidance = Some(g.command());
+        }
+        // In lockstep a cycle is released when its inputs are there.
+        let started = monotonic_ns();
+        let in_force = guidance.unwrap_or(command);
+        let actuators = autopilot
+            .step(&in_force, &state)
+            .map_err(|e| ProcessError::Failed(format!("tick {k}: {e}")))?;
+        let stamp = Stamp {
+            seq: k,
+            sim_time_ns: sample.stamp.sim_time_ns,
+            publish_ns: monotonic_ns(),
+            source_seq: k,
+            source_publish_ns: sample.stamp.publish_ns,
+        };
+        actuator_out.publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
+        let finished = monotonic_ns();
+        account.record(&CycleTimes {
+            release_ns: started,
+            start_ns: started,
+            finish_ns: finished,
+            sim_time_ns: sample.stamp.sim_time_ns,
+            input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
+        });
+        if (k + 1).is_multiple_of(stats_every) {
+            stats.publish(account.sample(stats_stamp(&mut stats_seq, stamp.sim_time_ns), false))?;
+        }
+    }
+    let end_ns = sim_time_to_ns(ticks as f64 * period_s);
+    stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+    link.announce(ProcessState::Done)?;
+    Ok(())
+}
+
+fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
+    let s = Stamp {
+        seq: *seq,
+        sim_time_ns,
+        publish_ns: monotonic_ns(),
+        source_seq: Stamp::NO_SOURCE,
+        source_publish_ns: 0,
+    };
+    *seq += 1;
+    s
+}
+
+/// The command line of `autopilot_proc`.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "autopilot_proc",
+    version,
+    about = "One aircraft's autopilot process"
+)]
+struct Cli {
+    /// The aircraft (0 is the leader).
+    #[arg(long)]
+    vehicle: u32,
+    #[command(flatten)]
+    args: ProcessArgs,
+}
+
+/// `autopilot_proc`'s main: parses its command line, names the process, runs, and maps the
+/// outcome to an exit status.
+pub fn process_main() -> std::process::ExitCode {
+    let cli = <Cli as clap::Parser>::parse();
+    shared::process::set_process_name(&format!("autopilot_{}", cli.vehicle));
+    shared::process::exit_code("autopilot_proc", run(&cli.args, cli.vehicle))
+}

@@ -1,0 +1,227 @@
+//! The MPC process: [`FormationMpc`] behind iceoryx2, for the whole formation (centralized) or for
+//! one aircraft (decentralized, one process per aircraft). The thin IO loop around the pure
+//! controller, which never sees IPC or a clock.
+//!
+//! Lockstep: at every MPC tick m it waits for every aircraft's state of tick m and, when
+//! decentralized, for every other aircraft's plan of the previous cycle; it plans, then publishes
+//! each owned aircraft's guidance (in force one compute delay later), its plan, and the cycle's
+//! solve records.
+
+use crate::controller::{AltitudeLoopModel, FormationMpc};
+use crate::published::{path_sample, plan_from_sample};
+use autopilot_proc::DesignParams;
+use shared::VehicleState;
+use shared::ipc::{Checked, Outbox, RunIpc, Topic};
+use shared::loop_stats::{CycleTimes, LoopAccount};
+use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
+use shared::samples::{
+    GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, ProcessState, Stamp,
+    VehicleStateSample, sim_time_to_ns,
+};
+use shared::scenario::MpcMode;
+
+/// Runs the MPC to the end of the run: for every aircraft (`vehicle` None, centralized or
+/// decentralized in one process) or for aircraft `vehicle` alone (decentralized).
+pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError> {
+    let scenario = args.load_scenario()?;
+    let duration_s = args.duration_s(&scenario)?;
+    let timeout = args.timeout()?;
+    if args.clock == ClockArg::Realtime {
+        return Err(ProcessError::Argument(
+            "--clock realtime is not built yet; use --clock lockstep".into(),
+        ));
+    }
+    let n = scenario.vehicles.len();
+    let altitude_loop =
+        AltitudeLoopModel::of_autopilot(&scenario.aircraft, &DesignParams::default())
+            .map_err(|e| ProcessError::Failed(e.to_string()))?;
+    let mut mpc = match vehicle {
+        None => FormationMpc::new(&scenario, altitude_loop),
+        Some(v) if scenario.mpc.mode == MpcMode::Decentralized && (v as usize) < n => {
+            FormationMpc::for_aircraft(&scenario, altitude_loop, v as usize)
+        }
+        Some(v) => {
+            return Err(ProcessError::Argument(format!(
+                "--vehicle {v}: needs a decentralized scenario with more than {v} aircraft"
+            )));
+        }
+    }
+    .map_err(|e| ProcessError::Failed(e.to_string()))?;
+    let owned: Vec<u32> = mpc.owned().iter().map(|&i| i as u32).collect();
+    let instance = vehicle.unwrap_or(0);
+    let period_s = scenario.rates.autopilot_period_s;
+    let mpc_every = scenario.rates.autopilot_periods_per_mpc_period();
+    let mpc_period_ns = sim_time_to_ns(scenario.rates.mpc_period_s);
+
+    let node = match vehicle {
+        Some(v) => format!("mpc_proc_{v}"),
+        None => "mpc_proc".to_string(),
+    };
+    let ipc = RunIpc::open(&args.namespace, &node, n)?;
+    let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
+        .map(|j| ipc.subscriber(Topic::State(j), true))
+        .collect::<Result<_, _>>()?;
+    // The others' plans, when this process plans for one aircraft only.
+    let mut paths_in: Vec<(usize, Checked<PredictedPathSample>)> = match vehicle {
+        Some(v) => (0..n as u32)
+            .filter(|&j| j != v)
+            .map(|j| Ok((j as usize, ipc.subscriber(Topic::Path(j), true)?)))
+            .collect::<Result<_, ProcessError>>()?,
+        None => Vec::new(),
+    };
+    let mut guidance_out: Vec<Outbox<GuidanceSample>> = owned
+        .iter()
+        .map(|&i| ipc.publisher(Topic::Guidance(i), true))
+        .collect::<Result<_, _>>()?;
+    let mut path_out: Vec<Outbox<PredictedPathSample>> = owned
+        .iter()
+        .map(|&i| ipc.publisher(Topic::Path(i), true))
+        .collect::<Result<_, _>>()?;
+    let mut cycles_out = ipc.publisher::<MpcCycleSample>(Topic::MpcCycles(instance), false)?;
+    let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Mpc, instance), false)?;
+    let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
+    link.ready_and_wait_for_start(timeout)?;
+
+    let ticks = (duration_s / period_s).round() as u64;
+    let mut account = LoopAccount::new(LoopKind::Mpc, instance, mpc_period_ns, mpc_period_ns);
+    let stats_every = (1.0 / scenario.rates.mpc_period_s).round().max(1.0) as u64;
+    let mut states: Vec<VehicleState> = Vec::with_capacity(n);
+    let mut stamps: Vec<Stamp> = Vec::with_capacity(n);
+    let mut stats_seq = 0u64;
+    for (cycle, m) in (0..ticks).step_by(mpc_every as usize).enumerate() {
+        let cycle = cycle as u64;
+        states.clear();
+        stamps.clear();
+        for (j, inbox) in states_in.iter_mut().enumerate() {
+            let s = wait_for(
+                inbox,
+                &mut link,
+                timeout,
+                || format!("vehicle {j}'s state of tick {m}"),
+                |s| s.stamp.seq == m,
+            )?;
+            states.push(s.state());
+            stamps.push(s.stamp);
+        }
+        if m > 0 {
+            let previous = m - mpc_every;
+            for (j, inbox) in paths_in.iter_mut() {
+                let p = wait_for(
+                    inbox,
+                    &mut link,
+                    timeout,
+                    || format!("vehicle {j}'s plan of the MPC cycle at tick {previous}"),
+                    |p| p.stamp.source_seq == previous,
+                )?;
+                if p.steps > 0 {
+                    mpc.set_published_plan(*j, plan_from_sample(&p))
+                        .map_err(|e| ProcessError::Failed(e.to_string()))?;
+                }
+            }
+        }
+        let started = monotonic_ns();
+        let out = mpc
+            .step(m as f64 * period_s, &states)
+            .map_err(|e| ProcessError::Failed(format!("MPC cycle at tick {m}: {e}")))?;
+        let computed = monotonic_ns();
+        let sim_ns = stamps[0].sim_time_ns;
+        let effective_ns = sim_time_to_ns(out.effective_time_s);
+        for (idx, &v) in owned.iter().enumerate() {
+            let stamp = Stamp {
+                seq: cycle,
+                sim_time_ns: sim_ns,
+                publish_ns: monotonic_ns(),
+                source_seq: m,
+                source_publish_ns: stamps[v as usize].publish_ns,
+            };
+            guidance_out[idx].publish(GuidanceSample::new(
+                stamp,
+                v,
+                effective_ns,
+                &out.commands[idx],
+            ))?;
+            let path = match &mpc.plans()[v as usize] {
+                Some(plan) => {
+                    path_sample(stamp, v, plan).map_err(|e| ProcessError::Failed(e.to_string()))?
+                }
+                None => PredictedPathSample::empty(stamp, v),
+            };
+            path_out[idx].publish(path)?;
+        }
+        let mut record = MpcCycleSample {
+            stamp: Stamp {
+                seq: cycle,
+                sim_time_ns: sim_ns,
+                publish_ns: monotonic_ns(),
+                source_seq: m,
+                source_publish_ns: stamps[0].publish_ns,
+            },
+            instance,
+            solves: out.solves.len().min(MAX_SOLVES) as u32,
+            compute_ns: computed - started,
+            ..MpcCycleSample::default()
+        };
+        let mut failures = 0;
+        let mut iterations_max = 0;
+        for (s, r) in out.solves.iter().take(MAX_SOLVES).enumerate() {
+            record.solved[s] = u32::from(r.solved);
+            record.iterations[s] = r.iterations;
+            record.max_slack_m[s] = r.max_slack_m;
+            record.solver_time_s[s] = r.solver_time_s;
+            failures += u64::from(!r.solved);
+            iterations_max = iterations_max.max(u64::from(r.iterations));
+        }
+        cycles_out.publish(record)?;
+        let finished = monotonic_ns();
+        let oldest = stamps.iter().map(|s| s.publish_ns).min().unwrap_or(started);
+        account.record(&CycleTimes {
+            release_ns: started,
+            start_ns: started,
+            finish_ns: finished,
+            sim_time_ns: sim_ns,
+            input_age_ns: Some(started.saturating_sub(oldest)),
+        });
+        account.record_solves(out.solves.len() as u64, failures, iterations_max);
+        if (cycle + 1).is_multiple_of(stats_every) {
+            stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+        }
+    }
+    let end_ns = sim_time_to_ns(ticks as f64 * period_s);
+    stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+    link.announce(ProcessState::Done)?;
+    Ok(())
+}
+
+fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
+    let s = Stamp {
+        seq: *seq,
+        sim_time_ns,
+        publish_ns: monotonic_ns(),
+        source_seq: Stamp::NO_SOURCE,
+        source_publish_ns: 0,
+    };
+    *seq += 1;
+    s
+}
+
+/// The command line of `mpc_proc`.
+#[derive(Debug, clap::Parser)]
+#[command(name = "mpc_proc", version, about = "The formation MPC process")]
+struct Cli {
+    /// Plan for this aircraft only (decentralized); without it, for all.
+    #[arg(long)]
+    vehicle: Option<u32>,
+    #[command(flatten)]
+    args: ProcessArgs,
+}
+
+/// `mpc_proc`'s main: parses its command line, names the process, runs, and maps the outcome to
+/// an exit status.
+pub fn process_main() -> std::process::ExitCode {
+    let cli = <Cli as clap::Parser>::parse();
+    shared::process::set_process_name(&match cli.vehicle {
+        Some(v) => format!("mpc_{v}"),
+        None => "mpc".to_string(),
+    });
+    shared::process::exit_code("mpc_proc", run(&cli.args, cli.vehicle))
+}

@@ -1,0 +1,349 @@
+//! What every process of the stack does the same way: its command line, loading the scenario
+//! with the launcher's overrides, the ready/start/done handshake with the launcher, waiting for an
+//! input while watching for a stop, and reading CLOCK_MONOTONIC.
+
+use crate::formation::Architecture;
+use crate::ipc::{Checked, IpcError, Outbox, RunIpc, Sample, Topic};
+use crate::samples::{ControlCode, ControlSample, LoopKind, ProcessState, Stamp, StatusSample};
+use crate::scenario::{MpcMode, Scenario};
+use crate::shipped::{self, LoadError};
+use std::time::Duration;
+use thiserror::Error;
+
+/// The command line every process takes (the launcher passes the same to all).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ProcessArgs {
+    /// A shipped scenario's name or a scenario file.
+    #[arg(long)]
+    pub scenario: String,
+    /// The run's namespace (the launcher makes a unique one per run).
+    #[arg(long)]
+    pub namespace: String,
+    /// Override the scenario's MPC mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
+    /// Override the scenario's formation architecture.
+    #[arg(long, value_enum)]
+    pub architecture: Option<ArchitectureArg>,
+    /// Simulated seconds to fly (default: the scenario's duration).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// How time advances.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub clock: ClockArg,
+    /// Seconds to wait for the launcher or an input before giving up.
+    #[arg(long, default_value_t = 30.0)]
+    pub timeout: f64,
+}
+
+/// `--mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    /// One QP for all aircraft.
+    Centralized,
+    /// One QP per aircraft.
+    Decentralized,
+}
+
+/// `--architecture`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ArchitectureArg {
+    /// Wingmen keep slots on the leader.
+    LeaderFollower,
+    /// Every aircraft keeps a slot on a virtual point.
+    VirtualStructure,
+}
+
+/// `--clock`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ClockArg {
+    /// The sim is the clock master; the run goes as fast as the processes compute.
+    Lockstep,
+    /// Fixed-rate loops on CLOCK_MONOTONIC.
+    Realtime,
+}
+
+impl ModeArg {
+    /// The scenario's value.
+    pub fn mode(self) -> MpcMode {
+        match self {
+            Self::Centralized => MpcMode::Centralized,
+            Self::Decentralized => MpcMode::Decentralized,
+        }
+    }
+}
+
+impl ArchitectureArg {
+    /// The scenario's value.
+    pub fn architecture(self) -> Architecture {
+        match self {
+            Self::LeaderFollower => Architecture::LeaderFollower,
+            Self::VirtualStructure => Architecture::VirtualStructure,
+        }
+    }
+}
+
+/// Why a process could not run.
+#[derive(Debug, Error)]
+pub enum ProcessError {
+    /// The scenario did not load.
+    #[error(transparent)]
+    Scenario(#[from] LoadError),
+    /// A bad argument.
+    #[error("{0}")]
+    Argument(String),
+    /// IPC failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The launcher or an input did not come in time.
+    #[error("timed out after {seconds} s waiting for {what}")]
+    Timeout {
+        /// What was awaited.
+        what: String,
+        /// How long.
+        seconds: f64,
+    },
+    /// The launcher asked to stop.
+    #[error("stopped by the launcher")]
+    Stopped,
+    /// The computation itself failed.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl ProcessArgs {
+    /// The scenario with the overrides applied.
+    pub fn load_scenario(&self) -> Result<Scenario, ProcessError> {
+        let mut scenario = shipped::load(&self.scenario)?;
+        if let Some(m) = self.mode {
+            scenario.mpc.mode = m.mode();
+        }
+        if let Some(a) = self.architecture {
+            scenario.formation.architecture = a.architecture();
+        }
+        Ok(scenario)
+    }
+
+    /// The simulated seconds to fly.
+    pub fn duration_s(&self, scenario: &Scenario) -> Result<f64, ProcessError> {
+        let d = self.duration.unwrap_or(scenario.duration_s);
+        if d.is_finite() && d > 0.0 {
+            Ok(d)
+        } else {
+            Err(ProcessError::Argument(format!(
+                "--duration must be a positive number of seconds, got {d}"
+            )))
+        }
+    }
+
+    /// `--timeout` as a duration.
+    pub fn timeout(&self) -> Result<Duration, ProcessError> {
+        if self.timeout.is_finite() && self.timeout > 0.0 {
+            Ok(Duration::from_secs_f64(self.timeout))
+        } else {
+            Err(ProcessError::Argument(format!(
+                "--timeout must be a positive number of seconds, got {}",
+                self.timeout
+            )))
+        }
+    }
+}
+
+/// CLOCK_MONOTONIC now (ns): the clock every process stamps with, so stamps compare across
+/// processes.
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on
+    // Linux.
+    unsafe {
+        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (an absolute release: no drift).
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with
+    // TIMER_ABSTIME. An interruption by a signal returns early, which the caller's loop handles.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+/// A process's link to the launcher: its status outbox and the control inbox.
+pub struct LauncherLink {
+    status: Outbox<StatusSample>,
+    control: Checked<ControlSample>,
+    kind: LoopKind,
+    instance: u32,
+    seq: u64,
+    stop: bool,
+    recorded: Option<u64>,
+}
+
+impl std::fmt::Debug for LauncherLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LauncherLink")
+            .field("kind", &self.kind)
+            .field("instance", &self.instance)
+            .finish()
+    }
+}
+
+impl LauncherLink {
+    /// Opens the status and control ports of process `kind` number `instance`.
+    pub fn open(ipc: &RunIpc, kind: LoopKind, instance: u32) -> Result<Self, ProcessError> {
+        Ok(Self {
+            status: ipc.publisher(Topic::Status(kind, instance), true)?,
+            control: ipc.subscriber(Topic::Control, true)?,
+            kind,
+            instance,
+            seq: 0,
+            stop: false,
+            recorded: None,
+        })
+    }
+
+    /// Tells the launcher `state`.
+    pub fn announce(&mut self, state: ProcessState) -> Result<(), ProcessError> {
+        let sample = StatusSample {
+            stamp: Stamp {
+                seq: self.seq,
+                sim_time_ns: 0,
+                publish_ns: monotonic_ns(),
+                source_seq: Stamp::NO_SOURCE,
+                source_publish_ns: 0,
+            },
+            kind: self.kind as u32,
+            instance: self.instance,
+            state: state as u32,
+            pid: std::process::id(),
+        };
+        self.seq += 1;
+        self.status.publish(sample)?;
+        Ok(())
+    }
+
+    /// Reads the launcher's commands so far; returns the start time if a start came.
+    fn poll(&mut self) -> Result<Option<u64>, ProcessError> {
+        let mut start = None;
+        while let Some(c) = self.control.take()? {
+            match c.code() {
+                Ok(ControlCode::Start) => start = Some(c.value),
+                Ok(ControlCode::Stop) => self.stop = true,
+                Ok(ControlCode::Recorded) => {
+                    self.recorded = Some(self.recorded.map_or(c.value, |r| r.max(c.value)));
+                }
+                Err(_) => {}
+            }
+        }
+        Ok(start)
+    }
+
+    /// Announces Ready, then waits for the launcher's Start; returns its first release time.
+    pub fn ready_and_wait_for_start(&mut self, timeout: Duration) -> Result<u64, ProcessError> {
+        self.announce(ProcessState::Ready)?;
+        let began = monotonic_ns();
+        loop {
+            if let Some(start) = self.poll()? {
+                return Ok(start);
+            }
+            if self.stop {
+                return Err(ProcessError::Stopped);
+            }
+            if monotonic_ns() - began > timeout.as_nanos() as u64 {
+                return Err(ProcessError::Timeout {
+                    what: "the launcher's start".into(),
+                    seconds: timeout.as_secs_f64(),
+                });
+            }
+            self.control.wait(Duration::from_millis(20))?;
+        }
+    }
+
+    /// True once the launcher has asked to stop.
+    pub fn stop_requested(&mut self) -> Result<bool, ProcessError> {
+        self.poll()?;
+        Ok(self.stop)
+    }
+
+    /// The last tick the launcher says it has recorded (lockstep flow control).
+    pub fn recorded(&mut self) -> Result<Option<u64>, ProcessError> {
+        self.poll()?;
+        Ok(self.recorded)
+    }
+
+    /// Sleeps until the launcher sends something or `timeout` passes.
+    pub fn wait(&mut self, timeout: Duration) -> Result<(), ProcessError> {
+        self.control.wait(timeout)?;
+        Ok(())
+    }
+}
+
+/// Waits until `inbox` yields a sample that `wanted` accepts, taking (and dropping) the samples
+/// before it; gives up on a stop from the launcher or after `timeout`.
+pub fn wait_for<T: Sample>(
+    inbox: &mut Checked<T>,
+    link: &mut LauncherLink,
+    timeout: Duration,
+    what: impl Fn() -> String,
+    mut wanted: impl FnMut(&T) -> bool,
+) -> Result<T, ProcessError> {
+    let began = monotonic_ns();
+    loop {
+        while let Some(s) = inbox.take()? {
+            if wanted(&s) {
+                return Ok(s);
+            }
+        }
+        if link.stop_requested()? {
+            return Err(ProcessError::Stopped);
+        }
+        if monotonic_ns() - began > timeout.as_nanos() as u64 {
+            return Err(ProcessError::Timeout {
+                what: what(),
+                seconds: timeout.as_secs_f64(),
+            });
+        }
+        inbox.wait(Duration::from_millis(10))?;
+    }
+}
+
+/// The exit status of a process that ended with `result`, printing one line for an error:
+/// 2 for a user's mistake (bad argument or scenario), 1 for a failure, 0 for a clean end or a
+/// stop the launcher asked for.
+pub fn exit_code(process: &str, result: Result<(), ProcessError>) -> std::process::ExitCode {
+    match result {
+        Ok(()) | Err(ProcessError::Stopped) => std::process::ExitCode::SUCCESS,
+        Err(e @ (ProcessError::Argument(_) | ProcessError::Scenario(_))) => {
+            eprintln!("{process}: {e}");
+            std::process::ExitCode::from(2)
+        }
+        Err(e) => {
+            eprintln!("{process}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// Sets the name `ps` and `top` show for this process (Linux's 15-character comm).
+pub fn set_process_name(name: &str) {
+    let mut bytes: Vec<u8> = name.bytes().filter(|&b| b != 0).take(15).collect();
+    bytes.push(0);
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string of at most 16 bytes, which `bytes` is.
+    unsafe {
+        libc::prctl(libc::PR_SET_NAME, bytes.as_ptr() as libc::c_ulong, 0, 0, 0);
+    }
+}

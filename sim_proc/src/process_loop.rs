@@ -1,0 +1,181 @@
+//! The sim process: the scenario's plants ([`crate::fleet`]) behind iceoryx2. This module is the
+//! thin IO loop around the pure plant; the plant itself never sees IPC or a clock.
+//!
+//! Lockstep (the sim is the clock master): at tick k it publishes every aircraft's state (seq k),
+//! waits for every autopilot's actuator command computed from it, then advances each plant one
+//! autopilot period under its command. It never runs more than [`RECORD_WINDOW`] ticks ahead of
+//! what the launcher has recorded, so the recording loses nothing.
+
+use crate::aircraft::Aircraft;
+use crate::fleet::start_plant;
+use shared::ipc::{Checked, Outbox, RunIpc, Topic};
+use shared::loop_stats::{CycleTimes, LoopAccount};
+use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
+use shared::samples::{
+    ActuatorSample, LoopKind, ProcessState, Stamp, VehicleStateSample, sim_time_to_ns,
+};
+use std::time::Duration;
+
+/// Ticks the sim may run ahead of the launcher's recording in lockstep (well inside a
+/// subscriber's queue of [`shared::ipc::SUBSCRIBER_BUFFER`] samples).
+pub const RECORD_WINDOW: u64 = 128;
+
+/// Runs the sim process to the end of the run; `Ok` after a clean finish.
+pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
+    let scenario = args.load_scenario()?;
+    let duration_s = args.duration_s(&scenario)?;
+    let timeout = args.timeout()?;
+    if args.clock == ClockArg::Realtime {
+        return Err(ProcessError::Argument(
+            "--clock realtime is not built yet; use --clock lockstep".into(),
+        ));
+    }
+    let n = scenario.vehicles.len();
+    let mut plants: Vec<Aircraft> = (0..n)
+        .map(|i| start_plant(&scenario, i).map(|(p, _)| p))
+        .collect::<Result<_, _>>()
+        .map_err(|e| ProcessError::Failed(e.to_string()))?;
+    let period_s = scenario.rates.autopilot_period_s;
+    let steps_per_period = scenario.rates.physics_steps_per_autopilot_period();
+    let period_ns = sim_time_to_ns(period_s);
+
+    let ipc = RunIpc::open(&args.namespace, "sim_proc", n)?;
+    let mut states: Vec<Outbox<VehicleStateSample>> = (0..n as u32)
+        .map(|i| ipc.publisher(Topic::State(i), true))
+        .collect::<Result<_, _>>()?;
+    let mut actuators: Vec<Checked<ActuatorSample>> = (0..n as u32)
+        .map(|i| ipc.subscriber(Topic::Actuator(i), true))
+        .collect::<Result<_, _>>()?;
+    let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Sim, 0), false)?;
+    let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
+    link.ready_and_wait_for_start(timeout)?;
+
+    let ticks = (duration_s / period_s).round() as u64;
+    let mut account = LoopAccount::new(LoopKind::Sim, 0, period_ns, period_ns);
+    let mut refused = 0u64;
+    let stats_every = (1.0 / period_s).round().max(1.0) as u64;
+    let mut stats_seq = 0u64;
+    for k in 0..ticks {
+        wait_for_recorder(&mut link, k, timeout)?;
+        let started = monotonic_ns();
+        let t = k as f64 * period_s;
+        let sim_ns = sim_time_to_ns(t);
+        for (i, (plant, out)) in plants.iter().zip(states.iter_mut()).enumerate() {
+            let stamp = Stamp {
+                seq: k,
+                sim_time_ns: sim_ns,
+                publish_ns: monotonic_ns(),
+                source_seq: Stamp::NO_SOURCE,
+                source_publish_ns: 0,
+            };
+            out.publish(VehicleStateSample::new(
+                stamp,
+                i as u32,
+                &plant.vehicle_state(),
+            ))?;
+        }
+        // In lockstep the cycle's own work is publishing and stepping; the waits for the
+        // autopilots are the other processes' time and are left out.
+        let mut compute_ns = monotonic_ns() - started;
+        let mut oldest_input = u64::MAX;
+        for (i, (plant, inbox)) in plants.iter_mut().zip(actuators.iter_mut()).enumerate() {
+            let cmd = wait_for(
+                inbox,
+                &mut link,
+                timeout,
+                || format!("vehicle {i}'s actuator command for tick {k}"),
+                |s| s.stamp.source_seq == k,
+            )?;
+            let stepping = monotonic_ns();
+            oldest_input = oldest_input.min(cmd.stamp.publish_ns);
+            // A non-finite command cannot pass validation; one the plant still refuses is
+            // counted and the previous one held.
+            if plant.set_command(&cmd.command()).is_err() {
+                refused += 1;
+            }
+            for _ in 0..steps_per_period {
+                plant
+                    .step()
+                    .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
+            }
+            compute_ns += monotonic_ns() - stepping;
+        }
+        // In lockstep a cycle is released when its inputs are there.
+        account.record(&CycleTimes {
+            release_ns: started,
+            start_ns: started,
+            finish_ns: started + compute_ns,
+            sim_time_ns: sim_ns,
+            input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
+        });
+        if (k + 1).is_multiple_of(stats_every) {
+            stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+        }
+    }
+    let end_ns = sim_time_to_ns(ticks as f64 * period_s);
+    stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+    if refused > 0 {
+        eprintln!("sim_proc: {refused} actuator commands refused by the plant");
+    }
+    link.announce(ProcessState::Done)?;
+    Ok(())
+}
+
+fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
+    let s = Stamp {
+        seq: *seq,
+        sim_time_ns,
+        publish_ns: monotonic_ns(),
+        source_seq: Stamp::NO_SOURCE,
+        source_publish_ns: 0,
+    };
+    *seq += 1;
+    s
+}
+
+/// Holds tick `k` until the launcher has recorded up to `k - RECORD_WINDOW`.
+fn wait_for_recorder(
+    link: &mut LauncherLink,
+    k: u64,
+    timeout: Duration,
+) -> Result<(), ProcessError> {
+    if k < RECORD_WINDOW {
+        return Ok(());
+    }
+    let began = monotonic_ns();
+    loop {
+        if link.recorded()?.is_some_and(|r| r + RECORD_WINDOW >= k) {
+            return Ok(());
+        }
+        if link.stop_requested()? {
+            return Err(ProcessError::Stopped);
+        }
+        if monotonic_ns() - began > timeout.as_nanos() as u64 {
+            return Err(ProcessError::Timeout {
+                what: format!("the launcher's recording of tick {}", k - RECORD_WINDOW),
+                seconds: timeout.as_secs_f64(),
+            });
+        }
+        link.wait(Duration::from_millis(10))?;
+    }
+}
+
+/// The command line of `sim_proc`.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "sim_proc",
+    version,
+    about = "The plant process of the formation stack"
+)]
+struct Cli {
+    #[command(flatten)]
+    args: ProcessArgs,
+}
+
+/// `sim_proc`'s main: parses its command line, names the process, runs, and maps the outcome to
+/// an exit status.
+pub fn process_main() -> std::process::ExitCode {
+    let cli = <Cli as clap::Parser>::parse();
+    shared::process::set_process_name("sim_proc");
+    shared::process::exit_code("sim_proc", run(&cli.args))
+}

@@ -1,0 +1,562 @@
+//! The launcher of the multi-process stack: it starts sim_proc, one autopilot_proc per aircraft
+//! and the MPC (one mpc_proc, or one per aircraft decentralized) under a fresh iceoryx2
+//! namespace, waits until each reports ready, starts them, records every state and MPC cycle
+//! they publish, and at the end (the run's end, a failure, Ctrl-C or SIGTERM) stops them, reaps
+//! them and removes the run's iceoryx2 files. The recording goes through the same metrics and
+//! report code as the in-process run.
+//!
+//! The processes are this same executable started under another name (argv[0] `sim_proc`,
+//! `autopilot_proc`, `mpc_proc`; see `main.rs`), so `cargo run` needs to build nothing else and
+//! `ps` shows each by name; the workspace also builds them as their own binaries for running by
+//! hand.
+
+use crate::formation_run::{MpcCycle, Recording};
+use hdrhistogram::Histogram;
+use mpc_proc::SolveRecord;
+use shared::VehicleState;
+use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files};
+use shared::process::{ArchitectureArg, ModeArg, monotonic_ns};
+use shared::samples::{
+    ControlCode, ControlSample, LoopKind, LoopStatsSample, MpcCycleSample, ProcessState, Stamp,
+    StatusSample, VehicleStateSample,
+};
+use shared::scenario::{MpcMode, Scenario};
+use std::os::unix::process::CommandExt;
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+use thiserror::Error;
+
+/// Why a stack run failed.
+#[derive(Debug, Error)]
+pub enum StackError {
+    /// IPC failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A process could not be started.
+    #[error("cannot start {name}: {source}")]
+    Spawn {
+        /// The process.
+        name: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A process ended badly.
+    #[error("{name} failed: {detail}")]
+    Process {
+        /// The process.
+        name: String,
+        /// Its exit status or report.
+        detail: String,
+    },
+    /// Something did not happen in time.
+    #[error("timed out waiting for {0}")]
+    Timeout(String),
+    /// The run was interrupted (Ctrl-C or SIGTERM) before its end.
+    #[error("interrupted: the processes were stopped and the partial run discarded")]
+    Interrupted,
+    /// A recorded stream has a hole.
+    #[error("the recording lost {0}")]
+    Lost(String),
+}
+
+/// How the launcher names the run's settings to its processes.
+#[derive(Debug, Clone)]
+pub struct StackSpec {
+    /// The scenario as the user named it (a shipped name or a path).
+    pub scenario: String,
+    /// `--mode` given, if any.
+    pub mode: Option<ModeArg>,
+    /// `--architecture` given, if any.
+    pub architecture: Option<ArchitectureArg>,
+    /// Simulated seconds to fly.
+    pub duration_s: f64,
+    /// Seconds a process or the launcher waits for an expected sample before giving up.
+    pub timeout_s: f64,
+}
+
+/// One process of the run.
+struct Proc {
+    name: String,
+    kind: LoopKind,
+    instance: u32,
+    child: Child,
+    status: Checked<StatusSample>,
+    stats: Checked<LoopStatsSample>,
+    ready: bool,
+    done: bool,
+    final_stats: Option<LoopStatsSample>,
+    exit: Option<std::process::ExitStatus>,
+}
+
+/// The final loop statistics of every process of a stack run.
+#[derive(Debug, Clone)]
+pub struct StackStats {
+    /// One per process: its name and its last LoopStats sample.
+    pub loops: Vec<(String, LoopStatsSample)>,
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+/// Routes SIGINT and SIGTERM to a flag the launcher polls, so that it stops its processes and
+/// cleans up instead of dying with them running.
+fn install_signal_handlers() {
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe; sigaction is given
+    // a zeroed, then filled, struct we own.
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = on_signal as *const () as usize;
+        libc::sigemptyset(&mut action.sa_mask);
+        for signal in [libc::SIGINT, libc::SIGTERM] {
+            libc::sigaction(signal, &action, std::ptr::null_mut());
+        }
+    }
+}
+
+fn unique_namespace() -> String {
+    format!(
+        "formation_{}_{}",
+        std::process::id(),
+        monotonic_ns() % 1_000_000_000
+    )
+}
+
+impl StackSpec {
+    fn args(&self, namespace: &str) -> Vec<String> {
+        let mut a = vec![
+            "--scenario".to_string(),
+            self.scenario.clone(),
+            "--namespace".into(),
+            namespace.into(),
+            "--clock".into(),
+            "lockstep".into(),
+            "--duration".into(),
+            format!("{}", self.duration_s),
+            "--timeout".into(),
+            format!("{}", self.timeout_s),
+        ];
+        if let Some(m) = self.mode {
+            a.push("--mode".into());
+            a.push(
+                match m {
+                    ModeArg::Centralized => "centralized",
+                    ModeArg::Decentralized => "decentralized",
+                }
+                .into(),
+            );
+        }
+        if let Some(ar) = self.architecture {
+            a.push("--architecture".into());
+            a.push(
+                match ar {
+                    ArchitectureArg::LeaderFollower => "leader-follower",
+                    ArchitectureArg::VirtualStructure => "virtual-structure",
+                }
+                .into(),
+            );
+        }
+        a
+    }
+}
+
+/// Flies `scenario` (named to the processes by `spec`) as separate processes in lockstep.
+pub fn run_lockstep(
+    scenario: &Scenario,
+    spec: &StackSpec,
+) -> Result<(Recording, StackStats), StackError> {
+    install_signal_handlers();
+    INTERRUPTED.store(false, Ordering::SeqCst);
+    let namespace = unique_namespace();
+    let result = fly(scenario, spec, &namespace);
+    // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
+    let cleaned = remove_run_files(&namespace);
+    let out = result?;
+    cleaned?;
+    Ok(out)
+}
+
+fn fly(
+    scenario: &Scenario,
+    spec: &StackSpec,
+    namespace: &str,
+) -> Result<(Recording, StackStats), StackError> {
+    let n = scenario.vehicles.len();
+    let ipc = RunIpc::open(namespace, "launcher", n)?;
+    let mut control: Outbox<ControlSample> = ipc.publisher(Topic::Control, true)?;
+    let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
+        .map(|i| ipc.subscriber(Topic::State(i), true))
+        .collect::<Result<_, _>>()?;
+    let mpc_instances: Vec<Option<u32>> = match scenario.mpc.mode {
+        MpcMode::Centralized => vec![None],
+        MpcMode::Decentralized => (0..n as u32).map(Some).collect(),
+    };
+    let mut cycles_in: Vec<Checked<MpcCycleSample>> = mpc_instances
+        .iter()
+        .map(|v| ipc.subscriber(Topic::MpcCycles(v.unwrap_or(0)), false))
+        .collect::<Result<_, _>>()?;
+
+    // Who runs: (argv[0], kind, instance, extra arguments).
+    let mut plan: Vec<(String, LoopKind, u32, Vec<String>)> =
+        vec![("sim_proc".into(), LoopKind::Sim, 0, vec![])];
+    for i in 0..n as u32 {
+        plan.push((
+            "autopilot_proc".into(),
+            LoopKind::Autopilot,
+            i,
+            vec!["--vehicle".into(), i.to_string()],
+        ));
+    }
+    for v in &mpc_instances {
+        let extra = v.map_or_else(Vec::new, |v| vec!["--vehicle".into(), v.to_string()]);
+        plan.push(("mpc_proc".into(), LoopKind::Mpc, v.unwrap_or(0), extra));
+    }
+    let exe = std::env::current_exe().map_err(|source| StackError::Spawn {
+        name: "formation".into(),
+        source,
+    })?;
+    let common = spec.args(namespace);
+    let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
+    let mut spawn_error = None;
+    for (argv0, kind, instance, extra) in plan {
+        let name = match kind {
+            LoopKind::Sim => argv0.clone(),
+            _ if extra.is_empty() => argv0.clone(),
+            _ => format!("{argv0} {instance}"),
+        };
+        let status = ipc.subscriber(Topic::Status(kind, instance), true)?;
+        let stats = ipc.subscriber(Topic::LoopStats(kind, instance), false)?;
+        match Command::new(&exe)
+            .arg0(&argv0)
+            .args(&extra)
+            .args(&common)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+        {
+            Ok(child) => procs.push(Proc {
+                name,
+                kind,
+                instance,
+                child,
+                status,
+                stats,
+                ready: false,
+                done: false,
+                final_stats: None,
+                exit: None,
+            }),
+            Err(source) => {
+                spawn_error = Some(StackError::Spawn { name, source });
+                break;
+            }
+        }
+    }
+    let outcome = match spawn_error {
+        Some(e) => Err(e),
+        None => supervise(
+            scenario,
+            spec,
+            &mut procs,
+            &mut control,
+            &mut states_in,
+            &mut cycles_in,
+        ),
+    };
+    if outcome.is_err() {
+        let _ = control.publish(control_sample(1_000_000, ControlCode::Stop, 0));
+    }
+    reap(&mut procs, Duration::from_secs(10));
+    let (recording, loops) = outcome?;
+    for p in &procs {
+        match p.exit {
+            Some(s) if s.success() => {}
+            Some(s) => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: format!("exited with {s}"),
+                });
+            }
+            None => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: "did not exit and was killed".into(),
+                });
+            }
+        }
+    }
+    Ok((recording, loops))
+}
+
+fn control_sample(seq: u64, code: ControlCode, value: u64) -> ControlSample {
+    ControlSample {
+        stamp: Stamp {
+            seq,
+            sim_time_ns: 0,
+            publish_ns: monotonic_ns(),
+            source_seq: Stamp::NO_SOURCE,
+            source_publish_ns: 0,
+        },
+        code: code as u32,
+        reserved: 0,
+        value,
+    }
+}
+
+/// Waits for every child to exit, killing those still running after `grace`.
+fn reap(procs: &mut [Proc], grace: Duration) {
+    let began = monotonic_ns();
+    loop {
+        let mut running = false;
+        for p in procs.iter_mut() {
+            if p.exit.is_none() {
+                match p.child.try_wait() {
+                    Ok(Some(s)) => p.exit = Some(s),
+                    Ok(None) => running = true,
+                    Err(_) => p.exit = None,
+                }
+            }
+        }
+        if !running {
+            return;
+        }
+        if monotonic_ns() - began > grace.as_nanos() as u64 {
+            for p in procs.iter_mut().filter(|p| p.exit.is_none()) {
+                let _ = p.child.kill();
+                let _ = p.child.wait();
+            }
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn supervise(
+    scenario: &Scenario,
+    spec: &StackSpec,
+    procs: &mut [Proc],
+    control: &mut Outbox<ControlSample>,
+    states_in: &mut [Checked<VehicleStateSample>],
+    cycles_in: &mut [Checked<MpcCycleSample>],
+) -> Result<(Recording, StackStats), StackError> {
+    let n = scenario.vehicles.len();
+    let timeout_ns = (spec.timeout_s * 1e9) as u64;
+    let period_s = scenario.rates.autopilot_period_s;
+    let ticks = (spec.duration_s / period_s).round() as usize;
+    let mut control_seq = 0u64;
+
+    // Ready.
+    let began = monotonic_ns();
+    while procs.iter().any(|p| !p.ready) {
+        poll_processes(procs)?;
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            return Err(StackError::Interrupted);
+        }
+        if monotonic_ns() - began > timeout_ns {
+            let waiting: Vec<&str> = procs
+                .iter()
+                .filter(|p| !p.ready)
+                .map(|p| p.name.as_str())
+                .collect();
+            return Err(StackError::Timeout(format!(
+                "{} to report ready",
+                waiting.join(", ")
+            )));
+        }
+        procs[0].status.wait(Duration::from_millis(10))?;
+    }
+    control.publish(control_sample(
+        control_seq,
+        ControlCode::Start,
+        monotonic_ns(),
+    ))?;
+    control_seq += 1;
+
+    // Record until every process is done.
+    let mut states: Vec<Vec<VehicleState>> = Vec::with_capacity(ticks);
+    let mut pending_rows: std::collections::BTreeMap<u64, Vec<Option<VehicleState>>> =
+        std::collections::BTreeMap::new();
+    let mut cycles: std::collections::BTreeMap<u64, Vec<MpcCycleSample>> =
+        std::collections::BTreeMap::new();
+    let mut last_progress = monotonic_ns();
+    let mut recorded_sent: Option<u64> = None;
+    loop {
+        // Once every process has exited, one more pass takes what is still queued.
+        let finishing = procs.iter().all(|p| p.exit.is_some());
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            return Err(StackError::Interrupted);
+        }
+        let mut progressed = false;
+        for (i, inbox) in states_in.iter_mut().enumerate() {
+            while let Some(s) = inbox.take()? {
+                let r = pending_rows
+                    .entry(s.stamp.seq)
+                    .or_insert_with(|| vec![None; n]);
+                r[i] = Some(s.state());
+                progressed = true;
+            }
+        }
+        // Complete rows move to the recording in tick order.
+        while let Some(entry) = pending_rows.first_entry() {
+            if *entry.key() != states.len() as u64 || entry.get().iter().any(Option::is_none) {
+                break;
+            }
+            let r = entry.remove();
+            states.push(r.into_iter().flatten().collect());
+        }
+        if let Some(last) = (states.len() as u64).checked_sub(1)
+            && recorded_sent.is_none_or(|r| last >= r + 16)
+        {
+            control.publish(control_sample(control_seq, ControlCode::Recorded, last))?;
+            control_seq += 1;
+            recorded_sent = Some(last);
+        }
+        for inbox in cycles_in.iter_mut() {
+            while let Some(c) = inbox.take()? {
+                cycles.entry(c.stamp.seq).or_default().push(c);
+                progressed = true;
+            }
+        }
+        poll_processes(procs)?;
+        if finishing {
+            break;
+        }
+        if progressed {
+            last_progress = monotonic_ns();
+        } else if monotonic_ns() - last_progress > timeout_ns {
+            return Err(StackError::Timeout("the processes to make progress".into()));
+        }
+        if !progressed {
+            states_in[0].wait(Duration::from_millis(5))?;
+        }
+    }
+    poll_processes(procs)?;
+    for p in procs.iter() {
+        if !p.done {
+            return Err(StackError::Process {
+                name: p.name.clone(),
+                detail: match p.exit {
+                    Some(s) => format!("exited with {s} before finishing"),
+                    None => "did not finish".into(),
+                },
+            });
+        }
+    }
+    if states.len() != ticks {
+        return Err(StackError::Lost(format!(
+            "states: {} of {ticks} ticks recorded",
+            states.len()
+        )));
+    }
+    for inbox in states_in.iter() {
+        let c = inbox.counts();
+        if c.lost > 0 || c.dropped_invalid > 0 {
+            return Err(StackError::Lost(format!(
+                "{:?}: {} lost, {} invalid",
+                inbox.topic(),
+                c.lost,
+                c.dropped_invalid
+            )));
+        }
+    }
+    let mpc_cycles = cycles
+        .into_values()
+        .map(|mut parts| {
+            parts.sort_by_key(|c| c.instance);
+            let solves: Vec<SolveRecord> = parts
+                .iter()
+                .flat_map(|c| {
+                    (0..c.solves as usize).map(|s| SolveRecord {
+                        solved: c.solved[s] == 1,
+                        failure: None,
+                        iterations: c.iterations[s],
+                        max_slack_m: c.max_slack_m[s],
+                        solver_time_s: c.solver_time_s[s],
+                    })
+                })
+                .collect();
+            MpcCycle {
+                time_s: parts[0].stamp.source_seq as f64 * period_s,
+                solves,
+                compute_s: parts.iter().map(|c| c.compute_ns).max().unwrap_or(0) as f64 * 1e-9,
+            }
+        })
+        .collect();
+    let loops = procs
+        .iter()
+        .filter_map(|p| p.final_stats.map(|s| (p.name.clone(), s)))
+        .collect();
+    Ok((
+        Recording {
+            sample_period_s: period_s,
+            states,
+            mpc_cycles,
+            vehicle_period_ns: Histogram::new_with_bounds(1, 60_000_000_000, 3)
+                .expect("static histogram bounds are valid"),
+        },
+        StackStats { loops },
+    ))
+}
+
+/// Reads every process's status and statistics, and notices exits.
+fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
+    for p in procs.iter_mut() {
+        while let Some(s) = p.status.take()? {
+            match s.state() {
+                Ok(ProcessState::Ready) => p.ready = true,
+                Ok(ProcessState::Done) => p.done = true,
+                Ok(ProcessState::Failed) => {
+                    return Err(StackError::Process {
+                        name: p.name.clone(),
+                        detail: "reported a failure (see its message above)".into(),
+                    });
+                }
+                Err(_) => {}
+            }
+        }
+        while let Some(s) = p.stats.take()? {
+            if s.kind == p.kind as u32 && s.instance == p.instance && s.is_final == 1 {
+                p.final_stats = Some(s);
+            }
+        }
+        if p.exit.is_none()
+            && let Ok(Some(status)) = p.child.try_wait()
+        {
+            p.exit = Some(status);
+            if !status.success() {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: format!("exited with {status}"),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The deadline table of a stack run: one row per process loop.
+pub fn loops_table(stats: &StackStats) -> String {
+    let us = |ns: u64| ns as f64 / 1e3;
+    let mut out = String::from(
+        "loop              period   cycles  misses skipped  exec p50/p99/max (us)        jitter p99 (us)\n",
+    );
+    for (name, s) in &stats.loops {
+        out.push_str(&format!(
+            "{:<16} {:>5.0} ms {:>8} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1}\n",
+            name,
+            s.period_ns as f64 / 1e6,
+            s.cycles,
+            s.deadline_misses,
+            s.skipped_releases,
+            us(s.execution.p50),
+            us(s.execution.p99),
+            us(s.execution.max),
+            us(s.jitter.p99),
+        ));
+    }
+    out
+}

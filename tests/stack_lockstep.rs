@@ -1,0 +1,85 @@
+//! The multi-process stack in lockstep: the same trajectory as the in-process run, bit for bit,
+//! and nothing left behind (no process, no iceoryx2 file) after the run.
+
+use std::process::Command;
+
+/// Runs `formation run triangle` with `args` for 60 s of simulated time; returns the launcher's
+/// pid, whether it succeeded, and its report's trajectory digest.
+fn fly(args: &[&str], report: &str) -> (u32, std::process::Output, Option<String>) {
+    let child = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["run", "triangle", "--duration", "60", "--report", report])
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start formation");
+    let pid = child.id();
+    let out = child.wait_with_output().expect("run formation");
+    let digest = std::fs::read_to_string(report)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v["trajectory_digest"].as_str().map(str::to_string));
+    (pid, out, digest)
+}
+
+fn scratch(name: &str) -> String {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("stack_lockstep");
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name).display().to_string()
+}
+
+/// Every file of the runs a launcher with this pid made (its namespaces start with
+/// `formation_<pid>_`), in /dev/shm and /tmp/iceoryx2.
+fn leftovers(launcher_pid: u32) -> Vec<String> {
+    let prefix = format!("formation_{launcher_pid}_");
+    ["/dev/shm", "/tmp/iceoryx2"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.path().display().to_string())
+        .collect()
+}
+
+/// Live processes whose command line names one of this launcher's namespaces.
+fn orphans(launcher_pid: u32) -> Vec<String> {
+    let needle = format!("formation_{launcher_pid}_");
+    std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| std::fs::read(e.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains(&needle))
+        .collect()
+}
+
+#[test]
+fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
+    for mode in ["centralized", "decentralized"] {
+        let (_, out, reference) = fly(
+            &["--inprocess", "--mode", mode],
+            &scratch(&format!("inprocess-{mode}.json")),
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let (pid, out, stack) = fly(
+            &["--clock", "lockstep", "--mode", mode],
+            &scratch(&format!("lockstep-{mode}.json")),
+        );
+        assert!(
+            out.status.success(),
+            "{mode}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let summary = String::from_utf8_lossy(&out.stdout);
+        assert!(summary.contains("clock lockstep"), "{summary}");
+        assert!(summary.contains("autopilot_proc 2"), "{summary}");
+        assert!(reference.is_some());
+        assert_eq!(stack, reference, "{mode}: lockstep digest differs");
+        assert_eq!(leftovers(pid), Vec::<String>::new(), "{mode}");
+        assert_eq!(orphans(pid), Vec::<String>::new(), "{mode}");
+    }
+}
