@@ -214,6 +214,12 @@ fn run_scenario(
     print!("{}", report::summary(&report));
     if let Some(loops) = &loops {
         print!("{}", stack::loops_table(loops));
+        if loops.interrupted {
+            println!(
+                "interrupted by a signal after {:.2} s of simulated time; the processes were stopped",
+                metrics.sim_time_s
+            );
+        }
     }
     if let Some(path) = report_path {
         let json = match serde_json::to_string_pretty(&report) {

@@ -78,8 +78,9 @@ pub struct Report {
     pub metrics: Metrics,
     /// The MPC's accounting.
     pub mpc: MpcReport,
-    /// Wall time of one aircraft's autopilot period (autopilot step and physics), in us.
-    pub vehicle_period_us: Percentiles,
+    /// Wall time of one aircraft's autopilot period (autopilot step and physics), in us, in an
+    /// in-process run; null for the process stack, whose loops report their own times.
+    pub vehicle_period_us: Option<Percentiles>,
     /// SHA-256 of every vehicle's recorded state sequence (hex), for determinism checks.
     pub trajectory_digest: String,
 }
@@ -168,7 +169,8 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
             period_ms,
             realtime_ratio: cycle_ms.p99 / period_ms,
         },
-        vehicle_period_us: Percentiles::of_histogram(&recording.vehicle_period_ns, 1e-3),
+        vehicle_period_us: (!recording.vehicle_period_ns.is_empty())
+            .then(|| Percentiles::of_histogram(&recording.vehicle_period_ns, 1e-3)),
         trajectory_digest: trajectory_digest(recording),
     }
 }
@@ -206,7 +208,6 @@ pub fn summary(r: &Report) -> String {
         "MPC                  {} cycles, {} solves, {} failed, {} used slack (max {:.2} m); iterations p50 {} max {}\n\
          QP solve             p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms\n\
          MPC cycle            p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms of a {:.0} ms period (p99/period {:.3})\n\
-         aircraft period      p50 {:.1} us, p99 {:.1} us, max {:.1} us (autopilot + physics)\n\
          trajectory digest    {}\n",
         m.cycles,
         m.solves,
@@ -223,10 +224,13 @@ pub fn summary(r: &Report) -> String {
         m.cycle_ms.max,
         m.period_ms,
         m.realtime_ratio,
-        r.vehicle_period_us.p50,
-        r.vehicle_period_us.p99,
-        r.vehicle_period_us.max,
         r.trajectory_digest,
     ));
+    if let Some(v) = r.vehicle_period_us {
+        out.push_str(&format!(
+            "aircraft period      p50 {:.1} us, p99 {:.1} us, max {:.1} us (autopilot + physics)\n",
+            v.p50, v.p99, v.max
+        ));
+    }
     out
 }

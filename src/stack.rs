@@ -52,8 +52,8 @@ pub enum StackError {
     /// Something did not happen in time.
     #[error("timed out waiting for {0}")]
     Timeout(String),
-    /// The run was interrupted (Ctrl-C or SIGTERM) before its end.
-    #[error("interrupted: the processes were stopped and the partial run discarded")]
+    /// The run was interrupted (Ctrl-C or SIGTERM) before it started.
+    #[error("interrupted before the run started; the processes were stopped")]
     Interrupted,
     /// A recorded stream has a hole.
     #[error("the recording lost {0}")]
@@ -94,6 +94,8 @@ struct Proc {
 pub struct StackStats {
     /// One per process: its name and its last LoopStats sample.
     pub loops: Vec<(String, LoopStatsSample)>,
+    /// The run was cut short by Ctrl-C or SIGTERM: the recording ends where it stopped.
+    pub interrupted: bool,
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -375,6 +377,13 @@ fn supervise(
         monotonic_ns(),
     ))?;
     control_seq += 1;
+    {
+        use std::io::Write;
+        let names: Vec<&str> = procs.iter().map(|p| p.name.as_str()).collect();
+        let mut out = std::io::stdout().lock();
+        let _ = writeln!(out, "started: {}", names.join(", "));
+        let _ = out.flush();
+    }
 
     // Record until every process is done.
     let mut states: Vec<Vec<VehicleState>> = Vec::with_capacity(ticks);
@@ -384,11 +393,15 @@ fn supervise(
         std::collections::BTreeMap::new();
     let mut last_progress = monotonic_ns();
     let mut recorded_sent: Option<u64> = None;
+    let mut stop_sent = false;
     loop {
         // Once every process has exited, one more pass takes what is still queued.
         let finishing = procs.iter().all(|p| p.exit.is_some());
-        if INTERRUPTED.load(Ordering::SeqCst) {
-            return Err(StackError::Interrupted);
+        // Ctrl-C or SIGTERM: ask every process to stop, and go on recording until they have.
+        if INTERRUPTED.load(Ordering::SeqCst) && !stop_sent {
+            control.publish(control_sample(control_seq, ControlCode::Stop, 0))?;
+            control_seq += 1;
+            stop_sent = true;
         }
         let mut progressed = false;
         for (i, inbox) in states_in.iter_mut().enumerate() {
@@ -435,7 +448,7 @@ fn supervise(
         }
     }
     poll_processes(procs)?;
-    for p in procs.iter() {
+    for p in procs.iter().filter(|_| !stop_sent) {
         if !p.done {
             return Err(StackError::Process {
                 name: p.name.clone(),
@@ -446,7 +459,7 @@ fn supervise(
             });
         }
     }
-    if states.len() != ticks {
+    if states.is_empty() || (!stop_sent && states.len() != ticks) {
         return Err(StackError::Lost(format!(
             "states: {} of {ticks} ticks recorded",
             states.len()
@@ -463,8 +476,10 @@ fn supervise(
             )));
         }
     }
+    let recorded_ticks = states.len() as u64;
     let mpc_cycles = cycles
         .into_values()
+        .filter(|parts| parts[0].stamp.source_seq < recorded_ticks)
         .map(|mut parts| {
             parts.sort_by_key(|c| c.instance);
             let solves: Vec<SolveRecord> = parts
@@ -498,7 +513,10 @@ fn supervise(
             vehicle_period_ns: Histogram::new_with_bounds(1, 60_000_000_000, 3)
                 .expect("static histogram bounds are valid"),
         },
-        StackStats { loops },
+        StackStats {
+            loops,
+            interrupted: stop_sent,
+        },
     ))
 }
 

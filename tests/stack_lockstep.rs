@@ -83,3 +83,47 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
         assert_eq!(orphans(pid), Vec::<String>::new(), "{mode}");
     }
 }
+
+#[test]
+fn sigterm_stops_the_processes_cleanly_and_still_reports() {
+    let report = scratch("sigterm.json");
+    let _ = std::fs::remove_file(&report);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args([
+            "run", "triangle", "--clock", "lockstep", "--report", &report,
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start formation");
+    let pid = child.id();
+    // Wait until the launcher says the run has started (it prints a line), then signal it.
+    use std::io::{BufRead, Read};
+    let mut lines = std::io::BufReader::new(child.stdout.take().expect("piped stdout"));
+    let mut stdout = String::new();
+    while !stdout.contains("started: ") {
+        let mut line = String::new();
+        assert!(
+            lines.read_line(&mut line).unwrap() > 0,
+            "no start: {stdout}"
+        );
+        stdout.push_str(&line);
+    }
+    assert_eq!(orphans(pid).len(), 5, "sim, three autopilots and the MPC");
+    // SAFETY: kill sends a signal to the child we started; it cannot affect this process.
+    assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) }, 0);
+    lines.read_to_string(&mut stdout).unwrap();
+    let out = child.wait_with_output().expect("formation exits");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("interrupted by a signal"), "{stdout}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).expect("report written")).unwrap();
+    let flown = r["sim_time_s"].as_f64().unwrap();
+    assert!(flown < 240.0, "flew {flown} s");
+    assert_eq!(leftovers(pid), Vec::<String>::new());
+    assert_eq!(orphans(pid), Vec::<String>::new());
+}

@@ -66,67 +66,81 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let stats_every = (1.0 / period_s).round().max(1.0) as u64;
     let mut stats_seq = 0u64;
     let mut guidance: Option<GuidanceCommand> = None;
-    for k in 0..ticks {
-        let sample = wait_for(
-            &mut state_in,
-            &mut link,
-            timeout,
-            || format!("vehicle {vehicle}'s state of tick {k}"),
-            |s| s.stamp.seq == k,
-        )?;
-        let state = sample.state();
-        let command = match guidance {
-            Some(g) => g,
-            None => {
-                // The first state: start as the in-process loop does, reset to it and holding it.
-                autopilot.reset(&state);
-                GuidanceCommand::hold(state.airspeed_mps, state.course_rad, state.altitude_m())
-            }
-        };
-        guidance = Some(command);
-        // Only the latest MPC cycle's command can take effect (in process a newer cycle
-        // replaces a command still pending).
-        let mpc_tick = k - k % mpc_every;
-        if effective_tick(&scenario, mpc_tick) == k {
-            let g = wait_for(
-                &mut guidance_in,
+    // A stop from the launcher ends the loop early; either way the final statistics go out.
+    let outcome = (|| -> Result<(), ProcessError> {
+        for k in 0..ticks {
+            let sample = wait_for(
+                &mut state_in,
                 &mut link,
                 timeout,
-                || format!("vehicle {vehicle}'s guidance of the MPC cycle at tick {mpc_tick}"),
-                |g| g.stamp.source_seq == mpc_tick,
+                || format!("vehicle {vehicle}'s state of tick {k}"),
+                |s| s.stamp.seq == k,
             )?;
-            guidance = Some(g.command());
+            let state = sample.state();
+            let command = match guidance {
+                Some(g) => g,
+                None => {
+                    // The first state: start as the in-process loop does, reset to it and holding it.
+                    autopilot.reset(&state);
+                    GuidanceCommand::hold(state.airspeed_mps, state.course_rad, state.altitude_m())
+                }
+            };
+            guidance = Some(command);
+            // Only the latest MPC cycle's command can take effect (in process a newer cycle
+            // replaces a command still pending).
+            let mpc_tick = k - k % mpc_every;
+            if effective_tick(&scenario, mpc_tick) == k {
+                let g = wait_for(
+                    &mut guidance_in,
+                    &mut link,
+                    timeout,
+                    || format!("vehicle {vehicle}'s guidance of the MPC cycle at tick {mpc_tick}"),
+                    |g| g.stamp.source_seq == mpc_tick,
+                )?;
+                guidance = Some(g.command());
+            }
+            // In lockstep a cycle is released when its inputs are there.
+            let started = monotonic_ns();
+            let in_force = guidance.unwrap_or(command);
+            let actuators = autopilot
+                .step(&in_force, &state)
+                .map_err(|e| ProcessError::Failed(format!("tick {k}: {e}")))?;
+            let stamp = Stamp {
+                seq: k,
+                sim_time_ns: sample.stamp.sim_time_ns,
+                publish_ns: monotonic_ns(),
+                source_seq: k,
+                source_publish_ns: sample.stamp.publish_ns,
+            };
+            actuator_out.publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
+            let finished = monotonic_ns();
+            account.record(&CycleTimes {
+                release_ns: started,
+                start_ns: started,
+                finish_ns: finished,
+                sim_time_ns: sample.stamp.sim_time_ns,
+                input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
+            });
+            if (k + 1).is_multiple_of(stats_every) {
+                stats.publish(
+                    account.sample(stats_stamp(&mut stats_seq, stamp.sim_time_ns), false),
+                )?;
+            }
         }
-        // In lockstep a cycle is released when its inputs are there.
-        let started = monotonic_ns();
-        let in_force = guidance.unwrap_or(command);
-        let actuators = autopilot
-            .step(&in_force, &state)
-            .map_err(|e| ProcessError::Failed(format!("tick {k}: {e}")))?;
-        let stamp = Stamp {
-            seq: k,
-            sim_time_ns: sample.stamp.sim_time_ns,
-            publish_ns: monotonic_ns(),
-            source_seq: k,
-            source_publish_ns: sample.stamp.publish_ns,
-        };
-        actuator_out.publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
-        let finished = monotonic_ns();
-        account.record(&CycleTimes {
-            release_ns: started,
-            start_ns: started,
-            finish_ns: finished,
-            sim_time_ns: sample.stamp.sim_time_ns,
-            input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
-        });
-        if (k + 1).is_multiple_of(stats_every) {
-            stats.publish(account.sample(stats_stamp(&mut stats_seq, stamp.sim_time_ns), false))?;
+        Ok(())
+    })();
+    let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
+    match outcome {
+        Ok(()) | Err(ProcessError::Stopped) => {
+            stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+            link.announce(ProcessState::Done)?;
+            outcome
+        }
+        Err(e) => {
+            let _ = link.announce(ProcessState::Failed);
+            Err(e)
         }
     }
-    let end_ns = sim_time_to_ns(ticks as f64 * period_s);
-    stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-    link.announce(ProcessState::Done)?;
-    Ok(())
 }
 
 fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {

@@ -88,108 +88,119 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut states: Vec<VehicleState> = Vec::with_capacity(n);
     let mut stamps: Vec<Stamp> = Vec::with_capacity(n);
     let mut stats_seq = 0u64;
-    for (cycle, m) in (0..ticks).step_by(mpc_every as usize).enumerate() {
-        let cycle = cycle as u64;
-        states.clear();
-        stamps.clear();
-        for (j, inbox) in states_in.iter_mut().enumerate() {
-            let s = wait_for(
-                inbox,
-                &mut link,
-                timeout,
-                || format!("vehicle {j}'s state of tick {m}"),
-                |s| s.stamp.seq == m,
-            )?;
-            states.push(s.state());
-            stamps.push(s.stamp);
-        }
-        if m > 0 {
-            let previous = m - mpc_every;
-            for (j, inbox) in paths_in.iter_mut() {
-                let p = wait_for(
+    // A stop from the launcher ends the loop early; either way the final statistics go out.
+    let outcome = (|| -> Result<(), ProcessError> {
+        for (cycle, m) in (0..ticks).step_by(mpc_every as usize).enumerate() {
+            let cycle = cycle as u64;
+            states.clear();
+            stamps.clear();
+            for (j, inbox) in states_in.iter_mut().enumerate() {
+                let s = wait_for(
                     inbox,
                     &mut link,
                     timeout,
-                    || format!("vehicle {j}'s plan of the MPC cycle at tick {previous}"),
-                    |p| p.stamp.source_seq == previous,
+                    || format!("vehicle {j}'s state of tick {m}"),
+                    |s| s.stamp.seq == m,
                 )?;
-                if p.steps > 0 {
-                    mpc.set_published_plan(*j, plan_from_sample(&p))
-                        .map_err(|e| ProcessError::Failed(e.to_string()))?;
+                states.push(s.state());
+                stamps.push(s.stamp);
+            }
+            if m > 0 {
+                let previous = m - mpc_every;
+                for (j, inbox) in paths_in.iter_mut() {
+                    let p = wait_for(
+                        inbox,
+                        &mut link,
+                        timeout,
+                        || format!("vehicle {j}'s plan of the MPC cycle at tick {previous}"),
+                        |p| p.stamp.source_seq == previous,
+                    )?;
+                    if p.steps > 0 {
+                        mpc.set_published_plan(*j, plan_from_sample(&p))
+                            .map_err(|e| ProcessError::Failed(e.to_string()))?;
+                    }
                 }
             }
-        }
-        let started = monotonic_ns();
-        let out = mpc
-            .step(m as f64 * period_s, &states)
-            .map_err(|e| ProcessError::Failed(format!("MPC cycle at tick {m}: {e}")))?;
-        let computed = monotonic_ns();
-        let sim_ns = stamps[0].sim_time_ns;
-        let effective_ns = sim_time_to_ns(out.effective_time_s);
-        for (idx, &v) in owned.iter().enumerate() {
-            let stamp = Stamp {
-                seq: cycle,
-                sim_time_ns: sim_ns,
-                publish_ns: monotonic_ns(),
-                source_seq: m,
-                source_publish_ns: stamps[v as usize].publish_ns,
+            let started = monotonic_ns();
+            let out = mpc
+                .step(m as f64 * period_s, &states)
+                .map_err(|e| ProcessError::Failed(format!("MPC cycle at tick {m}: {e}")))?;
+            let computed = monotonic_ns();
+            let sim_ns = stamps[0].sim_time_ns;
+            let effective_ns = sim_time_to_ns(out.effective_time_s);
+            for (idx, &v) in owned.iter().enumerate() {
+                let stamp = Stamp {
+                    seq: cycle,
+                    sim_time_ns: sim_ns,
+                    publish_ns: monotonic_ns(),
+                    source_seq: m,
+                    source_publish_ns: stamps[v as usize].publish_ns,
+                };
+                guidance_out[idx].publish(GuidanceSample::new(
+                    stamp,
+                    v,
+                    effective_ns,
+                    &out.commands[idx],
+                ))?;
+                let path = match &mpc.plans()[v as usize] {
+                    Some(plan) => path_sample(stamp, v, plan)
+                        .map_err(|e| ProcessError::Failed(e.to_string()))?,
+                    None => PredictedPathSample::empty(stamp, v),
+                };
+                path_out[idx].publish(path)?;
+            }
+            let mut record = MpcCycleSample {
+                stamp: Stamp {
+                    seq: cycle,
+                    sim_time_ns: sim_ns,
+                    publish_ns: monotonic_ns(),
+                    source_seq: m,
+                    source_publish_ns: stamps[0].publish_ns,
+                },
+                instance,
+                solves: out.solves.len().min(MAX_SOLVES) as u32,
+                compute_ns: computed - started,
+                ..MpcCycleSample::default()
             };
-            guidance_out[idx].publish(GuidanceSample::new(
-                stamp,
-                v,
-                effective_ns,
-                &out.commands[idx],
-            ))?;
-            let path = match &mpc.plans()[v as usize] {
-                Some(plan) => {
-                    path_sample(stamp, v, plan).map_err(|e| ProcessError::Failed(e.to_string()))?
-                }
-                None => PredictedPathSample::empty(stamp, v),
-            };
-            path_out[idx].publish(path)?;
-        }
-        let mut record = MpcCycleSample {
-            stamp: Stamp {
-                seq: cycle,
+            let mut failures = 0;
+            let mut iterations_max = 0;
+            for (s, r) in out.solves.iter().take(MAX_SOLVES).enumerate() {
+                record.solved[s] = u32::from(r.solved);
+                record.iterations[s] = r.iterations;
+                record.max_slack_m[s] = r.max_slack_m;
+                record.solver_time_s[s] = r.solver_time_s;
+                failures += u64::from(!r.solved);
+                iterations_max = iterations_max.max(u64::from(r.iterations));
+            }
+            cycles_out.publish(record)?;
+            let finished = monotonic_ns();
+            let oldest = stamps.iter().map(|s| s.publish_ns).min().unwrap_or(started);
+            account.record(&CycleTimes {
+                release_ns: started,
+                start_ns: started,
+                finish_ns: finished,
                 sim_time_ns: sim_ns,
-                publish_ns: monotonic_ns(),
-                source_seq: m,
-                source_publish_ns: stamps[0].publish_ns,
-            },
-            instance,
-            solves: out.solves.len().min(MAX_SOLVES) as u32,
-            compute_ns: computed - started,
-            ..MpcCycleSample::default()
-        };
-        let mut failures = 0;
-        let mut iterations_max = 0;
-        for (s, r) in out.solves.iter().take(MAX_SOLVES).enumerate() {
-            record.solved[s] = u32::from(r.solved);
-            record.iterations[s] = r.iterations;
-            record.max_slack_m[s] = r.max_slack_m;
-            record.solver_time_s[s] = r.solver_time_s;
-            failures += u64::from(!r.solved);
-            iterations_max = iterations_max.max(u64::from(r.iterations));
+                input_age_ns: Some(started.saturating_sub(oldest)),
+            });
+            account.record_solves(out.solves.len() as u64, failures, iterations_max);
+            if (cycle + 1).is_multiple_of(stats_every) {
+                stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+            }
         }
-        cycles_out.publish(record)?;
-        let finished = monotonic_ns();
-        let oldest = stamps.iter().map(|s| s.publish_ns).min().unwrap_or(started);
-        account.record(&CycleTimes {
-            release_ns: started,
-            start_ns: started,
-            finish_ns: finished,
-            sim_time_ns: sim_ns,
-            input_age_ns: Some(started.saturating_sub(oldest)),
-        });
-        account.record_solves(out.solves.len() as u64, failures, iterations_max);
-        if (cycle + 1).is_multiple_of(stats_every) {
-            stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+        Ok(())
+    })();
+    let end_ns = sim_time_to_ns(account.cycles() as f64 * scenario.rates.mpc_period_s);
+    match outcome {
+        Ok(()) | Err(ProcessError::Stopped) => {
+            stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+            link.announce(ProcessState::Done)?;
+            outcome
+        }
+        Err(e) => {
+            let _ = link.announce(ProcessState::Failed);
+            Err(e)
         }
     }
-    let end_ns = sim_time_to_ns(ticks as f64 * period_s);
-    stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-    link.announce(ProcessState::Done)?;
-    Ok(())
 }
 
 fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {

@@ -20,7 +20,7 @@ use crate::samples::{
     PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
 };
 use crate::scenario::MAX_VEHICLES;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -485,10 +485,13 @@ impl<T: Sample> Checked<T> {
         let Some(listener) = &self.listener else {
             return Ok(false);
         };
-        let woken = listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| iox(format!("wait on {}", self.topic.service_name()))(&e))?;
-        Ok(woken > 0)
+        match listener.timed_wait(|_| {}, timeout) {
+            Ok(woken) => Ok(woken > 0),
+            // A signal (the launcher's Ctrl-C handler, say) cut the wait short: not an error; the
+            // caller looks at its inputs and its stop flag again.
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(iox(format!("wait on {}", self.topic.service_name()))(&e)),
+        }
     }
 
     /// What this subscriber has seen.

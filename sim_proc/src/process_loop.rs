@@ -55,70 +55,82 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let mut refused = 0u64;
     let stats_every = (1.0 / period_s).round().max(1.0) as u64;
     let mut stats_seq = 0u64;
-    for k in 0..ticks {
-        wait_for_recorder(&mut link, k, timeout)?;
-        let started = monotonic_ns();
-        let t = k as f64 * period_s;
-        let sim_ns = sim_time_to_ns(t);
-        for (i, (plant, out)) in plants.iter().zip(states.iter_mut()).enumerate() {
-            let stamp = Stamp {
-                seq: k,
+    // A stop from the launcher ends the loop early; either way the final statistics go out.
+    let outcome = (|| -> Result<(), ProcessError> {
+        for k in 0..ticks {
+            wait_for_recorder(&mut link, k, timeout)?;
+            let started = monotonic_ns();
+            let t = k as f64 * period_s;
+            let sim_ns = sim_time_to_ns(t);
+            for (i, (plant, out)) in plants.iter().zip(states.iter_mut()).enumerate() {
+                let stamp = Stamp {
+                    seq: k,
+                    sim_time_ns: sim_ns,
+                    publish_ns: monotonic_ns(),
+                    source_seq: Stamp::NO_SOURCE,
+                    source_publish_ns: 0,
+                };
+                out.publish(VehicleStateSample::new(
+                    stamp,
+                    i as u32,
+                    &plant.vehicle_state(),
+                ))?;
+            }
+            // In lockstep the cycle's own work is publishing and stepping; the waits for the
+            // autopilots are the other processes' time and are left out.
+            let mut compute_ns = monotonic_ns() - started;
+            let mut oldest_input = u64::MAX;
+            for (i, (plant, inbox)) in plants.iter_mut().zip(actuators.iter_mut()).enumerate() {
+                let cmd = wait_for(
+                    inbox,
+                    &mut link,
+                    timeout,
+                    || format!("vehicle {i}'s actuator command for tick {k}"),
+                    |s| s.stamp.source_seq == k,
+                )?;
+                let stepping = monotonic_ns();
+                oldest_input = oldest_input.min(cmd.stamp.publish_ns);
+                // A non-finite command cannot pass validation; one the plant still refuses is
+                // counted and the previous one held.
+                if plant.set_command(&cmd.command()).is_err() {
+                    refused += 1;
+                }
+                for _ in 0..steps_per_period {
+                    plant
+                        .step()
+                        .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
+                }
+                compute_ns += monotonic_ns() - stepping;
+            }
+            // In lockstep a cycle is released when its inputs are there.
+            account.record(&CycleTimes {
+                release_ns: started,
+                start_ns: started,
+                finish_ns: started + compute_ns,
                 sim_time_ns: sim_ns,
-                publish_ns: monotonic_ns(),
-                source_seq: Stamp::NO_SOURCE,
-                source_publish_ns: 0,
-            };
-            out.publish(VehicleStateSample::new(
-                stamp,
-                i as u32,
-                &plant.vehicle_state(),
-            ))?;
-        }
-        // In lockstep the cycle's own work is publishing and stepping; the waits for the
-        // autopilots are the other processes' time and are left out.
-        let mut compute_ns = monotonic_ns() - started;
-        let mut oldest_input = u64::MAX;
-        for (i, (plant, inbox)) in plants.iter_mut().zip(actuators.iter_mut()).enumerate() {
-            let cmd = wait_for(
-                inbox,
-                &mut link,
-                timeout,
-                || format!("vehicle {i}'s actuator command for tick {k}"),
-                |s| s.stamp.source_seq == k,
-            )?;
-            let stepping = monotonic_ns();
-            oldest_input = oldest_input.min(cmd.stamp.publish_ns);
-            // A non-finite command cannot pass validation; one the plant still refuses is
-            // counted and the previous one held.
-            if plant.set_command(&cmd.command()).is_err() {
-                refused += 1;
+                input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
+            });
+            if (k + 1).is_multiple_of(stats_every) {
+                stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
             }
-            for _ in 0..steps_per_period {
-                plant
-                    .step()
-                    .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
-            }
-            compute_ns += monotonic_ns() - stepping;
         }
-        // In lockstep a cycle is released when its inputs are there.
-        account.record(&CycleTimes {
-            release_ns: started,
-            start_ns: started,
-            finish_ns: started + compute_ns,
-            sim_time_ns: sim_ns,
-            input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
-        });
-        if (k + 1).is_multiple_of(stats_every) {
-            stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+        Ok(())
+    })();
+    let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
+    match outcome {
+        Ok(()) | Err(ProcessError::Stopped) => {
+            stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+            if refused > 0 {
+                eprintln!("sim_proc: {refused} actuator commands refused by the plant");
+            }
+            link.announce(ProcessState::Done)?;
+            outcome
+        }
+        Err(e) => {
+            let _ = link.announce(ProcessState::Failed);
+            Err(e)
         }
     }
-    let end_ns = sim_time_to_ns(ticks as f64 * period_s);
-    stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-    if refused > 0 {
-        eprintln!("sim_proc: {refused} actuator commands refused by the plant");
-    }
-    link.announce(ProcessState::Done)?;
-    Ok(())
 }
 
 fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
