@@ -181,15 +181,14 @@ fn run_scenario(
                 }
             }
         }
-        Some(ClockArg::Realtime) => {
-            return usage_error(
-                "--clock realtime is not built yet; use --clock lockstep or --inprocess",
-            );
-        }
-        Some(ClockArg::Lockstep) => {
+        Some(clock) => {
+            let clock_name = match clock {
+                ClockArg::Lockstep => "lockstep",
+                ClockArg::Realtime => "realtime",
+            };
             println!(
                 "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
-                 time, as separate processes in lockstep...",
+                 time, as separate processes, clock {clock_name}...",
                 scenario.name,
                 scenario.vehicles.len(),
             );
@@ -199,9 +198,10 @@ fn run_scenario(
                 architecture,
                 duration_s,
                 timeout_s: 60.0,
+                clock,
             };
-            match stack::run_lockstep(&scenario, &spec) {
-                Ok((r, loops)) => (r, "lockstep", Some(loops)),
+            match stack::run(&scenario, &spec) {
+                Ok((r, loops)) => (r, clock_name, Some(loops)),
                 Err(e) => {
                     eprintln!("formation: run failed: {e}");
                     return ExitCode::FAILURE;

@@ -15,7 +15,7 @@ use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
 use shared::VehicleState;
 use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files};
-use shared::process::{ArchitectureArg, ModeArg, monotonic_ns};
+use shared::process::{ArchitectureArg, ClockArg, ModeArg, monotonic_ns};
 use shared::samples::{
     ControlCode, ControlSample, LoopKind, LoopStatsSample, MpcCycleSample, ProcessState, Stamp,
     StatusSample, VehicleStateSample,
@@ -73,6 +73,8 @@ pub struct StackSpec {
     pub duration_s: f64,
     /// Seconds a process or the launcher waits for an expected sample before giving up.
     pub timeout_s: f64,
+    /// How time advances.
+    pub clock: ClockArg,
 }
 
 /// One process of the run.
@@ -99,6 +101,9 @@ pub struct StackStats {
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// How far after the start command the first realtime release is (ns).
+const START_MARGIN_NS: u64 = 200_000_000;
 
 extern "C" fn on_signal(_: libc::c_int) {
     INTERRUPTED.store(true, Ordering::SeqCst);
@@ -135,7 +140,11 @@ impl StackSpec {
             "--namespace".into(),
             namespace.into(),
             "--clock".into(),
-            "lockstep".into(),
+            match self.clock {
+                ClockArg::Lockstep => "lockstep",
+                ClockArg::Realtime => "realtime",
+            }
+            .into(),
             "--duration".into(),
             format!("{}", self.duration_s),
             "--timeout".into(),
@@ -165,11 +174,8 @@ impl StackSpec {
     }
 }
 
-/// Flies `scenario` (named to the processes by `spec`) as separate processes in lockstep.
-pub fn run_lockstep(
-    scenario: &Scenario,
-    spec: &StackSpec,
-) -> Result<(Recording, StackStats), StackError> {
+/// Flies `scenario` (named to the processes by `spec`) as separate processes on `spec.clock`.
+pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackStats), StackError> {
     install_signal_handlers();
     INTERRUPTED.store(false, Ordering::SeqCst);
     let namespace = unique_namespace();
@@ -371,10 +377,17 @@ fn supervise(
         }
         procs[0].status.wait(Duration::from_millis(10))?;
     }
+    // Realtime: the first release a little ahead, so that every process is asleep waiting for
+    // it rather than still reading the start.
+    let first_release = monotonic_ns()
+        + match spec.clock {
+            ClockArg::Realtime => START_MARGIN_NS,
+            ClockArg::Lockstep => 0,
+        };
     control.publish(control_sample(
         control_seq,
         ControlCode::Start,
-        monotonic_ns(),
+        first_release,
     ))?;
     control_seq += 1;
     {

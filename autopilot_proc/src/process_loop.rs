@@ -5,6 +5,9 @@
 //! effect at tick k (the MPC cycle of tick m, effective one compute delay later, as in the
 //! in-process run) it waits for the guidance computed from tick m; then it steps the autopilot and
 //! publishes the actuator command, stamped with the state it answers.
+//!
+//! Realtime: released by the arrival of its state (an event wake-up), it takes the newest
+//! guidance that has arrived and answers at once; its deadline is the sim's actuator window.
 
 use crate::autopilot::Autopilot;
 use crate::design::DesignParams;
@@ -18,6 +21,7 @@ use shared::samples::{
     sim_time_to_ns,
 };
 use shared::scenario::Scenario;
+use sim_proc::process_loop::ACTUATOR_WINDOW_DIVISOR;
 
 /// The tick at which the command of the MPC cycle run at tick `mpc_tick` takes effect: the first
 /// tick whose time reaches the cycle's time plus the compute delay (the in-process run's rule).
@@ -36,11 +40,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let scenario = args.load_scenario()?;
     let duration_s = args.duration_s(&scenario)?;
     let timeout = args.timeout()?;
-    if args.clock == ClockArg::Realtime {
-        return Err(ProcessError::Argument(
-            "--clock realtime is not built yet; use --clock lockstep".into(),
-        ));
-    }
+    let realtime = args.clock == ClockArg::Realtime;
     let n = scenario.vehicles.len();
     if vehicle as usize >= n {
         return Err(ProcessError::Argument(format!(
@@ -62,20 +62,41 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     link.ready_and_wait_for_start(timeout)?;
 
     let ticks = (duration_s / period_s).round() as u64;
-    let mut account = LoopAccount::new(LoopKind::Autopilot, vehicle, period_ns, period_ns);
+    // Realtime: released by its state's publication, it must answer within the sim's window.
+    let deadline_ns = if realtime {
+        period_ns / ACTUATOR_WINDOW_DIVISOR
+    } else {
+        period_ns
+    };
+    let mut account = LoopAccount::new(LoopKind::Autopilot, vehicle, period_ns, deadline_ns);
     let stats_every = (1.0 / period_s).round().max(1.0) as u64;
     let mut stats_seq = 0u64;
     let mut guidance: Option<GuidanceCommand> = None;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
-        for k in 0..ticks {
-            let sample = wait_for(
+        let mut next = 0u64;
+        while next < ticks {
+            let mut sample = wait_for(
                 &mut state_in,
                 &mut link,
                 timeout,
-                || format!("vehicle {vehicle}'s state of tick {k}"),
-                |s| s.stamp.seq == k,
+                || format!("vehicle {vehicle}'s state of tick {next}"),
+                |s| {
+                    if realtime {
+                        s.stamp.seq >= next
+                    } else {
+                        s.stamp.seq == next
+                    }
+                },
             )?;
+            if realtime {
+                // Behind: answer the newest state (the skipped ones count as lost).
+                if let Some(newer) = state_in.latest()? {
+                    sample = newer;
+                }
+            }
+            let k = sample.stamp.seq;
+            next = k + 1;
             let state = sample.state();
             let command = match guidance {
                 Some(g) => g,
@@ -89,7 +110,12 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             // Only the latest MPC cycle's command can take effect (in process a newer cycle
             // replaces a command still pending).
             let mpc_tick = k - k % mpc_every;
-            if effective_tick(&scenario, mpc_tick) == k {
+            if realtime {
+                // The newest guidance, applied as soon as it arrives.
+                if let Some(g) = guidance_in.latest()? {
+                    guidance = Some(g.command());
+                }
+            } else if effective_tick(&scenario, mpc_tick) == k {
                 let g = wait_for(
                     &mut guidance_in,
                     &mut link,
@@ -115,7 +141,11 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             actuator_out.publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
             let finished = monotonic_ns();
             account.record(&CycleTimes {
-                release_ns: started,
+                release_ns: if realtime {
+                    sample.stamp.publish_ns
+                } else {
+                    started
+                },
                 start_ns: started,
                 finish_ns: finished,
                 sim_time_ns: sample.stamp.sim_time_ns,

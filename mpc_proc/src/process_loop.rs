@@ -6,14 +6,21 @@
 //! decentralized, for every other aircraft's plan of the previous cycle; it plans, then publishes
 //! each owned aircraft's guidance (in force one compute delay later), its plan, and the cycle's
 //! solve records.
+//!
+//! Realtime: cycle c is released at t_0 + c T_mpc on CLOCK_MONOTONIC; it plans from every
+//! aircraft's newest state (and, decentralized, the others' newest plans), and a cycle that
+//! overruns skips to the next release still ahead, counting what it skipped.
 
 use crate::controller::{AltitudeLoopModel, FormationMpc};
 use crate::published::{path_sample, plan_from_sample};
 use autopilot_proc::DesignParams;
 use shared::VehicleState;
 use shared::ipc::{Checked, Outbox, RunIpc, Topic};
-use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
+use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
+use shared::process::{
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, sleep_until_ns, wait_for,
+    wait_until,
+};
 use shared::samples::{
     GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, ProcessState, Stamp,
     VehicleStateSample, sim_time_to_ns,
@@ -26,11 +33,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let scenario = args.load_scenario()?;
     let duration_s = args.duration_s(&scenario)?;
     let timeout = args.timeout()?;
-    if args.clock == ClockArg::Realtime {
-        return Err(ProcessError::Argument(
-            "--clock realtime is not built yet; use --clock lockstep".into(),
-        ));
-    }
+    let realtime = args.clock == ClockArg::Realtime;
     let n = scenario.vehicles.len();
     let altitude_loop =
         AltitudeLoopModel::of_autopilot(&scenario.aircraft, &DesignParams::default())
@@ -80,7 +83,11 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut cycles_out = ipc.publisher::<MpcCycleSample>(Topic::MpcCycles(instance), false)?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Mpc, instance), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
-    link.ready_and_wait_for_start(timeout)?;
+    let start_ns = link.ready_and_wait_for_start(timeout)?;
+    let schedule = Schedule {
+        start_ns,
+        period_ns: mpc_period_ns,
+    };
 
     let ticks = (duration_s / period_s).round() as u64;
     let mut account = LoopAccount::new(LoopKind::Mpc, instance, mpc_period_ns, mpc_period_ns);
@@ -90,22 +97,54 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut stats_seq = 0u64;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
-        for (cycle, m) in (0..ticks).step_by(mpc_every as usize).enumerate() {
-            let cycle = cycle as u64;
+        let mut cycle = 0u64;
+        let mut newest: Vec<Option<VehicleStateSample>> = vec![None; n];
+        while cycle * mpc_every < ticks {
+            let release = if realtime {
+                let r = schedule.release_ns(cycle);
+                sleep_until_ns(r);
+                r
+            } else {
+                monotonic_ns()
+            };
             states.clear();
             stamps.clear();
-            for (j, inbox) in states_in.iter_mut().enumerate() {
-                let s = wait_for(
-                    inbox,
+            let m = if realtime {
+                newest_states(
+                    &mut states_in,
+                    &mut newest,
                     &mut link,
-                    timeout,
-                    || format!("vehicle {j}'s state of tick {m}"),
-                    |s| s.stamp.seq == m,
-                )?;
+                    release,
+                    mpc_period_ns,
+                )?
+            } else {
+                let m = cycle * mpc_every;
+                for (j, inbox) in states_in.iter_mut().enumerate() {
+                    newest[j] = Some(wait_for(
+                        inbox,
+                        &mut link,
+                        timeout,
+                        || format!("vehicle {j}'s state of tick {m}"),
+                        |s| s.stamp.seq == m,
+                    )?);
+                }
+                m
+            };
+            for s in newest.iter().flatten() {
                 states.push(s.state());
                 stamps.push(s.stamp);
             }
-            if m > 0 {
+            if realtime {
+                // The others' newest plans, as they are.
+                for (j, inbox) in paths_in.iter_mut() {
+                    if let Some(p) = inbox.latest()?
+                        && p.steps > 0
+                    {
+                        mpc.set_published_plan(*j, plan_from_sample(&p))
+                            .map_err(|e| ProcessError::Failed(e.to_string()))?;
+                    }
+                }
+            } else if m > 0 {
                 let previous = m - mpc_every;
                 for (j, inbox) in paths_in.iter_mut() {
                     let p = wait_for(
@@ -176,7 +215,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             let finished = monotonic_ns();
             let oldest = stamps.iter().map(|s| s.publish_ns).min().unwrap_or(started);
             account.record(&CycleTimes {
-                release_ns: started,
+                release_ns: if realtime { release } else { started },
                 start_ns: started,
                 finish_ns: finished,
                 sim_time_ns: sim_ns,
@@ -185,6 +224,14 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             account.record_solves(out.solves.len() as u64, failures, iterations_max);
             if (cycle + 1).is_multiple_of(stats_every) {
                 stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+            }
+            if realtime {
+                // An overrun skips to the next release still ahead, counting the ones it missed.
+                let (next, skipped) = schedule.next_after(cycle, monotonic_ns());
+                account.skipped(skipped);
+                cycle = next;
+            } else {
+                cycle += 1;
             }
         }
         Ok(())
@@ -201,6 +248,47 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             Err(e)
         }
     }
+}
+
+/// Realtime: every aircraft's newest state, all of one tick (the sim publishes them together; a
+/// cycle released between two of them waits, at most half a period, for the rest). Returns the
+/// tick.
+fn newest_states(
+    inboxes: &mut [Checked<VehicleStateSample>],
+    newest: &mut [Option<VehicleStateSample>],
+    link: &mut LauncherLink,
+    release_ns: u64,
+    period_ns: u64,
+) -> Result<u64, ProcessError> {
+    let deadline = release_ns + period_ns / 2;
+    for (inbox, slot) in inboxes.iter_mut().zip(newest.iter_mut()) {
+        if let Some(s) = inbox.latest()? {
+            *slot = Some(s);
+        }
+        if slot.is_none() {
+            *slot = wait_until(inbox, link, deadline, |_| true)?;
+        }
+    }
+    let target = newest.iter().flatten().map(|s| s.stamp.seq).max();
+    let Some(target) = target else {
+        return Err(ProcessError::Failed(
+            "no vehicle state arrived within half an MPC period of the release".into(),
+        ));
+    };
+    for (j, (inbox, slot)) in inboxes.iter_mut().zip(newest.iter_mut()).enumerate() {
+        if slot.is_none_or(|s| s.stamp.seq < target) {
+            match wait_until(inbox, link, deadline, |s| s.stamp.seq >= target)? {
+                Some(s) => *slot = Some(s),
+                None if slot.is_some() => {}
+                None => {
+                    return Err(ProcessError::Failed(format!(
+                        "vehicle {j}'s state did not arrive"
+                    )));
+                }
+            }
+        }
+    }
+    Ok(target)
 }
 
 fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {

@@ -347,3 +347,29 @@ pub fn set_process_name(name: &str) {
         libc::prctl(libc::PR_SET_NAME, bytes.as_ptr() as libc::c_ulong, 0, 0, 0);
     }
 }
+
+/// Waits until `inbox` yields a sample that `wanted` accepts or CLOCK_MONOTONIC reaches
+/// `deadline_ns`; `None` at the deadline. A stop from the launcher ends the wait with
+/// [`ProcessError::Stopped`].
+pub fn wait_until<T: Sample>(
+    inbox: &mut Checked<T>,
+    link: &mut LauncherLink,
+    deadline_ns: u64,
+    mut wanted: impl FnMut(&T) -> bool,
+) -> Result<Option<T>, ProcessError> {
+    loop {
+        while let Some(s) = inbox.take()? {
+            if wanted(&s) {
+                return Ok(Some(s));
+            }
+        }
+        if link.stop_requested()? {
+            return Err(ProcessError::Stopped);
+        }
+        let now = monotonic_ns();
+        if now >= deadline_ns {
+            return Ok(None);
+        }
+        inbox.wait(Duration::from_nanos((deadline_ns - now).min(10_000_000)))?;
+    }
+}

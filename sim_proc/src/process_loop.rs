@@ -5,16 +5,27 @@
 //! waits for every autopilot's actuator command computed from it, then advances each plant one
 //! autopilot period under its command. It never runs more than [`RECORD_WINDOW`] ticks ahead of
 //! what the launcher has recorded, so the recording loses nothing.
+//!
+//! Realtime: tick k is released at t_0 + k T on CLOCK_MONOTONIC (absolute, no drift); the sim
+//! publishes the states, waits for each autopilot's command up to a window after the release
+//! (its deadline), holds the previous command for one that is late (counted), and steps.
 
 use crate::aircraft::Aircraft;
 use crate::fleet::start_plant;
 use shared::ipc::{Checked, Outbox, RunIpc, Topic};
-use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
+use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
+use shared::process::{
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, sleep_until_ns, wait_for,
+    wait_until,
+};
 use shared::samples::{
     ActuatorSample, LoopKind, ProcessState, Stamp, VehicleStateSample, sim_time_to_ns,
 };
 use std::time::Duration;
+
+/// In realtime an autopilot's command must reach the sim within 1/this of the period after the
+/// state's release (1 ms at 200 Hz) to be applied over that period.
+pub const ACTUATOR_WINDOW_DIVISOR: u64 = 5;
 
 /// Ticks the sim may run ahead of the launcher's recording in lockstep (well inside a
 /// subscriber's queue of [`shared::ipc::SUBSCRIBER_BUFFER`] samples).
@@ -25,11 +36,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let scenario = args.load_scenario()?;
     let duration_s = args.duration_s(&scenario)?;
     let timeout = args.timeout()?;
-    if args.clock == ClockArg::Realtime {
-        return Err(ProcessError::Argument(
-            "--clock realtime is not built yet; use --clock lockstep".into(),
-        ));
-    }
+    let realtime = args.clock == ClockArg::Realtime;
     let n = scenario.vehicles.len();
     let mut plants: Vec<Aircraft> = (0..n)
         .map(|i| start_plant(&scenario, i).map(|(p, _)| p))
@@ -48,7 +55,15 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
         .collect::<Result<_, _>>()?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Sim, 0), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
-    link.ready_and_wait_for_start(timeout)?;
+    let start_ns = link.ready_and_wait_for_start(timeout)?;
+    let schedule = Schedule {
+        start_ns,
+        period_ns,
+    };
+    // Realtime: how long after its release an autopilot's command may come and still be
+    // applied over the period (the autopilot's deadline); a later one waits for the next period.
+    let actuator_window_ns = period_ns / ACTUATOR_WINDOW_DIVISOR;
+    let mut late_commands = 0u64;
 
     let ticks = (duration_s / period_s).round() as u64;
     let mut account = LoopAccount::new(LoopKind::Sim, 0, period_ns, period_ns);
@@ -58,7 +73,16 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
         for k in 0..ticks {
-            wait_for_recorder(&mut link, k, timeout)?;
+            let release = if realtime {
+                // The plant cannot skip time: a late tick still runs, at once, and counts as a
+                // miss when it ends past its deadline.
+                let r = schedule.release_ns(k);
+                sleep_until_ns(r);
+                r
+            } else {
+                wait_for_recorder(&mut link, k, timeout)?;
+                monotonic_ns()
+            };
             let started = monotonic_ns();
             let t = k as f64 * period_s;
             let sim_ns = sim_time_to_ns(t);
@@ -81,19 +105,31 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
             let mut compute_ns = monotonic_ns() - started;
             let mut oldest_input = u64::MAX;
             for (i, (plant, inbox)) in plants.iter_mut().zip(actuators.iter_mut()).enumerate() {
-                let cmd = wait_for(
-                    inbox,
-                    &mut link,
-                    timeout,
-                    || format!("vehicle {i}'s actuator command for tick {k}"),
-                    |s| s.stamp.source_seq == k,
-                )?;
+                let cmd = if realtime {
+                    wait_until(inbox, &mut link, release + actuator_window_ns, |s| {
+                        s.stamp.source_seq == k
+                    })?
+                } else {
+                    Some(wait_for(
+                        inbox,
+                        &mut link,
+                        timeout,
+                        || format!("vehicle {i}'s actuator command for tick {k}"),
+                        |s| s.stamp.source_seq == k,
+                    )?)
+                };
                 let stepping = monotonic_ns();
-                oldest_input = oldest_input.min(cmd.stamp.publish_ns);
-                // A non-finite command cannot pass validation; one the plant still refuses is
-                // counted and the previous one held.
-                if plant.set_command(&cmd.command()).is_err() {
-                    refused += 1;
+                match cmd {
+                    Some(cmd) => {
+                        oldest_input = oldest_input.min(cmd.stamp.publish_ns);
+                        // A non-finite command cannot pass validation; one the plant still
+                        // refuses is counted and the previous one held.
+                        if plant.set_command(&cmd.command()).is_err() {
+                            refused += 1;
+                        }
+                    }
+                    // Too late for this period: the previous command is held.
+                    None => late_commands += 1,
                 }
                 for _ in 0..steps_per_period {
                     plant
@@ -102,11 +138,16 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 }
                 compute_ns += monotonic_ns() - stepping;
             }
-            // In lockstep a cycle is released when its inputs are there.
+            // In lockstep a cycle is released when its inputs are there and its own work is its
+            // compute time; in realtime it is released by the clock and ends when it ends.
             account.record(&CycleTimes {
-                release_ns: started,
+                release_ns: release,
                 start_ns: started,
-                finish_ns: started + compute_ns,
+                finish_ns: if realtime {
+                    monotonic_ns()
+                } else {
+                    started + compute_ns
+                },
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
             });
@@ -122,6 +163,12 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
             stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
             if refused > 0 {
                 eprintln!("sim_proc: {refused} actuator commands refused by the plant");
+            }
+            if late_commands > 0 {
+                eprintln!(
+                    "sim_proc: {late_commands} actuator commands came after their window and \
+                     the previous command was held"
+                );
             }
             link.announce(ProcessState::Done)?;
             outcome

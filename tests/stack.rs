@@ -1,5 +1,6 @@
-//! The multi-process stack in lockstep: the same trajectory as the in-process run, bit for bit,
-//! and nothing left behind (no process, no iceoryx2 file) after the run.
+//! The multi-process stack: in lockstep the same trajectory as the in-process run, bit for bit;
+//! in realtime a complete recording; and after every run (finished or stopped by a signal)
+//! nothing left behind: no process, no iceoryx2 file.
 
 use std::process::Command;
 
@@ -23,7 +24,7 @@ fn fly(args: &[&str], report: &str) -> (u32, std::process::Output, Option<String
 }
 
 fn scratch(name: &str) -> String {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("stack_lockstep");
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("stack");
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name).display().to_string()
 }
@@ -124,6 +125,53 @@ fn sigterm_stops_the_processes_cleanly_and_still_reports() {
         serde_json::from_str(&std::fs::read_to_string(&report).expect("report written")).unwrap();
     let flown = r["sim_time_s"].as_f64().unwrap();
     assert!(flown < 240.0, "flew {flown} s");
+    assert_eq!(leftovers(pid), Vec::<String>::new());
+    assert_eq!(orphans(pid), Vec::<String>::new());
+}
+
+#[test]
+fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
+    // Realtime figures depend on the machine; this asserts only what must hold on any: the run
+    // completes, every tick is recorded, every loop reports, nothing is left behind.
+    let report = scratch("realtime.json");
+    let child = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args([
+            "run",
+            "triangle",
+            "--clock",
+            "realtime",
+            "--duration",
+            "3",
+            "--report",
+            &report,
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start formation");
+    let pid = child.id();
+    let out = child.wait_with_output().expect("run formation");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for name in [
+        "sim_proc",
+        "autopilot_proc 0",
+        "autopilot_proc 2",
+        "mpc_proc",
+    ] {
+        assert!(
+            stdout.contains(name),
+            "{name} missing from the loop table: {stdout}"
+        );
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r["clock"], "realtime");
+    assert!((r["sim_time_s"].as_f64().unwrap() - 3.0).abs() < 1e-9);
     assert_eq!(leftovers(pid), Vec::<String>::new());
     assert_eq!(orphans(pid), Vec::<String>::new());
 }
