@@ -210,10 +210,13 @@ fn run_scenario(
         }
     };
     let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
-    let report = report::build(&scenario, &recording, &metrics, clock_name);
+    let mut report = report::build(&scenario, &recording, &metrics, clock_name);
+    if let Some(loops) = &loops {
+        report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
+    }
     print!("{}", report::summary(&report));
     if let Some(loops) = &loops {
-        print!("{}", stack::loops_table(loops));
+        print!("{}", stack::loops_table(loops, &report));
         if loops.interrupted {
             println!(
                 "interrupted by a signal after {:.2} s of simulated time; the processes were stopped",

@@ -7,6 +7,7 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 use sha2::{Digest, Sha256};
 use shared::formation::Architecture;
+use shared::samples::{IPC_KINDS, IpcCounts, LoopKind, LoopStatsSample, PercentilesNs};
 use shared::scenario::{MpcMode, Scenario};
 
 /// p50, p99 and max of a distribution.
@@ -83,6 +84,206 @@ pub struct Report {
     pub vehicle_period_us: Option<Percentiles>,
     /// SHA-256 of every vehicle's recorded state sequence (hex), for determinism checks.
     pub trajectory_digest: String,
+    /// Process stack only: every loop's deadline accounting, by kind, one entry per process.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub loops: Option<LoopsReport>,
+    /// Process stack only: end-to-end latencies (us).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_us: Option<LatencyReport>,
+    /// Process stack only: samples published, received, dropped as invalid and lost, per kind,
+    /// summed over every process (the launcher's recording included).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ipc: Option<std::collections::BTreeMap<String, IpcCounts>>,
+}
+
+/// A distribution in us: min, p50, p90, p99, p99.9, max.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Distribution {
+    /// Smallest.
+    pub min: f64,
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Distribution {
+    fn of(p: &PercentilesNs) -> Self {
+        let us = |v: u64| v as f64 / 1e3;
+        Self {
+            min: us(p.min),
+            p50: us(p.p50),
+            p90: us(p.p90),
+            p99: us(p.p99),
+            p999: us(p.p999),
+            max: us(p.max),
+        }
+    }
+}
+
+/// One process loop's deadline accounting (DESIGN section 5).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoopReport {
+    /// The process, as the loop table names it.
+    pub process: String,
+    /// Aircraft index, or 0 for a loop of all.
+    pub instance: u32,
+    /// Period (ms).
+    pub period_ms: f64,
+    /// Relative deadline (ms).
+    pub deadline_ms: f64,
+    /// Cycles run.
+    pub cycles: u64,
+    /// Cycles that ended past their deadline.
+    pub deadline_misses: u64,
+    /// Releases skipped after overruns.
+    pub skipped_releases: u64,
+    /// Release jitter (us).
+    pub jitter_us: Distribution,
+    /// Execution time (us).
+    pub execution_us: Distribution,
+    /// Age of the newest input when used (us).
+    pub input_age_us: Distribution,
+    /// The cycle with the longest execution: index, simulated time (s), execution (us).
+    pub worst_cycle: (u64, f64, f64),
+    /// p99 execution time over the period.
+    pub realtime_ratio: f64,
+}
+
+/// The loops of a stack run, by kind.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LoopsReport {
+    /// The sim.
+    pub sim: Vec<LoopReport>,
+    /// The autopilots.
+    pub autopilot: Vec<LoopReport>,
+    /// The MPC(s).
+    pub mpc: Vec<LoopReport>,
+}
+
+/// p50, p99, p99.9 and max in us.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencyPercentiles {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+/// End-to-end latencies of a stack run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencyReport {
+    /// State published -> actuator command received by the sim (all aircraft).
+    pub state_to_actuator: LatencyPercentiles,
+    /// State published -> the guidance computed from it received by the autopilot (the worst
+    /// autopilot's figure at each percentile).
+    pub state_to_guidance: LatencyPercentiles,
+}
+
+fn latency(p: &PercentilesNs) -> LatencyPercentiles {
+    let us = |v: u64| v as f64 / 1e3;
+    LatencyPercentiles {
+        p50: us(p.p50),
+        p99: us(p.p99),
+        p999: us(p.p999),
+        max: us(p.max),
+    }
+}
+
+/// Adds a stack run's loops, latencies and sample accounting to its report. `launcher_ipc` is
+/// the launcher's own receiving of states.
+pub fn add_stack(
+    report: &mut Report,
+    loops: &[(String, LoopStatsSample)],
+    launcher_ipc: IpcCounts,
+) {
+    let mut by_kind = LoopsReport {
+        sim: vec![],
+        autopilot: vec![],
+        mpc: vec![],
+    };
+    let mut ipc: Vec<IpcCounts> = vec![IpcCounts::default(); IPC_KINDS.len()];
+    ipc[0] = ipc[0].plus(&launcher_ipc);
+    let mut to_actuator = PercentilesNs::default();
+    let mut to_guidance = PercentilesNs::default();
+    for (name, s) in loops {
+        let entry = LoopReport {
+            process: name.clone(),
+            instance: s.instance,
+            period_ms: s.period_ns as f64 / 1e6,
+            deadline_ms: s.deadline_ns as f64 / 1e6,
+            cycles: s.cycles,
+            deadline_misses: s.deadline_misses,
+            skipped_releases: s.skipped_releases,
+            jitter_us: Distribution::of(&s.jitter),
+            execution_us: Distribution::of(&s.execution),
+            input_age_us: Distribution::of(&s.input_age),
+            worst_cycle: (
+                s.worst_cycle,
+                s.worst_cycle_sim_time_ns as f64 * 1e-9,
+                s.worst_cycle_ns as f64 / 1e3,
+            ),
+            realtime_ratio: if s.period_ns > 0 {
+                s.execution.p99 as f64 / s.period_ns as f64
+            } else {
+                0.0
+            },
+        };
+        for (total, c) in ipc.iter_mut().zip(&s.ipc) {
+            *total = total.plus(c);
+        }
+        match LoopKind::from_code(s.kind) {
+            Ok(LoopKind::Sim) => {
+                to_actuator = s.latency;
+                by_kind.sim.push(entry);
+            }
+            Ok(LoopKind::Autopilot) => {
+                let l = &s.latency;
+                to_guidance = PercentilesNs {
+                    min: to_guidance.min.max(l.min),
+                    p50: to_guidance.p50.max(l.p50),
+                    p90: to_guidance.p90.max(l.p90),
+                    p99: to_guidance.p99.max(l.p99),
+                    p999: to_guidance.p999.max(l.p999),
+                    max: to_guidance.max.max(l.max),
+                };
+                by_kind.autopilot.push(entry);
+            }
+            Ok(LoopKind::Mpc) => by_kind.mpc.push(entry),
+            Err(_) => {}
+        }
+    }
+    // The MPC's real-time ratio from its own loop: the worst instance's p99 execution / period.
+    if let Some(worst) = by_kind
+        .mpc
+        .iter()
+        .map(|m| m.realtime_ratio)
+        .max_by(f64::total_cmp)
+    {
+        report.mpc.realtime_ratio = worst;
+    }
+    report.loops = Some(by_kind);
+    report.latency_us = Some(LatencyReport {
+        state_to_actuator: latency(&to_actuator),
+        state_to_guidance: latency(&to_guidance),
+    });
+    report.ipc = Some(
+        IPC_KINDS
+            .iter()
+            .zip(ipc)
+            .map(|(k, c)| (k.to_string(), c))
+            .collect(),
+    );
 }
 
 /// SHA-256 over every recorded state's numbers, in order.
@@ -172,6 +373,9 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         vehicle_period_us: (!recording.vehicle_period_ns.is_empty())
             .then(|| Percentiles::of_histogram(&recording.vehicle_period_ns, 1e-3)),
         trajectory_digest: trajectory_digest(recording),
+        loops: None,
+        latency_us: None,
+        ipc: None,
     }
 }
 

@@ -14,11 +14,11 @@ use crate::formation_run::{MpcCycle, Recording};
 use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
 use shared::VehicleState;
-use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files};
+use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files, traffic};
 use shared::process::{ArchitectureArg, ClockArg, ModeArg, monotonic_ns};
 use shared::samples::{
-    ControlCode, ControlSample, LoopKind, LoopStatsSample, MpcCycleSample, ProcessState, Stamp,
-    StatusSample, VehicleStateSample,
+    ControlCode, ControlSample, IpcCounts, LoopKind, LoopStatsSample, MpcCycleSample, ProcessState,
+    Stamp, StatusSample, VehicleStateSample,
 };
 use shared::scenario::{MpcMode, Scenario};
 use std::os::unix::process::CommandExt;
@@ -98,6 +98,8 @@ pub struct StackStats {
     pub loops: Vec<(String, LoopStatsSample)>,
     /// The run was cut short by Ctrl-C or SIGTERM: the recording ends where it stopped.
     pub interrupted: bool,
+    /// The launcher's own receiving of vehicle states (its recording).
+    pub launcher_ipc: IpcCounts,
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -529,6 +531,7 @@ fn supervise(
         StackStats {
             loops,
             interrupted: stop_sent,
+            launcher_ipc: traffic(None, states_in.iter()),
         },
     ))
 }
@@ -569,8 +572,9 @@ fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
     Ok(())
 }
 
-/// The deadline table of a stack run: one row per process loop.
-pub fn loops_table(stats: &StackStats) -> String {
+/// The deadline table of a stack run: one row per process loop, then the end-to-end latencies
+/// and the sample accounting.
+pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String {
     let us = |ns: u64| ns as f64 / 1e3;
     let mut out = String::from(
         "loop              period   cycles  misses skipped  exec p50/p99/max (us)        jitter p99 (us)\n",
@@ -588,6 +592,25 @@ pub fn loops_table(stats: &StackStats) -> String {
             us(s.execution.max),
             us(s.jitter.p99),
         ));
+    }
+    if let Some(l) = &report.latency_us {
+        for (name, p) in [
+            ("state -> actuator", &l.state_to_actuator),
+            ("state -> guidance", &l.state_to_guidance),
+        ] {
+            out.push_str(&format!(
+                "latency {name:<18} p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us\n",
+                p.p50, p.p99, p.p999, p.max
+            ));
+        }
+    }
+    if let Some(ipc) = &report.ipc {
+        for (kind, c) in ipc {
+            out.push_str(&format!(
+                "ipc {kind:<22} published {}, received {}, invalid {}, lost {}\n",
+                c.published, c.received, c.dropped_invalid, c.lost
+            ));
+        }
     }
     out
 }

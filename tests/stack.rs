@@ -5,8 +5,8 @@
 use std::process::Command;
 
 /// Runs `formation run triangle` with `args` for 60 s of simulated time; returns the launcher's
-/// pid, whether it succeeded, and its report's trajectory digest.
-fn fly(args: &[&str], report: &str) -> (u32, std::process::Output, Option<String>) {
+/// pid, its output, and its report.
+fn fly(args: &[&str], report: &str) -> (u32, std::process::Output, serde_json::Value) {
     let child = Command::new(env!("CARGO_BIN_EXE_formation"))
         .args(["run", "triangle", "--duration", "60", "--report", report])
         .args(args)
@@ -16,11 +16,11 @@ fn fly(args: &[&str], report: &str) -> (u32, std::process::Output, Option<String
         .expect("start formation");
     let pid = child.id();
     let out = child.wait_with_output().expect("run formation");
-    let digest = std::fs::read_to_string(report)
+    let report = std::fs::read_to_string(report)
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v["trajectory_digest"].as_str().map(str::to_string));
-    (pid, out, digest)
+        .unwrap_or(serde_json::Value::Null);
+    (pid, out, report)
 }
 
 fn scratch(name: &str) -> String {
@@ -78,8 +78,35 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
         let summary = String::from_utf8_lossy(&out.stdout);
         assert!(summary.contains("clock lockstep"), "{summary}");
         assert!(summary.contains("autopilot_proc 2"), "{summary}");
-        assert!(reference.is_some());
-        assert_eq!(stack, reference, "{mode}: lockstep digest differs");
+        let digest = |r: &serde_json::Value| r["trajectory_digest"].as_str().map(str::to_string);
+        assert!(digest(&reference).is_some());
+        assert_eq!(
+            digest(&stack),
+            digest(&reference),
+            "{mode}: lockstep digest differs"
+        );
+        // The stack's own accounting: every loop reports, every state published was recorded.
+        let mpcs = if mode == "centralized" { 1 } else { 3 };
+        assert_eq!(stack["loops"]["sim"].as_array().map(Vec::len), Some(1));
+        assert_eq!(
+            stack["loops"]["autopilot"].as_array().map(Vec::len),
+            Some(3)
+        );
+        assert_eq!(stack["loops"]["mpc"].as_array().map(Vec::len), Some(mpcs));
+        assert_eq!(stack["loops"]["sim"][0]["cycles"], 12_000);
+        assert_eq!(stack["mpc"]["solves"], 600 * mpcs);
+        let states = &stack["ipc"]["vehicle_state"];
+        assert_eq!(states["published"], 36_000);
+        assert_eq!(states["lost"], 0);
+        assert_eq!(states["dropped_invalid"], 0);
+        assert_eq!(stack["ipc"]["actuator_command"]["received"], 36_000);
+        for key in ["state_to_actuator", "state_to_guidance"] {
+            assert!(
+                stack["latency_us"][key]["p99"]
+                    .as_f64()
+                    .is_some_and(|v| v > 0.0)
+            );
+        }
         assert_eq!(leftovers(pid), Vec::<String>::new(), "{mode}");
         assert_eq!(orphans(pid), Vec::<String>::new(), "{mode}");
     }

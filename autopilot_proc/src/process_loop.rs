@@ -13,7 +13,7 @@ use crate::autopilot::Autopilot;
 use crate::design::DesignParams;
 use shared::GuidanceCommand;
 use shared::ipc::RunIpc;
-use shared::ipc::Topic;
+use shared::ipc::{Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
 use shared::samples::{
@@ -113,6 +113,8 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             if realtime {
                 // The newest guidance, applied as soon as it arrives.
                 if let Some(g) = guidance_in.latest()? {
+                    account
+                        .record_latency(monotonic_ns().saturating_sub(g.stamp.source_publish_ns));
                     guidance = Some(g.command());
                 }
             } else if effective_tick(&scenario, mpc_tick) == k {
@@ -123,6 +125,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                     || format!("vehicle {vehicle}'s guidance of the MPC cycle at tick {mpc_tick}"),
                     |g| g.stamp.source_seq == mpc_tick,
                 )?;
+                account.record_latency(monotonic_ns().saturating_sub(g.stamp.source_publish_ns));
                 guidance = Some(g.command());
             }
             // In lockstep a cycle is released when its inputs are there.
@@ -152,6 +155,9 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                 input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
             });
             if (k + 1).is_multiple_of(stats_every) {
+                account.set_ipc(0, traffic(None, [&state_in]));
+                account.set_ipc(1, traffic([&actuator_out], None));
+                account.set_ipc(2, traffic(None, [&guidance_in]));
                 stats.publish(
                     account.sample(stats_stamp(&mut stats_seq, stamp.sim_time_ns), false),
                 )?;
@@ -162,6 +168,9 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
     match outcome {
         Ok(()) | Err(ProcessError::Stopped) => {
+            account.set_ipc(0, traffic(None, [&state_in]));
+            account.set_ipc(1, traffic([&actuator_out], None));
+            account.set_ipc(2, traffic(None, [&guidance_in]));
             stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
             link.announce(ProcessState::Done)?;
             outcome

@@ -15,7 +15,7 @@ use crate::controller::{AltitudeLoopModel, FormationMpc};
 use crate::published::{path_sample, plan_from_sample};
 use autopilot_proc::DesignParams;
 use shared::VehicleState;
-use shared::ipc::{Checked, Outbox, RunIpc, Topic};
+use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
     ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, sleep_until_ns, wait_for,
@@ -223,6 +223,9 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             });
             account.record_solves(out.solves.len() as u64, failures, iterations_max);
             if (cycle + 1).is_multiple_of(stats_every) {
+                account.set_ipc(0, traffic(None, &states_in));
+                account.set_ipc(2, traffic(&guidance_out, None));
+                account.set_ipc(3, traffic(&path_out, paths_in.iter().map(|(_, p)| p)));
                 stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
             }
             if realtime {
@@ -239,6 +242,9 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let end_ns = sim_time_to_ns(account.cycles() as f64 * scenario.rates.mpc_period_s);
     match outcome {
         Ok(()) | Err(ProcessError::Stopped) => {
+            account.set_ipc(0, traffic(None, &states_in));
+            account.set_ipc(2, traffic(&guidance_out, None));
+            account.set_ipc(3, traffic(&path_out, paths_in.iter().map(|(_, p)| p)));
             stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
             link.announce(ProcessState::Done)?;
             outcome

@@ -16,7 +16,7 @@
 
 use crate::samples::LoopKind;
 use crate::samples::{
-    ActuatorSample, ControlSample, GuidanceSample, LoopStatsSample, MpcCycleSample,
+    ActuatorSample, ControlSample, GuidanceSample, IpcCounts, LoopStatsSample, MpcCycleSample,
     PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
 };
 use crate::scenario::MAX_VEHICLES;
@@ -396,6 +396,24 @@ impl<T: Sample> Outbox<T> {
     pub fn topic(&self) -> Topic {
         self.topic
     }
+}
+
+/// The traffic of a set of outboxes and inboxes of one sample kind.
+pub fn traffic<'a, T: Sample>(
+    outboxes: impl IntoIterator<Item = &'a Outbox<T>>,
+    inboxes: impl IntoIterator<Item = &'a Checked<T>>,
+) -> IpcCounts {
+    let mut c = IpcCounts {
+        published: outboxes.into_iter().map(|o| o.published()).sum(),
+        ..IpcCounts::default()
+    };
+    for i in inboxes {
+        let k = i.counts();
+        c.received += k.received;
+        c.dropped_invalid += k.dropped_invalid;
+        c.lost += k.lost;
+    }
+    c
 }
 
 /// What a subscriber saw.

@@ -7,7 +7,7 @@
 //! skipped release is counted. Release jitter s_k - r_k, execution time f_k - s_k and the age of
 //! the newest input are kept as histograms.
 
-use crate::samples::{LoopKind, LoopStatsSample, PercentilesNs, Stamp};
+use crate::samples::{IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp};
 use hdrhistogram::Histogram;
 
 /// The release schedule of a periodic loop: t_0 + k T.
@@ -90,6 +90,8 @@ pub struct LoopAccount {
     solves: u64,
     solve_failures: u64,
     iterations_max: u64,
+    latency: Histogram<u64>,
+    ipc: [IpcCounts; 4],
 }
 
 impl LoopAccount {
@@ -110,6 +112,20 @@ impl LoopAccount {
             solves: 0,
             solve_failures: 0,
             iterations_max: 0,
+            latency: histogram(),
+            ipc: [IpcCounts::default(); 4],
+        }
+    }
+
+    /// Counts one end-to-end latency measured on receipt of an input (ns).
+    pub fn record_latency(&mut self, latency_ns: u64) {
+        let _ = self.latency.record(latency_ns.max(1));
+    }
+
+    /// Sets the process's traffic for data sample kind `kind` ([`crate::samples::IPC_KINDS`]).
+    pub fn set_ipc(&mut self, kind: usize, counts: IpcCounts) {
+        if let Some(slot) = self.ipc.get_mut(kind) {
+            *slot = counts;
         }
     }
 
@@ -176,6 +192,8 @@ impl LoopAccount {
             solves: self.solves,
             solve_failures: self.solve_failures,
             iterations_max: self.iterations_max,
+            latency: percentiles(&self.latency),
+            ipc: self.ipc,
         }
     }
 }

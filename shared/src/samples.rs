@@ -418,6 +418,41 @@ pub struct PercentilesNs {
     pub max: u64,
 }
 
+/// One sample kind's traffic as one process saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize)]
+#[repr(C)]
+#[type_name("formation::IpcCounts")]
+pub struct IpcCounts {
+    /// Samples published.
+    pub published: u64,
+    /// Samples received and accepted.
+    pub received: u64,
+    /// Samples received and dropped as invalid.
+    pub dropped_invalid: u64,
+    /// Sequence numbers a subscriber never saw.
+    pub lost: u64,
+}
+
+impl IpcCounts {
+    /// The sum of two counts.
+    pub fn plus(&self, other: &IpcCounts) -> IpcCounts {
+        IpcCounts {
+            published: self.published + other.published,
+            received: self.received + other.received,
+            dropped_invalid: self.dropped_invalid + other.dropped_invalid,
+            lost: self.lost + other.lost,
+        }
+    }
+}
+
+/// The data sample kinds counted in [`LoopStatsSample::ipc`], in this order.
+pub const IPC_KINDS: [&str; 4] = [
+    "vehicle_state",
+    "actuator_command",
+    "guidance_command",
+    "predicted_path",
+];
+
 /// A periodic loop's deadline accounting (DESIGN section 5), published at 1 Hz and at exit.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -461,6 +496,12 @@ pub struct LoopStatsSample {
     pub solve_failures: u64,
     /// MPC only: the most iterations of one solve.
     pub iterations_max: u64,
+    /// End-to-end latency this loop measured on receipt: for the sim, state published to
+    /// actuator command received; for an autopilot, state published to the guidance computed
+    /// from it received; unused (zero) for the MPC.
+    pub latency: PercentilesNs,
+    /// This process's traffic per data sample kind ([`IPC_KINDS`] order).
+    pub ipc: [IpcCounts; 4],
 }
 
 impl LoopStatsSample {
@@ -617,7 +658,9 @@ const _: () = assert!(
             + 8 * (PATH_CAPACITY + 1)
 );
 const _: () = assert!(size_of::<PercentilesNs>() == 48);
-const _: () = assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8);
+const _: () = assert!(size_of::<IpcCounts>() == 32);
+const _: () =
+    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32);
 
 #[cfg(test)]
 mod tests {

@@ -12,7 +12,7 @@
 
 use crate::aircraft::Aircraft;
 use crate::fleet::start_plant;
-use shared::ipc::{Checked, Outbox, RunIpc, Topic};
+use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
     ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, sleep_until_ns, wait_for,
@@ -121,6 +121,8 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 let stepping = monotonic_ns();
                 match cmd {
                     Some(cmd) => {
+                        account
+                            .record_latency(stepping.saturating_sub(cmd.stamp.source_publish_ns));
                         oldest_input = oldest_input.min(cmd.stamp.publish_ns);
                         // A non-finite command cannot pass validation; one the plant still
                         // refuses is counted and the previous one held.
@@ -152,6 +154,8 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
             });
             if (k + 1).is_multiple_of(stats_every) {
+                account.set_ipc(0, traffic(&states, None));
+                account.set_ipc(1, traffic(None, &actuators));
                 stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
             }
         }
@@ -160,6 +164,8 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
     match outcome {
         Ok(()) | Err(ProcessError::Stopped) => {
+            account.set_ipc(0, traffic(&states, None));
+            account.set_ipc(1, traffic(None, &actuators));
             stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
             if refused > 0 {
                 eprintln!("sim_proc: {refused} actuator commands refused by the plant");
