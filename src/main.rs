@@ -43,6 +43,16 @@ enum Command {
         /// Write the JSON report here.
         #[arg(long)]
         report: Option<std::path::PathBuf>,
+        /// Real-time setup of every process: SCHED_FIFO (see --priorities), mlockall, a
+        /// pre-faulted stack. Without the privilege each process warns once and goes on.
+        #[arg(long, requires = "clock")]
+        rt: bool,
+        /// SCHED_FIFO priorities with --rt: sim,autopilot,mpc.
+        #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = stack::DEFAULT_PRIORITIES)]
+        priorities: Vec<i32>,
+        /// Pin the processes to CPUs: sim,autopilot,mpc (e.g. 0,1,1).
+        #[arg(long, value_delimiter = ',', num_args = 3, requires = "clock")]
+        pin: Option<Vec<usize>>,
         /// Override the scenario's MPC mode.
         #[arg(long, value_enum)]
         mode: Option<ModeArg>,
@@ -105,6 +115,9 @@ fn main() -> ExitCode {
         scenario: None,
         inprocess: true,
         clock: None,
+        rt: false,
+        priorities: stack::DEFAULT_PRIORITIES.to_vec(),
+        pin: None,
         duration: None,
         report: None,
         mode: None,
@@ -115,6 +128,9 @@ fn main() -> ExitCode {
             scenario,
             inprocess: _,
             clock,
+            rt,
+            priorities,
+            pin,
             duration,
             report,
             mode,
@@ -122,6 +138,11 @@ fn main() -> ExitCode {
         } => run_scenario(
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
             clock,
+            RtSetup {
+                rt,
+                priorities,
+                pin,
+            },
             duration,
             report.as_deref(),
             mode,
@@ -137,9 +158,17 @@ fn main() -> ExitCode {
     }
 }
 
+/// `--rt`, `--priorities`, `--pin`.
+struct RtSetup {
+    rt: bool,
+    priorities: Vec<i32>,
+    pin: Option<Vec<usize>>,
+}
+
 fn run_scenario(
     name: &str,
     clock: Option<ClockArg>,
+    rt: RtSetup,
     duration: Option<f64>,
     report_path: Option<&std::path::Path>,
     mode: Option<ModeArg>,
@@ -199,6 +228,22 @@ fn run_scenario(
                 duration_s,
                 timeout_s: 60.0,
                 clock,
+                rt: rt.rt,
+                priorities: match <[i32; 3]>::try_from(rt.priorities.as_slice()) {
+                    Ok(p) if p.iter().all(|v| (1..=99).contains(v)) => p,
+                    _ => {
+                        return usage_error(
+                            "--priorities takes three SCHED_FIFO priorities 1..=99: sim,autopilot,mpc",
+                        );
+                    }
+                },
+                pins: match rt.pin.as_deref().map(<[usize; 3]>::try_from) {
+                    None => None,
+                    Some(Ok(p)) => Some(p),
+                    Some(Err(_)) => {
+                        return usage_error("--pin takes three CPU numbers: sim,autopilot,mpc");
+                    }
+                },
             };
             match stack::run(&scenario, &spec) {
                 Ok((r, loops)) => (r, clock_name, Some(loops)),

@@ -75,6 +75,36 @@ pub struct StackSpec {
     pub timeout_s: f64,
     /// How time advances.
     pub clock: ClockArg,
+    /// Real-time setup in every process (SCHED_FIFO, mlockall, pre-faulted stack).
+    pub rt: bool,
+    /// SCHED_FIFO priorities with `rt`: sim, autopilot, MPC.
+    pub priorities: [i32; 3],
+    /// CPUs to pin to: sim, autopilots, MPC(s).
+    pub pins: Option<[usize; 3]>,
+}
+
+/// The default SCHED_FIFO priorities: the autopilot above the sim above the MPC.
+pub const DEFAULT_PRIORITIES: [i32; 3] = [70, 80, 60];
+
+impl StackSpec {
+    fn rt_args(&self, kind: LoopKind) -> Vec<String> {
+        let index = match kind {
+            LoopKind::Sim => 0,
+            LoopKind::Autopilot => 1,
+            LoopKind::Mpc => 2,
+        };
+        let mut a = Vec::new();
+        if self.rt {
+            a.push("--rt".to_string());
+            a.push("--priority".into());
+            a.push(self.priorities[index].to_string());
+        }
+        if let Some(pins) = self.pins {
+            a.push("--cpu".into());
+            a.push(pins[index].to_string());
+        }
+        a
+    }
 }
 
 /// One process of the run.
@@ -243,6 +273,7 @@ fn fly(
             .arg0(&argv0)
             .args(&extra)
             .args(&common)
+            .args(spec.rt_args(kind))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .spawn()

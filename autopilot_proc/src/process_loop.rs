@@ -59,6 +59,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::Actuator(vehicle), true)?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Autopilot, vehicle), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
+    shared::process::apply_realtime_setup(args, "autopilot_proc");
     link.ready_and_wait_for_start(timeout)?;
 
     let ticks = (duration_s / period_s).round() as u64;

@@ -34,6 +34,16 @@ pub struct ProcessArgs {
     /// Seconds to wait for the launcher or an input before giving up.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
+    /// Real-time setup: SCHED_FIFO at `--priority`, mlockall, a pre-faulted stack. Without the
+    /// privilege the process warns once and goes on.
+    #[arg(long)]
+    pub rt: bool,
+    /// SCHED_FIFO priority with `--rt` (1..=99).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub priority: i32,
+    /// Pin the process to this CPU.
+    #[arg(long)]
+    pub cpu: Option<usize>,
 }
 
 /// `--mode`.
@@ -371,5 +381,53 @@ pub fn wait_until<T: Sample>(
             return Ok(None);
         }
         inbox.wait(Duration::from_nanos((deadline_ns - now).min(10_000_000)))?;
+    }
+}
+
+/// Bytes of stack touched up front with `--rt`, so that the loop never page-faults on it.
+pub const PREFAULT_STACK_BYTES: usize = 256 * 1024;
+
+#[inline(never)]
+fn prefault_stack() {
+    let mut block = [0u8; PREFAULT_STACK_BYTES];
+    // Touch every page; black_box keeps the writes.
+    for i in (0..PREFAULT_STACK_BYTES).step_by(4096) {
+        block[i] = 1;
+    }
+    std::hint::black_box(&block);
+}
+
+/// Applies `--rt` and `--cpu` to this process: SCHED_FIFO, mlockall and a pre-faulted stack,
+/// and CPU pinning. What the process may not do it warns about, once, on stderr, and goes on.
+pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
+    let mut refused: Vec<String> = Vec::new();
+    if args.rt {
+        let param = libc::sched_param {
+            sched_priority: args.priority,
+        };
+        // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this process.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+            refused.push(format!(
+                "SCHED_FIFO {} ({})",
+                args.priority,
+                std::io::Error::last_os_error()
+            ));
+        }
+        // SAFETY: mlockall takes flags only.
+        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+            refused.push(format!("mlockall ({})", std::io::Error::last_os_error()));
+        }
+        prefault_stack();
+    }
+    if let Some(cpu) = args.cpu
+        && !core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
+    {
+        refused.push(format!("pinning to CPU {cpu}"));
+    }
+    if !refused.is_empty() {
+        eprintln!(
+            "{process}: warning: real-time setup refused, running without: {}",
+            refused.join(", ")
+        );
     }
 }

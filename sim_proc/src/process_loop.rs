@@ -55,6 +55,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
         .collect::<Result<_, _>>()?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Sim, 0), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
+    shared::process::apply_realtime_setup(args, "sim_proc");
     let start_ns = link.ready_and_wait_for_start(timeout)?;
     let schedule = Schedule {
         start_ns,
