@@ -85,6 +85,11 @@ fn usage_error(message: impl std::fmt::Display) -> ExitCode {
     ExitCode::from(2)
 }
 
+/// Counts allocations, so that the stack's processes (this executable under other names) can
+/// report their steady-state loops' allocations.
+#[global_allocator]
+static ALLOCATOR: shared::alloc_count::CountingAllocator = shared::alloc_count::CountingAllocator;
+
 fn main() -> ExitCode {
     // The launcher starts the stack's processes as this executable under their own names.
     let argv0 = std::env::args_os().next().and_then(|a| {

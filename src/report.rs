@@ -154,6 +154,9 @@ pub struct LoopReport {
     pub worst_cycle: (u64, f64, f64),
     /// p99 execution time over the period.
     pub realtime_ratio: f64,
+    /// Heap allocations in the steady-state loop (after its first 20 cycles); null if not
+    /// counted.
+    pub steady_state_allocations: Option<u64>,
 }
 
 /// The loops of a stack run, by kind.
@@ -238,6 +241,8 @@ pub fn add_stack(
             } else {
                 0.0
             },
+            steady_state_allocations: (s.steady_state_allocations != u64::MAX)
+                .then_some(s.steady_state_allocations),
         };
         for (total, c) in ipc.iter_mut().zip(&s.ipc) {
             *total = total.plus(c);

@@ -155,6 +155,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                 sim_time_ns: sample.stamp.sim_time_ns,
                 input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
             });
+            account.note_allocations(shared::alloc_count::allocations());
             if (k + 1).is_multiple_of(stats_every) {
                 account.set_ipc(0, traffic(None, [&state_in]));
                 account.set_ipc(1, traffic([&actuator_out], None));

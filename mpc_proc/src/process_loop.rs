@@ -222,6 +222,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(started.saturating_sub(oldest)),
             });
+            account.note_allocations(shared::alloc_count::allocations());
             account.record_solves(out.solves.len() as u64, failures, iterations_max);
             if (cycle + 1).is_multiple_of(stats_every) {
                 account.set_ipc(0, traffic(None, &states_in));

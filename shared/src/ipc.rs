@@ -503,6 +503,8 @@ impl<T: Sample> Checked<T> {
         let Some(listener) = &self.listener else {
             return Ok(false);
         };
+        // iceoryx2 0.10's timed wait with a zero timeout was seen to block: never ask for one.
+        let timeout = timeout.max(Duration::from_micros(1));
         match listener.timed_wait(|_| {}, timeout) {
             Ok(woken) => Ok(woken > 0),
             // A signal (the launcher's Ctrl-C handler, say) cut the wait short: not an error; the

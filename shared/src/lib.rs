@@ -7,6 +7,7 @@
 //! does the same way (command line, handshake with the launcher, the monotonic clock).
 
 pub mod aircraft;
+pub mod alloc_count;
 pub mod command;
 pub mod formation;
 pub mod ipc;

@@ -92,6 +92,8 @@ pub struct LoopAccount {
     iterations_max: u64,
     latency: Histogram<u64>,
     ipc: [IpcCounts; 4],
+    allocations_at_steady_state: Option<u64>,
+    allocations_now: u64,
 }
 
 impl LoopAccount {
@@ -114,7 +116,21 @@ impl LoopAccount {
             iterations_max: 0,
             latency: histogram(),
             ipc: [IpcCounts::default(); 4],
+            allocations_at_steady_state: None,
+            allocations_now: 0,
         }
+    }
+
+    /// Notes the process's allocation count (from [`crate::alloc_count::allocations`]) after a
+    /// cycle: the count when the loop reaches steady state is the baseline the sample reports
+    /// against.
+    pub fn note_allocations(&mut self, allocations: u64) {
+        if self.allocations_at_steady_state.is_none()
+            && self.cycles >= crate::samples::STEADY_STATE_AFTER
+        {
+            self.allocations_at_steady_state = Some(allocations);
+        }
+        self.allocations_now = allocations;
     }
 
     /// Counts one end-to-end latency measured on receipt of an input (ns).
@@ -194,6 +210,9 @@ impl LoopAccount {
             iterations_max: self.iterations_max,
             latency: percentiles(&self.latency),
             ipc: self.ipc,
+            steady_state_allocations: self
+                .allocations_at_steady_state
+                .map_or(u64::MAX, |base| self.allocations_now - base),
         }
     }
 }

@@ -502,7 +502,14 @@ pub struct LoopStatsSample {
     pub latency: PercentilesNs,
     /// This process's traffic per data sample kind ([`IPC_KINDS`] order).
     pub ipc: [IpcCounts; 4],
+    /// Heap allocations the process made in its steady-state loop (after its first
+    /// [`STEADY_STATE_AFTER`] cycles); `u64::MAX` if not counted.
+    pub steady_state_allocations: u64,
 }
+
+/// Cycles a loop runs before its allocations are counted as steady state (start-up fills
+/// buffers that then keep their capacity).
+pub const STEADY_STATE_AFTER: u64 = 20;
 
 impl LoopStatsSample {
     /// Known kind and flags.
@@ -660,7 +667,7 @@ const _: () = assert!(
 const _: () = assert!(size_of::<PercentilesNs>() == 48);
 const _: () = assert!(size_of::<IpcCounts>() == 32);
 const _: () =
-    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32);
+    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 8);
 
 #[cfg(test)]
 mod tests {

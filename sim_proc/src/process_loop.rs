@@ -154,6 +154,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
             });
+            account.note_allocations(shared::alloc_count::allocations());
             if (k + 1).is_multiple_of(stats_every) {
                 account.set_ipc(0, traffic(&states, None));
                 account.set_ipc(1, traffic(None, &actuators));
