@@ -15,10 +15,11 @@ use shared::GuidanceCommand;
 use shared::ipc::RunIpc;
 use shared::ipc::{Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::process::{ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, wait_for};
+use shared::process::{
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, stats_stamp, wait_for,
+};
 use shared::samples::{
-    ActuatorSample, GuidanceSample, LoopKind, ProcessState, Stamp, VehicleStateSample,
-    sim_time_to_ns,
+    ActuatorSample, GuidanceSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns,
 };
 use shared::scenario::Scenario;
 use sim_proc::process_loop::ACTUATOR_WINDOW_DIVISOR;
@@ -168,32 +169,13 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
         Ok(())
     })();
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
-    match outcome {
-        Ok(()) | Err(ProcessError::Stopped) => {
-            account.set_ipc(0, traffic(None, [&state_in]));
-            account.set_ipc(1, traffic([&actuator_out], None));
-            account.set_ipc(2, traffic(None, [&guidance_in]));
-            stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-            link.announce(ProcessState::Done)?;
-            outcome
-        }
-        Err(e) => {
-            let _ = link.announce(ProcessState::Failed);
-            Err(e)
-        }
-    }
-}
-
-fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
-    let s = Stamp {
-        seq: *seq,
-        sim_time_ns,
-        publish_ns: monotonic_ns(),
-        source_seq: Stamp::NO_SOURCE,
-        source_publish_ns: 0,
-    };
-    *seq += 1;
-    s
+    finish(outcome, &mut link, || {
+        account.set_ipc(0, traffic(None, [&state_in]));
+        account.set_ipc(1, traffic([&actuator_out], None));
+        account.set_ipc(2, traffic(None, [&guidance_in]));
+        stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+        Ok(())
+    })
 }
 
 /// The command line of `autopilot_proc`.

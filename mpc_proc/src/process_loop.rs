@@ -18,11 +18,11 @@ use shared::VehicleState;
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, sleep_until_ns, wait_for,
-    wait_until,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, sleep_until_ns,
+    stats_stamp, wait_for, wait_until,
 };
 use shared::samples::{
-    GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, ProcessState, Stamp,
+    GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, Stamp,
     VehicleStateSample, sim_time_to_ns,
 };
 use shared::scenario::MpcMode;
@@ -242,20 +242,13 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
         Ok(())
     })();
     let end_ns = sim_time_to_ns(account.cycles() as f64 * scenario.rates.mpc_period_s);
-    match outcome {
-        Ok(()) | Err(ProcessError::Stopped) => {
-            account.set_ipc(0, traffic(None, &states_in));
-            account.set_ipc(2, traffic(&guidance_out, None));
-            account.set_ipc(3, traffic(&path_out, paths_in.iter().map(|(_, p)| p)));
-            stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-            link.announce(ProcessState::Done)?;
-            outcome
-        }
-        Err(e) => {
-            let _ = link.announce(ProcessState::Failed);
-            Err(e)
-        }
-    }
+    finish(outcome, &mut link, || {
+        account.set_ipc(0, traffic(None, &states_in));
+        account.set_ipc(2, traffic(&guidance_out, None));
+        account.set_ipc(3, traffic(&path_out, paths_in.iter().map(|(_, p)| p)));
+        stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+        Ok(())
+    })
 }
 
 /// Realtime: every aircraft's newest state, all of one tick (the sim publishes them together; a
@@ -297,18 +290,6 @@ fn newest_states(
         }
     }
     Ok(target)
-}
-
-fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
-    let s = Stamp {
-        seq: *seq,
-        sim_time_ns,
-        publish_ns: monotonic_ns(),
-        source_seq: Stamp::NO_SOURCE,
-        source_publish_ns: 0,
-    };
-    *seq += 1;
-    s
 }
 
 /// The command line of `mpc_proc`.

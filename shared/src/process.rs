@@ -431,3 +431,38 @@ pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
         );
     }
 }
+
+/// The stamp of a process's `seq`-th statistics sample, about simulated time `sim_time_ns`; counts
+/// `seq` on.
+pub fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
+    let s = Stamp {
+        seq: *seq,
+        sim_time_ns,
+        publish_ns: monotonic_ns(),
+        source_seq: Stamp::NO_SOURCE,
+        source_publish_ns: 0,
+    };
+    *seq += 1;
+    s
+}
+
+/// Ends a process loop that finished with `outcome`: after a clean end or a stop, `publish_final`
+/// sends the final statistics and the launcher hears Done; after an error it hears Failed. The
+/// outcome is passed on.
+pub fn finish(
+    outcome: Result<(), ProcessError>,
+    link: &mut LauncherLink,
+    publish_final: impl FnOnce() -> Result<(), ProcessError>,
+) -> Result<(), ProcessError> {
+    match outcome {
+        Ok(()) | Err(ProcessError::Stopped) => {
+            publish_final()?;
+            link.announce(ProcessState::Done)?;
+            outcome
+        }
+        Err(e) => {
+            let _ = link.announce(ProcessState::Failed);
+            Err(e)
+        }
+    }
+}

@@ -15,12 +15,10 @@ use crate::fleet::start_plant;
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, monotonic_ns, sleep_until_ns, wait_for,
-    wait_until,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, sleep_until_ns,
+    stats_stamp, wait_for, wait_until,
 };
-use shared::samples::{
-    ActuatorSample, LoopKind, ProcessState, Stamp, VehicleStateSample, sim_time_to_ns,
-};
+use shared::samples::{ActuatorSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns};
 use std::time::Duration;
 
 /// In realtime an autopilot's command must reach the sim within 1/this of the period after the
@@ -164,40 +162,21 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
         Ok(())
     })();
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
-    match outcome {
-        Ok(()) | Err(ProcessError::Stopped) => {
-            account.set_ipc(0, traffic(&states, None));
-            account.set_ipc(1, traffic(None, &actuators));
-            stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-            if refused > 0 {
-                eprintln!("sim_proc: {refused} actuator commands refused by the plant");
-            }
-            if late_commands > 0 {
-                eprintln!(
-                    "sim_proc: {late_commands} actuator commands came after their window and \
-                     the previous command was held"
-                );
-            }
-            link.announce(ProcessState::Done)?;
-            outcome
+    finish(outcome, &mut link, || {
+        account.set_ipc(0, traffic(&states, None));
+        account.set_ipc(1, traffic(None, &actuators));
+        stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+        if refused > 0 {
+            eprintln!("sim_proc: {refused} actuator commands refused by the plant");
         }
-        Err(e) => {
-            let _ = link.announce(ProcessState::Failed);
-            Err(e)
+        if late_commands > 0 {
+            eprintln!(
+                "sim_proc: {late_commands} actuator commands came after their window and \
+                 the previous command was held"
+            );
         }
-    }
-}
-
-fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
-    let s = Stamp {
-        seq: *seq,
-        sim_time_ns,
-        publish_ns: monotonic_ns(),
-        source_seq: Stamp::NO_SOURCE,
-        source_publish_ns: 0,
-    };
-    *seq += 1;
-    s
+        Ok(())
+    })
 }
 
 /// Holds tick `k` until the launcher has recorded up to `k - RECORD_WINDOW`.
