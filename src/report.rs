@@ -194,12 +194,12 @@ pub struct LatencyReport {
 }
 
 fn latency(p: &PercentilesNs) -> LatencyPercentiles {
-    let us = |v: u64| v as f64 / 1e3;
+    let d = Distribution::of(p);
     LatencyPercentiles {
-        p50: us(p.p50),
-        p99: us(p.p99),
-        p999: us(p.p999),
-        max: us(p.max),
+        p50: d.p50,
+        p99: d.p99,
+        p999: d.p999,
+        max: d.max,
     }
 }
 

@@ -15,10 +15,10 @@ use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
 use shared::VehicleState;
 use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files, traffic};
-use shared::process::{ArchitectureArg, ClockArg, ModeArg, monotonic_ns};
+use shared::process::{ArchitectureArg, ClockArg, ModeArg, monotonic_ns, untraced_stamp};
 use shared::samples::{
     ControlCode, ControlSample, IpcCounts, LoopKind, LoopStatsSample, MpcCycleSample, ProcessState,
-    Stamp, StatusSample, VehicleStateSample,
+    StatusSample, VehicleStateSample,
 };
 use shared::scenario::{MpcMode, Scenario};
 use std::os::unix::process::CommandExt;
@@ -334,13 +334,7 @@ fn fly(
 
 fn control_sample(seq: u64, code: ControlCode, value: u64) -> ControlSample {
     ControlSample {
-        stamp: Stamp {
-            seq,
-            sim_time_ns: 0,
-            publish_ns: monotonic_ns(),
-            source_seq: Stamp::NO_SOURCE,
-            source_publish_ns: 0,
-        },
+        stamp: untraced_stamp(seq, 0),
         code: code as u32,
         reserved: 0,
         value,

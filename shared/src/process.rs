@@ -229,13 +229,7 @@ impl LauncherLink {
     /// Tells the launcher `state`.
     pub fn announce(&mut self, state: ProcessState) -> Result<(), ProcessError> {
         let sample = StatusSample {
-            stamp: Stamp {
-                seq: self.seq,
-                sim_time_ns: 0,
-                publish_ns: monotonic_ns(),
-                source_seq: Stamp::NO_SOURCE,
-                source_publish_ns: 0,
-            },
+            stamp: untraced_stamp(self.seq, 0),
             kind: self.kind as u32,
             instance: self.instance,
             state: state as u32,
@@ -309,26 +303,13 @@ pub fn wait_for<T: Sample>(
     link: &mut LauncherLink,
     timeout: Duration,
     what: impl Fn() -> String,
-    mut wanted: impl FnMut(&T) -> bool,
+    wanted: impl FnMut(&T) -> bool,
 ) -> Result<T, ProcessError> {
-    let began = monotonic_ns();
-    loop {
-        while let Some(s) = inbox.take()? {
-            if wanted(&s) {
-                return Ok(s);
-            }
-        }
-        if link.stop_requested()? {
-            return Err(ProcessError::Stopped);
-        }
-        if monotonic_ns() - began > timeout.as_nanos() as u64 {
-            return Err(ProcessError::Timeout {
-                what: what(),
-                seconds: timeout.as_secs_f64(),
-            });
-        }
-        inbox.wait(Duration::from_millis(10))?;
-    }
+    let deadline = monotonic_ns() + timeout.as_nanos() as u64;
+    wait_until(inbox, link, deadline, wanted)?.ok_or_else(|| ProcessError::Timeout {
+        what: what(),
+        seconds: timeout.as_secs_f64(),
+    })
 }
 
 /// The exit status of a process that ended with `result`, printing one line for an error:
@@ -435,15 +416,21 @@ pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
 /// The stamp of a process's `seq`-th statistics sample, about simulated time `sim_time_ns`; counts
 /// `seq` on.
 pub fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
-    let s = Stamp {
-        seq: *seq,
+    let s = untraced_stamp(*seq, sim_time_ns);
+    *seq += 1;
+    s
+}
+
+/// A stamp published now, about `sim_time_ns`, computed from no input (control, status and
+/// statistics samples).
+pub fn untraced_stamp(seq: u64, sim_time_ns: u64) -> Stamp {
+    Stamp {
+        seq,
         sim_time_ns,
         publish_ns: monotonic_ns(),
         source_seq: Stamp::NO_SOURCE,
         source_publish_ns: 0,
-    };
-    *seq += 1;
-    s
+    }
 }
 
 /// Ends a process loop that finished with `outcome`: after a clean end or a stop, `publish_final`
