@@ -154,9 +154,14 @@ pub struct LoopReport {
     pub worst_cycle: (u64, f64, f64),
     /// p99 execution time over the period.
     pub realtime_ratio: f64,
-    /// Heap allocations in the steady-state loop (after its first 20 cycles); null if not
-    /// counted.
+    /// Calls into the system heap in the steady-state loop (after its first 20 cycles); null
+    /// if not counted.
     pub steady_state_allocations: Option<u64>,
+    /// Small blocks the steady-state loop took from the process's fixed pool instead (iceoryx2
+    /// 0.10 takes one per sample sent); null if not counted.
+    pub steady_state_pool_blocks: Option<u64>,
+    /// The most pool blocks in use at once.
+    pub pool_high_water_blocks: u64,
 }
 
 /// The loops of a stack run, by kind.
@@ -243,6 +248,9 @@ pub fn add_stack(
             },
             steady_state_allocations: (s.steady_state_allocations != u64::MAX)
                 .then_some(s.steady_state_allocations),
+            steady_state_pool_blocks: (s.steady_state_pool_blocks != u64::MAX)
+                .then_some(s.steady_state_pool_blocks),
+            pool_high_water_blocks: s.pool_high_water_blocks,
         };
         for (total, c) in ipc.iter_mut().zip(&s.ipc) {
             *total = total.plus(c);

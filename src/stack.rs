@@ -434,6 +434,8 @@ fn supervise(
     let mut last_progress = monotonic_ns();
     let mut recorded_sent: Option<u64> = None;
     let mut stop_sent = false;
+    // The stop after every process was done is a release, not an interruption.
+    let mut released = false;
     loop {
         // Once every process has exited, one more pass takes what is still queued.
         let finishing = procs.iter().all(|p| p.exit.is_some());
@@ -478,6 +480,14 @@ fn supervise(
         if finishing {
             break;
         }
+        // Every loop has finished: release the processes together (each waits for this with
+        // its ports open, so none leaves while another's loop still runs).
+        if !stop_sent && procs.iter().all(|p| p.done) {
+            control.publish(control_sample(control_seq, ControlCode::Stop, 0))?;
+            control_seq += 1;
+            stop_sent = true;
+            released = true;
+        }
         if progressed {
             last_progress = monotonic_ns();
         } else if monotonic_ns() - last_progress > timeout_ns {
@@ -488,7 +498,8 @@ fn supervise(
         }
     }
     poll_processes(procs)?;
-    for p in procs.iter().filter(|_| !stop_sent) {
+    let interrupted = stop_sent && !released;
+    for p in procs.iter().filter(|_| !interrupted) {
         if !p.done {
             return Err(StackError::Process {
                 name: p.name.clone(),
@@ -499,7 +510,7 @@ fn supervise(
             });
         }
     }
-    if states.is_empty() || (!stop_sent && states.len() != ticks) {
+    if states.is_empty() || (!interrupted && states.len() != ticks) {
         return Err(StackError::Lost(format!(
             "states: {} of {ticks} ticks recorded",
             states.len()
@@ -555,7 +566,7 @@ fn supervise(
         },
         StackStats {
             loops,
-            interrupted: stop_sent,
+            interrupted,
             launcher_ipc: traffic(None, states_in.iter()),
         },
     ))

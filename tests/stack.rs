@@ -54,6 +54,28 @@ fn orphans(launcher_pid: u32) -> Vec<String> {
         .collect()
 }
 
+/// The sim's and the autopilots' steady-state loops never call the system heap; iceoryx2's
+/// per-sample block comes from the fixed pool, which stays nearly empty. The MPC reports its own.
+fn assert_allocation_free(report: &serde_json::Value, what: &str) {
+    for kind in ["sim", "autopilot"] {
+        for l in report["loops"][kind].as_array().unwrap() {
+            assert_eq!(l["steady_state_allocations"], 0, "{what}: {l}");
+            // The pool did serve (one block per sample sent), and never held more than a few.
+            assert!(
+                l["steady_state_pool_blocks"].as_u64().unwrap() > 0,
+                "{what}: {l}"
+            );
+            assert!(
+                l["pool_high_water_blocks"].as_u64().unwrap() <= 16,
+                "{what}: {l}"
+            );
+        }
+    }
+    for l in report["loops"]["mpc"].as_array().unwrap() {
+        assert!(l["steady_state_allocations"].is_u64(), "{what}: {l}");
+    }
+}
+
 #[test]
 fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
     for mode in ["centralized", "decentralized"] {
@@ -100,14 +122,7 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
         assert_eq!(states["lost"], 0);
         assert_eq!(states["dropped_invalid"], 0);
         assert_eq!(stack["ipc"]["actuator_command"]["received"], 36_000);
-        // Every loop reports its steady-state allocations. Not asserted to be zero: iceoryx2
-        // 0.10 allocates once per send (and sometimes in a wait), so the sim's and autopilots'
-        // loops are not yet allocation-free (issue 4 keeps that open).
-        for kind in ["sim", "autopilot", "mpc"] {
-            for l in stack["loops"][kind].as_array().unwrap() {
-                assert!(l["steady_state_allocations"].is_u64(), "{mode}: {l}");
-            }
-        }
+        assert_allocation_free(&stack, mode);
         for key in ["state_to_actuator", "state_to_guidance"] {
             assert!(
                 stack["latency_us"][key]["p99"]
@@ -207,6 +222,7 @@ fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(r["clock"], "realtime");
     assert!((r["sim_time_s"].as_f64().unwrap() - 3.0).abs() < 1e-9);
+    assert_allocation_free(&r, "realtime");
     assert_eq!(leftovers(pid), Vec::<String>::new());
     assert_eq!(orphans(pid), Vec::<String>::new());
 }

@@ -62,6 +62,9 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
     shared::process::apply_realtime_setup(args, "autopilot_proc");
     link.ready_and_wait_for_start(timeout)?;
+    // From here on iceoryx2's per-sample control block (and any other small block) comes from
+    // the fixed pool, not the system heap.
+    shared::alloc_count::serve_small_blocks_from_pool();
 
     let ticks = (duration_s / period_s).round() as u64;
     // Realtime: released by its state's publication, it must answer within the sim's window.
@@ -156,7 +159,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                 sim_time_ns: sample.stamp.sim_time_ns,
                 input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
             });
-            account.note_allocations(shared::alloc_count::allocations());
+            account.note_allocations(shared::alloc_count::counts());
             if (k + 1).is_multiple_of(stats_every) {
                 account.set_ipc(0, traffic(None, [&state_in]));
                 account.set_ipc(1, traffic([&actuator_out], None));

@@ -85,6 +85,9 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
     shared::process::apply_realtime_setup(args, "mpc_proc");
     let start_ns = link.ready_and_wait_for_start(timeout)?;
+    // From here on iceoryx2's per-sample control block (and any other small block) comes from
+    // the fixed pool, not the system heap.
+    shared::alloc_count::serve_small_blocks_from_pool();
     let schedule = Schedule {
         start_ns,
         period_ns: mpc_period_ns,
@@ -222,7 +225,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(started.saturating_sub(oldest)),
             });
-            account.note_allocations(shared::alloc_count::allocations());
+            account.note_allocations(shared::alloc_count::counts());
             account.record_solves(out.solves.len() as u64, failures, iterations_max);
             if (cycle + 1).is_multiple_of(stats_every) {
                 account.set_ipc(0, traffic(None, &states_in));

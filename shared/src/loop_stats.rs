@@ -7,6 +7,7 @@
 //! skipped release is counted. Release jitter s_k - r_k, execution time f_k - s_k and the age of
 //! the newest input are kept as histograms.
 
+use crate::alloc_count::AllocationCounts;
 use crate::samples::{IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp};
 use hdrhistogram::Histogram;
 
@@ -92,8 +93,8 @@ pub struct LoopAccount {
     iterations_max: u64,
     latency: Histogram<u64>,
     ipc: [IpcCounts; 4],
-    allocations_at_steady_state: Option<u64>,
-    allocations_now: u64,
+    allocations_at_steady_state: Option<AllocationCounts>,
+    allocations_now: AllocationCounts,
 }
 
 impl LoopAccount {
@@ -117,14 +118,14 @@ impl LoopAccount {
             latency: histogram(),
             ipc: [IpcCounts::default(); 4],
             allocations_at_steady_state: None,
-            allocations_now: 0,
+            allocations_now: AllocationCounts::default(),
         }
     }
 
-    /// Notes the process's allocation count (from [`crate::alloc_count::allocations`]) after a
-    /// cycle: the count when the loop reaches steady state is the baseline the sample reports
+    /// Notes the process's allocation counts (from [`crate::alloc_count::counts`]) after a
+    /// cycle: the counts when the loop reaches steady state are the baseline the sample reports
     /// against.
-    pub fn note_allocations(&mut self, allocations: u64) {
+    pub fn note_allocations(&mut self, allocations: AllocationCounts) {
         if self.allocations_at_steady_state.is_none()
             && self.cycles >= crate::samples::STEADY_STATE_AFTER
         {
@@ -212,7 +213,11 @@ impl LoopAccount {
             ipc: self.ipc,
             steady_state_allocations: self
                 .allocations_at_steady_state
-                .map_or(u64::MAX, |base| self.allocations_now - base),
+                .map_or(u64::MAX, |base| self.allocations_now.heap - base.heap),
+            steady_state_pool_blocks: self
+                .allocations_at_steady_state
+                .map_or(u64::MAX, |base| self.allocations_now.pool - base.pool),
+            pool_high_water_blocks: self.allocations_now.pool_high_water,
         }
     }
 }

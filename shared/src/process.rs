@@ -201,6 +201,7 @@ pub struct LauncherLink {
     seq: u64,
     stop: bool,
     recorded: Option<u64>,
+    timeout: Duration,
 }
 
 impl std::fmt::Debug for LauncherLink {
@@ -223,6 +224,7 @@ impl LauncherLink {
             seq: 0,
             stop: false,
             recorded: None,
+            timeout: Duration::from_secs(30),
         })
     }
 
@@ -258,6 +260,7 @@ impl LauncherLink {
 
     /// Announces Ready, then waits for the launcher's Start; returns its first release time.
     pub fn ready_and_wait_for_start(&mut self, timeout: Duration) -> Result<u64, ProcessError> {
+        self.timeout = timeout;
         self.announce(ProcessState::Ready)?;
         let began = monotonic_ns();
         loop {
@@ -275,6 +278,18 @@ impl LauncherLink {
             }
             self.control.wait(Duration::from_millis(20))?;
         }
+    }
+
+    /// After Done: keeps this process's ports open until the launcher's stop (sent once every
+    /// process is done), so that no process leaves while another's loop still runs (a leaving
+    /// port makes its peers' iceoryx2 ports reconnect, which allocates). Gives up after the
+    /// process's timeout, when the launcher is gone.
+    fn wait_for_release(&mut self) -> Result<(), ProcessError> {
+        let began = monotonic_ns();
+        while !self.stop_requested()? && monotonic_ns() - began < self.timeout.as_nanos() as u64 {
+            self.control.wait(Duration::from_millis(20))?;
+        }
+        Ok(())
     }
 
     /// True once the launcher has asked to stop.
@@ -434,8 +449,8 @@ pub fn untraced_stamp(seq: u64, sim_time_ns: u64) -> Stamp {
 }
 
 /// Ends a process loop that finished with `outcome`: after a clean end or a stop, `publish_final`
-/// sends the final statistics and the launcher hears Done; after an error it hears Failed. The
-/// outcome is passed on.
+/// sends the final statistics, the launcher hears Done, and the process stays until the launcher
+/// releases it; after an error it hears Failed. The outcome is passed on.
 pub fn finish(
     outcome: Result<(), ProcessError>,
     link: &mut LauncherLink,
@@ -445,6 +460,7 @@ pub fn finish(
         Ok(()) | Err(ProcessError::Stopped) => {
             publish_final()?;
             link.announce(ProcessState::Done)?;
+            link.wait_for_release()?;
             outcome
         }
         Err(e) => {

@@ -502,9 +502,14 @@ pub struct LoopStatsSample {
     pub latency: PercentilesNs,
     /// This process's traffic per data sample kind ([`IPC_KINDS`] order).
     pub ipc: [IpcCounts; 4],
-    /// Heap allocations the process made in its steady-state loop (after its first
+    /// Calls into the system heap the process made in its steady-state loop (after its first
     /// [`STEADY_STATE_AFTER`] cycles); `u64::MAX` if not counted.
     pub steady_state_allocations: u64,
+    /// Small blocks the steady-state loop took from the process's fixed pool instead
+    /// ([`crate::alloc_count`]; iceoryx2 takes one per sample sent); `u64::MAX` if not counted.
+    pub steady_state_pool_blocks: u64,
+    /// The most pool blocks in use at once, over the whole run.
+    pub pool_high_water_blocks: u64,
 }
 
 /// Cycles a loop runs before its allocations are counted as steady state (start-up fills
@@ -528,7 +533,8 @@ impl LoopStatsSample {
 pub enum ControlCode {
     /// Start the run; `value` is the first release time (CLOCK_MONOTONIC, ns).
     Start = 1,
-    /// Stop at the next chance and exit cleanly.
+    /// Stop at the next chance and exit cleanly; to a process that has finished its loop, leave
+    /// (the launcher sends it once every process is done).
     Stop = 2,
     /// Lockstep flow control: the launcher has recorded every state up to tick `value`.
     Recorded = 3,
@@ -667,7 +673,7 @@ const _: () = assert!(
 const _: () = assert!(size_of::<PercentilesNs>() == 48);
 const _: () = assert!(size_of::<IpcCounts>() == 32);
 const _: () =
-    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 8);
+    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 3 * 8);
 
 #[cfg(test)]
 mod tests {

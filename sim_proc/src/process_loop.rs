@@ -55,6 +55,9 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
     shared::process::apply_realtime_setup(args, "sim_proc");
     let start_ns = link.ready_and_wait_for_start(timeout)?;
+    // From here on iceoryx2's per-sample control block (and any other small block) comes from
+    // the fixed pool, not the system heap.
+    shared::alloc_count::serve_small_blocks_from_pool();
     let schedule = Schedule {
         start_ns,
         period_ns,
@@ -152,7 +155,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
             });
-            account.note_allocations(shared::alloc_count::allocations());
+            account.note_allocations(shared::alloc_count::counts());
             if (k + 1).is_multiple_of(stats_every) {
                 account.set_ipc(0, traffic(&states, None));
                 account.set_ipc(1, traffic(None, &actuators));
