@@ -29,12 +29,13 @@ enum Command {
         /// A shipped scenario's name (triangle, obstacles, crossing, gusts, reconfigure, swarm9)
         /// or a scenario file.
         scenario: Option<String>,
-        /// Step sim, autopilot and MPC in this one process on simulated time (the reference the
-        /// process stack is checked against). The default until the realtime stack is built.
+        /// Step sim, autopilot and MPC in this one process on simulated time instead (the
+        /// reference the process stack is checked against).
         #[arg(long, conflicts_with = "clock")]
         inprocess: bool,
-        /// Run sim_proc, autopilot_proc and mpc_proc as separate processes over iceoryx2, on this
-        /// clock (lockstep: the sim is the clock master, as fast as the processes compute).
+        /// The clock of the process stack (sim_proc, autopilot_proc and mpc_proc as separate
+        /// processes over iceoryx2): realtime (default) or lockstep (the sim is the clock
+        /// master, as fast as the processes compute).
         #[arg(long, value_enum)]
         clock: Option<ClockArg>,
         /// Simulated seconds to fly (default: the scenario's duration).
@@ -45,13 +46,18 @@ enum Command {
         report: Option<std::path::PathBuf>,
         /// Real-time setup of every process: SCHED_FIFO (see --priorities), mlockall, a
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
-        #[arg(long, requires = "clock")]
+        #[arg(long, conflicts_with = "inprocess")]
         rt: bool,
         /// SCHED_FIFO priorities with --rt: sim,autopilot,mpc.
         #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = stack::DEFAULT_PRIORITIES)]
         priorities: Vec<i32>,
         /// Pin the processes to CPUs: sim,autopilot,mpc (e.g. 0,1,1).
-        #[arg(long, value_delimiter = ',', num_args = 3, requires = "clock")]
+        #[arg(
+            long,
+            value_delimiter = ',',
+            num_args = 3,
+            conflicts_with = "inprocess"
+        )]
         pin: Option<Vec<usize>>,
         /// Override the scenario's MPC mode.
         #[arg(long, value_enum)]
@@ -118,7 +124,7 @@ fn main() -> ExitCode {
     };
     let command = cli.command.unwrap_or(Command::Run {
         scenario: None,
-        inprocess: true,
+        inprocess: false,
         clock: None,
         rt: false,
         priorities: stack::DEFAULT_PRIORITIES.to_vec(),
@@ -131,7 +137,7 @@ fn main() -> ExitCode {
     match command {
         Command::Run {
             scenario,
-            inprocess: _,
+            inprocess,
             clock,
             rt,
             priorities,
@@ -142,7 +148,8 @@ fn main() -> ExitCode {
             architecture,
         } => run_scenario(
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
-            clock,
+            // The process stack on the realtime clock unless told otherwise.
+            (!inprocess).then(|| clock.unwrap_or(ClockArg::Realtime)),
             RtSetup {
                 rt,
                 priorities,
