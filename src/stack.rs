@@ -98,6 +98,9 @@ impl StackSpec {
             a.push("--rt".to_string());
             a.push("--priority".into());
             a.push(self.priorities[index].to_string());
+        } else if kind == LoopKind::Mpc {
+            // Without priorities, the MPC takes the CPU only when the 200 Hz loops leave it.
+            a.push("--sched-idle".into());
         }
         if let Some(pins) = self.pins {
             a.push("--cpu".into());
@@ -211,6 +214,21 @@ pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackSta
     install_signal_handlers();
     INTERRUPTED.store(false, Ordering::SeqCst);
     let namespace = unique_namespace();
+    // --rt: CPUs kept out of deep idle for the run (released when the file closes).
+    let _awake = if spec.rt {
+        match shared::process::hold_cpus_awake() {
+            Ok(f) => Some(f),
+            Err(e) => {
+                eprintln!(
+                    "formation: warning: cannot keep the CPUs out of deep idle \
+                     (/dev/cpu_dma_latency: {e}); wake-ups will be slower"
+                );
+                None
+            }
+        }
+    } else {
+        None
+    };
     let result = fly(scenario, spec, &namespace);
     // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
     let cleaned = remove_run_files(&namespace);
@@ -227,8 +245,10 @@ fn fly(
     let n = scenario.vehicles.len();
     let ipc = RunIpc::open(namespace, "launcher", n)?;
     let mut control: Outbox<ControlSample> = ipc.publisher(Topic::Control, true)?;
+    // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls in
+    // realtime: a listener costs the sim one notification per state it publishes.
     let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
-        .map(|i| ipc.subscriber(Topic::State(i), true))
+        .map(|i| ipc.subscriber(Topic::State(i), i == 0 && spec.clock == ClockArg::Lockstep))
         .collect::<Result<_, _>>()?;
     let mpc_instances: Vec<Option<u32>> = match scenario.mpc.mode {
         MpcMode::Centralized => vec![None],
@@ -494,7 +514,14 @@ fn supervise(
             return Err(StackError::Timeout("the processes to make progress".into()));
         }
         if !progressed {
-            states_in[0].wait(Duration::from_millis(5))?;
+            match spec.clock {
+                ClockArg::Lockstep => {
+                    states_in[0].wait(Duration::from_millis(5))?;
+                }
+                // Nothing on the 200 Hz path wakes the recorder: it looks every 5 ms (its
+                // queues hold SUBSCRIBER_BUFFER samples, 1.28 s of states).
+                ClockArg::Realtime => std::thread::sleep(Duration::from_millis(5)),
+            }
         }
     }
     poll_processes(procs)?;

@@ -61,8 +61,10 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
         None => "mpc_proc".to_string(),
     };
     let ipc = RunIpc::open(&args.namespace, &node, n)?;
+    // Realtime: released by its clock, it takes the newest states and polls for a missing one, so
+    // the sim pays no wake-up notification to it per state; lockstep waits for each.
     let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
-        .map(|j| ipc.subscriber(Topic::State(j), true))
+        .map(|j| ipc.subscriber(Topic::State(j), !realtime))
         .collect::<Result<_, _>>()?;
     // The others' plans, when this process plans for one aircraft only.
     let mut paths_in: Vec<(usize, Checked<PredictedPathSample>)> = match vehicle {

@@ -41,6 +41,10 @@ pub const MAX_NODES: usize = 2 * MAX_VEHICLES + 8;
 /// for a recorder that reads every sample.
 pub const SUBSCRIBER_BUFFER: usize = 256;
 
+/// How long [`Checked::wait`] sleeps on a subscriber that has no listener (one that polls
+/// because waking it would cost its publisher a notification per sample).
+pub const POLL_INTERVAL: Duration = Duration::from_micros(200);
+
 /// Why an IPC operation failed.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum IpcError {
@@ -216,6 +220,10 @@ pub fn run_config(namespace: &str) -> Result<Config, IpcError> {
     config
         .global
         .set_root_path(&Path::new(format!("{root}/").as_bytes()).map_err(|e| bad(&e))?);
+    // The processes of a run leave together: scanning for dead nodes while leaving would find
+    // the others half-removed (iceoryx2 then warns that it fell back to its global config). The
+    // launcher removes what a run leaves, and a node still cleans up dead ones on creation.
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
     Ok(config)
 }
 
@@ -498,9 +506,11 @@ impl<T: Sample> Checked<T> {
     }
 
     /// Sleeps until the topic's publisher signals a new sample or `timeout` passes (needs `wake`
-    /// on both ends; without a listener it returns at once). True if woken by a sample.
+    /// on both ends). True if woken by a sample. A subscriber made without `wake` polls: it
+    /// sleeps at most [`POLL_INTERVAL`] and returns false, for the caller to look again.
     pub fn wait(&mut self, timeout: Duration) -> Result<bool, IpcError> {
         let Some(listener) = &self.listener else {
+            std::thread::sleep(timeout.min(POLL_INTERVAL));
             return Ok(false);
         };
         // iceoryx2 0.10's timed wait with a zero timeout was seen to block: never ask for one.

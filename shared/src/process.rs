@@ -44,6 +44,11 @@ pub struct ProcessArgs {
     /// Pin the process to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
+    /// Without `--rt`: run in SCHED_IDLE, on a CPU only when it would otherwise idle (needs no
+    /// privilege). The launcher runs the MPC so, so that its long solves never delay a 200 Hz
+    /// loop's wake-up (`--rt` orders them with priorities instead).
+    #[arg(long, conflicts_with = "rt")]
+    pub sched_idle: bool,
 }
 
 /// `--mode`.
@@ -393,10 +398,23 @@ fn prefault_stack() {
     std::hint::black_box(&block);
 }
 
-/// Applies `--rt` and `--cpu` to this process: SCHED_FIFO, mlockall and a pre-faulted stack,
-/// and CPU pinning. What the process may not do it warns about, once, on stderr, and goes on.
+/// Applies `--rt`, `--sched-idle` and `--cpu` to this process: SCHED_FIFO, mlockall and a
+/// pre-faulted stack, or SCHED_IDLE; CPU pinning; and always a 1 ns timer slack (Linux lets a normal
+/// thread's sleep overshoot by 50 us by default). What the process may not do it warns about,
+/// once, on stderr, and goes on.
 pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
     let mut refused: Vec<String> = Vec::new();
+    // SAFETY: prctl with PR_SET_TIMERSLACK takes one integer argument.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) } != 0 {
+        refused.push(format!("timer slack ({})", std::io::Error::last_os_error()));
+    }
+    if args.sched_idle {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this process.
+        if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
+            refused.push(format!("SCHED_IDLE ({})", std::io::Error::last_os_error()));
+        }
+    }
     if args.rt {
         let param = libc::sched_param {
             sched_priority: args.priority,
@@ -426,6 +444,18 @@ pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
             refused.join(", ")
         );
     }
+}
+
+/// Asks the kernel to keep every CPU out of deep idle states while the returned file is open
+/// (`/dev/cpu_dma_latency` set to 0 us, as cyclictest does): on this kind of virtual machine a
+/// wake-up from idle costs about 100 us. Needs root.
+pub fn hold_cpus_awake() -> std::io::Result<std::fs::File> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    f.write_all(&0i32.to_ne_bytes())?;
+    Ok(f)
 }
 
 /// The stamp of a process's `seq`-th statistics sample, about simulated time `sim_time_ns`; counts

@@ -108,7 +108,14 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
             let mut oldest_input = u64::MAX;
             for (i, (plant, inbox)) in plants.iter_mut().zip(actuators.iter_mut()).enumerate() {
                 let cmd = if realtime {
+                    // Every command is counted in the latency when the sim takes it, also one
+                    // that comes too late for its tick (taken, and dropped, in the next).
                     wait_until(inbox, &mut link, release + actuator_window_ns, |s| {
+                        if s.stamp.source_seq != k {
+                            account.record_latency(
+                                monotonic_ns().saturating_sub(s.stamp.source_publish_ns),
+                            );
+                        }
                         s.stamp.source_seq == k
                     })?
                 } else {
