@@ -48,17 +48,19 @@ enum Command {
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
         #[arg(long, conflicts_with = "inprocess")]
         rt: bool,
-        /// SCHED_FIFO priorities with --rt: sim,autopilot,mpc.
-        #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = stack::DEFAULT_PRIORITIES)]
-        priorities: Vec<i32>,
-        /// Pin the processes to CPUs: sim,autopilot,mpc (e.g. 0,1,1).
-        #[arg(
-            long,
-            value_delimiter = ',',
-            num_args = 3,
-            conflicts_with = "inprocess"
-        )]
+        /// SCHED_FIFO priorities with --rt: sim,autopilot,mpc (default: the scenario's
+        /// [realtime] priorities, 70,80,60 unless it says otherwise).
+        #[arg(long, value_delimiter = ',')]
+        priorities: Option<Vec<i32>>,
+        /// Pin the processes to CPUs: sim,autopilot,mpc, e.g. 0,1,1 (default: the scenario's
+        /// [realtime] pin, if any).
+        #[arg(long, value_delimiter = ',', conflicts_with = "inprocess")]
         pin: Option<Vec<usize>>,
+        /// Start no process: print the command lines of sim_proc, autopilot_proc and mpc_proc
+        /// for this namespace, wait (up to 10 min) for them to be started by hand and report
+        /// ready, then run and record them as usual.
+        #[arg(long, value_name = "NAMESPACE", conflicts_with = "inprocess")]
+        attach: Option<String>,
         /// Override the scenario's MPC mode.
         #[arg(long, value_enum)]
         mode: Option<ModeArg>,
@@ -127,8 +129,9 @@ fn main() -> ExitCode {
         inprocess: false,
         clock: None,
         rt: false,
-        priorities: stack::DEFAULT_PRIORITIES.to_vec(),
+        priorities: None,
         pin: None,
+        attach: None,
         duration: None,
         report: None,
         mode: None,
@@ -142,6 +145,7 @@ fn main() -> ExitCode {
             rt,
             priorities,
             pin,
+            attach,
             duration,
             report,
             mode,
@@ -150,10 +154,11 @@ fn main() -> ExitCode {
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
             // The process stack on the realtime clock unless told otherwise.
             (!inprocess).then(|| clock.unwrap_or(ClockArg::Realtime)),
-            RtSetup {
+            StackSetup {
                 rt,
                 priorities,
                 pin,
+                attach,
             },
             duration,
             report.as_deref(),
@@ -170,17 +175,18 @@ fn main() -> ExitCode {
     }
 }
 
-/// `--rt`, `--priorities`, `--pin`.
-struct RtSetup {
+/// `--rt`, `--priorities`, `--pin`, `--attach`.
+struct StackSetup {
     rt: bool,
-    priorities: Vec<i32>,
+    priorities: Option<Vec<i32>>,
     pin: Option<Vec<usize>>,
+    attach: Option<String>,
 }
 
 fn run_scenario(
     name: &str,
     clock: Option<ClockArg>,
-    rt: RtSetup,
+    rt: StackSetup,
     duration: Option<f64>,
     report_path: Option<&std::path::Path>,
     mode: Option<ModeArg>,
@@ -241,22 +247,42 @@ fn run_scenario(
                 timeout_s: 60.0,
                 clock,
                 rt: rt.rt,
-                priorities: match <[i32; 3]>::try_from(rt.priorities.as_slice()) {
-                    Ok(p) if p.iter().all(|v| (1..=99).contains(v)) => p,
-                    _ => {
+                priorities: match rt.priorities.as_deref().map(<[i32; 3]>::try_from) {
+                    None => {
+                        let p = scenario.realtime.priorities;
+                        [p.sim, p.autopilot, p.mpc]
+                    }
+                    Some(Ok(p)) if p.iter().all(|v| (1..=99).contains(v)) => p,
+                    Some(_) => {
                         return usage_error(
                             "--priorities takes three SCHED_FIFO priorities 1..=99: sim,autopilot,mpc",
                         );
                     }
                 },
                 pins: match rt.pin.as_deref().map(<[usize; 3]>::try_from) {
-                    None => None,
+                    None => scenario.realtime.pin.map(|p| [p.sim, p.autopilot, p.mpc]),
                     Some(Ok(p)) => Some(p),
                     Some(Err(_)) => {
                         return usage_error("--pin takes three CPU numbers: sim,autopilot,mpc");
                     }
                 },
+                attach: rt.attach,
             };
+            if let Some(ns) = &spec.attach
+                && let Err(e) = shared::ipc::run_config(ns)
+            {
+                return usage_error(format!("--attach: {e}"));
+            }
+            if let Some(pins) = spec.pins {
+                let cpus = shared::process::pinnable_cpus();
+                if let Some(bad) = pins.iter().find(|&&c| c >= cpus) {
+                    return usage_error(format!(
+                        "cannot pin to CPU {bad}: this machine has CPUs 0..={} \
+                         (from --pin or the scenario's [realtime] pin)",
+                        cpus.saturating_sub(1)
+                    ));
+                }
+            }
             match stack::run(&scenario, &spec) {
                 Ok((r, loops)) => (r, clock_name, Some(loops)),
                 Err(e) => {

@@ -81,10 +81,13 @@ pub struct StackSpec {
     pub priorities: [i32; 3],
     /// CPUs to pin to: sim, autopilots, MPC(s).
     pub pins: Option<[usize; 3]>,
+    /// Start no process: wait in this namespace for processes started by hand (the launcher
+    /// prints their command lines), then run and record them as usual.
+    pub attach: Option<String>,
 }
 
-/// The default SCHED_FIFO priorities: the autopilot above the sim above the MPC.
-pub const DEFAULT_PRIORITIES: [i32; 3] = [70, 80, 60];
+/// How long an attaching launcher waits for processes started by hand to report ready.
+const ATTACH_READY_TIMEOUT_S: f64 = 600.0;
 
 impl StackSpec {
     fn rt_args(&self, kind: LoopKind) -> Vec<String> {
@@ -98,7 +101,7 @@ impl StackSpec {
             a.push("--rt".to_string());
             a.push("--priority".into());
             a.push(self.priorities[index].to_string());
-        } else if kind == LoopKind::Mpc {
+        } else if kind == LoopKind::Mpc && self.clock == ClockArg::Realtime {
             // Without priorities, the MPC takes the CPU only when the 200 Hz loops leave it.
             a.push("--sched-idle".into());
         }
@@ -115,13 +118,76 @@ struct Proc {
     name: String,
     kind: LoopKind,
     instance: u32,
-    child: Child,
+    /// None for a process started by hand (`--attach`): its pid comes with its status.
+    child: Option<Child>,
+    pid: Option<u32>,
     status: Checked<StatusSample>,
     stats: Checked<LoopStatsSample>,
     ready: bool,
     done: bool,
     final_stats: Option<LoopStatsSample>,
-    exit: Option<std::process::ExitStatus>,
+    exit: Option<Exited>,
+}
+
+/// How a process ended.
+#[derive(Debug, Clone, Copy)]
+enum Exited {
+    /// A child of the launcher, with its exit status.
+    Status(std::process::ExitStatus),
+    /// A process started by hand is gone (its exit status goes to whoever started it).
+    Gone,
+}
+
+impl Proc {
+    /// Notices the process's end, if it has ended.
+    fn check_exit(&mut self) -> Option<Exited> {
+        if self.exit.is_none() {
+            self.exit = match (&mut self.child, self.pid) {
+                (Some(child), _) => child.try_wait().ok().flatten().map(Exited::Status),
+                (None, Some(pid)) if !alive(pid) => Some(Exited::Gone),
+                (None, _) => None,
+            };
+        }
+        self.exit
+    }
+
+    /// Ends the process at once.
+    fn kill(&mut self) {
+        match (&mut self.child, self.pid) {
+            (Some(child), _) => {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            (None, Some(pid)) => {
+                // SAFETY: kill sends a signal to the pid the process reported; nothing in this
+                // process is touched.
+                unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+            }
+            (None, None) => {}
+        }
+    }
+}
+
+impl std::fmt::Display for Exited {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Status(s) => write!(f, "exited with {s}"),
+            Self::Gone => write!(f, "ended"),
+        }
+    }
+}
+
+/// Whether a process with this pid exists and has not ended (a zombie, ended but not yet
+/// reaped by whoever started it, counts as ended).
+fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state follows the parenthesised command name, which may itself hold spaces.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state != "Z" && state != "X"),
+        Err(_) => false,
+    }
 }
 
 /// The final loop statistics of every process of a stack run.
@@ -213,7 +279,7 @@ impl StackSpec {
 pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackStats), StackError> {
     install_signal_handlers();
     INTERRUPTED.store(false, Ordering::SeqCst);
-    let namespace = unique_namespace();
+    let namespace = spec.attach.clone().unwrap_or_else(unique_namespace);
     // --rt: CPUs kept out of deep idle for the run (released when the file closes).
     let _awake = if spec.rt {
         match shared::process::hold_cpus_awake() {
@@ -280,6 +346,9 @@ fn fly(
     })?;
     let common = spec.args(namespace);
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
+    if spec.attach.is_some() {
+        println!("Waiting for these processes, started by hand, to report ready:");
+    }
     let mut spawn_error = None;
     for (argv0, kind, instance, extra) in plan {
         let name = match kind {
@@ -289,27 +358,38 @@ fn fly(
         };
         let status = ipc.subscriber(Topic::Status(kind, instance), true)?;
         let stats = ipc.subscriber(Topic::LoopStats(kind, instance), false)?;
+        let args: Vec<String> = extra
+            .iter()
+            .chain(&common)
+            .cloned()
+            .chain(spec.rt_args(kind))
+            .collect();
+        let proc = |child: Option<Child>| Proc {
+            name: name.clone(),
+            kind,
+            instance,
+            pid: child.as_ref().map(Child::id),
+            child,
+            status,
+            stats,
+            ready: false,
+            done: false,
+            final_stats: None,
+            exit: None,
+        };
+        if spec.attach.is_some() {
+            println!("  {argv0} {}", args.join(" "));
+            procs.push(proc(None));
+            continue;
+        }
         match Command::new(&exe)
             .arg0(&argv0)
-            .args(&extra)
-            .args(&common)
-            .args(spec.rt_args(kind))
+            .args(&args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .spawn()
         {
-            Ok(child) => procs.push(Proc {
-                name,
-                kind,
-                instance,
-                child,
-                status,
-                stats,
-                ready: false,
-                done: false,
-                final_stats: None,
-                exit: None,
-            }),
+            Ok(child) => procs.push(proc(Some(child))),
             Err(source) => {
                 spawn_error = Some(StackError::Spawn { name, source });
                 break;
@@ -334,8 +414,9 @@ fn fly(
     let (recording, loops) = outcome?;
     for p in &procs {
         match p.exit {
-            Some(s) if s.success() => {}
-            Some(s) => {
+            Some(Exited::Status(s)) if s.success() => {}
+            Some(Exited::Gone) => {}
+            Some(Exited::Status(s)) => {
                 return Err(StackError::Process {
                     name: p.name.clone(),
                     detail: format!("exited with {s}"),
@@ -367,12 +448,10 @@ fn reap(procs: &mut [Proc], grace: Duration) {
     loop {
         let mut running = false;
         for p in procs.iter_mut() {
-            if p.exit.is_none() {
-                match p.child.try_wait() {
-                    Ok(Some(s)) => p.exit = Some(s),
-                    Ok(None) => running = true,
-                    Err(_) => p.exit = None,
-                }
+            // One started by hand that never reported is nothing to wait for.
+            let unknown = p.child.is_none() && p.pid.is_none();
+            if p.check_exit().is_none() && !unknown {
+                running = true;
             }
         }
         if !running {
@@ -380,8 +459,7 @@ fn reap(procs: &mut [Proc], grace: Duration) {
         }
         if monotonic_ns() - began > grace.as_nanos() as u64 {
             for p in procs.iter_mut().filter(|p| p.exit.is_none()) {
-                let _ = p.child.kill();
-                let _ = p.child.wait();
+                p.kill();
             }
             return;
         }
@@ -404,14 +482,18 @@ fn supervise(
     let ticks = (spec.duration_s / period_s).round() as usize;
     let mut control_seq = 0u64;
 
-    // Ready.
+    // Ready (processes started by hand get longer: someone is typing their command lines).
+    let ready_timeout_ns = match spec.attach {
+        Some(_) => (ATTACH_READY_TIMEOUT_S * 1e9) as u64,
+        None => timeout_ns,
+    };
     let began = monotonic_ns();
     while procs.iter().any(|p| !p.ready) {
         poll_processes(procs)?;
         if INTERRUPTED.load(Ordering::SeqCst) {
             return Err(StackError::Interrupted);
         }
-        if monotonic_ns() - began > timeout_ns {
+        if monotonic_ns() - began > ready_timeout_ns {
             let waiting: Vec<&str> = procs
                 .iter()
                 .filter(|p| !p.ready)
@@ -531,7 +613,7 @@ fn supervise(
             return Err(StackError::Process {
                 name: p.name.clone(),
                 detail: match p.exit {
-                    Some(s) => format!("exited with {s} before finishing"),
+                    Some(s) => format!("{s} before finishing"),
                     None => "did not finish".into(),
                 },
             });
@@ -604,7 +686,10 @@ fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
     for p in procs.iter_mut() {
         while let Some(s) = p.status.take()? {
             match s.state() {
-                Ok(ProcessState::Ready) => p.ready = true,
+                Ok(ProcessState::Ready) => {
+                    p.ready = true;
+                    p.pid.get_or_insert(s.pid);
+                }
                 Ok(ProcessState::Done) => p.done = true,
                 Ok(ProcessState::Failed) => {
                     return Err(StackError::Process {
@@ -620,16 +705,21 @@ fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
                 p.final_stats = Some(s);
             }
         }
-        if p.exit.is_none()
-            && let Ok(Some(status)) = p.child.try_wait()
-        {
-            p.exit = Some(status);
-            if !status.success() {
+        let seen = p.exit.is_some();
+        match p.check_exit() {
+            Some(Exited::Status(status)) if !seen && !status.success() => {
                 return Err(StackError::Process {
                     name: p.name.clone(),
                     detail: format!("exited with {status}"),
                 });
             }
+            Some(Exited::Gone) if !seen && !p.done => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: "ended before finishing its loop".into(),
+                });
+            }
+            _ => {}
         }
     }
     Ok(())

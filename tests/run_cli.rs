@@ -108,3 +108,29 @@ fn an_unknown_scenario_and_a_bad_duration_exit_2() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--duration"));
 }
+
+#[test]
+fn bad_real_time_options_exit_2_before_any_process_starts() {
+    for (args, needle) in [
+        (
+            &["run", "triangle", "--pin", "0,0,4096"][..],
+            "cannot pin to CPU 4096",
+        ),
+        (&["run", "triangle", "--pin", "0,1"][..], "--pin"),
+        (
+            &["run", "triangle", "--rt", "--priorities", "70,80,0"][..],
+            "--priorities",
+        ),
+        (&["run", "triangle", "--inprocess", "--rt"][..], "--rt"),
+    ] {
+        let out = formation(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(
+            !String::from_utf8_lossy(&out.stdout).contains("started:"),
+            "{args:?}"
+        );
+    }
+}

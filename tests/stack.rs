@@ -7,8 +7,24 @@ use std::process::Command;
 /// Runs `formation run triangle` with `args` for 60 s of simulated time; returns the launcher's
 /// pid, its output, and its report.
 fn fly(args: &[&str], report: &str) -> (u32, std::process::Output, serde_json::Value) {
+    fly_for("60", args, report)
+}
+
+/// [`fly`] for `duration_s` of simulated time.
+fn fly_for(
+    duration_s: &str,
+    args: &[&str],
+    report: &str,
+) -> (u32, std::process::Output, serde_json::Value) {
     let child = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args(["run", "triangle", "--duration", "60", "--report", report])
+        .args([
+            "run",
+            "triangle",
+            "--duration",
+            duration_s,
+            "--report",
+            report,
+        ])
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -225,4 +241,87 @@ fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
     assert_allocation_free(&r, "realtime");
     assert_eq!(leftovers(pid), Vec::<String>::new());
     assert_eq!(orphans(pid), Vec::<String>::new());
+}
+
+#[test]
+fn processes_started_by_hand_join_an_attaching_launcher_and_fly_the_same_trajectory() {
+    use std::io::BufRead;
+    use std::os::unix::process::CommandExt;
+    let namespace = format!("attach_test_{}", std::process::id());
+    let report = scratch("attach.json");
+    let mut launcher = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["run", "triangle", "--clock", "lockstep", "--duration", "10"])
+        .args(["--attach", &namespace, "--report", &report])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start formation");
+    // The launcher prints one command line per process it waits for; start each as a user would
+    // (the standalone binaries are this executable under their names, as the launcher runs them).
+    let mut lines = std::io::BufReader::new(launcher.stdout.take().expect("piped stdout"));
+    let mut started = Vec::new();
+    let mut out = String::new();
+    while started.len() < 5 {
+        let mut line = String::new();
+        assert!(
+            lines.read_line(&mut line).unwrap() > 0,
+            "no commands: {out}"
+        );
+        out.push_str(&line);
+        if let Some(command) = line.strip_prefix("  ") {
+            let mut words = command.split_whitespace();
+            let program = words.next().unwrap().to_string();
+            let child = Command::new(env!("CARGO_BIN_EXE_formation"))
+                .arg0(&program)
+                .args(words)
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("start a process by hand");
+            started.push((program, child));
+        }
+    }
+    let names: Vec<&str> = started.iter().map(|(p, _)| p.as_str()).collect();
+    assert_eq!(
+        names,
+        [
+            "sim_proc",
+            "autopilot_proc",
+            "autopilot_proc",
+            "autopilot_proc",
+            "mpc_proc"
+        ]
+    );
+    std::io::Read::read_to_string(&mut lines, &mut out).unwrap();
+    let status = launcher.wait().expect("launcher exits");
+    assert!(status.success(), "{out}");
+    for (program, child) in started {
+        let done = child.wait_with_output().unwrap();
+        assert!(
+            done.status.success(),
+            "{program}: {}",
+            String::from_utf8_lossy(&done.stderr)
+        );
+    }
+    let (_, reference_out, reference) =
+        fly_for("10", &["--inprocess"], &scratch("attach-inprocess.json"));
+    assert!(reference_out.status.success());
+    let attached: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(reference["trajectory_digest"].is_string());
+    assert_eq!(
+        attached["trajectory_digest"],
+        reference["trajectory_digest"]
+    );
+    assert_eq!(
+        attached["loops"]["autopilot"].as_array().map(Vec::len),
+        Some(3)
+    );
+    let left: Vec<String> = ["/dev/shm", "/tmp/iceoryx2"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|f| f.starts_with(&namespace))
+        .collect();
+    assert_eq!(left, Vec::<String>::new());
 }

@@ -60,7 +60,12 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::Actuator(vehicle), true)?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Autopilot, vehicle), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
-    shared::process::apply_realtime_setup(args, "autopilot_proc");
+    shared::process::apply_realtime_setup(
+        args,
+        "autopilot_proc",
+        LoopKind::Autopilot,
+        &scenario.realtime,
+    );
     link.ready_and_wait_for_start(timeout)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.

@@ -85,7 +85,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut cycles_out = ipc.publisher::<MpcCycleSample>(Topic::MpcCycles(instance), false)?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Mpc, instance), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
-    shared::process::apply_realtime_setup(args, "mpc_proc");
+    shared::process::apply_realtime_setup(args, "mpc_proc", LoopKind::Mpc, &scenario.realtime);
     let start_ns = link.ready_and_wait_for_start(timeout)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.

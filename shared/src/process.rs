@@ -5,7 +5,7 @@
 use crate::formation::Architecture;
 use crate::ipc::{Checked, IpcError, Outbox, RunIpc, Sample, Topic};
 use crate::samples::{ControlCode, ControlSample, LoopKind, ProcessState, Stamp, StatusSample};
-use crate::scenario::{MpcMode, Scenario};
+use crate::scenario::{MpcMode, RealtimeSpec, Scenario};
 use crate::shipped::{self, LoadError};
 use std::time::Duration;
 use thiserror::Error;
@@ -38,10 +38,11 @@ pub struct ProcessArgs {
     /// privilege the process warns once and goes on.
     #[arg(long)]
     pub rt: bool,
-    /// SCHED_FIFO priority with `--rt` (1..=99).
-    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(i32).range(1..=99))]
-    pub priority: i32,
-    /// Pin the process to this CPU.
+    /// SCHED_FIFO priority with `--rt` (1..=99; default: the scenario's [realtime] priority for
+    /// this kind of process).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+    pub priority: Option<i32>,
+    /// Pin the process to this CPU (default: the scenario's [realtime] pin, if any).
     #[arg(long)]
     pub cpu: Option<usize>,
     /// Without `--rt`: run in SCHED_IDLE, on a CPU only when it would otherwise idle (needs no
@@ -277,7 +278,9 @@ impl LauncherLink {
             }
             if monotonic_ns() - began > timeout.as_nanos() as u64 {
                 return Err(ProcessError::Timeout {
-                    what: "the launcher's start".into(),
+                    what: "the launcher's start (for processes started by hand, run \
+                           `formation run SCENARIO --attach NAMESPACE` with this namespace)"
+                        .into(),
                     seconds: timeout.as_secs_f64(),
                 });
             }
@@ -402,7 +405,14 @@ fn prefault_stack() {
 /// pre-faulted stack, or SCHED_IDLE; CPU pinning; and always a 1 ns timer slack (Linux lets a normal
 /// thread's sleep overshoot by 50 us by default). What the process may not do it warns about,
 /// once, on stderr, and goes on.
-pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
+pub fn apply_realtime_setup(
+    args: &ProcessArgs,
+    process: &str,
+    kind: LoopKind,
+    defaults: &RealtimeSpec,
+) {
+    let priority = args.priority.unwrap_or(defaults.priorities.of(kind));
+    let cpu = args.cpu.or(defaults.pin.map(|p| p.of(kind)));
     let mut refused: Vec<String> = Vec::new();
     // SAFETY: prctl with PR_SET_TIMERSLACK takes one integer argument.
     if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) } != 0 {
@@ -417,13 +427,12 @@ pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
     }
     if args.rt {
         let param = libc::sched_param {
-            sched_priority: args.priority,
+            sched_priority: priority,
         };
         // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this process.
         if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
             refused.push(format!(
-                "SCHED_FIFO {} ({})",
-                args.priority,
+                "SCHED_FIFO {priority} ({})",
                 std::io::Error::last_os_error()
             ));
         }
@@ -433,7 +442,7 @@ pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
         }
         prefault_stack();
     }
-    if let Some(cpu) = args.cpu
+    if let Some(cpu) = cpu
         && !core_affinity::set_for_current(core_affinity::CoreId { id: cpu })
     {
         refused.push(format!("pinning to CPU {cpu}"));
@@ -444,6 +453,11 @@ pub fn apply_realtime_setup(args: &ProcessArgs, process: &str) {
             refused.join(", ")
         );
     }
+}
+
+/// How many CPUs this process may be pinned to (numbered from 0).
+pub fn pinnable_cpus() -> usize {
+    core_affinity::get_core_ids().map_or(0, |ids| ids.len())
 }
 
 /// Asks the kernel to keep every CPU out of deep idle states while the returned file is open

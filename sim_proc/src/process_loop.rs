@@ -53,7 +53,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
         .collect::<Result<_, _>>()?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Sim, 0), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
-    shared::process::apply_realtime_setup(args, "sim_proc");
+    shared::process::apply_realtime_setup(args, "sim_proc", LoopKind::Sim, &scenario.realtime);
     let start_ns = link.ready_and_wait_for_start(timeout)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.

@@ -108,6 +108,10 @@
 //! accel_vertical_max_mps2 = 2.0
 //! altitude_min_m = 20.0
 //! altitude_max_m = 1000.0
+//!
+//! [realtime]                   # the process stack's real-time setup (`formation run --rt`)
+//! priorities = { sim = 70, autopilot = 80, mpc = 60 }   # SCHED_FIFO 1..=99 (these defaults)
+//! # pin = { sim = 0, autopilot = 1, mpc = 1 }          # a CPU per process kind; none: unpinned
 //! ```
 //!
 //! # What validation checks
@@ -140,8 +144,8 @@ use crate::route::{Route, RouteError};
 use locate::{Locator, line_col};
 use nalgebra::{Vector2, Vector3};
 use raw::{
-    AircraftModel, RawBounds, RawFormation, RawMpc, RawRates, RawRoute, RawScenario, RawVehicles,
-    RawWind, RouteKind,
+    AircraftModel, RawBounds, RawFormation, RawMpc, RawRates, RawRealtime, RawRoute, RawScenario,
+    RawVehicles, RawWind, RouteKind,
 };
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -183,7 +187,43 @@ pub struct Scenario {
     pub rates: Rates,
     /// Settings of the outer loop.
     pub mpc: MpcSettings,
+    /// Real-time setup of the process stack.
+    pub realtime: RealtimeSpec,
 }
+
+/// One value per process kind of the stack.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct PerProcess<T> {
+    /// sim_proc.
+    pub sim: T,
+    /// Every autopilot_proc.
+    pub autopilot: T,
+    /// Every mpc_proc.
+    pub mpc: T,
+}
+
+impl<T: Copy> PerProcess<T> {
+    /// The value for processes of `kind`.
+    pub fn of(&self, kind: crate::samples::LoopKind) -> T {
+        match kind {
+            crate::samples::LoopKind::Sim => self.sim,
+            crate::samples::LoopKind::Autopilot => self.autopilot,
+            crate::samples::LoopKind::Mpc => self.mpc,
+        }
+    }
+}
+
+/// `[realtime]`: what `--rt` and pinning apply, unless the command line says otherwise.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct RealtimeSpec {
+    /// SCHED_FIFO priorities (1..=99).
+    pub priorities: PerProcess<i32>,
+    /// The CPU of each process kind; `None`: the scheduler chooses.
+    pub pin: Option<PerProcess<usize>>,
+}
+
+/// The highest CPU number a scenario may pin to (whether the machine has it is checked at launch).
+pub const MAX_CPU: usize = 1023;
 
 /// The formation at the start.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -924,6 +964,44 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
         wind,
         rates,
         mpc,
+        realtime: realtime(cx, &raw.realtime)?,
+    })
+}
+
+fn realtime(cx: &Ctx<'_>, raw: &RawRealtime) -> Result<RealtimeSpec> {
+    // A whole number in min..=max, or an error naming `what` is allowed.
+    let whole = |field: &str, value: i64, min: usize, max: usize, what: &str| -> Result<usize> {
+        usize::try_from(value)
+            .ok()
+            .filter(|v| (min..=max).contains(v))
+            .ok_or_else(|| {
+                cx.err(
+                    field,
+                    Problem::OutOfRange {
+                        value: value as f64,
+                        allowed: format!("{what} in {min}..={max}"),
+                    },
+                )
+            })
+    };
+    let priority =
+        |field: &str, v: i64| whole(field, v, 1, 99, "a SCHED_FIFO priority").map(|v| v as i32);
+    let cpu = |field: &str, v: i64| whole(field, v, 0, MAX_CPU, "a CPU number");
+    let p = &raw.priorities;
+    Ok(RealtimeSpec {
+        priorities: PerProcess {
+            sim: priority("realtime.priorities.sim", p.sim)?,
+            autopilot: priority("realtime.priorities.autopilot", p.autopilot)?,
+            mpc: priority("realtime.priorities.mpc", p.mpc)?,
+        },
+        pin: match &raw.pin {
+            None => None,
+            Some(pin) => Some(PerProcess {
+                sim: cpu("realtime.pin.sim", pin.sim)?,
+                autopilot: cpu("realtime.pin.autopilot", pin.autopilot)?,
+                mpc: cpu("realtime.pin.mpc", pin.mpc)?,
+            }),
+        },
     })
 }
 

@@ -27,6 +27,60 @@ pub(super) struct RawScenario {
     pub rates: RawRates,
     #[serde(default)]
     pub mpc: RawMpc,
+    #[serde(default)]
+    pub realtime: RawRealtime,
+}
+
+/// `[realtime]`: the process stack's real-time setup (DESIGN section 4).
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawRealtime {
+    #[serde(default)]
+    pub priorities: RawPriorities,
+    pub pin: Option<RawPins>,
+}
+
+/// SCHED_FIFO priorities with `--rt`: the autopilot above the sim above the MPC.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawPriorities {
+    #[serde(default = "default_sim_priority")]
+    pub sim: i64,
+    #[serde(default = "default_autopilot_priority")]
+    pub autopilot: i64,
+    #[serde(default = "default_mpc_priority")]
+    pub mpc: i64,
+}
+
+impl Default for RawPriorities {
+    fn default() -> Self {
+        Self {
+            sim: default_sim_priority(),
+            autopilot: default_autopilot_priority(),
+            mpc: default_mpc_priority(),
+        }
+    }
+}
+
+fn default_sim_priority() -> i64 {
+    70
+}
+
+fn default_autopilot_priority() -> i64 {
+    80
+}
+
+fn default_mpc_priority() -> i64 {
+    60
+}
+
+/// A CPU per process kind; all three are required when pinning.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawPins {
+    pub sim: i64,
+    pub autopilot: i64,
+    pub mpc: i64,
 }
 
 /// The built-in aircraft models.

@@ -1531,3 +1531,38 @@ proptest! {
         }
     }
 }
+
+// ---- [realtime] ----
+
+#[test]
+fn realtime_defaults_put_the_autopilot_above_the_sim_above_the_mpc_and_pin_nothing() {
+    let s = load(BASE).unwrap();
+    let p = s.realtime.priorities;
+    assert_eq!((p.sim, p.autopilot, p.mpc), (70, 80, 60));
+    assert_eq!(s.realtime.pin, None);
+    assert_eq!(p.of(crate::samples::LoopKind::Autopilot), 80);
+}
+
+#[test]
+fn realtime_priorities_and_pins_are_read_and_checked() {
+    let text = format!(
+        "{BASE}\n[realtime]\npriorities = {{ sim = 50, autopilot = 90, mpc = 10 }}\n\
+         pin = {{ sim = 0, autopilot = 1, mpc = 1 }}\n"
+    );
+    let s = load(&text).unwrap();
+    let p = s.realtime.priorities;
+    assert_eq!((p.sim, p.autopilot, p.mpc), (50, 90, 10));
+    let pin = s.realtime.pin.unwrap();
+    assert_eq!((pin.sim, pin.autopilot, pin.mpc), (0, 1, 1));
+    assert_eq!(pin.of(crate::samples::LoopKind::Mpc), 1);
+    // A priority out of SCHED_FIFO's range, a negative CPU, a partial pin, an unknown key.
+    let bad = format!("{BASE}\n[realtime]\npriorities = {{ autopilot = 100 }}\n");
+    assert_invalid(&bad, "realtime.priorities.autopilot", "1..=99");
+    let bad = format!("{BASE}\n[realtime]\npin = {{ sim = -1, autopilot = 0, mpc = 0 }}\n");
+    assert_invalid(&bad, "realtime.pin.sim", "a CPU number");
+    let lines = BASE.lines().count();
+    let bad = format!("{BASE}\n[realtime]\npin = {{ sim = 0, autopilot = 1 }}\n");
+    assert_parse_error(&bad, lines + 3, Some("realtime.pin"), "mpc");
+    let bad = format!("{BASE}\n[realtime]\nnice = 5\n");
+    assert_parse_error(&bad, lines + 3, Some("realtime.nice"), "unknown field");
+}
