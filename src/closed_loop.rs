@@ -123,11 +123,11 @@ impl ClosedLoop {
         let state = self.plant.vehicle_state();
         let actuators = self.autopilot.step(guidance, &state)?;
         // A non-finite command is refused by the plant, which keeps its previous one; counted.
-        if self.plant.set_command(&actuators).is_err() {
+        if !self.plant.fly_period(
+            Some(&actuators),
+            self.rates.physics_steps_per_control as u64,
+        )? {
             self.refused_commands += 1;
-        }
-        for _ in 0..self.rates.physics_steps_per_control {
-            self.plant.step()?;
         }
         Ok(LoopSample {
             state,

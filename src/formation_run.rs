@@ -126,7 +126,8 @@ pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> 
             GuidanceCommand::hold(s.airspeed_mps, s.course_rad, s.altitude_m())
         })
         .collect();
-    let mut pending: Option<(f64, Vec<GuidanceCommand>)> = None;
+    // The latest MPC commands and the tick they take effect at.
+    let mut pending: Option<(u64, Vec<GuidanceCommand>)> = None;
     let mut recording = Recording {
         sample_period_s: period,
         states: Vec::with_capacity(cycles as usize),
@@ -144,10 +145,13 @@ pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> 
                 solves: out.solves,
                 compute_s: started.elapsed().as_secs_f64(),
             });
-            pending = Some((out.effective_time_s, out.commands));
+            let effective_tick = scenario
+                .rates
+                .first_tick_reaching(out.effective_time_s, cycle);
+            pending = Some((effective_tick, out.commands));
         }
-        if let Some((effective, _)) = &pending
-            && *effective <= t + 1e-9
+        if let Some((effective_tick, _)) = &pending
+            && *effective_tick <= cycle
         {
             guidance = pending.take().map(|(_, c)| c).unwrap_or(guidance);
         }

@@ -27,13 +27,9 @@ use sim_proc::process_loop::ACTUATOR_WINDOW_DIVISOR;
 /// The tick at which the command of the MPC cycle run at tick `mpc_tick` takes effect: the first
 /// tick whose time reaches the cycle's time plus the compute delay (the in-process run's rule).
 pub fn effective_tick(scenario: &Scenario, mpc_tick: u64) -> u64 {
-    let period = scenario.rates.autopilot_period_s;
-    let effective = mpc_tick as f64 * period + scenario.mpc.compute_delay_s;
-    let mut k = mpc_tick;
-    while effective > k as f64 * period + 1e-9 {
-        k += 1;
-    }
-    k
+    let effective_s =
+        mpc_tick as f64 * scenario.rates.autopilot_period_s + scenario.mpc.compute_delay_s;
+    scenario.rates.first_tick_reaching(effective_s, mpc_tick)
 }
 
 /// Runs the autopilot of aircraft `vehicle` to the end of the run.

@@ -142,6 +142,21 @@ impl Aircraft {
         Ok(())
     }
 
+    /// One control period: applies `command` (if one came; a refused one leaves the previous
+    /// in force) and takes `physics_steps` steps under it. Returns whether a command was applied.
+    /// The in-process loop and the sim process both advance the plant by this.
+    pub fn fly_period(
+        &mut self,
+        command: Option<&ActuatorCommand>,
+        physics_steps: u64,
+    ) -> Result<bool, PlantError> {
+        let applied = command.is_some_and(|c| self.set_command(c).is_ok());
+        for _ in 0..physics_steps {
+            self.step()?;
+        }
+        Ok(applied)
+    }
+
     /// Simulated time (s): steps taken times the step, so it never drifts.
     pub fn time_s(&self) -> f64 {
         self.steps as f64 * self.step_s

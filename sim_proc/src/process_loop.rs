@@ -128,24 +128,26 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                     )?)
                 };
                 let stepping = monotonic_ns();
-                match cmd {
+                let command = match cmd {
                     Some(cmd) => {
                         account
                             .record_latency(stepping.saturating_sub(cmd.stamp.source_publish_ns));
                         oldest_input = oldest_input.min(cmd.stamp.publish_ns);
-                        // A non-finite command cannot pass validation; one the plant still
-                        // refuses is counted and the previous one held.
-                        if plant.set_command(&cmd.command()).is_err() {
-                            refused += 1;
-                        }
+                        Some(cmd.command())
                     }
                     // Too late for this period: the previous command is held.
-                    None => late_commands += 1,
-                }
-                for _ in 0..steps_per_period {
-                    plant
-                        .step()
-                        .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
+                    None => {
+                        late_commands += 1;
+                        None
+                    }
+                };
+                let applied = plant
+                    .fly_period(command.as_ref(), steps_per_period)
+                    .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
+                // A non-finite command cannot pass validation; one the plant still refuses is
+                // counted and the previous one held.
+                if command.is_some() && !applied {
+                    refused += 1;
                 }
                 compute_ns += monotonic_ns() - stepping;
             }
