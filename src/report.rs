@@ -162,6 +162,9 @@ pub struct LoopReport {
     pub steady_state_pool_blocks: Option<u64>,
     /// The most pool blocks in use at once.
     pub pool_high_water_blocks: u64,
+    /// Inputs too late for their cycle, which ran on the previous one (the sim: actuator
+    /// commands after their window, the previous command held).
+    pub late_inputs: u64,
 }
 
 /// The loops of a stack run, by kind.
@@ -251,6 +254,7 @@ pub fn add_stack(
             steady_state_pool_blocks: (s.steady_state_pool_blocks != u64::MAX)
                 .then_some(s.steady_state_pool_blocks),
             pool_high_water_blocks: s.pool_high_water_blocks,
+            late_inputs: s.late_inputs,
         };
         for (total, c) in ipc.iter_mut().zip(&s.ipc) {
             *total = total.plus(c);

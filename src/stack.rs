@@ -730,16 +730,17 @@ fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
 pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String {
     let us = |ns: u64| ns as f64 / 1e3;
     let mut out = String::from(
-        "loop              period   cycles  misses skipped  exec p50/p99/max (us)        jitter p99 (us)\n",
+        "loop              period   cycles  misses skipped    late  exec p50/p99/max (us)        jitter p99 (us)\n",
     );
     for (name, s) in &stats.loops {
         out.push_str(&format!(
-            "{:<16} {:>5.0} ms {:>8} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1}\n",
+            "{:<16} {:>5.0} ms {:>8} {:>7} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1}\n",
             name,
             s.period_ns as f64 / 1e6,
             s.cycles,
             s.deadline_misses,
             s.skipped_releases,
+            s.late_inputs,
             us(s.execution.p50),
             us(s.execution.p99),
             us(s.execution.max),

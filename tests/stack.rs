@@ -139,6 +139,8 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
         assert_eq!(states["dropped_invalid"], 0);
         assert_eq!(stack["ipc"]["actuator_command"]["received"], 36_000);
         assert_allocation_free(&stack, mode);
+        // Lockstep waits for every command: none is ever late.
+        assert_eq!(stack["loops"]["sim"][0]["late_inputs"], 0, "{mode}");
         for key in ["state_to_actuator", "state_to_guidance"] {
             assert!(
                 stack["latency_us"][key]["p99"]

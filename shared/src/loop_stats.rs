@@ -95,6 +95,7 @@ pub struct LoopAccount {
     ipc: [IpcCounts; 4],
     allocations_at_steady_state: Option<AllocationCounts>,
     allocations_now: AllocationCounts,
+    late_inputs: u64,
 }
 
 impl LoopAccount {
@@ -119,6 +120,7 @@ impl LoopAccount {
             ipc: [IpcCounts::default(); 4],
             allocations_at_steady_state: None,
             allocations_now: AllocationCounts::default(),
+            late_inputs: 0,
         }
     }
 
@@ -132,6 +134,16 @@ impl LoopAccount {
             self.allocations_at_steady_state = Some(allocations);
         }
         self.allocations_now = allocations;
+    }
+
+    /// Counts an input that came too late for its cycle (the cycle used the previous one).
+    pub fn count_late_input(&mut self) {
+        self.late_inputs += 1;
+    }
+
+    /// Inputs counted late so far.
+    pub fn late_inputs(&self) -> u64 {
+        self.late_inputs
     }
 
     /// Counts one end-to-end latency measured on receipt of an input (ns).
@@ -218,6 +230,7 @@ impl LoopAccount {
                 .allocations_at_steady_state
                 .map_or(u64::MAX, |base| self.allocations_now.pool - base.pool),
             pool_high_water_blocks: self.allocations_now.pool_high_water,
+            late_inputs: self.late_inputs,
         }
     }
 }

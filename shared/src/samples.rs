@@ -510,6 +510,9 @@ pub struct LoopStatsSample {
     pub steady_state_pool_blocks: u64,
     /// The most pool blocks in use at once, over the whole run.
     pub pool_high_water_blocks: u64,
+    /// Inputs that came too late for the cycle they were meant for, which ran on the previous
+    /// one instead (the sim: actuator commands after their window, the previous command held).
+    pub late_inputs: u64,
 }
 
 /// Cycles a loop runs before its allocations are counted as steady state (start-up fills
@@ -673,7 +676,7 @@ const _: () = assert!(
 const _: () = assert!(size_of::<PercentilesNs>() == 48);
 const _: () = assert!(size_of::<IpcCounts>() == 32);
 const _: () =
-    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 3 * 8);
+    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 4 * 8);
 
 #[cfg(test)]
 mod tests {

@@ -65,7 +65,6 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     // Realtime: how long after its release an autopilot's command may come and still be
     // applied over the period (the autopilot's deadline); a later one waits for the next period.
     let actuator_window_ns = period_ns / ACTUATOR_WINDOW_DIVISOR;
-    let mut late_commands = 0u64;
 
     let ticks = (duration_s / period_s).round() as u64;
     let mut account = LoopAccount::new(LoopKind::Sim, 0, period_ns, period_ns);
@@ -137,7 +136,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                     }
                     // Too late for this period: the previous command is held.
                     None => {
-                        late_commands += 1;
+                        account.count_late_input();
                         None
                     }
                 };
@@ -181,12 +180,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
         if refused > 0 {
             eprintln!("sim_proc: {refused} actuator commands refused by the plant");
         }
-        if late_commands > 0 {
-            eprintln!(
-                "sim_proc: {late_commands} actuator commands came after their window and \
-                 the previous command was held"
-            );
-        }
+
         Ok(())
     })
 }
