@@ -565,7 +565,10 @@ fn supervise(
             let r = entry.remove();
             states.push(r.into_iter().flatten().collect());
         }
-        if let Some(last) = (states.len() as u64).checked_sub(1)
+        // Lockstep flow control only: in realtime nothing waits for the recording, and a
+        // notification no one sleeps on would only fill the processes' event queues.
+        if spec.clock == ClockArg::Lockstep
+            && let Some(last) = (states.len() as u64).checked_sub(1)
             && recorded_sent.is_none_or(|r| last >= r + 16)
         {
             control.publish(control_sample(control_seq, ControlCode::Recorded, last))?;
