@@ -212,11 +212,11 @@ fn latency(p: &PercentilesNs) -> LatencyPercentiles {
 }
 
 /// Adds a stack run's loops, latencies and sample accounting to its report. `launcher_ipc` is
-/// the launcher's own receiving of states.
+/// the launcher's own receiving, per sample kind.
 pub fn add_stack(
     report: &mut Report,
     loops: &[(String, LoopStatsSample)],
-    launcher_ipc: IpcCounts,
+    launcher_ipc: [IpcCounts; 4],
 ) {
     let mut by_kind = LoopsReport {
         sim: vec![],
@@ -224,7 +224,9 @@ pub fn add_stack(
         mpc: vec![],
     };
     let mut ipc: Vec<IpcCounts> = vec![IpcCounts::default(); IPC_KINDS.len()];
-    ipc[0] = ipc[0].plus(&launcher_ipc);
+    for (total, c) in ipc.iter_mut().zip(&launcher_ipc) {
+        *total = total.plus(c);
+    }
     let mut to_actuator = PercentilesNs::default();
     let mut to_guidance = PercentilesNs::default();
     for (name, s) in loops {

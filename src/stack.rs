@@ -17,8 +17,9 @@ use shared::VehicleState;
 use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files, traffic};
 use shared::process::{ArchitectureArg, ClockArg, ModeArg, monotonic_ns, untraced_stamp};
 use shared::samples::{
-    ControlCode, ControlSample, IpcCounts, LoopKind, LoopStatsSample, MpcCycleSample, ProcessState,
-    StatusSample, VehicleStateSample,
+    ActuatorSample, ControlCode, ControlSample, GuidanceSample, IpcCounts, LoopKind,
+    LoopStatsSample, MpcCycleSample, PredictedPathSample, ProcessState, StatusSample,
+    VehicleStateSample,
 };
 use shared::scenario::{MpcMode, Scenario};
 use std::os::unix::process::CommandExt;
@@ -113,6 +114,49 @@ impl StackSpec {
     }
 }
 
+/// Everything the launcher subscribes to besides status and statistics: the states and MPC
+/// cycles it records, and the commands and plans it counts.
+struct Inboxes {
+    states: Vec<Checked<VehicleStateSample>>,
+    cycles: Vec<Checked<MpcCycleSample>>,
+    actuators: Vec<Checked<ActuatorSample>>,
+    guidance: Vec<Checked<GuidanceSample>>,
+    paths: Vec<Checked<PredictedPathSample>>,
+}
+
+impl Inboxes {
+    /// Takes every queued command and plan (counted by their subscribers); true if any came.
+    fn drain_commands(&mut self) -> Result<bool, IpcError> {
+        let mut any = false;
+        for inbox in &mut self.actuators {
+            while inbox.take()?.is_some() {
+                any = true;
+            }
+        }
+        for inbox in &mut self.guidance {
+            while inbox.take()?.is_some() {
+                any = true;
+            }
+        }
+        for inbox in &mut self.paths {
+            while inbox.take()?.is_some() {
+                any = true;
+            }
+        }
+        Ok(any)
+    }
+
+    /// The launcher's own receiving, per sample kind ([`shared::samples::IPC_KINDS`] order).
+    fn traffic(&self) -> [IpcCounts; 4] {
+        [
+            traffic(None, self.states.iter()),
+            traffic(None, self.actuators.iter()),
+            traffic(None, self.guidance.iter()),
+            traffic(None, self.paths.iter()),
+        ]
+    }
+}
+
 /// One process of the run.
 struct Proc {
     name: String,
@@ -197,8 +241,8 @@ pub struct StackStats {
     pub loops: Vec<(String, LoopStatsSample)>,
     /// The run was cut short by Ctrl-C or SIGTERM: the recording ends where it stopped.
     pub interrupted: bool,
-    /// The launcher's own receiving of vehicle states (its recording).
-    pub launcher_ipc: IpcCounts,
+    /// The launcher's own receiving, per sample kind ([`shared::samples::IPC_KINDS`] order).
+    pub launcher_ipc: [IpcCounts; 4],
 }
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
@@ -311,19 +355,31 @@ fn fly(
     let n = scenario.vehicles.len();
     let ipc = RunIpc::open(namespace, "launcher", n)?;
     let mut control: Outbox<ControlSample> = ipc.publisher(Topic::Control, true)?;
-    // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls in
-    // realtime: a listener costs the sim one notification per state it publishes.
-    let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
-        .map(|i| ipc.subscriber(Topic::State(i), i == 0 && spec.clock == ClockArg::Lockstep))
-        .collect::<Result<_, _>>()?;
     let mpc_instances: Vec<Option<u32>> = match scenario.mpc.mode {
         MpcMode::Centralized => vec![None],
         MpcMode::Decentralized => (0..n as u32).map(Some).collect(),
     };
-    let mut cycles_in: Vec<Checked<MpcCycleSample>> = mpc_instances
-        .iter()
-        .map(|v| ipc.subscriber(Topic::MpcCycles(v.unwrap_or(0)), false))
-        .collect::<Result<_, _>>()?;
+    let per_vehicle = |topic: fn(u32) -> Topic| (0..n as u32).map(topic);
+    let mut inboxes = Inboxes {
+        // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls
+        // in realtime: a listener costs the sim one notification per state it publishes.
+        states: per_vehicle(Topic::State)
+            .map(|t| ipc.subscriber(t, t == Topic::State(0) && spec.clock == ClockArg::Lockstep))
+            .collect::<Result<_, _>>()?,
+        cycles: mpc_instances
+            .iter()
+            .map(|v| ipc.subscriber(Topic::MpcCycles(v.unwrap_or(0)), false))
+            .collect::<Result<_, _>>()?,
+        actuators: per_vehicle(Topic::Actuator)
+            .map(|t| ipc.subscriber(t, false))
+            .collect::<Result<_, _>>()?,
+        guidance: per_vehicle(Topic::Guidance)
+            .map(|t| ipc.subscriber(t, false))
+            .collect::<Result<_, _>>()?,
+        paths: per_vehicle(Topic::Path)
+            .map(|t| ipc.subscriber(t, false))
+            .collect::<Result<_, _>>()?,
+    };
 
     // Who runs: (argv[0], kind, instance, extra arguments).
     let mut plan: Vec<(String, LoopKind, u32, Vec<String>)> =
@@ -398,14 +454,7 @@ fn fly(
     }
     let outcome = match spawn_error {
         Some(e) => Err(e),
-        None => supervise(
-            scenario,
-            spec,
-            &mut procs,
-            &mut control,
-            &mut states_in,
-            &mut cycles_in,
-        ),
+        None => supervise(scenario, spec, &mut procs, &mut control, &mut inboxes),
     };
     if outcome.is_err() {
         let _ = control.publish(control_sample(1_000_000, ControlCode::Stop, 0));
@@ -473,8 +522,7 @@ fn supervise(
     spec: &StackSpec,
     procs: &mut [Proc],
     control: &mut Outbox<ControlSample>,
-    states_in: &mut [Checked<VehicleStateSample>],
-    cycles_in: &mut [Checked<MpcCycleSample>],
+    inboxes: &mut Inboxes,
 ) -> Result<(Recording, StackStats), StackError> {
     let n = scenario.vehicles.len();
     let timeout_ns = (spec.timeout_s * 1e9) as u64;
@@ -548,7 +596,7 @@ fn supervise(
             stop_sent = true;
         }
         let mut progressed = false;
-        for (i, inbox) in states_in.iter_mut().enumerate() {
+        for (i, inbox) in inboxes.states.iter_mut().enumerate() {
             while let Some(s) = inbox.take()? {
                 let r = pending_rows
                     .entry(s.stamp.seq)
@@ -575,7 +623,8 @@ fn supervise(
             control_seq += 1;
             recorded_sent = Some(last);
         }
-        for inbox in cycles_in.iter_mut() {
+        progressed |= inboxes.drain_commands()?;
+        for inbox in inboxes.cycles.iter_mut() {
             while let Some(c) = inbox.take()? {
                 cycles.entry(c.stamp.seq).or_default().push(c);
                 progressed = true;
@@ -601,7 +650,7 @@ fn supervise(
         if !progressed {
             match spec.clock {
                 ClockArg::Lockstep => {
-                    states_in[0].wait(Duration::from_millis(5))?;
+                    inboxes.states[0].wait(Duration::from_millis(5))?;
                 }
                 // Nothing on the 200 Hz path wakes the recorder: it looks every 5 ms (its
                 // queues hold SUBSCRIBER_BUFFER samples, 1.28 s of states).
@@ -628,7 +677,7 @@ fn supervise(
             states.len()
         )));
     }
-    for inbox in states_in.iter() {
+    for inbox in inboxes.states.iter() {
         let c = inbox.counts();
         if c.lost > 0 || c.dropped_invalid > 0 {
             return Err(StackError::Lost(format!(
@@ -679,7 +728,7 @@ fn supervise(
         StackStats {
             loops,
             interrupted,
-            launcher_ipc: traffic(None, states_in.iter()),
+            launcher_ipc: inboxes.traffic(),
         },
     ))
 }

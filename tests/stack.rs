@@ -137,7 +137,17 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
         assert_eq!(states["published"], 36_000);
         assert_eq!(states["lost"], 0);
         assert_eq!(states["dropped_invalid"], 0);
-        assert_eq!(stack["ipc"]["actuator_command"]["received"], 36_000);
+        // Every command and plan reaches its consumer and the launcher, none lost: the sim and
+        // the launcher take each actuator command, an autopilot and the launcher each guidance.
+        let actuators = &stack["ipc"]["actuator_command"];
+        assert_eq!(actuators["published"], 36_000);
+        assert_eq!(actuators["received"], 2 * 36_000);
+        assert_eq!(actuators["lost"], 0);
+        let guidance = &stack["ipc"]["guidance_command"];
+        assert_eq!(guidance["published"], 1_800);
+        assert_eq!(guidance["received"], 2 * 1_800);
+        assert_eq!(guidance["lost"], 0);
+        assert_eq!(stack["ipc"]["predicted_path"]["lost"], 0);
         assert_allocation_free(&stack, mode);
         // Lockstep waits for every command: none is ever late.
         assert_eq!(stack["loops"]["sim"][0]["late_inputs"], 0, "{mode}");
