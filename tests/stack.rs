@@ -251,6 +251,12 @@ fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
     assert_eq!(r["clock"], "realtime");
     assert!((r["sim_time_s"].as_f64().unwrap() - 3.0).abs() < 1e-9);
     assert_allocation_free(&r, "realtime");
+    // A command's own sequence counts its samples: a state an autopilot skipped (it answers the
+    // newest) is not a lost command, so the transport loses none.
+    for kind in ["actuator_command", "guidance_command"] {
+        assert_eq!(r["ipc"][kind]["lost"], 0, "{kind}: {}", r["ipc"][kind]);
+        assert_eq!(r["ipc"][kind]["dropped_invalid"], 0, "{kind}");
+    }
     assert_eq!(leftovers(pid), Vec::<String>::new());
     assert_eq!(orphans(pid), Vec::<String>::new());
 }

@@ -140,8 +140,10 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             let actuators = autopilot
                 .step(&in_force, &state)
                 .map_err(|e| ProcessError::Failed(format!("tick {k}: {e}")))?;
+            // Its own sequence counts its commands (gaps are losses); the state it answers is
+            // the source.
             let stamp = Stamp {
-                seq: k,
+                seq: actuator_out.published(),
                 sim_time_ns: sample.stamp.sim_time_ns,
                 publish_ns: monotonic_ns(),
                 source_seq: k,

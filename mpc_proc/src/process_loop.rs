@@ -174,8 +174,10 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             let sim_ns = stamps[0].sim_time_ns;
             let effective_ns = sim_time_to_ns(out.effective_time_s);
             for (idx, &v) in owned.iter().enumerate() {
+                // Each command's own sequence counts this outbox's samples (a skipped release
+                // is not a loss); the state tick it was planned from is the source.
                 let stamp = Stamp {
-                    seq: cycle,
+                    seq: guidance_out[idx].published(),
                     sim_time_ns: sim_ns,
                     publish_ns: monotonic_ns(),
                     source_seq: m,
