@@ -7,7 +7,7 @@ use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, report, scenario_files};
 use shared::AircraftParams;
 use shared::process::{ArchitectureArg, ClockArg, ModeArg};
-use shared::scenario::MpcMode;
+use shared::scenario::{MpcMode, PerProcess};
 use sim_proc::{TrimRequest, trim};
 use std::process::ExitCode;
 
@@ -175,6 +175,18 @@ fn main() -> ExitCode {
     }
 }
 
+/// `sim,autopilot,mpc` from the command line; `None` unless there are exactly three.
+fn per_process<T: Copy>(values: &[T]) -> Option<PerProcess<T>> {
+    match *values {
+        [sim, autopilot, mpc] => Some(PerProcess {
+            sim,
+            autopilot,
+            mpc,
+        }),
+        _ => None,
+    }
+}
+
 /// `--rt`, `--priorities`, `--pin`, `--attach`.
 struct StackSetup {
     rt: bool,
@@ -196,12 +208,7 @@ fn run_scenario(
         Ok(s) => s,
         Err(e) => return usage_error(e),
     };
-    if let Some(m) = mode {
-        scenario.mpc.mode = m.mode();
-    }
-    if let Some(a) = architecture {
-        scenario.formation.architecture = a.architecture();
-    }
+    shared::process::apply_overrides(&mut scenario, mode, architecture);
     let duration_s = duration.unwrap_or(scenario.duration_s);
     if !duration_s.is_finite() || duration_s <= 0.0 {
         return usage_error(format!(
@@ -221,7 +228,7 @@ fn run_scenario(
                 scenario.vehicles.len(),
             );
             match formation_run::run(&scenario, duration_s) {
-                Ok(r) => (r, "inprocess", None),
+                Ok(r) => (r, "inprocess".to_string(), None),
                 Err(e) => {
                     eprintln!("formation: run failed: {e}");
                     return ExitCode::FAILURE;
@@ -229,10 +236,7 @@ fn run_scenario(
             }
         }
         Some(clock) => {
-            let clock_name = match clock {
-                ClockArg::Lockstep => "lockstep",
-                ClockArg::Realtime => "realtime",
-            };
+            let clock_name = shared::process::arg_name(clock);
             println!(
                 "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
                  time, as separate processes, clock {clock_name}...",
@@ -247,22 +251,25 @@ fn run_scenario(
                 timeout_s: 60.0,
                 clock,
                 rt: rt.rt,
-                priorities: match rt.priorities.as_deref().map(<[i32; 3]>::try_from) {
-                    None => {
-                        let p = scenario.realtime.priorities;
-                        [p.sim, p.autopilot, p.mpc]
+                priorities: match rt.priorities.as_deref().map(per_process) {
+                    None => scenario.realtime.priorities,
+                    Some(Some(p))
+                        if [p.sim, p.autopilot, p.mpc]
+                            .iter()
+                            .all(|v| (1..=99).contains(v)) =>
+                    {
+                        p
                     }
-                    Some(Ok(p)) if p.iter().all(|v| (1..=99).contains(v)) => p,
                     Some(_) => {
                         return usage_error(
                             "--priorities takes three SCHED_FIFO priorities 1..=99: sim,autopilot,mpc",
                         );
                     }
                 },
-                pins: match rt.pin.as_deref().map(<[usize; 3]>::try_from) {
-                    None => scenario.realtime.pin.map(|p| [p.sim, p.autopilot, p.mpc]),
-                    Some(Ok(p)) => Some(p),
-                    Some(Err(_)) => {
+                pins: match rt.pin.as_deref().map(per_process) {
+                    None => scenario.realtime.pin,
+                    Some(Some(p)) => Some(p),
+                    Some(None) => {
                         return usage_error("--pin takes three CPU numbers: sim,autopilot,mpc");
                     }
                 },
@@ -275,7 +282,10 @@ fn run_scenario(
             }
             if let Some(pins) = spec.pins {
                 let cpus = shared::process::pinnable_cpus();
-                if let Some(bad) = pins.iter().find(|&&c| c >= cpus) {
+                if let Some(bad) = [pins.sim, pins.autopilot, pins.mpc]
+                    .into_iter()
+                    .find(|&c| c >= cpus)
+                {
                     return usage_error(format!(
                         "cannot pin to CPU {bad}: this machine has CPUs 0..={} \
                          (from --pin or the scenario's [realtime] pin)",
@@ -293,7 +303,7 @@ fn run_scenario(
         }
     };
     let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
-    let mut report = report::build(&scenario, &recording, &metrics, clock_name);
+    let mut report = report::build(&scenario, &recording, &metrics, &clock_name);
     if let Some(loops) = &loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
     }

@@ -15,13 +15,13 @@ use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
 use shared::VehicleState;
 use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files, traffic};
-use shared::process::{ArchitectureArg, ClockArg, ModeArg, monotonic_ns, untraced_stamp};
+use shared::process::{ArchitectureArg, ClockArg, ModeArg, arg_name, monotonic_ns, untraced_stamp};
 use shared::samples::{
     ActuatorSample, ControlCode, ControlSample, GuidanceSample, IpcCounts, LoopKind,
     LoopStatsSample, MpcCycleSample, PredictedPathSample, ProcessState, StatusSample,
     VehicleStateSample,
 };
-use shared::scenario::{MpcMode, Scenario};
+use shared::scenario::{MpcMode, PerProcess, Scenario};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -78,10 +78,10 @@ pub struct StackSpec {
     pub clock: ClockArg,
     /// Real-time setup in every process (SCHED_FIFO, mlockall, pre-faulted stack).
     pub rt: bool,
-    /// SCHED_FIFO priorities with `rt`: sim, autopilot, MPC.
-    pub priorities: [i32; 3],
-    /// CPUs to pin to: sim, autopilots, MPC(s).
-    pub pins: Option<[usize; 3]>,
+    /// SCHED_FIFO priorities with `rt`.
+    pub priorities: PerProcess<i32>,
+    /// CPUs to pin to.
+    pub pins: Option<PerProcess<usize>>,
     /// Start no process: wait in this namespace for processes started by hand (the launcher
     /// prints their command lines), then run and record them as usual.
     pub attach: Option<String>,
@@ -89,30 +89,6 @@ pub struct StackSpec {
 
 /// How long an attaching launcher waits for processes started by hand to report ready.
 const ATTACH_READY_TIMEOUT_S: f64 = 600.0;
-
-impl StackSpec {
-    fn rt_args(&self, kind: LoopKind) -> Vec<String> {
-        let index = match kind {
-            LoopKind::Sim => 0,
-            LoopKind::Autopilot => 1,
-            LoopKind::Mpc => 2,
-        };
-        let mut a = Vec::new();
-        if self.rt {
-            a.push("--rt".to_string());
-            a.push("--priority".into());
-            a.push(self.priorities[index].to_string());
-        } else if kind == LoopKind::Mpc && self.clock == ClockArg::Realtime {
-            // Without priorities, the MPC takes the CPU only when the 200 Hz loops leave it.
-            a.push("--sched-idle".into());
-        }
-        if let Some(pins) = self.pins {
-            a.push("--cpu".into());
-            a.push(pins[index].to_string());
-        }
-        a
-    }
-}
 
 /// Everything the launcher subscribes to besides status and statistics: the states and MPC
 /// cycles it records, and the commands and plans it counts.
@@ -278,6 +254,7 @@ fn unique_namespace() -> String {
 }
 
 impl StackSpec {
+    /// The command line every process gets.
     fn args(&self, namespace: &str) -> Vec<String> {
         let mut a = vec![
             "--scenario".to_string(),
@@ -285,35 +262,36 @@ impl StackSpec {
             "--namespace".into(),
             namespace.into(),
             "--clock".into(),
-            match self.clock {
-                ClockArg::Lockstep => "lockstep",
-                ClockArg::Realtime => "realtime",
-            }
-            .into(),
+            arg_name(self.clock),
             "--duration".into(),
             format!("{}", self.duration_s),
             "--timeout".into(),
             format!("{}", self.timeout_s),
         ];
         if let Some(m) = self.mode {
-            a.push("--mode".into());
-            a.push(
-                match m {
-                    ModeArg::Centralized => "centralized",
-                    ModeArg::Decentralized => "decentralized",
-                }
-                .into(),
-            );
+            a.extend(["--mode".into(), arg_name(m)]);
         }
         if let Some(ar) = self.architecture {
-            a.push("--architecture".into());
-            a.push(
-                match ar {
-                    ArchitectureArg::LeaderFollower => "leader-follower",
-                    ArchitectureArg::VirtualStructure => "virtual-structure",
-                }
-                .into(),
-            );
+            a.extend(["--architecture".into(), arg_name(ar)]);
+        }
+        a
+    }
+
+    /// The real-time setup of a process of `kind`.
+    fn rt_args(&self, kind: LoopKind) -> Vec<String> {
+        let mut a = Vec::new();
+        if self.rt {
+            a.extend([
+                "--rt".into(),
+                "--priority".into(),
+                self.priorities.of(kind).to_string(),
+            ]);
+        } else if kind == LoopKind::Mpc && self.clock == ClockArg::Realtime {
+            // Without priorities, the MPC takes the CPU only when the 200 Hz loops leave it.
+            a.push("--sched-idle".into());
+        }
+        if let Some(pins) = self.pins {
+            a.extend(["--cpu".into(), pins.of(kind).to_string()]);
         }
         a
     }
@@ -407,10 +385,11 @@ fn fly(
     }
     let mut spawn_error = None;
     for (argv0, kind, instance, extra) in plan {
-        let name = match kind {
-            LoopKind::Sim => argv0.clone(),
-            _ if extra.is_empty() => argv0.clone(),
-            _ => format!("{argv0} {instance}"),
+        // One process of its kind goes by its name, one of several adds its instance.
+        let name = if extra.is_empty() {
+            argv0.clone()
+        } else {
+            format!("{argv0} {instance}")
         };
         let status = ipc.subscriber(Topic::Status(kind, instance), true)?;
         let stats = ipc.subscriber(Topic::LoopStats(kind, instance), false)?;
@@ -457,7 +436,7 @@ fn fly(
         None => supervise(scenario, spec, &mut procs, &mut control, &mut inboxes),
     };
     if outcome.is_err() {
-        let _ = control.publish(control_sample(1_000_000, ControlCode::Stop, 0));
+        let _ = send_control(&mut control, ControlCode::Stop, 0);
     }
     reap(&mut procs, Duration::from_secs(10));
     let (recording, loops) = outcome?;
@@ -482,13 +461,18 @@ fn fly(
     Ok((recording, loops))
 }
 
-fn control_sample(seq: u64, code: ControlCode, value: u64) -> ControlSample {
-    ControlSample {
-        stamp: untraced_stamp(seq, 0),
+/// Sends `code` with its `value` to every process.
+fn send_control(
+    control: &mut Outbox<ControlSample>,
+    code: ControlCode,
+    value: u64,
+) -> Result<(), IpcError> {
+    control.publish(ControlSample {
+        stamp: untraced_stamp(control.published(), 0),
         code: code as u32,
         reserved: 0,
         value,
-    }
+    })
 }
 
 /// Waits for every child to exit, killing those still running after `grace`.
@@ -516,7 +500,6 @@ fn reap(procs: &mut [Proc], grace: Duration) {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn supervise(
     scenario: &Scenario,
     spec: &StackSpec,
@@ -528,7 +511,6 @@ fn supervise(
     let timeout_ns = (spec.timeout_s * 1e9) as u64;
     let period_s = scenario.rates.autopilot_period_s;
     let ticks = (spec.duration_s / period_s).round() as usize;
-    let mut control_seq = 0u64;
 
     // Ready (processes started by hand get longer: someone is typing their command lines).
     let ready_timeout_ns = match spec.attach {
@@ -561,12 +543,7 @@ fn supervise(
             ClockArg::Realtime => START_MARGIN_NS,
             ClockArg::Lockstep => 0,
         };
-    control.publish(control_sample(
-        control_seq,
-        ControlCode::Start,
-        first_release,
-    ))?;
-    control_seq += 1;
+    send_control(control, ControlCode::Start, first_release)?;
     {
         use std::io::Write;
         let names: Vec<&str> = procs.iter().map(|p| p.name.as_str()).collect();
@@ -591,8 +568,7 @@ fn supervise(
         let finishing = procs.iter().all(|p| p.exit.is_some());
         // Ctrl-C or SIGTERM: ask every process to stop, and go on recording until they have.
         if INTERRUPTED.load(Ordering::SeqCst) && !stop_sent {
-            control.publish(control_sample(control_seq, ControlCode::Stop, 0))?;
-            control_seq += 1;
+            send_control(control, ControlCode::Stop, 0)?;
             stop_sent = true;
         }
         let mut progressed = false;
@@ -619,8 +595,7 @@ fn supervise(
             && let Some(last) = (states.len() as u64).checked_sub(1)
             && recorded_sent.is_none_or(|r| last >= r + 16)
         {
-            control.publish(control_sample(control_seq, ControlCode::Recorded, last))?;
-            control_seq += 1;
+            send_control(control, ControlCode::Recorded, last)?;
             recorded_sent = Some(last);
         }
         progressed |= inboxes.drain_commands()?;
@@ -637,8 +612,7 @@ fn supervise(
         // Every loop has finished: release the processes together (each waits for this with
         // its ports open, so none leaves while another's loop still runs).
         if !stop_sent && procs.iter().all(|p| p.done) {
-            control.publish(control_sample(control_seq, ControlCode::Stop, 0))?;
-            control_seq += 1;
+            send_control(control, ControlCode::Stop, 0)?;
             stop_sent = true;
             released = true;
         }

@@ -16,6 +16,8 @@ fn fly_for(
     args: &[&str],
     report: &str,
 ) -> (u32, std::process::Output, serde_json::Value) {
+    // A report left by an earlier run must not stand in for this one's.
+    let _ = std::fs::remove_file(report);
     let child = Command::new(env!("CARGO_BIN_EXE_formation"))
         .args([
             "run",
@@ -48,11 +50,15 @@ fn scratch(name: &str) -> String {
 /// Every file of the runs a launcher with this pid made (its namespaces start with
 /// `formation_<pid>_`), in /dev/shm and /tmp/iceoryx2.
 fn leftovers(launcher_pid: u32) -> Vec<String> {
-    let prefix = format!("formation_{launcher_pid}_");
+    files_starting_with(&format!("formation_{launcher_pid}_"))
+}
+
+/// Every entry of /dev/shm and /tmp/iceoryx2 whose name starts with `prefix`.
+fn files_starting_with(prefix: &str) -> Vec<String> {
     ["/dev/shm", "/tmp/iceoryx2"]
         .iter()
         .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
-        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
         .map(|e| e.path().display().to_string())
         .collect()
 }
@@ -212,23 +218,7 @@ fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
     // Realtime figures depend on the machine; this asserts only what must hold on any: the run
     // completes, every tick is recorded, every loop reports, nothing is left behind.
     let report = scratch("realtime.json");
-    let child = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args([
-            "run",
-            "triangle",
-            "--clock",
-            "realtime",
-            "--duration",
-            "3",
-            "--report",
-            &report,
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("start formation");
-    let pid = child.id();
-    let out = child.wait_with_output().expect("run formation");
+    let (pid, out, r) = fly_for("3", &["--clock", "realtime"], &report);
     assert!(
         out.status.success(),
         "{}",
@@ -246,8 +236,6 @@ fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
             "{name} missing from the loop table: {stdout}"
         );
     }
-    let r: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(r["clock"], "realtime");
     assert!((r["sim_time_s"].as_f64().unwrap() - 3.0).abs() < 1e-9);
     assert_allocation_free(&r, "realtime");
@@ -335,11 +323,5 @@ fn processes_started_by_hand_join_an_attaching_launcher_and_fly_the_same_traject
         attached["loops"]["autopilot"].as_array().map(Vec::len),
         Some(3)
     );
-    let left: Vec<String> = ["/dev/shm", "/tmp/iceoryx2"]
-        .iter()
-        .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|f| f.starts_with(&namespace))
-        .collect();
-    assert_eq!(left, Vec::<String>::new());
+    assert_eq!(files_starting_with(&namespace), Vec::<String>::new());
 }

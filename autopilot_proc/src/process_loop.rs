@@ -12,11 +12,11 @@
 use crate::autopilot::Autopilot;
 use crate::design::DesignParams;
 use shared::GuidanceCommand;
-use shared::ipc::RunIpc;
-use shared::ipc::{Topic, traffic};
+use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, stats_stamp, wait_for,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, publish_stats,
+    wait_for,
 };
 use shared::samples::{
     ActuatorSample, GuidanceSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns,
@@ -52,7 +52,9 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
 
     let ipc = RunIpc::open(&args.namespace, &format!("autopilot_proc_{vehicle}"), n)?;
     let mut state_in = ipc.subscriber::<VehicleStateSample>(Topic::State(vehicle), true)?;
-    let mut guidance_in = ipc.subscriber::<GuidanceSample>(Topic::Guidance(vehicle), true)?;
+    // Realtime takes the newest guidance when its state comes, so it needs no listener (and the
+    // MPC no notification); lockstep sleeps until the guidance due arrives.
+    let mut guidance_in = ipc.subscriber::<GuidanceSample>(Topic::Guidance(vehicle), !realtime)?;
     let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::Actuator(vehicle), true)?;
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Autopilot, vehicle), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
@@ -76,7 +78,6 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     };
     let mut account = LoopAccount::new(LoopKind::Autopilot, vehicle, period_ns, deadline_ns);
     let stats_every = (1.0 / period_s).round().max(1.0) as u64;
-    let mut stats_seq = 0u64;
     let mut guidance: Option<GuidanceCommand> = None;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
@@ -96,7 +97,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                 },
             )?;
             if realtime {
-                // Behind: answer the newest state (the skipped ones count as lost).
+                // Behind: answer the newest state (the older ones are taken and dropped).
                 if let Some(newer) = state_in.latest()? {
                     sample = newer;
                 }
@@ -164,24 +165,29 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             });
             account.note_allocations(shared::alloc_count::counts());
             if (k + 1).is_multiple_of(stats_every) {
-                account.set_ipc(0, traffic(None, [&state_in]));
-                account.set_ipc(1, traffic([&actuator_out], None));
-                account.set_ipc(2, traffic(None, [&guidance_in]));
-                stats.publish(
-                    account.sample(stats_stamp(&mut stats_seq, stamp.sim_time_ns), false),
-                )?;
+                note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
+                publish_stats(&mut stats, &account, stamp.sim_time_ns, false)?;
             }
         }
         Ok(())
     })();
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
     finish(outcome, &mut link, || {
-        account.set_ipc(0, traffic(None, [&state_in]));
-        account.set_ipc(1, traffic([&actuator_out], None));
-        account.set_ipc(2, traffic(None, [&guidance_in]));
-        stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-        Ok(())
+        note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
+        publish_stats(&mut stats, &account, end_ns, true)
     })
+}
+
+/// The autopilot's traffic so far, into its account.
+fn note_traffic(
+    account: &mut LoopAccount,
+    state_in: &Checked<VehicleStateSample>,
+    actuator_out: &Outbox<ActuatorSample>,
+    guidance_in: &Checked<GuidanceSample>,
+) {
+    account.set_ipc(0, traffic(None, [state_in]));
+    account.set_ipc(1, traffic([actuator_out], None));
+    account.set_ipc(2, traffic(None, [guidance_in]));
 }
 
 /// The command line of `autopilot_proc`.

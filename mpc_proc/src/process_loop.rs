@@ -18,8 +18,8 @@ use shared::VehicleState;
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, sleep_until_ns,
-    stats_stamp, wait_for, wait_until,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, publish_stats,
+    sleep_until_ns, wait_for, wait_until,
 };
 use shared::samples::{
     GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, Stamp,
@@ -66,11 +66,12 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
         .map(|j| ipc.subscriber(Topic::State(j), !realtime))
         .collect::<Result<_, _>>()?;
-    // The others' plans, when this process plans for one aircraft only.
+    // The others' plans, when this process plans for one aircraft only (realtime takes the
+    // newest, so it needs no listener; lockstep sleeps until each arrives).
     let mut paths_in: Vec<(usize, Checked<PredictedPathSample>)> = match vehicle {
         Some(v) => (0..n as u32)
             .filter(|&j| j != v)
-            .map(|j| Ok((j as usize, ipc.subscriber(Topic::Path(j), true)?)))
+            .map(|j| Ok((j as usize, ipc.subscriber(Topic::Path(j), !realtime)?)))
             .collect::<Result<_, ProcessError>>()?,
         None => Vec::new(),
     };
@@ -100,7 +101,6 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let stats_every = (1.0 / scenario.rates.mpc_period_s).round().max(1.0) as u64;
     let mut states: Vec<VehicleState> = Vec::with_capacity(n);
     let mut stamps: Vec<Stamp> = Vec::with_capacity(n);
-    let mut stats_seq = 0u64;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
         let mut cycle = 0u64;
@@ -232,10 +232,14 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             account.note_allocations(shared::alloc_count::counts());
             account.record_solves(out.solves.len() as u64, failures, iterations_max);
             if (cycle + 1).is_multiple_of(stats_every) {
-                account.set_ipc(0, traffic(None, &states_in));
-                account.set_ipc(2, traffic(&guidance_out, None));
-                account.set_ipc(3, traffic(&path_out, paths_in.iter().map(|(_, p)| p)));
-                stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+                note_traffic(
+                    &mut account,
+                    &states_in,
+                    &guidance_out,
+                    &path_out,
+                    &paths_in,
+                );
+                publish_stats(&mut stats, &account, sim_ns, false)?;
             }
             if realtime {
                 // An overrun skips to the next release still ahead, counting the ones it missed.
@@ -250,12 +254,28 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     })();
     let end_ns = sim_time_to_ns(account.cycles() as f64 * scenario.rates.mpc_period_s);
     finish(outcome, &mut link, || {
-        account.set_ipc(0, traffic(None, &states_in));
-        account.set_ipc(2, traffic(&guidance_out, None));
-        account.set_ipc(3, traffic(&path_out, paths_in.iter().map(|(_, p)| p)));
-        stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
-        Ok(())
+        note_traffic(
+            &mut account,
+            &states_in,
+            &guidance_out,
+            &path_out,
+            &paths_in,
+        );
+        publish_stats(&mut stats, &account, end_ns, true)
     })
+}
+
+/// The MPC's traffic so far, into its account.
+fn note_traffic(
+    account: &mut LoopAccount,
+    states_in: &[Checked<VehicleStateSample>],
+    guidance_out: &[Outbox<GuidanceSample>],
+    path_out: &[Outbox<PredictedPathSample>],
+    paths_in: &[(usize, Checked<PredictedPathSample>)],
+) {
+    account.set_ipc(0, traffic(None, states_in));
+    account.set_ipc(2, traffic(guidance_out, None));
+    account.set_ipc(3, traffic(path_out, paths_in.iter().map(|(_, p)| p)));
 }
 
 /// Realtime: every aircraft's newest state, all of one tick (the sim publishes them together; a

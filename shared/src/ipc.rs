@@ -14,10 +14,9 @@
 //! - Signals: nodes do not install iceoryx2's SIGINT/SIGTERM handler; the processes handle
 //!   signals themselves.
 
-use crate::samples::LoopKind;
 use crate::samples::{
-    ActuatorSample, ControlSample, GuidanceSample, IpcCounts, LoopStatsSample, MpcCycleSample,
-    PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
+    ActuatorSample, ControlSample, GuidanceSample, IpcCounts, LoopKind, LoopStatsSample,
+    MpcCycleSample, PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
 };
 use crate::scenario::MAX_VEHICLES;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -195,7 +194,7 @@ impl Sample for StatusSample {
         &self.stamp
     }
     fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        crate::samples::LoopKind::from_code(self.kind)?;
+        LoopKind::from_code(self.kind)?;
         self.state().map(|_| ())
     }
 }

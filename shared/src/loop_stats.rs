@@ -141,11 +141,6 @@ impl LoopAccount {
         self.late_inputs += 1;
     }
 
-    /// Inputs counted late so far.
-    pub fn late_inputs(&self) -> u64 {
-        self.late_inputs
-    }
-
     /// Counts one end-to-end latency measured on receipt of an input (ns).
     pub fn record_latency(&mut self, latency_ns: u64) {
         let _ = self.latency.record(latency_ns.max(1));

@@ -4,7 +4,10 @@
 
 use crate::formation::Architecture;
 use crate::ipc::{Checked, IpcError, Outbox, RunIpc, Sample, Topic};
-use crate::samples::{ControlCode, ControlSample, LoopKind, ProcessState, Stamp, StatusSample};
+use crate::loop_stats::LoopAccount;
+use crate::samples::{
+    ControlCode, ControlSample, LoopKind, LoopStatsSample, ProcessState, Stamp, StatusSample,
+};
 use crate::scenario::{MpcMode, RealtimeSpec, Scenario};
 use crate::shipped::{self, LoadError};
 use std::time::Duration;
@@ -99,6 +102,28 @@ impl ArchitectureArg {
     }
 }
 
+/// `--mode` and `--architecture` over the scenario's own (the launcher and every process apply
+/// the same).
+pub fn apply_overrides(
+    scenario: &mut Scenario,
+    mode: Option<ModeArg>,
+    architecture: Option<ArchitectureArg>,
+) {
+    if let Some(m) = mode {
+        scenario.mpc.mode = m.mode();
+    }
+    if let Some(a) = architecture {
+        scenario.formation.architecture = a.architecture();
+    }
+}
+
+/// The command-line spelling of a value of `--clock`, `--mode` or `--architecture`.
+pub fn arg_name(value: impl clap::ValueEnum) -> String {
+    value
+        .to_possible_value()
+        .map_or_else(String::new, |v| v.get_name().to_string())
+}
+
 /// Why a process could not run.
 #[derive(Debug, Error)]
 pub enum ProcessError {
@@ -131,12 +156,7 @@ impl ProcessArgs {
     /// The scenario with the overrides applied.
     pub fn load_scenario(&self) -> Result<Scenario, ProcessError> {
         let mut scenario = shipped::load(&self.scenario)?;
-        if let Some(m) = self.mode {
-            scenario.mpc.mode = m.mode();
-        }
-        if let Some(a) = self.architecture {
-            scenario.formation.architecture = a.architecture();
-        }
+        apply_overrides(&mut scenario, self.mode, self.architecture);
         Ok(scenario)
     }
 
@@ -204,7 +224,6 @@ pub struct LauncherLink {
     control: Checked<ControlSample>,
     kind: LoopKind,
     instance: u32,
-    seq: u64,
     stop: bool,
     recorded: Option<u64>,
     timeout: Duration,
@@ -227,7 +246,6 @@ impl LauncherLink {
             control: ipc.subscriber(Topic::Control, true)?,
             kind,
             instance,
-            seq: 0,
             stop: false,
             recorded: None,
             timeout: Duration::from_secs(30),
@@ -237,13 +255,12 @@ impl LauncherLink {
     /// Tells the launcher `state`.
     pub fn announce(&mut self, state: ProcessState) -> Result<(), ProcessError> {
         let sample = StatusSample {
-            stamp: untraced_stamp(self.seq, 0),
+            stamp: untraced_stamp(self.status.published(), 0),
             kind: self.kind as u32,
             instance: self.instance,
             state: state as u32,
             pid: std::process::id(),
         };
-        self.seq += 1;
         self.status.publish(sample)?;
         Ok(())
     }
@@ -472,12 +489,16 @@ pub fn hold_cpus_awake() -> std::io::Result<std::fs::File> {
     Ok(f)
 }
 
-/// The stamp of a process's `seq`-th statistics sample, about simulated time `sim_time_ns`; counts
-/// `seq` on.
-pub fn stats_stamp(seq: &mut u64, sim_time_ns: u64) -> Stamp {
-    let s = untraced_stamp(*seq, sim_time_ns);
-    *seq += 1;
-    s
+/// Publishes `account`'s statistics, about simulated time `sim_time_ns` (`is_final` at exit).
+pub fn publish_stats(
+    stats: &mut Outbox<LoopStatsSample>,
+    account: &LoopAccount,
+    sim_time_ns: u64,
+    is_final: bool,
+) -> Result<(), ProcessError> {
+    let stamp = untraced_stamp(stats.published(), sim_time_ns);
+    stats.publish(account.sample(stamp, is_final))?;
+    Ok(())
 }
 
 /// A stamp published now, about `sim_time_ns`, computed from no input (control, status and

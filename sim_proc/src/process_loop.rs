@@ -15,8 +15,8 @@ use crate::fleet::start_plant;
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, sleep_until_ns,
-    stats_stamp, wait_for, wait_until,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, publish_stats,
+    sleep_until_ns, wait_for, wait_until,
 };
 use shared::samples::{ActuatorSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns};
 use std::time::Duration;
@@ -70,7 +70,6 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let mut account = LoopAccount::new(LoopKind::Sim, 0, period_ns, period_ns);
     let mut refused = 0u64;
     let stats_every = (1.0 / period_s).round().max(1.0) as u64;
-    let mut stats_seq = 0u64;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
         for k in 0..ticks {
@@ -165,24 +164,31 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
             });
             account.note_allocations(shared::alloc_count::counts());
             if (k + 1).is_multiple_of(stats_every) {
-                account.set_ipc(0, traffic(&states, None));
-                account.set_ipc(1, traffic(None, &actuators));
-                stats.publish(account.sample(stats_stamp(&mut stats_seq, sim_ns), false))?;
+                note_traffic(&mut account, &states, &actuators);
+                publish_stats(&mut stats, &account, sim_ns, false)?;
             }
         }
         Ok(())
     })();
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
     finish(outcome, &mut link, || {
-        account.set_ipc(0, traffic(&states, None));
-        account.set_ipc(1, traffic(None, &actuators));
-        stats.publish(account.sample(stats_stamp(&mut stats_seq, end_ns), true))?;
+        note_traffic(&mut account, &states, &actuators);
+        publish_stats(&mut stats, &account, end_ns, true)?;
         if refused > 0 {
             eprintln!("sim_proc: {refused} actuator commands refused by the plant");
         }
-
         Ok(())
     })
+}
+
+/// The sim's traffic so far, into its account.
+fn note_traffic(
+    account: &mut LoopAccount,
+    states: &[Outbox<VehicleStateSample>],
+    actuators: &[Checked<ActuatorSample>],
+) {
+    account.set_ipc(0, traffic(states, None));
+    account.set_ipc(1, traffic(None, actuators));
 }
 
 /// Holds tick `k` until the launcher has recorded up to `k - RECORD_WINDOW`.
