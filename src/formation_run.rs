@@ -11,7 +11,7 @@
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use autopilot_proc::DesignParams;
 use hdrhistogram::Histogram;
-use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
+use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, MpcOutput, SolveRecord};
 use shared::scenario::Scenario;
 use shared::{GuidanceCommand, VehicleState};
 use sim_proc::{FleetError, start_plant};
@@ -112,6 +112,16 @@ pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, Run
 
 /// Flies `scenario` for `duration_s` of simulated time.
 pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> {
+    run_observed(scenario, duration_s, |_, _| {})
+}
+
+/// [`run`], calling `after_mpc` after every MPC cycle with the MPC (its QPs hold the data just
+/// solved) and the cycle's output: how benchmarks record the QPs a flight poses.
+pub fn run_observed(
+    scenario: &Scenario,
+    duration_s: f64,
+    mut after_mpc: impl FnMut(&FormationMpc, &MpcOutput),
+) -> Result<Recording, RunError> {
     let mut loops = build_loops(scenario)?;
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
     let rates = &scenario.rates;
@@ -142,9 +152,10 @@ pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> 
             let out = mpc.step(t, &states)?;
             recording.mpc_cycles.push(MpcCycle {
                 time_s: t,
-                solves: out.solves,
+                solves: out.solves.clone(),
                 compute_s: started.elapsed().as_secs_f64(),
             });
+            after_mpc(&mpc, &out);
             let effective_tick = scenario
                 .rates
                 .first_tick_reaching(out.effective_time_s, cycle);

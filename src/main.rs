@@ -100,16 +100,8 @@ static ALLOCATOR: shared::alloc_count::CountingAllocator = shared::alloc_count::
 
 fn main() -> ExitCode {
     // The launcher starts the stack's processes as this executable under their own names.
-    let argv0 = std::env::args_os().next().and_then(|a| {
-        std::path::Path::new(&a)
-            .file_name()
-            .map(|f| f.to_string_lossy().into_owned())
-    });
-    match argv0.as_deref() {
-        Some("sim_proc") => return sim_proc::process_loop::process_main(),
-        Some("autopilot_proc") => return autopilot_proc::process_loop::process_main(),
-        Some("mpc_proc") => return mpc_proc::process_loop::process_main(),
-        _ => {}
+    if let Some(code) = stack::run_as_named_process() {
+        return code;
     }
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,

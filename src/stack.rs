@@ -87,6 +87,23 @@ pub struct StackSpec {
     pub attach: Option<String>,
 }
 
+/// Runs the stack process this executable was started as, if its name (argv[0]) is one:
+/// `sim_proc`, `autopilot_proc` or `mpc_proc`. The launcher starts every process as its own
+/// executable under those names, so any binary that launches the stack calls this first.
+pub fn run_as_named_process() -> Option<std::process::ExitCode> {
+    let argv0 = std::env::args_os().next().and_then(|a| {
+        std::path::Path::new(&a)
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+    });
+    match argv0.as_deref() {
+        Some("sim_proc") => Some(sim_proc::process_loop::process_main()),
+        Some("autopilot_proc") => Some(autopilot_proc::process_loop::process_main()),
+        Some("mpc_proc") => Some(mpc_proc::process_loop::process_main()),
+        _ => None,
+    }
+}
+
 /// How long an attaching launcher waits for processes started by hand to report ready.
 const ATTACH_READY_TIMEOUT_S: f64 = 600.0;
 

@@ -59,6 +59,8 @@ pub struct MpcConfig {
     /// Pairs (and obstacles) farther apart than this in the previous plan at a step have their
     /// constraint at that step relaxed: they cannot meet within one replanning (m).
     pub activation_distance_m: f64,
+    /// Clarabel's KKT solver.
+    pub linear_solver: shared::scenario::LinearSolver,
 }
 
 /// A configuration the MPC cannot run with.
@@ -161,5 +163,6 @@ pub(crate) fn test_config() -> MpcConfig {
         obstacle_margin_m: 10.0,
         slack_penalty: 1e4,
         activation_distance_m: 80.0,
+        linear_solver: shared::scenario::LinearSolver::Qdldl,
     }
 }

@@ -207,6 +207,7 @@ impl FormationMpc {
             obstacle_margin_m: s.obstacle_margin_m,
             slack_penalty: s.slack_penalty,
             activation_distance_m: 60.0 + 2.0 * s.d_min_m,
+            linear_solver: s.linear_solver,
         };
         config.validate()?;
         let n = scenario.vehicles.len();
@@ -264,6 +265,11 @@ impl FormationMpc {
     /// The QP configuration in force.
     pub fn config(&self) -> &MpcConfig {
         &self.config
+    }
+
+    /// The QPs built so far: one (centralized) or one per owned aircraft (decentralized).
+    pub fn qps(&self) -> impl Iterator<Item = &FormationQp> {
+        self.qps.iter().flatten()
     }
 
     /// The latest plan of every aircraft (`None` before the first cycle).

@@ -20,6 +20,6 @@ pub use controller::{
 };
 pub use guidance::{TimedPlan, command_from_plan};
 pub use problem::{
-    AgentInput, AgentPlan, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape,
-    Solution, Tracking,
+    AgentInput, AgentPlan, FormationQp, LINEAR_SOLVERS, LinearSolver, ObstacleInput, ProblemError,
+    ProblemInput, ProblemShape, QpData, Solution, Tracking, clarabel_method, solver_settings,
 };

@@ -221,6 +221,25 @@ pub fn altitude_loop_coefficients(natural_frequency_rps: f64, damping: f64) -> (
 /// against the position weights, so the command is decided by tracking, not by this term.
 const ALTITUDE_COMMAND_WEIGHT: f64 = 0.0001;
 
+/// One cycle's QP as clarabel receives it: minimise 1/2 x'Px + q'x subject to Ax + s = b with s
+/// in the zero cone for the first `equalities` rows and in the nonnegative cone for the rest.
+/// A snapshot for benchmarks and for other solvers ([`FormationQp::data`]).
+#[derive(Debug, Clone)]
+pub struct QpData {
+    /// The cost matrix, upper triangle.
+    pub p: CscMatrix<f64>,
+    /// The linear cost.
+    pub q: Vec<f64>,
+    /// The constraint matrix.
+    pub a: CscMatrix<f64>,
+    /// The constraint right-hand side.
+    pub b: Vec<f64>,
+    /// Number of equality rows (first in `a`).
+    pub equalities: usize,
+    /// The column of the first aircraft's first horizontal input (north acceleration at step 0).
+    pub first_input_column: usize,
+}
+
 /// The QP of one MPC instance: structure built once, data updated every cycle.
 pub struct FormationQp {
     config: MpcConfig,
@@ -251,13 +270,28 @@ impl std::fmt::Debug for FormationQp {
     }
 }
 
-fn settings() -> DefaultSettings<f64> {
+pub use shared::scenario::LinearSolver;
+
+/// Clarabel's name of `method` (its `direct_solve_method` setting).
+pub fn clarabel_method(method: LinearSolver) -> &'static str {
+    match method {
+        LinearSolver::Qdldl => "qdldl",
+        LinearSolver::Faer => "faer",
+    }
+}
+
+/// Both linear solvers, in report order.
+pub const LINEAR_SOLVERS: [LinearSolver; 2] = [LinearSolver::Qdldl, LinearSolver::Faer];
+
+/// The clarabel settings every formation QP is solved with, for `method`.
+pub fn solver_settings(method: LinearSolver) -> DefaultSettings<f64> {
     // Presolve off and structural zeros kept: both are required for in-place data updates.
     DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
         .input_sparse_dropzeros(false)
         .max_iter(100)
+        .direct_solve_method(clarabel_method(method).to_string())
         .build()
         .expect("static clarabel settings are valid")
 }
@@ -331,8 +365,15 @@ impl FormationQp {
             SupportedConeT::ZeroConeT(qp.n_eq),
             SupportedConeT::NonnegativeConeT(qp.n_rows - qp.n_eq),
         ];
-        qp.solver = DefaultSolver::new(&qp.p_matrix, &qp.q, &a, &qp.b, &cones, settings())
-            .map_err(|e| ProblemError::Solver(e.to_string()))?;
+        qp.solver = DefaultSolver::new(
+            &qp.p_matrix,
+            &qp.q,
+            &a,
+            &qp.b,
+            &cones,
+            solver_settings(qp.config.linear_solver),
+        )
+        .map_err(|e| ProblemError::Solver(e.to_string()))?;
         Ok(qp)
     }
 
@@ -349,6 +390,19 @@ impl FormationQp {
     /// The fixed shape.
     pub fn shape(&self) -> &ProblemShape {
         &self.shape
+    }
+
+    /// The QP data of the last [`FormationQp::solve`] (or of construction): the same numbers
+    /// clarabel solved.
+    pub fn data(&self) -> QpData {
+        QpData {
+            p: self.p_matrix.clone(),
+            q: self.q.clone(),
+            a: self.a_pattern.matrix(&self.a_triplets),
+            b: self.b.clone(),
+            equalities: self.n_eq,
+            first_input_column: self.input_var(0, 0, 0),
+        }
     }
 
     fn state_var(&self, agent: usize, k: usize, component: usize) -> usize {
@@ -960,7 +1014,7 @@ fn placeholder_solver() -> Result<DefaultSolver<f64>, ProblemError> {
         &a,
         &[1.0],
         &[SupportedConeT::NonnegativeConeT(1)],
-        settings(),
+        solver_settings(LinearSolver::Qdldl),
     )
     .map_err(|e| ProblemError::Solver(e.to_string()))
 }

@@ -89,6 +89,7 @@
 //! obstacle_margin_m = 10.0     # added to every obstacle's radius
 //! slack_penalty = 1e4          # exact L1 penalty per metre of softened constraint
 //! mode = "centralized"         # centralized | decentralized
+//! linear_solver = "qdldl"      # qdldl | faer: clarabel's KKT solver (see bench/)
 //! # compute_delay_s = 0.005    # default one autopilot period; less than one MPC period
 //!
 //! [mpc.weights]                # all >= 0, acceleration > 0
@@ -351,6 +352,22 @@ impl Rates {
     }
 }
 
+/// The direct solver clarabel factors each interior-point iteration's KKT system with.
+///
+/// QDLDL is the default: `cargo run --release -p bench -- quick` measured it faster than faer
+/// at every size in the suite (3 to 9 aircraft, Np 10 to 40, both modes) on the 2-core machine
+/// of BENCHMARKS.md, by 3-10 % up to 6 aircraft and 6x for 9 aircraft centralized. A machine
+/// where faer wins can say so in its scenario.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinearSolver {
+    /// QDLDL: clarabel's own sparse LDL' (AMD ordering, no supernodes).
+    #[default]
+    Qdldl,
+    /// faer's sparse LDL' (supernodal where the fill allows).
+    Faer,
+}
+
 /// One QP for the formation, or one per aircraft.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -438,6 +455,8 @@ pub struct MpcSettings {
     pub slack_penalty: f64,
     /// Centralized or decentralized.
     pub mode: MpcMode,
+    /// Clarabel's KKT solver.
+    pub linear_solver: LinearSolver,
     /// The MPC plans from the state predicted this far ahead, when its command takes effect (s).
     pub compute_delay_s: f64,
 }
@@ -1169,6 +1188,7 @@ fn mpc(cx: &Ctx<'_>, raw: &RawMpc, rates: &Rates) -> Result<MpcSettings> {
         obstacle_margin_m,
         slack_penalty,
         mode: raw.mode,
+        linear_solver: raw.linear_solver,
         compute_delay_s,
     })
 }

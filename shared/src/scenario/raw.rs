@@ -2,7 +2,7 @@
 //! unknown keys and fill in defaults. [`super::Scenario::from_toml_str`] validates them into the
 //! typed [`super::Scenario`]. Defaults live here, next to the keys they belong to.
 
-use super::{GustLevel, MpcMode, MpcWeights};
+use super::{GustLevel, LinearSolver, MpcMode, MpcWeights};
 use crate::AircraftParams;
 use crate::formation::{Architecture, FormationShape};
 use crate::route::Waypoint;
@@ -305,6 +305,8 @@ pub(super) struct RawMpc {
     pub slack_penalty: f64,
     #[serde(default = "default_mode")]
     pub mode: MpcMode,
+    #[serde(default)]
+    pub linear_solver: LinearSolver,
     /// `None`: one autopilot period.
     pub compute_delay_s: Option<f64>,
 }
@@ -322,6 +324,7 @@ impl Default for RawMpc {
             obstacle_margin_m: default_obstacle_margin_m(),
             slack_penalty: default_slack_penalty(),
             mode: default_mode(),
+            linear_solver: LinearSolver::default(),
             compute_delay_s: None,
         }
     }
