@@ -1,4 +1,13 @@
-//! Latency and throughput benchmarks of the formation stack (IPC hops, loop latency, MPC solve
-//! time, plant cost).
-//!
-//! Not built yet: issue 5 fills this crate. It holds no benchmark until then.
+//! Benchmarks of the formation stack, measured and reported, never asserted: IPC hops against a
+//! Unix socket, a pipe and a cache-line floor; the running stack's end-to-end latency; MPC solve
+//! time and scaling on recorded QPs; plant and autopilot cost; lockstep speed. The `bench` binary
+//! runs them all and writes JSON and a Markdown table.
+
+pub mod ipc;
+#[cfg(feature = "osqp")]
+pub mod osqp_solve;
+pub mod plant;
+pub mod qp;
+pub mod stack_runs;
+pub mod stats;
+pub mod suite;

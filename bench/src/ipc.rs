@@ -1,0 +1,493 @@
+//! Cross-process ping-pong of the real [`VehicleStateSample`] over iceoryx2 (polled and
+//! event-driven, through the stack's own `shared::ipc` ports), a Unix domain socket and a pipe
+//! carrying the same bytes, and a hardware floor: two threads bouncing one cache line.
+//!
+//! The parent (this process) times each round trip; one-way latency is half of it. The peer is
+//! this same executable started again as `bench ipc-peer`, which echoes every sample back.
+
+use crate::stats::{Percentiles, histogram_ns, percentiles};
+use serde::Serialize;
+use shared::ipc::{Checked, Outbox, RunIpc, Topic, remove_run_files};
+use shared::samples::VehicleStateSample;
+use shared::vehicle::VehicleState;
+use std::io::{Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// How the sample travels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Transport {
+    /// iceoryx2 publish-subscribe, the receiver spinning on `receive`.
+    #[value(name = "iceoryx2-polled")]
+    IceoryxPolled,
+    /// iceoryx2 publish-subscribe plus an event notification, the receiver asleep on a listener.
+    #[value(name = "iceoryx2-event")]
+    IceoryxEvent,
+    /// A blocking Unix domain stream socket.
+    UnixSocket,
+    /// A pair of blocking anonymous pipes (the peer's stdin and stdout).
+    Pipe,
+}
+
+impl Transport {
+    /// Every cross-process transport, in report order.
+    pub const ALL: [Transport; 4] = [
+        Transport::IceoryxPolled,
+        Transport::IceoryxEvent,
+        Transport::UnixSocket,
+        Transport::Pipe,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Transport::IceoryxPolled => "iceoryx2-polled",
+            Transport::IceoryxEvent => "iceoryx2-event",
+            Transport::UnixSocket => "unix-socket",
+            Transport::Pipe => "pipe",
+        }
+    }
+}
+
+/// Why a ping-pong could not run.
+#[derive(Debug, Error)]
+pub enum IpcBenchError {
+    /// The peer process could not be started or talked to.
+    #[error("{transport}: {what}: {source}")]
+    Io {
+        /// Which transport.
+        transport: &'static str,
+        /// What was being done.
+        what: &'static str,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// iceoryx2 refused a port.
+    #[error("{0}")]
+    Iceoryx(#[from] shared::ipc::IpcError),
+    /// The peer did not answer in time.
+    #[error("{transport}: the peer did not answer within {seconds} s")]
+    Timeout {
+        /// Which transport.
+        transport: &'static str,
+        /// How long was waited.
+        seconds: u64,
+    },
+    /// Pinning was asked for on a machine with fewer than two CPUs.
+    #[error("pinning needs two CPUs; this machine has {0}")]
+    NotEnoughCpus(usize),
+}
+
+/// One ping-pong's result.
+#[derive(Debug, Clone, Serialize)]
+pub struct PingPong {
+    /// The transport (or `cache-line` for the floor).
+    pub transport: String,
+    /// Whether the two ends were pinned to CPUs 0 and 1.
+    pub pinned: bool,
+    /// Round trips measured (after the warm-up).
+    pub round_trips: u64,
+    /// One-way latency: half of each round trip (us).
+    pub one_way_us: Percentiles,
+}
+
+/// Bytes of one sample on a socket or pipe.
+pub const SAMPLE_BYTES: usize = std::mem::size_of::<VehicleStateSample>();
+
+/// Round trips run before measuring.
+pub fn warm_up_round_trips(round_trips: u64) -> u64 {
+    (round_trips / 10).max(1000)
+}
+
+/// How long either end waits for the other before giving up.
+const PEER_TIMEOUT: Duration = Duration::from_secs(20);
+
+fn as_bytes(sample: &VehicleStateSample) -> &[u8; SAMPLE_BYTES] {
+    // SAFETY: VehicleStateSample is #[repr(C)] plain old data of f64, u64 and u32 fields with its
+    // padding spelled out as a field, so every byte is initialised; the reference lives as long
+    // as `sample`.
+    unsafe { &*(sample as *const VehicleStateSample).cast::<[u8; SAMPLE_BYTES]>() }
+}
+
+fn from_bytes(bytes: &[u8; SAMPLE_BYTES]) -> VehicleStateSample {
+    // SAFETY: every bit pattern is a valid VehicleStateSample (integers and floats only); the
+    // read is unaligned because the byte buffer need not be 8-aligned.
+    unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<VehicleStateSample>()) }
+}
+
+/// The sample bounced: a real aircraft state, vehicle `vehicle`, sequence `seq`.
+fn sample(state: &VehicleState, vehicle: u32, seq: u64) -> VehicleStateSample {
+    VehicleStateSample::new(shared::process::untraced_stamp(seq, seq), vehicle, state)
+}
+
+/// Pins the calling thread to CPU `cpu` (by its number, whatever the current mask is).
+fn pin(cpu: usize) {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes one bit of it and
+    // sched_setaffinity only reads it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu, &mut set);
+        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// Runs `round_trips` (after a warm-up) of `transport` between this process and a peer started
+/// from `exe`; pinned puts this end on CPU 0 and the peer on CPU 1.
+pub fn ping_pong(
+    exe: &std::path::Path,
+    transport: Transport,
+    pinned: bool,
+    round_trips: u64,
+    state: &VehicleState,
+) -> Result<PingPong, IpcBenchError> {
+    let name = transport.name();
+    let io = |what: &'static str| {
+        move |source: std::io::Error| IpcBenchError::Io {
+            transport: name,
+            what,
+            source,
+        }
+    };
+    let cpus = shared::process::pinnable_cpus();
+    if pinned && cpus < 2 {
+        return Err(IpcBenchError::NotEnoughCpus(cpus));
+    }
+    let namespace = format!("bench_{}_{}", std::process::id(), name.replace('-', "_"));
+    let socket_path = std::env::temp_dir().join(format!("{namespace}.sock"));
+    let mut cmd = Command::new(exe);
+    cmd.arg("ipc-peer")
+        .arg("--transport")
+        .arg(name)
+        .arg("--namespace")
+        .arg(&namespace)
+        .arg("--socket")
+        .arg(&socket_path);
+    if pinned {
+        cmd.arg("--cpu").arg("1");
+    }
+    let listener = if transport == Transport::UnixSocket {
+        let _ = std::fs::remove_file(&socket_path);
+        Some(UnixListener::bind(&socket_path).map_err(io("binding the socket"))?)
+    } else {
+        None
+    };
+    cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
+    let saved = SavedAffinity::save();
+    if pinned {
+        pin(0);
+    }
+    let mut child = cmd.spawn().map_err(io("starting the peer"))?;
+    let result = (|| {
+        let mut end = match transport {
+            Transport::IceoryxPolled | Transport::IceoryxEvent => {
+                let wake = transport == Transport::IceoryxEvent;
+                let ipc = RunIpc::open(&namespace, "bench_ping", 2)?;
+                End::Iceoryx {
+                    outbox: ipc.publisher(Topic::State(0), wake)?,
+                    inbox: ipc.subscriber(Topic::State(1), wake)?,
+                    wake,
+                    _ipc: ipc,
+                }
+            }
+            Transport::UnixSocket => {
+                let l = listener.as_ref().expect("bound above");
+                let (stream, _) = l.accept().map_err(io("accepting the peer"))?;
+                End::Stream(
+                    Box::new(stream.try_clone().map_err(io("socket"))?),
+                    Box::new(stream),
+                )
+            }
+            Transport::Pipe => {
+                let stdin: ChildStdin = child.stdin.take().expect("piped above");
+                let stdout: ChildStdout = child.stdout.take().expect("piped above");
+                End::Stream(Box::new(stdout), Box::new(stdin))
+            }
+        };
+        let warm = warm_up_round_trips(round_trips);
+        let mut h = histogram_ns();
+        let mut seq = 0u64;
+        end.connect(state, &mut seq, name)?;
+        for i in 0..warm + round_trips {
+            seq += 1;
+            let started = Instant::now();
+            end.send(&sample(state, 0, seq), name)?;
+            end.receive_echo(seq, name)?;
+            let rtt = started.elapsed().as_nanos() as u64;
+            if i >= warm {
+                h.saturating_record((rtt / 2).max(1));
+            }
+        }
+        // Tell the peer to leave: a sample with seq u64::MAX - 1, or end of stream.
+        end.send(&sample(state, 0, u64::MAX - 1), name)?;
+        Ok(PingPong {
+            transport: name.to_string(),
+            pinned,
+            round_trips,
+            one_way_us: percentiles(&h),
+        })
+    })();
+    finish_child(&mut child);
+    saved.restore();
+    let _ = std::fs::remove_file(&socket_path);
+    let _ = remove_run_files(&namespace);
+    result
+}
+
+/// The calling thread's CPU affinity, to put back after pinning.
+struct SavedAffinity(libc::cpu_set_t);
+
+impl SavedAffinity {
+    fn save() -> Self {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set, which sched_getaffinity fills.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
+            Self(set)
+        }
+    }
+
+    fn restore(&self) {
+        // SAFETY: the set was filled by sched_getaffinity for this thread.
+        unsafe {
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0);
+        }
+    }
+}
+
+fn finish_child(child: &mut Child) {
+    drop(child.stdin.take());
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// One end of a ping-pong. There is one per process and it never moves, so the iceoryx2
+/// variant stays inline (no pointer to follow on the measured path).
+#[allow(clippy::large_enum_variant)]
+enum End {
+    Iceoryx {
+        outbox: Outbox<VehicleStateSample>,
+        inbox: Checked<VehicleStateSample>,
+        wake: bool,
+        _ipc: RunIpc,
+    },
+    Stream(Box<dyn Read>, Box<dyn Write>),
+}
+
+impl End {
+    fn send(&mut self, s: &VehicleStateSample, name: &'static str) -> Result<(), IpcBenchError> {
+        match self {
+            End::Iceoryx { outbox, .. } => Ok(outbox.publish(*s)?),
+            End::Stream(_, w) => w
+                .write_all(as_bytes(s))
+                .map_err(|source| IpcBenchError::Io {
+                    transport: name,
+                    what: "writing",
+                    source,
+                }),
+        }
+    }
+
+    /// The next sample, waiting for it (spinning, or asleep on the listener) up to `timeout`.
+    fn receive(
+        &mut self,
+        timeout: Duration,
+        name: &'static str,
+    ) -> Result<Option<VehicleStateSample>, IpcBenchError> {
+        match self {
+            End::Iceoryx { inbox, wake, .. } => {
+                let deadline = Instant::now() + timeout;
+                loop {
+                    if let Some(s) = inbox.take()? {
+                        return Ok(Some(s));
+                    }
+                    let now = Instant::now();
+                    if now >= deadline {
+                        return Ok(None);
+                    }
+                    if *wake {
+                        inbox.wait(deadline - now)?;
+                    } else {
+                        std::hint::spin_loop();
+                    }
+                }
+            }
+            End::Stream(r, _) => {
+                let mut buf = [0u8; SAMPLE_BYTES];
+                match r.read_exact(&mut buf) {
+                    Ok(()) => Ok(Some(from_bytes(&buf))),
+                    Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Ok(None),
+                    Err(source) => Err(IpcBenchError::Io {
+                        transport: name,
+                        what: "reading",
+                        source,
+                    }),
+                }
+            }
+        }
+    }
+
+    /// Waits for the echo of ping `seq` (the peer puts the ping's seq in `time_s`).
+    fn receive_echo(&mut self, seq: u64, name: &'static str) -> Result<(), IpcBenchError> {
+        loop {
+            match self.receive(PEER_TIMEOUT, name)? {
+                Some(s) if s.time_s as u64 == seq => return Ok(()),
+                Some(_) => continue,
+                None => {
+                    return Err(IpcBenchError::Timeout {
+                        transport: name,
+                        seconds: PEER_TIMEOUT.as_secs(),
+                    });
+                }
+            }
+        }
+    }
+
+    /// Until the peer answers: iceoryx2 delivers only to subscribers that exist when a sample is
+    /// sent, so pings are repeated every 10 ms until one comes back.
+    fn connect(
+        &mut self,
+        state: &VehicleState,
+        seq: &mut u64,
+        name: &'static str,
+    ) -> Result<(), IpcBenchError> {
+        let deadline = Instant::now() + PEER_TIMEOUT;
+        while Instant::now() < deadline {
+            *seq += 1;
+            self.send(&sample(state, 0, *seq), name)?;
+            if let Some(s) = self.receive(Duration::from_millis(10), name)?
+                && s.time_s as u64 == *seq
+            {
+                return Ok(());
+            }
+        }
+        Err(IpcBenchError::Timeout {
+            transport: name,
+            seconds: PEER_TIMEOUT.as_secs(),
+        })
+    }
+}
+
+/// The peer's side (`bench ipc-peer`): echoes every sample until told to stop or the stream
+/// ends. Its answer carries the ping's sequence number in `time_s`, with a sequence of its own.
+pub fn peer(
+    transport: Transport,
+    namespace: &str,
+    socket: &std::path::Path,
+    cpu: Option<usize>,
+) -> Result<(), IpcBenchError> {
+    let name = transport.name();
+    if let Some(cpu) = cpu {
+        pin(cpu);
+    }
+    let mut end = match transport {
+        Transport::IceoryxPolled | Transport::IceoryxEvent => {
+            let wake = transport == Transport::IceoryxEvent;
+            let ipc = RunIpc::open(namespace, "bench_pong", 2)?;
+            End::Iceoryx {
+                inbox: ipc.subscriber(Topic::State(0), wake)?,
+                outbox: ipc.publisher(Topic::State(1), wake)?,
+                wake,
+                _ipc: ipc,
+            }
+        }
+        Transport::UnixSocket => {
+            let stream = UnixStream::connect(socket).map_err(|source| IpcBenchError::Io {
+                transport: name,
+                what: "connecting",
+                source,
+            })?;
+            let read = stream.try_clone().map_err(|source| IpcBenchError::Io {
+                transport: name,
+                what: "socket",
+                source,
+            })?;
+            End::Stream(Box::new(read), Box::new(stream))
+        }
+        Transport::Pipe => End::Stream(
+            Box::new(std::io::stdin().lock()),
+            Box::new(std::io::stdout().lock()),
+        ),
+    };
+    let mut seq = 0u64;
+    while let Some(ping) = end.receive(PEER_TIMEOUT, name)? {
+        if ping.stamp.seq == u64::MAX - 1 {
+            break;
+        }
+        seq += 1;
+        let mut pong = ping;
+        pong.vehicle = 1;
+        pong.stamp.seq = seq;
+        pong.time_s = ping.stamp.seq as f64;
+        end.send(&pong, name)?;
+        if let End::Stream(_, w) = &mut end {
+            w.flush().map_err(|source| IpcBenchError::Io {
+                transport: name,
+                what: "flushing",
+                source,
+            })?;
+        }
+    }
+    Ok(())
+}
+
+/// The floor: two threads of this process bouncing one 64-byte-aligned cache line, each
+/// spinning until the other's write shows.
+pub fn cache_line_floor(pinned: bool, round_trips: u64) -> Result<PingPong, IpcBenchError> {
+    #[repr(align(64))]
+    struct Line(AtomicU64);
+    let cpus = shared::process::pinnable_cpus();
+    if pinned && cpus < 2 {
+        return Err(IpcBenchError::NotEnoughCpus(cpus));
+    }
+    let line = Line(AtomicU64::new(0));
+    let warm = warm_up_round_trips(round_trips);
+    let total = warm + round_trips;
+    let mut h = histogram_ns();
+    let saved = SavedAffinity::save();
+    std::thread::scope(|scope| {
+        scope.spawn(|| {
+            if pinned {
+                pin(1);
+            }
+            for i in 0..total {
+                let ping = 2 * i + 1;
+                while line.0.load(Ordering::Acquire) != ping {
+                    std::hint::spin_loop();
+                }
+                line.0.store(ping + 1, Ordering::Release);
+            }
+        });
+        if pinned {
+            pin(0);
+        }
+        for i in 0..total {
+            let ping = 2 * i + 1;
+            let started = Instant::now();
+            line.0.store(ping, Ordering::Release);
+            while line.0.load(Ordering::Acquire) != ping + 1 {
+                std::hint::spin_loop();
+            }
+            if i >= warm {
+                h.saturating_record((started.elapsed().as_nanos() as u64 / 2).max(1));
+            }
+        }
+    });
+    saved.restore();
+    Ok(PingPong {
+        transport: "cache-line".into(),
+        pinned,
+        round_trips,
+        one_way_us: percentiles(&h),
+    })
+}

@@ -1,0 +1,310 @@
+//! MPC solve time on recorded QPs: the QPs a flight actually poses, recorded once per problem
+//! size (aircraft x horizon x mode) from the in-process closed loop, then solved again, the same
+//! sequence for every solver, with the solver built once and its data updated in place every
+//! cycle as the MPC does.
+
+use crate::stats::{Percentiles, summarize};
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
+use formation::formation_run;
+use mpc_proc::{LinearSolver, QpData, clarabel_method, solver_settings};
+use serde::Serialize;
+use shared::scenario::{MpcMode, Scenario};
+use std::time::Instant;
+use thiserror::Error;
+
+/// One problem size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct QpCase {
+    /// Aircraft in the formation.
+    pub aircraft: usize,
+    /// Prediction horizon Np (the control horizon is Np/2, the constraint horizon Np).
+    pub horizon: usize,
+    /// One QP for all, or one per aircraft.
+    pub mode: MpcMode,
+}
+
+impl QpCase {
+    /// A short label: `3 ac Np 20 centralized`.
+    pub fn label(&self) -> String {
+        format!(
+            "{} ac Np {} {}",
+            self.aircraft,
+            self.horizon,
+            match self.mode {
+                MpcMode::Centralized => "centralized",
+                MpcMode::Decentralized => "decentralized",
+            }
+        )
+    }
+}
+
+/// Why a case could not be recorded or solved.
+#[derive(Debug, Error)]
+pub enum QpBenchError {
+    /// The scenario text could not be edited or parsed.
+    #[error("scenario for {case}: {reason}")]
+    Scenario {
+        /// The case.
+        case: String,
+        /// Why.
+        reason: String,
+    },
+    /// The in-process flight failed.
+    #[error("flying {case}: {source}")]
+    Flight {
+        /// The case.
+        case: String,
+        /// Why.
+        source: formation_run::RunError,
+    },
+    /// A solver refused the recorded data.
+    #[error("{solver} on {case}: {reason}")]
+    Solver {
+        /// Which solver.
+        solver: String,
+        /// The case.
+        case: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The QPs of a flight of one case, in the order they were solved.
+#[derive(Debug, Clone)]
+pub struct RecordedQps {
+    /// The case.
+    pub case: QpCase,
+    /// Every QP solved, one per cycle (centralized) or one per aircraft per cycle.
+    pub qps: Vec<QpData>,
+}
+
+impl RecordedQps {
+    /// Decision variables of each QP.
+    pub fn variables(&self) -> usize {
+        self.qps.first().map_or(0, |q| q.p.n)
+    }
+
+    /// Constraint rows of each QP.
+    pub fn constraints(&self) -> usize {
+        self.qps.first().map_or(0, |q| q.a.m)
+    }
+}
+
+/// The scenario of `case`: `triangle` for 3 aircraft (the default route), `swarm9` with its
+/// vehicle count set for more; the horizons and the mode set as the case says.
+pub fn scenario_for(case: &QpCase) -> Result<Scenario, QpBenchError> {
+    let err = |reason: String| QpBenchError::Scenario {
+        case: case.label(),
+        reason,
+    };
+    let name = if case.aircraft <= 3 {
+        "triangle"
+    } else {
+        "swarm9"
+    };
+    let text = shared::shipped::SHIPPED
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, t)| *t)
+        .ok_or_else(|| err(format!("no shipped scenario {name}")))?;
+    let mut doc: toml::Table = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+    // A table of the scenario, empty if it has none (its fields then take their defaults).
+    let table = |doc: &mut toml::Table, key: &str| -> Result<toml::Table, QpBenchError> {
+        match doc.get(key) {
+            Some(toml::Value::Table(t)) => Ok(t.clone()),
+            None => Ok(toml::Table::new()),
+            Some(_) => Err(err(format!("{name}: `{key}` is not a table"))),
+        }
+    };
+    let mut vehicles = table(&mut doc, "vehicles")?;
+    vehicles.insert("count".into(), (case.aircraft as i64).into());
+    doc.insert("vehicles".into(), vehicles.into());
+    let mut mpc = table(&mut doc, "mpc")?;
+    mpc.insert("horizon".into(), (case.horizon as i64).into());
+    mpc.insert(
+        "control_horizon".into(),
+        ((case.horizon / 2).max(1) as i64).into(),
+    );
+    mpc.insert("constraint_horizon".into(), (case.horizon as i64).into());
+    let mode = match case.mode {
+        MpcMode::Centralized => "centralized",
+        MpcMode::Decentralized => "decentralized",
+    };
+    mpc.insert("mode".into(), mode.into());
+    doc.insert("mpc".into(), mpc.into());
+    let edited = toml::to_string(&doc).map_err(|e| err(e.to_string()))?;
+    Scenario::from_toml_str(&edited, &format!("{name} edited for {}", case.label()))
+        .map_err(|e| err(e.to_string()))
+}
+
+/// Flies `case` in process for `cycles` MPC cycles and keeps every QP it solved.
+pub fn record(case: QpCase, cycles: usize) -> Result<RecordedQps, QpBenchError> {
+    let scenario = scenario_for(&case)?;
+    let duration_s = scenario.rates.mpc_period_s * cycles as f64;
+    let mut qps = Vec::new();
+    formation_run::run_observed(&scenario, duration_s, |mpc, _| {
+        qps.extend(mpc.qps().map(|qp| qp.data()));
+    })
+    .map_err(|source| QpBenchError::Flight {
+        case: case.label(),
+        source,
+    })?;
+    Ok(RecordedQps { case, qps })
+}
+
+/// How one solver did on one case's QPs.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolverRun {
+    /// The solver: `clarabel-qdldl`, `clarabel-faer` or `osqp`.
+    pub solver: String,
+    /// Wall time per solve (us), updates excluded.
+    pub solve_us: Percentiles,
+    /// Wall time of the data update per cycle (us): q, A and b replaced in place.
+    pub update_us: Percentiles,
+    /// Iterations per solve: p50 and max.
+    pub iterations_p50: u64,
+    /// Most iterations of one solve.
+    pub iterations_max: u64,
+    /// Solves that did not end solved.
+    pub failed: usize,
+    /// Objective of every solve (1/2 x'Px + q'x), for comparing solvers.
+    #[serde(skip)]
+    pub objectives: Vec<f64>,
+    /// The first input variables of every solve (the start of the first aircraft's inputs).
+    #[serde(skip)]
+    pub solutions: Vec<Vec<f64>>,
+}
+
+/// Solves every QP of `recorded` with clarabel and `method`, the solver set up on the first
+/// one and updated in place for the rest.
+pub fn solve_clarabel(
+    recorded: &RecordedQps,
+    method: LinearSolver,
+) -> Result<SolverRun, QpBenchError> {
+    let name = format!("clarabel-{}", clarabel_method(method));
+    let err = |reason: String| QpBenchError::Solver {
+        solver: name.clone(),
+        case: recorded.case.label(),
+        reason,
+    };
+    let first = recorded
+        .qps
+        .first()
+        .ok_or_else(|| err("no QP recorded".into()))?;
+    let cones = [
+        SupportedConeT::ZeroConeT(first.equalities),
+        SupportedConeT::NonnegativeConeT(first.a.m - first.equalities),
+    ];
+    let mut solver = DefaultSolver::new(
+        &first.p,
+        &first.q,
+        &first.a,
+        &first.b,
+        &cones,
+        solver_settings(method),
+    )
+    .map_err(|e| err(e.to_string()))?;
+    let mut solve_ns = Vec::with_capacity(recorded.qps.len());
+    let mut update_ns = Vec::with_capacity(recorded.qps.len());
+    let mut iterations = Vec::with_capacity(recorded.qps.len());
+    let mut objectives = Vec::with_capacity(recorded.qps.len());
+    let mut solutions = Vec::with_capacity(recorded.qps.len());
+    let mut failed = 0;
+    for qp in &recorded.qps {
+        let started = Instant::now();
+        solver
+            .update_q(&qp.q)
+            .and_then(|_| solver.update_A(&qp.a.nzval))
+            .and_then(|_| solver.update_b(&qp.b))
+            .map_err(|e| err(format!("{e:?}")))?;
+        update_ns.push(started.elapsed().as_nanos() as u64);
+        let started = Instant::now();
+        solver.solve();
+        solve_ns.push(started.elapsed().as_nanos() as u64);
+        let sol = &solver.solution;
+        if !matches!(
+            sol.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ) {
+            failed += 1;
+        }
+        iterations.push(u64::from(sol.iterations));
+        objectives.push(objective(qp, &sol.x));
+        solutions.push(sol.x.clone());
+    }
+    Ok(SolverRun {
+        solver: name,
+        solve_us: summarize(&solve_ns),
+        update_us: summarize(&update_ns),
+        iterations_p50: median(&iterations),
+        iterations_max: iterations.iter().copied().max().unwrap_or(0),
+        failed,
+        objectives,
+        solutions,
+    })
+}
+
+/// 1/2 x'Px + q'x with P stored as its upper triangle.
+pub fn objective(qp: &QpData, x: &[f64]) -> f64 {
+    let p: &CscMatrix<f64> = &qp.p;
+    let mut quad = 0.0;
+    for col in 0..p.n {
+        for idx in p.colptr[col]..p.colptr[col + 1] {
+            let row = p.rowval[idx];
+            let v = p.nzval[idx] * x[row] * x[col];
+            quad += if row == col { 0.5 * v } else { v };
+        }
+    }
+    quad + qp.q.iter().zip(x).map(|(q, x)| q * x).sum::<f64>()
+}
+
+fn median(v: &[u64]) -> u64 {
+    let mut s = v.to_vec();
+    s.sort_unstable();
+    s.get(s.len() / 2).copied().unwrap_or(0)
+}
+
+/// The first aircraft's first horizontal input: where solvers' answers are compared.
+pub fn first_input_index(recorded: &RecordedQps) -> usize {
+    recorded.qps.first().map_or(0, |q| q.first_input_column)
+}
+
+/// The KKT matrix [P A'; A -I] of `qp` (upper triangle): its dimension and the nonzeros of its
+/// LDL' factor under QDLDL's AMD ordering, the size that sets the cost of each interior-point
+/// iteration.
+pub fn kkt_fill(qp: &QpData) -> (usize, usize) {
+    use clarabel::qdldl::{QDLDLFactorisation, QDLDLSettingsBuilder};
+    let (n, m) = (qp.p.n, qp.a.m);
+    let mut rows_of_col: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n + m];
+    for (col, rows) in rows_of_col.iter_mut().enumerate().take(n) {
+        for i in qp.p.colptr[col]..qp.p.colptr[col + 1] {
+            rows.push((qp.p.rowval[i], 1.0));
+        }
+    }
+    for col in 0..n {
+        for i in qp.a.colptr[col]..qp.a.colptr[col + 1] {
+            rows_of_col[n + qp.a.rowval[i]].push((col, 1.0));
+        }
+    }
+    for (j, rows) in rows_of_col.iter_mut().enumerate().skip(n) {
+        rows.push((j, -1.0));
+    }
+    let mut colptr = vec![0];
+    let (mut rowval, mut nzval) = (Vec::new(), Vec::new());
+    for c in rows_of_col.iter_mut() {
+        c.sort_by_key(|e| e.0);
+        for &(r, v) in c.iter() {
+            rowval.push(r);
+            nzval.push(v);
+        }
+        colptr.push(rowval.len());
+    }
+    let k = CscMatrix::new(n + m, n + m, colptr, rowval, nzval);
+    let settings = QDLDLSettingsBuilder::default().logical(true).build();
+    let nnz_l = settings
+        .ok()
+        .and_then(|s| QDLDLFactorisation::new(&k, Some(s)).ok())
+        .map_or(0, |f| f.nnzL());
+    (n + m, nnz_l)
+}

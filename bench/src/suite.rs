@@ -1,0 +1,590 @@
+//! The whole suite: what runs in the quick and the full mode, the JSON it writes and the
+//! Markdown table made from it.
+
+use crate::ipc::{self, PingPong, Transport};
+use crate::plant::{self, StepCost};
+use crate::qp::{self, QpCase, SolverRun};
+use crate::stack_runs::{self, StackRun};
+use mpc_proc::LINEAR_SOLVERS;
+use serde::Serialize;
+use shared::process::{ClockArg, ModeArg};
+use shared::scenario::MpcMode;
+use std::fmt::Write as _;
+use std::time::Instant;
+
+/// How much to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum SuiteMode {
+    /// Every benchmark, short (about 3 minutes on 2 cores).
+    Quick,
+    /// Every benchmark at full length (about 20 minutes on 2 cores).
+    Full,
+}
+
+/// A part of the suite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Section {
+    /// Cross-process ping-pongs and the cache-line floor.
+    Ipc,
+    /// Plant and autopilot cost.
+    Plant,
+    /// MPC solves on recorded QPs.
+    Qp,
+    /// Process-stack runs: realtime latency, swarm9 decentralized, lockstep speed.
+    Stack,
+}
+
+impl Section {
+    /// Every section, in the order the suite runs them.
+    pub const ALL: [Section; 4] = [Section::Ipc, Section::Plant, Section::Qp, Section::Stack];
+}
+
+/// The sizes of one mode.
+#[derive(Debug, Clone, Copy)]
+struct Sizes {
+    round_trips: u64,
+    qp_cycles: usize,
+    plant_steps: u64,
+    realtime_s: f64,
+    lockstep_s: f64,
+}
+
+impl SuiteMode {
+    fn sizes(self) -> Sizes {
+        match self {
+            SuiteMode::Quick => Sizes {
+                round_trips: 100_000,
+                qp_cycles: 12,
+                plant_steps: 200_000,
+                realtime_s: 15.0,
+                lockstep_s: 10.0,
+            },
+            SuiteMode::Full => Sizes {
+                round_trips: 1_000_000,
+                qp_cycles: 100,
+                plant_steps: 2_000_000,
+                realtime_s: 120.0,
+                lockstep_s: 60.0,
+            },
+        }
+    }
+}
+
+/// The machine the suite ran on.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    /// CPU model (from /proc/cpuinfo).
+    pub cpu: String,
+    /// CPUs this process may run on.
+    pub cpus: usize,
+    /// Kernel release.
+    pub kernel: String,
+    /// Whether the CPU flags say it runs under a hypervisor.
+    pub virtualized: bool,
+}
+
+impl Machine {
+    /// Reads the running machine.
+    pub fn read() -> Self {
+        let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let field = |name: &str| {
+            cpuinfo
+                .lines()
+                .find(|l| l.starts_with(name))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|v| v.trim().to_string())
+        };
+        Self {
+            cpu: field("model name").unwrap_or_else(|| "unknown".into()),
+            cpus: shared::process::pinnable_cpus(),
+            kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease")
+                .map(|s| s.trim().to_string())
+                .unwrap_or_else(|_| "unknown".into()),
+            virtualized: field("flags").is_some_and(|f| f.split(' ').any(|x| x == "hypervisor")),
+        }
+    }
+}
+
+/// One QP size and every solver's figures on its recorded QPs.
+#[derive(Debug, Clone, Serialize)]
+pub struct QpCaseReport {
+    /// The size.
+    pub case: QpCase,
+    /// Decision variables.
+    pub variables: usize,
+    /// Constraint rows.
+    pub constraints: usize,
+    /// QPs solved (recorded from the flight).
+    pub qps: usize,
+    /// Dimension of the KKT system.
+    pub kkt_dimension: usize,
+    /// Nonzeros of its LDL' factor (QDLDL, AMD ordering).
+    pub kkt_factor_nonzeros: usize,
+    /// One entry per solver.
+    pub solvers: Vec<SolverRun>,
+    /// The faster clarabel linear solver at p50.
+    pub faster_clarabel: String,
+    /// Against the first solver (clarabel-qdldl): the largest relative objective difference and
+    /// the largest first-input difference (m/s^2) of every other solver.
+    pub differences: Vec<SolutionDifference>,
+}
+
+/// How far another solver's answers are from clarabel-qdldl's on the same QPs.
+#[derive(Debug, Clone, Serialize)]
+pub struct SolutionDifference {
+    /// The other solver.
+    pub solver: String,
+    /// Largest |f - f_ref| / max(1, |f_ref|) over the QPs.
+    pub objective_rel: f64,
+    /// Largest difference in the first aircraft's first horizontal input (m/s^2).
+    pub first_input_mps2: f64,
+}
+
+/// Everything one run of the suite measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct SuiteReport {
+    /// Quick or full.
+    pub mode: SuiteMode,
+    /// The command that reproduces it.
+    pub command: String,
+    /// Where it ran.
+    pub machine: Machine,
+    /// Wall seconds the suite took.
+    pub wall_s: f64,
+    /// Cross-process ping-pongs and the cache-line floor.
+    pub ipc: Vec<PingPong>,
+    /// Whether /dev/cpu_dma_latency was held at 0 during the ping-pongs (as `--rt` runs do):
+    /// on a virtual machine a wake-up from a deep idle state costs tens of microseconds, which
+    /// the blocking transports then pay on every hop.
+    pub ipc_cpus_held_awake: bool,
+    /// Problems the suite could not measure, one line each.
+    pub skipped: Vec<String>,
+    /// MPC solves on recorded QPs.
+    pub qp: Vec<QpCaseReport>,
+    /// Plant and autopilot cost.
+    pub steps: Vec<StepCost>,
+    /// Process-stack runs: realtime latency and lockstep speed.
+    pub stack: Vec<StackRun>,
+}
+
+/// The QP sizes of the suite: aircraft 3, 6, 9 x Np 10, 20, 40 x both modes.
+pub fn qp_cases() -> Vec<QpCase> {
+    let mut cases = Vec::new();
+    for aircraft in [3, 6, 9] {
+        for horizon in [10, 20, 40] {
+            for mode in [MpcMode::Centralized, MpcMode::Decentralized] {
+                cases.push(QpCase {
+                    aircraft,
+                    horizon,
+                    mode,
+                });
+            }
+        }
+    }
+    cases
+}
+
+fn progress(started: Instant, what: &str) {
+    eprintln!("[{:6.1} s] {what}", started.elapsed().as_secs_f64());
+}
+
+/// Runs `sections` of the suite. `exe` is this executable (the IPC peer is started from it).
+pub fn run(
+    mode: SuiteMode,
+    sections: &[Section],
+    exe: &std::path::Path,
+    command: String,
+) -> SuiteReport {
+    let sizes = mode.sizes();
+    let started = Instant::now();
+    let mut report = SuiteReport {
+        mode,
+        command,
+        machine: Machine::read(),
+        wall_s: 0.0,
+        ipc: Vec::new(),
+        ipc_cpus_held_awake: false,
+        skipped: Vec::new(),
+        qp: Vec::new(),
+        steps: Vec::new(),
+        stack: Vec::new(),
+    };
+    let triangle = shared::shipped::load("triangle").expect("the shipped triangle scenario loads");
+    let state = formation::formation_run::build_loops(&triangle)
+        .ok()
+        .and_then(|l| l.first().map(|l| l.plant().vehicle_state()))
+        .expect("the triangle's first aircraft trims");
+
+    let ipc_pins: &[bool] = if sections.contains(&Section::Ipc) {
+        &[true, false]
+    } else {
+        &[]
+    };
+    let awake = if ipc_pins.is_empty() {
+        None
+    } else {
+        shared::process::hold_cpus_awake().ok()
+    };
+    report.ipc_cpus_held_awake = awake.is_some();
+    for &pinned in ipc_pins {
+        progress(
+            started,
+            &format!(
+                "cache-line floor, {}",
+                if pinned { "pinned" } else { "unpinned" }
+            ),
+        );
+        match ipc::cache_line_floor(pinned, sizes.round_trips) {
+            Ok(p) => report.ipc.push(p),
+            Err(e) => report.skipped.push(format!("cache-line floor: {e}")),
+        }
+        for transport in Transport::ALL {
+            progress(
+                started,
+                &format!(
+                    "ping-pong {} ({}), {} round trips",
+                    transport.name(),
+                    if pinned { "pinned" } else { "unpinned" },
+                    sizes.round_trips
+                ),
+            );
+            match ipc::ping_pong(exe, transport, pinned, sizes.round_trips, &state) {
+                Ok(p) => report.ipc.push(p),
+                Err(e) => report.skipped.push(format!("ping-pong: {e}")),
+            }
+        }
+    }
+
+    drop(awake);
+    let plant_scenarios: &[&str] = if sections.contains(&Section::Plant) {
+        &["triangle", "gusts"]
+    } else {
+        &[]
+    };
+    for &scenario in plant_scenarios {
+        progress(started, &format!("plant step ({scenario})"));
+        match shared::shipped::load(scenario)
+            .map_err(|e| e.to_string())
+            .and_then(|s| plant::plant_cost(&s, sizes.plant_steps))
+        {
+            Ok(c) => report.steps.push(c),
+            Err(e) => report.skipped.push(format!("plant ({scenario}): {e}")),
+        }
+    }
+    if sections.contains(&Section::Plant) {
+        progress(started, "autopilot step");
+        match plant::autopilot_cost(&triangle, sizes.plant_steps) {
+            Ok(c) => report.steps.push(c),
+            Err(e) => report.skipped.push(format!("autopilot: {e}")),
+        }
+    }
+
+    let cases = if sections.contains(&Section::Qp) {
+        qp_cases()
+    } else {
+        Vec::new()
+    };
+    for case in cases {
+        progress(
+            started,
+            &format!("QP {}: recording {} cycles", case.label(), sizes.qp_cycles),
+        );
+        match qp_case(case, sizes.qp_cycles) {
+            Ok(r) => report.qp.push(r),
+            Err(e) => report.skipped.push(format!("QP {}: {e}", case.label())),
+        }
+    }
+
+    let stack_runs: [(&str, ClockArg, bool, Option<ModeArg>, f64); 5] = [
+        (
+            "triangle",
+            ClockArg::Realtime,
+            false,
+            None,
+            sizes.realtime_s,
+        ),
+        ("triangle", ClockArg::Realtime, true, None, sizes.realtime_s),
+        (
+            "swarm9",
+            ClockArg::Realtime,
+            false,
+            Some(ModeArg::Decentralized),
+            sizes.realtime_s,
+        ),
+        (
+            "triangle",
+            ClockArg::Lockstep,
+            false,
+            None,
+            sizes.lockstep_s,
+        ),
+        ("swarm9", ClockArg::Lockstep, false, None, sizes.lockstep_s),
+    ];
+    let stack_runs = if sections.contains(&Section::Stack) {
+        stack_runs.to_vec()
+    } else {
+        Vec::new()
+    };
+    for (scenario, clock, rt, mpc_mode, duration_s) in stack_runs {
+        progress(
+            started,
+            &format!(
+                "stack {scenario}{} {clock:?}{} for {duration_s} s",
+                mpc_mode.map_or(String::new(), |m| format!(" {m:?}")),
+                if rt { " --rt" } else { "" }
+            ),
+        );
+        match stack_runs::fly(scenario, duration_s, clock, rt, mpc_mode) {
+            Ok(r) => report.stack.push(r),
+            Err(e) => report.skipped.push(format!("stack {scenario}: {e}")),
+        }
+    }
+    report.wall_s = started.elapsed().as_secs_f64();
+    progress(started, "done");
+    report
+}
+
+fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError> {
+    let recorded = qp::record(case, cycles)?;
+    let mut solvers = Vec::new();
+    for method in LINEAR_SOLVERS {
+        solvers.push(qp::solve_clarabel(&recorded, method)?);
+    }
+    #[cfg(feature = "osqp")]
+    solvers.push(crate::osqp_solve::solve(&recorded)?);
+    let faster_clarabel = solvers
+        .iter()
+        .filter(|s| s.solver.starts_with("clarabel"))
+        .min_by(|a, b| a.solve_us.p50.total_cmp(&b.solve_us.p50))
+        .map(|s| s.solver.clone())
+        .unwrap_or_default();
+    let reference = &solvers[0];
+    let first_input = qp::first_input_index(&recorded);
+    let differences = solvers[1..]
+        .iter()
+        .map(|s| SolutionDifference {
+            solver: s.solver.clone(),
+            objective_rel: s
+                .objectives
+                .iter()
+                .zip(&reference.objectives)
+                .map(|(f, r)| (f - r).abs() / r.abs().max(1.0))
+                .fold(0.0, f64::max),
+            first_input_mps2: s
+                .solutions
+                .iter()
+                .zip(&reference.solutions)
+                .map(|(x, r)| {
+                    (x[first_input] - r[first_input]).hypot(x[first_input + 1] - r[first_input + 1])
+                })
+                .fold(0.0, f64::max),
+        })
+        .collect();
+    let (kkt_dimension, kkt_factor_nonzeros) = recorded.qps.first().map_or((0, 0), qp::kkt_fill);
+    Ok(QpCaseReport {
+        case,
+        kkt_dimension,
+        kkt_factor_nonzeros,
+        variables: recorded.variables(),
+        constraints: recorded.constraints(),
+        qps: recorded.qps.len(),
+        solvers,
+        faster_clarabel,
+        differences,
+    })
+}
+
+fn us(v: f64) -> String {
+    if v >= 1000.0 {
+        format!("{:.2} ms", v / 1000.0)
+    } else {
+        format!("{v:.2} us")
+    }
+}
+
+/// The Markdown tables of `r`.
+pub fn markdown(r: &SuiteReport) -> String {
+    let mut s = String::new();
+    let m = &r.machine;
+    let _ = writeln!(
+        s,
+        "Machine: {} x {}, kernel {}{}. Mode: {:?}, {:.0} s. Command: `{}`.\n",
+        m.cpus,
+        m.cpu,
+        m.kernel,
+        if m.virtualized {
+            ", virtual machine"
+        } else {
+            ""
+        },
+        r.mode,
+        r.wall_s,
+        r.command
+    );
+    let _ = writeln!(
+        s,
+        "### IPC: one-way latency of a {}-byte VehicleStateSample (half a round trip)\n",
+        ipc::SAMPLE_BYTES
+    );
+    let _ = writeln!(
+        s,
+        "CPUs held out of deep idle (/dev/cpu_dma_latency = 0): {}.\n",
+        if r.ipc_cpus_held_awake {
+            "yes"
+        } else {
+            "no (not permitted)"
+        }
+    );
+    let _ = writeln!(
+        s,
+        "| transport | pinned | round trips | p50 | p90 | p99 | p99.9 | max |\n|---|---|---:|---:|---:|---:|---:|---:|"
+    );
+    for p in &r.ipc {
+        let o = &p.one_way_us;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            p.transport,
+            if p.pinned { "0 / 1" } else { "no" },
+            p.round_trips,
+            us(o.p50),
+            us(o.p90),
+            us(o.p99),
+            us(o.p999),
+            us(o.max)
+        );
+    }
+    for pinned in [true, false] {
+        let p50 = |t: &str| {
+            r.ipc
+                .iter()
+                .find(|p| p.transport == t && p.pinned == pinned)
+                .map(|p| p.one_way_us.p50)
+        };
+        if let (Some(polled), Some(event), Some(sock)) = (
+            p50("iceoryx2-polled"),
+            p50("iceoryx2-event"),
+            p50("unix-socket"),
+        ) {
+            let _ = writeln!(
+                s,
+                "\n{}: iceoryx2 / Unix socket at p50 = {:.2} (polled), {:.2} (event).",
+                if pinned { "Pinned" } else { "Unpinned" },
+                polled / sock,
+                event / sock
+            );
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\n### Plant and autopilot\n\n| what | steps | ns per step | aircraft per core in real time |\n|---|---:|---:|---:|"
+    );
+    for c in &r.steps {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.0} | {} |",
+            c.what,
+            c.steps,
+            c.ns_per_step,
+            c.aircraft_per_core_realtime
+                .map_or("-".into(), |n| n.to_string())
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\n### MPC: wall time per solve on the QPs of a flight (solver built once, data updated in place)\n"
+    );
+    let _ = writeln!(
+        s,
+        "| aircraft | Np | mode | vars | rows | nnz(L) | QPs | solver | solve p50 | p99 | max | iterations p50/max | update p50 | failed |\n|---:|---:|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"
+    );
+    for c in &r.qp {
+        for sv in &c.solvers {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {}{} | {} | {} | {} | {}/{} | {} | {} |",
+                c.case.aircraft,
+                c.case.horizon,
+                format!("{:?}", c.case.mode).to_lowercase(),
+                c.variables,
+                c.constraints,
+                c.kkt_factor_nonzeros,
+                c.qps,
+                sv.solver,
+                if sv.solver == c.faster_clarabel {
+                    " (faster)"
+                } else {
+                    ""
+                },
+                us(sv.solve_us.p50),
+                us(sv.solve_us.p99),
+                us(sv.solve_us.max),
+                sv.iterations_p50,
+                sv.iterations_max,
+                us(sv.update_us.p50),
+                sv.failed
+            );
+        }
+    }
+    let diffs: Vec<String> =
+        r.qp.iter()
+            .flat_map(|c| {
+                c.differences.iter().map(move |d| {
+                    format!(
+                        "{} {}: objective {:.1e}, first input {:.1e} m/s^2",
+                        c.case.label(),
+                        d.solver,
+                        d.objective_rel,
+                        d.first_input_mps2
+                    )
+                })
+            })
+            .collect();
+    if !diffs.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nLargest difference from clarabel-qdldl (relative objective, first input):\n"
+        );
+        for d in diffs {
+            let _ = writeln!(s, "- {d}");
+        }
+    }
+    let _ = writeln!(
+        s,
+        "\n### The process stack\n\n| scenario | mode | clock | --rt | sim s | wall s | speed | state->actuator p50 / p99 | state->guidance p50 / p99 | MPC misses / cycles | MPC exec p99 | late actuator cmds |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
+    for st in &r.stack {
+        let lat = |f: fn(&formation::report::LatencyReport) -> (f64, f64)| {
+            st.latency_us.as_ref().map_or("-".into(), |l| {
+                let (a, b) = f(l);
+                format!("{} / {}", us(a), us(b))
+            })
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.0} | {:.1} | {:.2}x | {} | {} | {} / {} | {} | {} |",
+            st.scenario,
+            st.mode,
+            st.clock,
+            if st.rt { "yes" } else { "no" },
+            st.sim_s,
+            st.wall_s,
+            st.speed,
+            lat(|l| (l.state_to_actuator.p50, l.state_to_actuator.p99)),
+            lat(|l| (l.state_to_guidance.p50, l.state_to_guidance.p99)),
+            st.mpc_deadline_misses,
+            st.mpc_cycles,
+            us(st.mpc_execution_p99_us),
+            st.late_actuator_commands
+        );
+    }
+    if !r.skipped.is_empty() {
+        let _ = writeln!(s, "\nNot measured:\n");
+        for k in &r.skipped {
+            let _ = writeln!(s, "- {k}");
+        }
+    }
+    s
+}

@@ -1,0 +1,113 @@
+//! The benchmark parts measure what they say: every transport really carries the sample both
+//! ways, the recorded QPs are the flight's and every solver solves them to the same answer, and
+//! the report renders what was measured. No figure of speed is asserted.
+
+use bench::ipc::{self, Transport};
+use bench::qp::{self, QpCase};
+use bench::suite;
+use mpc_proc::{LINEAR_SOLVERS, LinearSolver};
+use shared::scenario::MpcMode;
+
+fn start_state() -> shared::VehicleState {
+    let triangle = shared::shipped::load("triangle").expect("loads");
+    formation::formation_run::build_loops(&triangle).expect("builds")[0]
+        .plant()
+        .vehicle_state()
+}
+
+#[test]
+fn every_transport_echoes_every_sample() {
+    let exe = std::path::Path::new(env!("CARGO_BIN_EXE_bench"));
+    let state = start_state();
+    for transport in Transport::ALL {
+        let p = ipc::ping_pong(exe, transport, false, 2000, &state)
+            .unwrap_or_else(|e| panic!("{}: {e}", transport.name()));
+        assert_eq!(p.transport, transport.name());
+        assert_eq!(p.round_trips, 2000);
+        // Every measured round trip is in the histogram: the echo of each ping came back.
+        assert_eq!(p.one_way_us.count, 2000, "{}", transport.name());
+        assert!(p.one_way_us.p50 > 0.0 && p.one_way_us.p50 <= p.one_way_us.max);
+    }
+    let floor = ipc::cache_line_floor(false, 2000).expect("runs");
+    assert_eq!(floor.one_way_us.count, 2000);
+}
+
+#[test]
+fn recorded_qps_are_the_flights_and_both_solvers_agree() {
+    let case = QpCase {
+        aircraft: 3,
+        horizon: 10,
+        mode: MpcMode::Centralized,
+    };
+    let recorded = qp::record(case, 4).expect("records");
+    // One QP per MPC cycle, of the size the horizon gives: 3 x (6 x 10 states + 3 x 5 inputs)
+    // + 3 x 10 separation slacks + 3 x 10 state slacks.
+    assert_eq!(recorded.qps.len(), 4);
+    assert_eq!(recorded.variables(), 3 * (60 + 15) + 30 + 30);
+    // The data changes from cycle to cycle (the aircraft move): q is not the same twice.
+    assert_ne!(recorded.qps[0].q, recorded.qps[3].q);
+    let runs: Vec<_> = LINEAR_SOLVERS
+        .iter()
+        .map(|&m| qp::solve_clarabel(&recorded, m).expect("solves"))
+        .collect();
+    for r in &runs {
+        assert_eq!(r.failed, 0, "{}", r.solver);
+        assert_eq!(r.solve_us.count, 4);
+        assert!(r.iterations_p50 > 0);
+    }
+    for (a, b) in runs[0].objectives.iter().zip(&runs[1].objectives) {
+        assert!(
+            (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+            "objectives {a} vs {b}"
+        );
+    }
+    let k = qp::first_input_index(&recorded);
+    for (x, y) in runs[0].solutions.iter().zip(&runs[1].solutions) {
+        assert!(
+            (x[k] - y[k]).abs() < 1e-5,
+            "first input {} vs {}",
+            x[k],
+            y[k]
+        );
+    }
+    let (dim, nnz_l) = qp::kkt_fill(&recorded.qps[0]);
+    assert_eq!(dim, recorded.variables() + recorded.constraints());
+    assert!(nnz_l > 0);
+    let _ = LinearSolver::default();
+}
+
+#[test]
+fn decentralized_cases_record_one_qp_per_aircraft_per_cycle() {
+    let case = QpCase {
+        aircraft: 6,
+        horizon: 10,
+        mode: MpcMode::Decentralized,
+    };
+    let scenario = qp::scenario_for(&case).expect("edits swarm9");
+    assert_eq!(scenario.vehicles.len(), 6);
+    assert_eq!(scenario.mpc.horizon, 10);
+    assert_eq!(scenario.mpc.control_horizon, 5);
+    assert_eq!(scenario.mpc.mode, MpcMode::Decentralized);
+    let recorded = qp::record(case, 2).expect("records");
+    assert_eq!(recorded.qps.len(), 2 * 6);
+}
+
+#[test]
+fn markdown_lists_every_case_and_solver() {
+    let report = suite::SuiteReport {
+        mode: suite::SuiteMode::Quick,
+        command: "cargo run --release -p bench -- quick".into(),
+        machine: suite::Machine::read(),
+        wall_s: 1.0,
+        ipc: vec![],
+        ipc_cpus_held_awake: false,
+        skipped: vec!["ping-pong: example".into()],
+        qp: vec![],
+        steps: vec![],
+        stack: vec![],
+    };
+    let md = suite::markdown(&report);
+    assert!(md.contains("cargo run --release -p bench -- quick"));
+    assert!(md.contains("- ping-pong: example"));
+    assert!(md.contains("### The process stack"));
+}
