@@ -89,6 +89,9 @@ pub struct PingPong {
     pub transport: String,
     /// Whether the two ends were pinned to CPUs 0 and 1.
     pub pinned: bool,
+    /// Whether /dev/cpu_dma_latency was held at 0 (CPUs kept out of deep idle states), as the
+    /// stack's `--rt` runs do.
+    pub cpus_held_awake: bool,
     /// Round trips measured (after the warm-up).
     pub round_trips: u64,
     /// One-way latency: half of each round trip (us).
@@ -184,14 +187,7 @@ pub fn ping_pong(
     let result = (|| {
         let mut end = match transport {
             Transport::IceoryxPolled | Transport::IceoryxEvent => {
-                let wake = transport == Transport::IceoryxEvent;
-                let ipc = RunIpc::open(&namespace, "bench_ping", 2)?;
-                End::Iceoryx {
-                    outbox: ipc.publisher(Topic::State(0), wake)?,
-                    inbox: ipc.subscriber(Topic::State(1), wake)?,
-                    wake,
-                    _ipc: ipc,
-                }
+                End::iceoryx(&namespace, transport, "bench_ping", 1, 0)?
             }
             Transport::UnixSocket => {
                 let l = listener.as_ref().expect("bound above");
@@ -226,6 +222,7 @@ pub fn ping_pong(
         Ok(PingPong {
             transport: name.to_string(),
             pinned,
+            cpus_held_awake: false,
             round_trips,
             one_way_us: percentiles(&h),
         })
@@ -285,6 +282,25 @@ enum End {
 }
 
 impl End {
+    /// An iceoryx2 end in `namespace` as node `node`: receiving the states of aircraft `from`,
+    /// sending as aircraft `to`, with a listener and notifier if the transport is event-driven.
+    fn iceoryx(
+        namespace: &str,
+        transport: Transport,
+        node: &str,
+        from: u32,
+        to: u32,
+    ) -> Result<Self, IpcBenchError> {
+        let wake = transport == Transport::IceoryxEvent;
+        let ipc = RunIpc::open(namespace, node, 2)?;
+        Ok(End::Iceoryx {
+            inbox: ipc.subscriber(Topic::State(from), wake)?,
+            outbox: ipc.publisher(Topic::State(to), wake)?,
+            wake,
+            _ipc: ipc,
+        })
+    }
+
     fn send(&mut self, s: &VehicleStateSample, name: &'static str) -> Result<(), IpcBenchError> {
         match self {
             End::Iceoryx { outbox, .. } => Ok(outbox.publish(*s)?),
@@ -392,14 +408,7 @@ pub fn peer(
     }
     let mut end = match transport {
         Transport::IceoryxPolled | Transport::IceoryxEvent => {
-            let wake = transport == Transport::IceoryxEvent;
-            let ipc = RunIpc::open(namespace, "bench_pong", 2)?;
-            End::Iceoryx {
-                inbox: ipc.subscriber(Topic::State(0), wake)?,
-                outbox: ipc.publisher(Topic::State(1), wake)?,
-                wake,
-                _ipc: ipc,
-            }
+            End::iceoryx(namespace, transport, "bench_pong", 0, 1)?
         }
         Transport::UnixSocket => {
             let stream = UnixStream::connect(socket).map_err(|source| IpcBenchError::Io {
@@ -487,6 +496,7 @@ pub fn cache_line_floor(pinned: bool, round_trips: u64) -> Result<PingPong, IpcB
     Ok(PingPong {
         transport: "cache-line".into(),
         pinned,
+        cpus_held_awake: false,
         round_trips,
         one_way_us: percentiles(&h),
     })

@@ -2,8 +2,7 @@
 //! solver, set up once and updated in place like clarabel, warm-started from its previous
 //! answer as MPC codes run it.
 
-use crate::qp::{QpBenchError, RecordedQps, SolverRun, objective};
-use crate::stats::summarize;
+use crate::qp::{QpBenchError, RecordedQps, SolverFigures, SolverRun};
 use osqp::{CscMatrix, Problem, Settings, Status};
 use std::borrow::Cow;
 use std::time::Instant;
@@ -58,43 +57,22 @@ pub fn solve(recorded: &RecordedQps) -> Result<SolverRun, QpBenchError> {
             case: recorded.case.label(),
             reason: format!("{e:?}"),
         })?;
-    let mut solve_ns = Vec::with_capacity(recorded.qps.len());
-    let mut update_ns = Vec::with_capacity(recorded.qps.len());
-    let mut iterations = Vec::with_capacity(recorded.qps.len());
-    let mut objectives = Vec::with_capacity(recorded.qps.len());
-    let mut solutions = Vec::with_capacity(recorded.qps.len());
-    let mut failed = 0;
+    let mut figures = SolverFigures::with_capacity(recorded.qps.len());
     for qp in &recorded.qps {
         let (l, u) = bounds(qp);
         let started = Instant::now();
         problem.update_lin_cost(&qp.q);
         problem.update_A(csc(&qp.a));
         problem.update_bounds(&l, &u);
-        update_ns.push(started.elapsed().as_nanos() as u64);
+        let update_ns = started.elapsed().as_nanos() as u64;
         let started = Instant::now();
         let status = problem.solve();
-        solve_ns.push(started.elapsed().as_nanos() as u64);
-        if !matches!(status, Status::Solved(_)) {
-            failed += 1;
-        }
-        let iters = status.iter();
+        let solve_ns = started.elapsed().as_nanos() as u64;
+        let solved = matches!(status, Status::Solved(_));
         let x: Vec<f64> = status
             .x()
             .map_or_else(|| vec![0.0; qp.q.len()], <[f64]>::to_vec);
-        iterations.push(u64::from(iters));
-        objectives.push(objective(qp, &x));
-        solutions.push(x);
+        figures.push(qp, update_ns, solve_ns, solved, u64::from(status.iter()), x);
     }
-    let mut sorted = iterations.clone();
-    sorted.sort_unstable();
-    Ok(SolverRun {
-        solver: "osqp".into(),
-        solve_us: summarize(&solve_ns),
-        update_us: summarize(&update_ns),
-        iterations_p50: sorted.get(sorted.len() / 2).copied().unwrap_or(0),
-        iterations_max: sorted.last().copied().unwrap_or(0),
-        failed,
-        objectives,
-        solutions,
-    })
+    Ok(figures.finish("osqp".into()))
 }

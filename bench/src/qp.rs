@@ -140,10 +140,19 @@ pub fn scenario_for(case: &QpCase) -> Result<Scenario, QpBenchError> {
 
 /// Flies `case` in process for `cycles` MPC cycles and keeps every QP it solved.
 pub fn record(case: QpCase, cycles: usize) -> Result<RecordedQps, QpBenchError> {
-    let scenario = scenario_for(&case)?;
+    record_scenario(case, &scenario_for(&case)?, cycles)
+}
+
+/// Flies `scenario` (of the size `case` names) in process for `cycles` MPC cycles and keeps
+/// every QP it solved.
+pub fn record_scenario(
+    case: QpCase,
+    scenario: &Scenario,
+    cycles: usize,
+) -> Result<RecordedQps, QpBenchError> {
     let duration_s = scenario.rates.mpc_period_s * cycles as f64;
     let mut qps = Vec::new();
-    formation_run::run_observed(&scenario, duration_s, |mpc, _| {
+    formation_run::run_observed(scenario, duration_s, |mpc, _| {
         qps.extend(mpc.qps().map(|qp| qp.data()));
     })
     .map_err(|source| QpBenchError::Flight {
@@ -205,12 +214,7 @@ pub fn solve_clarabel(
         solver_settings(method),
     )
     .map_err(|e| err(e.to_string()))?;
-    let mut solve_ns = Vec::with_capacity(recorded.qps.len());
-    let mut update_ns = Vec::with_capacity(recorded.qps.len());
-    let mut iterations = Vec::with_capacity(recorded.qps.len());
-    let mut objectives = Vec::with_capacity(recorded.qps.len());
-    let mut solutions = Vec::with_capacity(recorded.qps.len());
-    let mut failed = 0;
+    let mut figures = SolverFigures::with_capacity(recorded.qps.len());
     for qp in &recorded.qps {
         let started = Instant::now();
         solver
@@ -218,31 +222,85 @@ pub fn solve_clarabel(
             .and_then(|_| solver.update_A(&qp.a.nzval))
             .and_then(|_| solver.update_b(&qp.b))
             .map_err(|e| err(format!("{e:?}")))?;
-        update_ns.push(started.elapsed().as_nanos() as u64);
+        let update_ns = started.elapsed().as_nanos() as u64;
         let started = Instant::now();
         solver.solve();
-        solve_ns.push(started.elapsed().as_nanos() as u64);
+        let solve_ns = started.elapsed().as_nanos() as u64;
         let sol = &solver.solution;
-        if !matches!(
+        let solved = matches!(
             sol.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
-        ) {
-            failed += 1;
-        }
-        iterations.push(u64::from(sol.iterations));
-        objectives.push(objective(qp, &sol.x));
-        solutions.push(sol.x.clone());
+        );
+        figures.push(
+            qp,
+            update_ns,
+            solve_ns,
+            solved,
+            u64::from(sol.iterations),
+            sol.x.clone(),
+        );
     }
-    Ok(SolverRun {
-        solver: name,
-        solve_us: summarize(&solve_ns),
-        update_us: summarize(&update_ns),
-        iterations_p50: median(&iterations),
-        iterations_max: iterations.iter().copied().max().unwrap_or(0),
-        failed,
-        objectives,
-        solutions,
-    })
+    Ok(figures.finish(name))
+}
+
+/// One solver's figures, gathered QP by QP.
+#[derive(Debug, Default)]
+pub struct SolverFigures {
+    solve_ns: Vec<u64>,
+    update_ns: Vec<u64>,
+    iterations: Vec<u64>,
+    objectives: Vec<f64>,
+    solutions: Vec<Vec<f64>>,
+    failed: usize,
+}
+
+impl SolverFigures {
+    /// Room for `n` QPs.
+    pub fn with_capacity(n: usize) -> Self {
+        Self {
+            solve_ns: Vec::with_capacity(n),
+            update_ns: Vec::with_capacity(n),
+            iterations: Vec::with_capacity(n),
+            objectives: Vec::with_capacity(n),
+            solutions: Vec::with_capacity(n),
+            failed: 0,
+        }
+    }
+
+    /// One QP's outcome: the update and solve times (ns), whether it ended solved, its
+    /// iterations and its answer.
+    pub fn push(
+        &mut self,
+        qp: &QpData,
+        update_ns: u64,
+        solve_ns: u64,
+        solved: bool,
+        iterations: u64,
+        x: Vec<f64>,
+    ) {
+        self.update_ns.push(update_ns);
+        self.solve_ns.push(solve_ns);
+        if !solved {
+            self.failed += 1;
+        }
+        self.iterations.push(iterations);
+        self.objectives.push(objective(qp, &x));
+        self.solutions.push(x);
+    }
+
+    /// The summary, for the solver `name`.
+    pub fn finish(self, name: String) -> SolverRun {
+        SolverRun {
+            solver: name,
+            solve_us: summarize(&self.solve_ns),
+            update_us: summarize(&self.update_ns),
+            iterations_p50: median(&self.iterations),
+            iterations_max: self.iterations.iter().copied().max().unwrap_or(0),
+            failed: self.failed,
+            objectives: self.objectives,
+            solutions: self.solutions,
+        }
+    }
 }
 
 /// 1/2 x'Px + q'x with P stored as its upper triangle.

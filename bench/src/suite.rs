@@ -56,9 +56,9 @@ impl SuiteMode {
         match self {
             SuiteMode::Quick => Sizes {
                 round_trips: 100_000,
-                qp_cycles: 12,
+                qp_cycles: 10,
                 plant_steps: 200_000,
-                realtime_s: 15.0,
+                realtime_s: 10.0,
                 lockstep_s: 10.0,
             },
             SuiteMode::Full => Sizes {
@@ -155,10 +155,6 @@ pub struct SuiteReport {
     pub wall_s: f64,
     /// Cross-process ping-pongs and the cache-line floor.
     pub ipc: Vec<PingPong>,
-    /// Whether /dev/cpu_dma_latency was held at 0 during the ping-pongs (as `--rt` runs do):
-    /// on a virtual machine a wake-up from a deep idle state costs tens of microseconds, which
-    /// the blocking transports then pay on every hop.
-    pub ipc_cpus_held_awake: bool,
     /// Problems the suite could not measure, one line each.
     pub skipped: Vec<String>,
     /// MPC solves on recorded QPs.
@@ -205,7 +201,6 @@ pub fn run(
         machine: Machine::read(),
         wall_s: 0.0,
         ipc: Vec::new(),
-        ipc_cpus_held_awake: false,
         skipped: Vec::new(),
         qp: Vec::new(),
         steps: Vec::new(),
@@ -217,47 +212,61 @@ pub fn run(
         .and_then(|l| l.first().map(|l| l.plant().vehicle_state()))
         .expect("the triangle's first aircraft trims");
 
-    let ipc_pins: &[bool] = if sections.contains(&Section::Ipc) {
-        &[true, false]
+    // Pinned and unpinned with the CPUs held out of deep idle (the best case of every
+    // transport, as `--rt` runs have it), and pinned without (what a blocking wake-up costs on
+    // this machine when nothing holds the CPUs awake).
+    let ipc_configs: &[(bool, bool)] = if sections.contains(&Section::Ipc) {
+        &[(true, true), (false, true), (true, false)]
     } else {
         &[]
     };
-    let awake = if ipc_pins.is_empty() {
-        None
-    } else {
-        shared::process::hold_cpus_awake().ok()
-    };
-    report.ipc_cpus_held_awake = awake.is_some();
-    for &pinned in ipc_pins {
-        progress(
-            started,
-            &format!(
-                "cache-line floor, {}",
-                if pinned { "pinned" } else { "unpinned" }
-            ),
+    for &(pinned, held_awake) in ipc_configs {
+        let awake = if held_awake {
+            match shared::process::hold_cpus_awake() {
+                Ok(f) => Some(f),
+                Err(e) => {
+                    report
+                        .skipped
+                        .push(format!("ping-pongs with the CPUs held awake: {e}"));
+                    continue;
+                }
+            }
+        } else {
+            None
+        };
+        let label = format!(
+            "{}, CPUs {}",
+            if pinned { "pinned" } else { "unpinned" },
+            if held_awake { "held awake" } else { "free to idle" }
         );
+        progress(started, &format!("cache-line floor, {label}"));
         match ipc::cache_line_floor(pinned, sizes.round_trips) {
-            Ok(p) => report.ipc.push(p),
+            Ok(p) => report.ipc.push(PingPong {
+                cpus_held_awake: held_awake,
+                ..p
+            }),
             Err(e) => report.skipped.push(format!("cache-line floor: {e}")),
         }
         for transport in Transport::ALL {
             progress(
                 started,
                 &format!(
-                    "ping-pong {} ({}), {} round trips",
+                    "ping-pong {} ({label}), {} round trips",
                     transport.name(),
-                    if pinned { "pinned" } else { "unpinned" },
                     sizes.round_trips
                 ),
             );
             match ipc::ping_pong(exe, transport, pinned, sizes.round_trips, &state) {
-                Ok(p) => report.ipc.push(p),
+                Ok(p) => report.ipc.push(PingPong {
+                    cpus_held_awake: held_awake,
+                    ..p
+                }),
                 Err(e) => report.skipped.push(format!("ping-pong: {e}")),
             }
         }
+        drop(awake);
     }
 
-    drop(awake);
     let plant_scenarios: &[&str] = if sections.contains(&Section::Plant) {
         &["triangle", "gusts"]
     } else {
@@ -430,24 +439,21 @@ pub fn markdown(r: &SuiteReport) -> String {
     );
     let _ = writeln!(
         s,
-        "CPUs held out of deep idle (/dev/cpu_dma_latency = 0): {}.\n",
-        if r.ipc_cpus_held_awake {
-            "yes"
-        } else {
-            "no (not permitted)"
-        }
+        "CPUs \"awake\": /dev/cpu_dma_latency held at 0 (kept out of deep idle, as `--rt` runs \
+         do); \"idle\": free to sleep, so a blocked receiver also pays the wake-up from idle.\n"
     );
     let _ = writeln!(
         s,
-        "| transport | pinned | round trips | p50 | p90 | p99 | p99.9 | max |\n|---|---|---:|---:|---:|---:|---:|---:|"
+        "| transport | pinned | CPUs | round trips | p50 | p90 | p99 | p99.9 | max |\n|---|---|---|---:|---:|---:|---:|---:|---:|"
     );
     for p in &r.ipc {
         let o = &p.one_way_us;
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             p.transport,
             if p.pinned { "0 / 1" } else { "no" },
+            if p.cpus_held_awake { "awake" } else { "idle" },
             p.round_trips,
             us(o.p50),
             us(o.p90),
@@ -456,11 +462,11 @@ pub fn markdown(r: &SuiteReport) -> String {
             us(o.max)
         );
     }
-    for pinned in [true, false] {
+    for (pinned, awake) in [(true, true), (false, true), (true, false)] {
         let p50 = |t: &str| {
             r.ipc
                 .iter()
-                .find(|p| p.transport == t && p.pinned == pinned)
+                .find(|p| p.transport == t && p.pinned == pinned && p.cpus_held_awake == awake)
                 .map(|p| p.one_way_us.p50)
         };
         if let (Some(polled), Some(event), Some(sock)) = (
@@ -470,8 +476,9 @@ pub fn markdown(r: &SuiteReport) -> String {
         ) {
             let _ = writeln!(
                 s,
-                "\n{}: iceoryx2 / Unix socket at p50 = {:.2} (polled), {:.2} (event).",
+                "\n{}, CPUs {}: iceoryx2 / Unix socket at p50 = {:.2} (polled), {:.2} (event).",
                 if pinned { "Pinned" } else { "Unpinned" },
+                if awake { "awake" } else { "idle" },
                 polled / sock,
                 event / sock
             );

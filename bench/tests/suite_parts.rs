@@ -100,7 +100,6 @@ fn markdown_lists_every_case_and_solver() {
         machine: suite::Machine::read(),
         wall_s: 1.0,
         ipc: vec![],
-        ipc_cpus_held_awake: false,
         skipped: vec!["ping-pong: example".into()],
         qp: vec![],
         steps: vec![],

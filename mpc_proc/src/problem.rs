@@ -284,12 +284,21 @@ pub fn clarabel_method(method: LinearSolver) -> &'static str {
 pub const LINEAR_SOLVERS: [LinearSolver; 2] = [LinearSolver::Qdldl, LinearSolver::Faer];
 
 /// The clarabel settings every formation QP is solved with, for `method`.
+///
+/// Presolve off and structural zeros kept: both are required for in-place data updates.
+/// Equilibration and iterative refinement off: on the QPs of a triangle flight (recorded by
+/// `bench`, Np 20 and 30, the same 40 QPs each way) equilibration took the interior point from
+/// 16 iterations to 11 without it, and refinement spent a third of each KKT solve; together
+/// they halved the solve time (Np 30: p50 15.4 -> 7.6 ms) for objectives equal to 1e-9
+/// relative. The QP is already scaled (metres, seconds, weights near 1), which is why
+/// equilibration only costs here. The tolerances stay clarabel's defaults (1e-8).
 pub fn solver_settings(method: LinearSolver) -> DefaultSettings<f64> {
-    // Presolve off and structural zeros kept: both are required for in-place data updates.
     DefaultSettingsBuilder::default()
         .verbose(false)
         .presolve_enable(false)
         .input_sparse_dropzeros(false)
+        .equilibrate_enable(false)
+        .iterative_refinement_enable(false)
         .max_iter(100)
         .direct_solve_method(clarabel_method(method).to_string())
         .build()
