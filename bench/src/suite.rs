@@ -237,7 +237,11 @@ pub fn run(
         let label = format!(
             "{}, CPUs {}",
             if pinned { "pinned" } else { "unpinned" },
-            if held_awake { "held awake" } else { "free to idle" }
+            if held_awake {
+                "held awake"
+            } else {
+                "free to idle"
+            }
         );
         progress(started, &format!("cache-line floor, {label}"));
         match ipc::cache_line_floor(pinned, sizes.round_trips) {

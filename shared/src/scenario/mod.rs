@@ -354,10 +354,10 @@ impl Rates {
 
 /// The direct solver clarabel factors each interior-point iteration's KKT system with.
 ///
-/// QDLDL is the default: `cargo run --release -p bench -- quick` measured it faster than faer
-/// at every size in the suite (3 to 9 aircraft, Np 10 to 40, both modes) on the 2-core machine
-/// of BENCHMARKS.md, by 3-10 % up to 6 aircraft and 6x for 9 aircraft centralized. A machine
-/// where faer wins can say so in its scenario.
+/// QDLDL is the default: on the QPs `bench` records (3 to 9 aircraft, Np 10 to 40, both modes;
+/// BENCHMARKS.md) the two are within about 20 % of each other, either way, everywhere but for 9
+/// aircraft centralized, where faer is 7 to 8 times slower. A machine where faer wins can say
+/// so in its scenario.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LinearSolver {

@@ -1566,3 +1566,19 @@ fn realtime_priorities_and_pins_are_read_and_checked() {
     let bad = format!("{BASE}\n[realtime]\nnice = 5\n");
     assert_parse_error(&bad, lines + 3, Some("realtime.nice"), "unknown field");
 }
+
+#[test]
+fn the_linear_solver_defaults_to_qdldl_and_takes_faer() {
+    assert_eq!(load(BASE).unwrap().mpc.linear_solver, LinearSolver::Qdldl);
+    let text = edit(
+        "mode = \"centralized\"",
+        "mode = \"centralized\"\nlinear_solver = \"faer\"",
+    );
+    assert_eq!(load(&text).unwrap().mpc.linear_solver, LinearSolver::Faer);
+    let text = edit(
+        "mode = \"centralized\"",
+        "mode = \"centralized\"\nlinear_solver = \"mkl\"",
+    );
+    let line = base_line("mode = \"centralized\"") + 1;
+    assert_parse_error(&text, line, Some("mpc.linear_solver"), "unknown variant");
+}
