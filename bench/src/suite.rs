@@ -155,8 +155,11 @@ pub struct SuiteReport {
     pub wall_s: f64,
     /// Cross-process ping-pongs and the cache-line floor.
     pub ipc: Vec<PingPong>,
-    /// Problems the suite could not measure, one line each.
+    /// Measurements that failed, one line each (the suite then exits with status 1).
     pub skipped: Vec<String>,
+    /// Set-ups this machine does not allow, left out on purpose (no CPU pair to pin to, no
+    /// permission to hold the CPUs awake): one line each; not a failure.
+    pub not_possible: Vec<String>,
     /// MPC solves on recorded QPs.
     pub qp: Vec<QpCaseReport>,
     /// Plant and autopilot cost.
@@ -202,6 +205,7 @@ pub fn run(
         wall_s: 0.0,
         ipc: Vec::new(),
         skipped: Vec::new(),
+        not_possible: Vec::new(),
         qp: Vec::new(),
         steps: Vec::new(),
         stack: Vec::new(),
@@ -221,13 +225,22 @@ pub fn run(
         &[]
     };
     for &(pinned, held_awake) in ipc_configs {
+        if pinned && shared::process::pinnable_cpus() < 2 {
+            report.not_possible.push(format!(
+                "pinned ping-pongs: this process may run on {} CPU(s), pinning needs 2",
+                shared::process::pinnable_cpus()
+            ));
+            continue;
+        }
         let awake = if held_awake {
             match shared::process::hold_cpus_awake() {
                 Ok(f) => Some(f),
                 Err(e) => {
-                    report
-                        .skipped
-                        .push(format!("ping-pongs with the CPUs held awake: {e}"));
+                    let line =
+                        format!("ping-pongs with the CPUs held awake (/dev/cpu_dma_latency: {e})");
+                    if !report.not_possible.contains(&line) {
+                        report.not_possible.push(line);
+                    }
                     continue;
                 }
             }
@@ -591,8 +604,14 @@ pub fn markdown(r: &SuiteReport) -> String {
             st.late_actuator_commands
         );
     }
+    if !r.not_possible.is_empty() {
+        let _ = writeln!(s, "\nLeft out, as this machine does not allow them:\n");
+        for k in &r.not_possible {
+            let _ = writeln!(s, "- {k}");
+        }
+    }
     if !r.skipped.is_empty() {
-        let _ = writeln!(s, "\nNot measured:\n");
+        let _ = writeln!(s, "\nNot measured (failed):\n");
         for k in &r.skipped {
             let _ = writeln!(s, "- {k}");
         }

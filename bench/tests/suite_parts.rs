@@ -101,12 +101,14 @@ fn markdown_lists_every_case_and_solver() {
         wall_s: 1.0,
         ipc: vec![],
         skipped: vec!["ping-pong: example".into()],
+        not_possible: vec!["pinned ping-pongs: example".into()],
         qp: vec![],
         steps: vec![],
         stack: vec![],
     };
     let md = suite::markdown(&report);
     assert!(md.contains("cargo run --release -p bench -- quick"));
-    assert!(md.contains("- ping-pong: example"));
+    assert!(md.contains("Not measured (failed):\n\n- ping-pong: example"));
+    assert!(md.contains("does not allow them:\n\n- pinned ping-pongs: example"));
     assert!(md.contains("### The process stack"));
 }
