@@ -11,7 +11,7 @@
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use autopilot_proc::DesignParams;
 use hdrhistogram::Histogram;
-use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, MpcOutput, SolveRecord};
+use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
 use shared::scenario::Scenario;
 use shared::{GuidanceCommand, VehicleState};
 use sim_proc::{FleetError, start_plant};
@@ -112,15 +112,15 @@ pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, Run
 
 /// Flies `scenario` for `duration_s` of simulated time.
 pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> {
-    run_observed(scenario, duration_s, |_, _| {})
+    run_observed(scenario, duration_s, |_| {})
 }
 
-/// [`run`], calling `after_mpc` after every MPC cycle with the MPC (its QPs hold the data just
-/// solved) and the cycle's output: how benchmarks record the QPs a flight poses.
+/// [`run`], calling `after_mpc` after every MPC cycle with the MPC, whose QPs then hold the data
+/// just solved: how benchmarks record the QPs a flight poses.
 pub fn run_observed(
     scenario: &Scenario,
     duration_s: f64,
-    mut after_mpc: impl FnMut(&FormationMpc, &MpcOutput),
+    mut after_mpc: impl FnMut(&FormationMpc),
 ) -> Result<Recording, RunError> {
     let mut loops = build_loops(scenario)?;
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
@@ -150,12 +150,13 @@ pub fn run_observed(
         if cycle % mpc_every == 0 {
             let started = Instant::now();
             let out = mpc.step(t, &states)?;
+            let compute_s = started.elapsed().as_secs_f64();
+            after_mpc(&mpc);
             recording.mpc_cycles.push(MpcCycle {
                 time_s: t,
-                solves: out.solves.clone(),
-                compute_s: started.elapsed().as_secs_f64(),
+                solves: out.solves,
+                compute_s,
             });
-            after_mpc(&mpc, &out);
             let effective_tick = scenario
                 .rates
                 .first_tick_reaching(out.effective_time_s, cycle);

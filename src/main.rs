@@ -7,7 +7,7 @@ use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, report, scenario_files};
 use shared::AircraftParams;
 use shared::process::{ArchitectureArg, ClockArg, ModeArg};
-use shared::scenario::{MpcMode, PerProcess};
+use shared::scenario::PerProcess;
 use sim_proc::{TrimRequest, trim};
 use std::process::ExitCode;
 
@@ -207,10 +207,7 @@ fn run_scenario(
             "--duration must be a positive number of seconds, got {duration_s}"
         ));
     }
-    let mode_name = match scenario.mpc.mode {
-        MpcMode::Centralized => "centralized",
-        MpcMode::Decentralized => "decentralized",
-    };
+    let mode_name = scenario.mpc.mode;
     let (recording, clock_name, loops) = match clock {
         None => {
             println!(

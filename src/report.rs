@@ -8,7 +8,7 @@ use serde::Serialize;
 use sha2::{Digest, Sha256};
 use shared::formation::Architecture;
 use shared::samples::{IPC_KINDS, IpcCounts, LoopKind, LoopStatsSample, PercentilesNs};
-use shared::scenario::{MpcMode, Scenario};
+use shared::scenario::Scenario;
 
 /// p50, p99 and max of a distribution.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -369,11 +369,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
             Architecture::VirtualStructure => "virtual_structure",
         }
         .to_string(),
-        mode: match scenario.mpc.mode {
-            MpcMode::Centralized => "centralized",
-            MpcMode::Decentralized => "decentralized",
-        }
-        .to_string(),
+        mode: scenario.mpc.mode.to_string(),
         d_min_m: scenario.mpc.d_min_m,
         metrics: metrics.clone(),
         mpc: MpcReport {

@@ -129,13 +129,7 @@ fn sample(state: &VehicleState, vehicle: u32, seq: u64) -> VehicleStateSample {
 
 /// Pins the calling thread to CPU `cpu` (by its number, whatever the current mask is).
 fn pin(cpu: usize) {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes one bit of it and
-    // sched_setaffinity only reads it.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
-    }
+    core_affinity::set_for_current(core_affinity::CoreId { id: cpu });
 }
 
 /// Runs `round_trips` (after a warm-up) of `transport` between this process and a peer started
@@ -209,8 +203,9 @@ pub fn ping_pong(
         end.connect(state, &mut seq, name)?;
         for i in 0..warm + round_trips {
             seq += 1;
+            let ping = sample(state, 0, seq);
             let started = Instant::now();
-            end.send(&sample(state, 0, seq), name)?;
+            end.send(&ping, name)?;
             end.receive_echo(seq, name)?;
             let rtt = started.elapsed().as_nanos() as u64;
             if i >= warm {

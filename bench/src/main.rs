@@ -5,6 +5,7 @@
 use bench::ipc::{self, Transport};
 use bench::suite::{self, Section, SuiteMode};
 use clap::{Parser, Subcommand};
+use shared::process::arg_name;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -102,16 +103,10 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let name = match mode {
-        SuiteMode::Quick => "quick",
-        SuiteMode::Full => "full",
-    };
+    let name = arg_name(mode);
     let mut command = format!("cargo run --release -p bench -- {name}");
     if sections != Section::ALL {
-        let names: Vec<String> = sections
-            .iter()
-            .map(|s| format!("{s:?}").to_lowercase())
-            .collect();
+        let names: Vec<String> = sections.iter().map(|&s| arg_name(s)).collect();
         command += &format!(" --only {}", names.join(","));
     }
     if cfg!(feature = "osqp") {

@@ -72,7 +72,14 @@ pub fn solve(recorded: &RecordedQps) -> Result<SolverRun, QpBenchError> {
         let x: Vec<f64> = status
             .x()
             .map_or_else(|| vec![0.0; qp.q.len()], <[f64]>::to_vec);
-        figures.push(qp, update_ns, solve_ns, solved, u64::from(status.iter()), x);
+        figures.push(
+            qp,
+            update_ns,
+            solve_ns,
+            solved,
+            u64::from(status.iter()),
+            &x,
+        );
     }
     Ok(figures.finish("osqp".into()))
 }

@@ -27,15 +27,7 @@ pub struct QpCase {
 impl QpCase {
     /// A short label: `3 ac Np 20 centralized`.
     pub fn label(&self) -> String {
-        format!(
-            "{} ac Np {} {}",
-            self.aircraft,
-            self.horizon,
-            match self.mode {
-                MpcMode::Centralized => "centralized",
-                MpcMode::Decentralized => "decentralized",
-            }
-        )
+        format!("{} ac Np {} {}", self.aircraft, self.horizon, self.mode)
     }
 }
 
@@ -127,11 +119,7 @@ pub fn scenario_for(case: &QpCase) -> Result<Scenario, QpBenchError> {
         ((case.horizon / 2).max(1) as i64).into(),
     );
     mpc.insert("constraint_horizon".into(), (case.horizon as i64).into());
-    let mode = match case.mode {
-        MpcMode::Centralized => "centralized",
-        MpcMode::Decentralized => "decentralized",
-    };
-    mpc.insert("mode".into(), mode.into());
+    mpc.insert("mode".into(), case.mode.to_string().into());
     doc.insert("mpc".into(), mpc.into());
     let edited = toml::to_string(&doc).map_err(|e| err(e.to_string()))?;
     Scenario::from_toml_str(&edited, &format!("{name} edited for {}", case.label()))
@@ -152,7 +140,7 @@ pub fn record_scenario(
 ) -> Result<RecordedQps, QpBenchError> {
     let duration_s = scenario.rates.mpc_period_s * cycles as f64;
     let mut qps = Vec::new();
-    formation_run::run_observed(scenario, duration_s, |mpc, _| {
+    formation_run::run_observed(scenario, duration_s, |mpc| {
         qps.extend(mpc.qps().map(|qp| qp.data()));
     })
     .map_err(|source| QpBenchError::Flight {
@@ -171,7 +159,7 @@ pub struct SolverRun {
     pub solve_us: Percentiles,
     /// Wall time of the data update per cycle (us): q, A and b replaced in place.
     pub update_us: Percentiles,
-    /// Iterations per solve: p50 and max.
+    /// Median iterations per solve.
     pub iterations_p50: u64,
     /// Most iterations of one solve.
     pub iterations_max: u64,
@@ -180,9 +168,9 @@ pub struct SolverRun {
     /// Objective of every solve (1/2 x'Px + q'x), for comparing solvers.
     #[serde(skip)]
     pub objectives: Vec<f64>,
-    /// The first input variables of every solve (the start of the first aircraft's inputs).
+    /// The first aircraft's first horizontal input (north, east; m/s^2) of every solve.
     #[serde(skip)]
-    pub solutions: Vec<Vec<f64>>,
+    pub first_inputs: Vec<[f64; 2]>,
 }
 
 /// Solves every QP of `recorded` with clarabel and `method`, the solver set up on the first
@@ -237,7 +225,7 @@ pub fn solve_clarabel(
             solve_ns,
             solved,
             u64::from(sol.iterations),
-            sol.x.clone(),
+            &sol.x,
         );
     }
     Ok(figures.finish(name))
@@ -250,7 +238,7 @@ pub struct SolverFigures {
     update_ns: Vec<u64>,
     iterations: Vec<u64>,
     objectives: Vec<f64>,
-    solutions: Vec<Vec<f64>>,
+    first_inputs: Vec<[f64; 2]>,
     failed: usize,
 }
 
@@ -262,7 +250,7 @@ impl SolverFigures {
             update_ns: Vec::with_capacity(n),
             iterations: Vec::with_capacity(n),
             objectives: Vec::with_capacity(n),
-            solutions: Vec::with_capacity(n),
+            first_inputs: Vec::with_capacity(n),
             failed: 0,
         }
     }
@@ -276,7 +264,7 @@ impl SolverFigures {
         solve_ns: u64,
         solved: bool,
         iterations: u64,
-        x: Vec<f64>,
+        x: &[f64],
     ) {
         self.update_ns.push(update_ns);
         self.solve_ns.push(solve_ns);
@@ -284,8 +272,9 @@ impl SolverFigures {
             self.failed += 1;
         }
         self.iterations.push(iterations);
-        self.objectives.push(objective(qp, &x));
-        self.solutions.push(x);
+        self.objectives.push(objective(qp, x));
+        let k = qp.first_input_column;
+        self.first_inputs.push([x[k], x[k + 1]]);
     }
 
     /// The summary, for the solver `name`.
@@ -298,7 +287,7 @@ impl SolverFigures {
             iterations_max: self.iterations.iter().copied().max().unwrap_or(0),
             failed: self.failed,
             objectives: self.objectives,
-            solutions: self.solutions,
+            first_inputs: self.first_inputs,
         }
     }
 }
@@ -321,11 +310,6 @@ fn median(v: &[u64]) -> u64 {
     let mut s = v.to_vec();
     s.sort_unstable();
     s.get(s.len() / 2).copied().unwrap_or(0)
-}
-
-/// The first aircraft's first horizontal input: where solvers' answers are compared.
-pub fn first_input_index(recorded: &RecordedQps) -> usize {
-    recorded.qps.first().map_or(0, |q| q.first_input_column)
 }
 
 /// The KKT matrix [P A'; A -I] of `qp` (upper triangle): its dimension and the nonzeros of its

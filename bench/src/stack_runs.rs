@@ -74,7 +74,7 @@ pub fn fly(
     let mpc = by_kind.map(|l| l.mpc.as_slice()).unwrap_or(&[]);
     Ok(StackRun {
         scenario: scenario_name.to_string(),
-        mode: format!("{:?}", scenario.mpc.mode).to_lowercase(),
+        mode: scenario.mpc.mode.to_string(),
         clock: clock_name.to_string(),
         rt,
         sim_s: m.sim_time_s,

@@ -211,20 +211,34 @@ pub fn run(
         stack: Vec::new(),
     };
     let triangle = shared::shipped::load("triangle").expect("the shipped triangle scenario loads");
-    let state = formation::formation_run::build_loops(&triangle)
+    for &section in sections {
+        match section {
+            Section::Ipc => ipc_section(&mut report, &sizes, exe, &triangle, started),
+            Section::Plant => plant_section(&mut report, &sizes, &triangle, started),
+            Section::Qp => qp_section(&mut report, &sizes, started),
+            Section::Stack => stack_section(&mut report, &sizes, started),
+        }
+    }
+    report.wall_s = started.elapsed().as_secs_f64();
+    progress(started, "done");
+    report
+}
+
+/// The ping-pongs: pinned and unpinned with the CPUs held out of deep idle (the best case of
+/// every transport, as `--rt` runs have it), and pinned without (what a blocking wake-up costs
+/// on this machine when nothing holds the CPUs awake).
+fn ipc_section(
+    report: &mut SuiteReport,
+    sizes: &Sizes,
+    exe: &std::path::Path,
+    triangle: &shared::scenario::Scenario,
+    started: Instant,
+) {
+    let state = formation::formation_run::build_loops(triangle)
         .ok()
         .and_then(|l| l.first().map(|l| l.plant().vehicle_state()))
         .expect("the triangle's first aircraft trims");
-
-    // Pinned and unpinned with the CPUs held out of deep idle (the best case of every
-    // transport, as `--rt` runs have it), and pinned without (what a blocking wake-up costs on
-    // this machine when nothing holds the CPUs awake).
-    let ipc_configs: &[(bool, bool)] = if sections.contains(&Section::Ipc) {
-        &[(true, true), (false, true), (true, false)]
-    } else {
-        &[]
-    };
-    for &(pinned, held_awake) in ipc_configs {
+    for (pinned, held_awake) in [(true, true), (false, true), (true, false)] {
         if pinned && shared::process::pinnable_cpus() < 2 {
             report.not_possible.push(format!(
                 "pinned ping-pongs: this process may run on {} CPU(s), pinning needs 2",
@@ -283,13 +297,16 @@ pub fn run(
         }
         drop(awake);
     }
+}
 
-    let plant_scenarios: &[&str] = if sections.contains(&Section::Plant) {
-        &["triangle", "gusts"]
-    } else {
-        &[]
-    };
-    for &scenario in plant_scenarios {
+/// Plant steps in calm and turbulent air, and autopilot steps.
+fn plant_section(
+    report: &mut SuiteReport,
+    sizes: &Sizes,
+    triangle: &shared::scenario::Scenario,
+    started: Instant,
+) {
+    for scenario in ["triangle", "gusts"] {
         progress(started, &format!("plant step ({scenario})"));
         match shared::shipped::load(scenario)
             .map_err(|e| e.to_string())
@@ -299,20 +316,16 @@ pub fn run(
             Err(e) => report.skipped.push(format!("plant ({scenario}): {e}")),
         }
     }
-    if sections.contains(&Section::Plant) {
-        progress(started, "autopilot step");
-        match plant::autopilot_cost(&triangle, sizes.plant_steps) {
-            Ok(c) => report.steps.push(c),
-            Err(e) => report.skipped.push(format!("autopilot: {e}")),
-        }
+    progress(started, "autopilot step");
+    match plant::autopilot_cost(triangle, sizes.plant_steps) {
+        Ok(c) => report.steps.push(c),
+        Err(e) => report.skipped.push(format!("autopilot: {e}")),
     }
+}
 
-    let cases = if sections.contains(&Section::Qp) {
-        qp_cases()
-    } else {
-        Vec::new()
-    };
-    for case in cases {
+/// Every QP case, recorded and solved by every solver.
+fn qp_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
+    for case in qp_cases() {
         progress(
             started,
             &format!("QP {}: recording {} cycles", case.label(), sizes.qp_cycles),
@@ -322,8 +335,12 @@ pub fn run(
             Err(e) => report.skipped.push(format!("QP {}: {e}", case.label())),
         }
     }
+}
 
-    let stack_runs: [(&str, ClockArg, bool, Option<ModeArg>, f64); 5] = [
+/// The process stack: realtime latency with and without `--rt`, swarm9 decentralized, and
+/// lockstep speed.
+fn stack_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
+    let runs: [(&str, ClockArg, bool, Option<ModeArg>, f64); 5] = [
         (
             "triangle",
             ClockArg::Realtime,
@@ -348,12 +365,7 @@ pub fn run(
         ),
         ("swarm9", ClockArg::Lockstep, false, None, sizes.lockstep_s),
     ];
-    let stack_runs = if sections.contains(&Section::Stack) {
-        stack_runs.to_vec()
-    } else {
-        Vec::new()
-    };
-    for (scenario, clock, rt, mpc_mode, duration_s) in stack_runs {
+    for (scenario, clock, rt, mpc_mode, duration_s) in runs {
         progress(
             started,
             &format!(
@@ -367,9 +379,6 @@ pub fn run(
             Err(e) => report.skipped.push(format!("stack {scenario}: {e}")),
         }
     }
-    report.wall_s = started.elapsed().as_secs_f64();
-    progress(started, "done");
-    report
 }
 
 fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError> {
@@ -387,7 +396,6 @@ fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError
         .map(|s| s.solver.clone())
         .unwrap_or_default();
     let reference = &solvers[0];
-    let first_input = qp::first_input_index(&recorded);
     let differences = solvers[1..]
         .iter()
         .map(|s| SolutionDifference {
@@ -399,12 +407,10 @@ fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError
                 .map(|(f, r)| (f - r).abs() / r.abs().max(1.0))
                 .fold(0.0, f64::max),
             first_input_mps2: s
-                .solutions
+                .first_inputs
                 .iter()
-                .zip(&reference.solutions)
-                .map(|(x, r)| {
-                    (x[first_input] - r[first_input]).hypot(x[first_input + 1] - r[first_input + 1])
-                })
+                .zip(&reference.first_inputs)
+                .map(|(x, r)| (x[0] - r[0]).hypot(x[1] - r[1]))
                 .fold(0.0, f64::max),
         })
         .collect();
@@ -531,7 +537,7 @@ pub fn markdown(r: &SuiteReport) -> String {
                 "| {} | {} | {} | {} | {} | {} | {} | {}{} | {} | {} | {} | {}/{} | {} | {} |",
                 c.case.aircraft,
                 c.case.horizon,
-                format!("{:?}", c.case.mode).to_lowercase(),
+                c.case.mode,
                 c.variables,
                 c.constraints,
                 c.kkt_factor_nonzeros,

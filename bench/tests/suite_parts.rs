@@ -5,7 +5,7 @@
 use bench::ipc::{self, Transport};
 use bench::qp::{self, QpCase};
 use bench::suite;
-use mpc_proc::{LINEAR_SOLVERS, LinearSolver};
+use mpc_proc::LINEAR_SOLVERS;
 use shared::scenario::MpcMode;
 
 fn start_state() -> shared::VehicleState {
@@ -61,19 +61,15 @@ fn recorded_qps_are_the_flights_and_both_solvers_agree() {
             "objectives {a} vs {b}"
         );
     }
-    let k = qp::first_input_index(&recorded);
-    for (x, y) in runs[0].solutions.iter().zip(&runs[1].solutions) {
-        assert!(
-            (x[k] - y[k]).abs() < 1e-5,
-            "first input {} vs {}",
-            x[k],
-            y[k]
-        );
+    assert_eq!(runs[0].first_inputs.len(), 4);
+    for (x, y) in runs[0].first_inputs.iter().zip(&runs[1].first_inputs) {
+        for c in 0..2 {
+            assert!((x[c] - y[c]).abs() < 1e-5, "first input {x:?} vs {y:?}");
+        }
     }
     let (dim, nnz_l) = qp::kkt_fill(&recorded.qps[0]);
     assert_eq!(dim, recorded.variables() + recorded.constraints());
     assert!(nnz_l > 0);
-    let _ = LinearSolver::default();
 }
 
 #[test]
