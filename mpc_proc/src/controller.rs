@@ -725,6 +725,126 @@ waypoints = [
         }
     }
 
+    /// One aircraft flying north at 25 m/s from the origin, and a wall across its path: a
+    /// cylinder of radius 1000 m centred on the route 1040 m ahead, so that its margin (10 m)
+    /// begins 30 m ahead. The start is 40 m from its surface, which the scenario accepts.
+    const WALL_AHEAD: &str = r#"
+name = "wall"
+duration_s = 60.0
+[formation]
+shape = "column"
+spacing_m = 35.0
+[vehicles]
+count = 1
+[route]
+kind = "waypoints"
+turn_radius_m = 300.0
+waypoints = [
+    { north_m = 0.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 25.0 },
+    { north_m = 3000.0, east_m = 0.0, altitude_m = 100.0, airspeed_mps = 25.0 },
+]
+[[obstacles]]
+north_m = 1040.0
+east_m = 0.0
+radius_m = 1000.0
+"#;
+
+    /// An obstacle on the path with no room to pass: the slack keeps every solve feasible and its
+    /// size is recorded; the same QP without the slack is infeasible, and then the previous plan
+    /// carried forward is flown and the failure is recorded.
+    ///
+    /// Geometry: each cycle's obstacle rows are linearised on the route's centre line, with the
+    /// normal pointing straight back, and read `north_k - s_k <= 30`. The along-track limit is
+    /// 2 m/s^2, so braking from 25 m/s as hard as it allows the plan is 25 T - T^2 = 150 m further
+    /// on at the end of the 10 s horizon, 120 m past the wall; no turn within the bank limit stops
+    /// the aircraft short of it either (see the QP test of the same wall in `problem`).
+    #[test]
+    fn an_obstacle_with_no_room_to_pass_is_flown_on_slack_or_on_the_fallback_and_counted() {
+        let scenario = Scenario::from_toml_str(WALL_AHEAD, "wall.toml").unwrap();
+        let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+        let (np, dt) = (mpc.config().horizon, mpc.config().step_s);
+        let t_end = dt * np as f64;
+        let braking = 0.5 * mpc.config().along_accel_max_mps2 * t_end * t_end;
+        assert_eq!(braking, 100.0);
+        let wall_m = 1040.0 - 1000.0 - scenario.mpc.obstacle_margin_m;
+        let mut states = start_states(&scenario);
+
+        // Two cycles with the slack, the second mid-flight, from where the first plan put the
+        // aircraft and linearised about that plan.
+        for cycle in 0..2 {
+            let t = 0.1 * f64::from(cycle);
+            let out = mpc.step(t, &states).unwrap();
+            let record = out.solves[0];
+            assert!(record.solved && record.failure.is_none(), "{record:?}");
+            // The least violation, which the exact L1 penalty makes the plan's: from its start
+            // (the state predicted to the effective time) 10 s on at its start speed, less the
+            // 100 m that braking at the limit takes off, past the wall at 30 m. 120.125 m on the
+            // first cycle (start 0.125 m at 25 m/s), 120.615 m on the second (2.615 m, 24.8 m/s).
+            let plan = mpc.plans()[0].as_ref().unwrap();
+            let start = plan.plan.positions_ned_m[0].x;
+            let speed = plan.plan.velocities_ned_mps[0].x;
+            let least_slack = start + speed * t_end - braking - wall_m;
+            assert!(least_slack > 120.0);
+            assert!(
+                (record.max_slack_m - least_slack).abs() < 1e-3,
+                "cycle {cycle}: slack {} m, least {least_slack} m",
+                record.max_slack_m
+            );
+            assert!(record.max_slack_m > SLACK_USED_M);
+            let cmd = out.commands[0];
+            assert!(cmd.is_finite(), "{cmd:?}");
+            // It slows down, on course.
+            assert!(
+                cmd.airspeed_mps < 25.0 && cmd.course_rad.abs() < 1e-3,
+                "{cmd:?}"
+            );
+            // The aircraft follows the plan to the next cycle.
+            let t_next = t + 0.1;
+            states[0].time_s = t_next;
+            states[0].position_ned_m = plan.position_at(t_next);
+            states[0].velocity_ned_mps = plan.velocity_at(t_next);
+            states[0].airspeed_mps = states[0].velocity_ned_mps.norm();
+            states[0].ground_speed_mps = states[0].velocity_ned_mps.xy().norm();
+        }
+
+        // The same QP without the slack: clarabel finds it infeasible, the failure is recorded,
+        // the plan is the last one solved and the command is read from it at the new time.
+        let plans = mpc.plans().to_vec();
+        for qp in mpc.qps.iter_mut().flatten() {
+            qp.set_keep_out_slack(false);
+        }
+        let out = mpc.step(0.2, &states).unwrap();
+        assert_eq!(
+            out.solves,
+            vec![SolveRecord {
+                solved: false,
+                failure: Some(SolveFailure::Solver(
+                    clarabel::solver::SolverStatus::PrimalInfeasible
+                )),
+                iterations: 0,
+                max_slack_m: 0.0,
+                solver_time_s: 0.0,
+            }]
+        );
+        assert_eq!(mpc.plans(), plans.as_slice());
+        let now = MeasuredSpeeds {
+            airspeed_mps: states[0].airspeed_mps,
+            ground_speed_mps: states[0].ground_speed_mps,
+        };
+        let carried = command_from_plan(
+            plans[0].as_ref().unwrap(),
+            out.effective_time_s,
+            COMMAND_LOOKAHEAD_S,
+            &now,
+            scenario.aircraft.gravity_mps2,
+        );
+        assert_eq!(out.commands, vec![carried]);
+        assert!(
+            carried.is_finite() && carried.airspeed_mps < 25.0,
+            "{carried:?}"
+        );
+    }
+
     #[test]
     fn one_mpc_per_aircraft_exchanging_plans_flies_as_one_mpc_for_all() {
         let mut scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();

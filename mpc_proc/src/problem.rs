@@ -253,6 +253,9 @@ pub struct FormationQp {
     solver: DefaultSolver<f64>,
     vertical_phi: Matrix2<f64>,
     vertical_gamma: Vector2<f64>,
+    /// The coefficient of each separation and obstacle slack in its own row: -1, the soft
+    /// constraint, always outside tests; 0 makes the rows hard (`set_keep_out_slack`, test only).
+    keep_out_slack_coefficient: f64,
     // Scratch, reused every cycle.
     a_triplets: Triplets,
     a_values: Vec<f64>,
@@ -316,6 +319,16 @@ impl FormationQp {
             .expect("the iteration limit may change between solves");
     }
 
+    /// Takes the slacks out of the separation and obstacle rows (`false`) or puts them back
+    /// (`true`, as built). Without them each row reads -n.(p - p_other) <= -d_min exactly: the
+    /// hard-constrained problem, which tests solve to show what the slack is for. The slack's
+    /// coefficient stays in the matrix as a stored zero, so the structure, and the solver, are
+    /// the same; the slack itself is then tied to nothing and its penalty keeps it at zero.
+    #[cfg(test)]
+    pub(crate) fn set_keep_out_slack(&mut self, enabled: bool) {
+        self.keep_out_slack_coefficient = if enabled { -1.0 } else { 0.0 };
+    }
+
     /// Builds the structure for `shape` and sets it up with `input`'s data.
     pub fn new(
         config: MpcConfig,
@@ -349,6 +362,7 @@ impl FormationQp {
         let mut qp = Self {
             vertical_phi,
             vertical_gamma,
+            keep_out_slack_coefficient: -1.0,
             n_vars,
             n_eq: 0,
             n_rows: 0,
@@ -781,7 +795,7 @@ impl FormationQp {
                     t.push(row, self.state_var(i, k, c), -coef);
                     t.push(row, self.state_var(j, k, c), coef);
                 }
-                t.push(row, slack, -1.0);
+                t.push(row, slack, self.keep_out_slack_coefficient);
                 b.push(if n.is_some() {
                     -cfg.separation_min_m
                 } else {
@@ -801,7 +815,7 @@ impl FormationQp {
                         let coef = n.map_or(0.0, |n| n[c]);
                         t.push(row, self.state_var(a, k, c), -coef);
                     }
-                    t.push(row, slack, -1.0);
+                    t.push(row, slack, self.keep_out_slack_coefficient);
                     b.push(n.map_or(0.0, |n| -cfg.separation_min_m - n.dot(&pn)));
                     row += 1;
                     slack += 1;
@@ -827,7 +841,7 @@ impl FormationQp {
                         let coef = if active { m[c] } else { 0.0 };
                         t.push(row, self.state_var(a, k, c), -coef);
                     }
-                    t.push(row, slack, -1.0);
+                    t.push(row, slack, self.keep_out_slack_coefficient);
                     b.push(if active {
                         -keep_out - m.dot(&c_ne)
                     } else {
@@ -1181,6 +1195,85 @@ mod tests {
                 .positions_ned_m
                 .iter()
                 .all(|p| p.y.abs() < 1e-3)
+        );
+    }
+
+    /// A wall across the path: a cylinder of radius 1000 m centred on the line 1040 m ahead, so
+    /// its margin (10 m) begins 30 m ahead of the aircraft. Flying straight towards the centre,
+    /// every obstacle row is linearised with the normal pointing straight back, and reads
+    /// `north_k - s_k <= 30`.
+    fn wall_ahead(cfg: &MpcConfig) -> ObstacleInput {
+        ObstacleInput {
+            centers_ne_m: vec![Vector2::new(1040.0, 0.0); cfg.horizon],
+            radius_m: 1000.0,
+            top_altitude_m: None,
+        }
+    }
+
+    /// An obstacle on the path with no room to pass makes the QP infeasible without its slack,
+    /// and the slack keeps it solvable, with the violation the geometry forces.
+    ///
+    /// Geometry (test_config: dt 0.5 s, Np = Nc = 20, along-track limit 2 m/s^2, turn limit
+    /// 5.1 m/s^2): braking as hard as the along-track limit allows, the aircraft is at
+    /// `25 t - t^2` m, which passes the 30 m wall at step 3 (35.25 m at 1.5 s) and reaches 150 m at
+    /// 10 s. No turn helps either, not even round the true circle: no acceleration the plan may
+    /// use exceeds sqrt(2^2 + 5.1^2) = 5.5 m/s^2, so taking out 25 m/s of northward speed needs
+    /// 57 m, while the wall, curved with a 1010 m radius, recedes by under 2 m within the 57 m of
+    /// sideways travel that takes.
+    #[test]
+    fn an_obstacle_with_no_room_to_pass_is_infeasible_without_slack_and_solvable_with_it() {
+        let cfg = test_config();
+        let mut inp = input(vec![northbound(Vector3::new(0.0, 0.0, -100.0), 0.0, &cfg)]);
+        inp.obstacles.push(wall_ahead(&cfg));
+        let mut qp = FormationQp::new(cfg.clone(), shape(1, 1), &inp).unwrap();
+
+        // Hard: clarabel proves it infeasible.
+        qp.set_keep_out_slack(false);
+        assert_eq!(
+            qp.solve(&inp).unwrap_err(),
+            ProblemError::NotSolved(SolverStatus::PrimalInfeasible)
+        );
+        // The same hard QP with the wall's top below the aircraft (its rows then zero) solves: the
+        // infeasibility is the wall's, not the hook's.
+        let mut below = inp.clone();
+        below.obstacles[0].top_altitude_m = Some(50.0);
+        let sol = qp.solve(&below).unwrap();
+        assert!(
+            sol.plans[0]
+                .positions_ned_m
+                .iter()
+                .all(|p| p.y.abs() < 1e-3)
+        );
+
+        // Soft, as the controller runs it: solved, with no slack below the violation that braking
+        // at the limit leaves at step Np (150 m - 30 m).
+        qp.set_keep_out_slack(true);
+        let sol = qp.solve(&inp).unwrap();
+        assert!(matches!(
+            sol.status,
+            SolverStatus::Solved | SolverStatus::AlmostSolved
+        ));
+        let t_end = cfg.step_s * cfg.horizon as f64;
+        let braked_end = V * t_end - 0.5 * cfg.along_accel_max_mps2 * t_end * t_end;
+        let least_slack = braked_end - 30.0;
+        assert!((least_slack - 120.0).abs() < 1e-9);
+        let plan = &sol.plans[0];
+        // The exact L1 penalty makes the slack the least violation: the plan brakes at the limit
+        // over the whole horizon (to 150 m and 5 m/s), within the hard along-track limit, and
+        // gives up the soft airspeed band for it (5 m/s is 13 m/s below its 18 m/s).
+        assert!(
+            (sol.max_slack_m - least_slack).abs() < 1e-3,
+            "slack {} m, least {least_slack} m",
+            sol.max_slack_m
+        );
+        assert!((plan.positions_ned_m[cfg.horizon].x - braked_end).abs() < 1e-3);
+        for a in &plan.accelerations_ned_mps2 {
+            assert!(a.x >= -cfg.along_accel_max_mps2 - 1e-6, "{a}");
+        }
+        assert!(
+            (sol.max_state_slack - 13.0).abs() < 1e-3,
+            "{}",
+            sol.max_state_slack
         );
     }
 
