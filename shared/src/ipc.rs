@@ -4,13 +4,17 @@
 //! does IO.
 //!
 //! - Isolation: the namespace becomes iceoryx2's global prefix and its own root directory
-//!   (`/tmp/iceoryx2/<namespace>/`), so two runs (or two tests) on one machine never see each
-//!   other's services or shared memory.
+//!   (`/tmp/formation-<uid>/<namespace>/`, under a directory of mode 0700), so two runs (or two
+//!   tests) on one machine never see each other's services or shared memory, and other users
+//!   cannot open them. iceoryx2 is built without its `dev_permissions` feature, so its
+//!   shared-memory objects are the owner's alone (mode 0600), the narrowest it offers.
 //! - QoS, the same for every service: sized for the largest run ([`MAX_VEHICLES`] aircraft, each
 //!   with its own autopilot and MPC process, plus the sim and the launcher), safe overflow (a slow
 //!   subscriber loses the oldest samples, a publisher never blocks), no history.
 //! - Received samples are checked ([`Checked`]): finite values, aircraft index in range, sequence
-//!   moving forward. A bad sample is dropped and counted; gaps in the sequence are counted as lost.
+//!   moving forward within the publisher's epoch (a restarted publisher starts a new one; a dead
+//!   one's sample is refused). A bad sample is dropped and counted; gaps in the sequence are
+//!   counted as lost.
 //! - Signals: nodes do not install iceoryx2's SIGINT/SIGTERM handler; the processes handle
 //!   signals themselves.
 
@@ -114,6 +118,8 @@ pub trait Sample: Debug + Copy + ZeroCopySend + 'static {
     const KIND: &'static str;
     /// Its stamp.
     fn stamp(&self) -> &Stamp;
+    /// Its stamp, for the outbox to set the epoch.
+    fn stamp_mut(&mut self) -> &mut Stamp;
     /// Checks a received sample for a run of `vehicle_count` aircraft.
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError>;
 }
@@ -122,6 +128,9 @@ impl Sample for VehicleStateSample {
     const KIND: &'static str = "vehicle_state";
     fn stamp(&self) -> &Stamp {
         &self.stamp
+    }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
     }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         VehicleStateSample::validate(self, vehicle_count)
@@ -133,6 +142,9 @@ impl Sample for ActuatorSample {
     fn stamp(&self) -> &Stamp {
         &self.stamp
     }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
+    }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         ActuatorSample::validate(self, vehicle_count)
     }
@@ -142,6 +154,9 @@ impl Sample for GuidanceSample {
     const KIND: &'static str = "guidance_command";
     fn stamp(&self) -> &Stamp {
         &self.stamp
+    }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
     }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         GuidanceSample::validate(self, vehicle_count)
@@ -153,6 +168,9 @@ impl Sample for PredictedPathSample {
     fn stamp(&self) -> &Stamp {
         &self.stamp
     }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
+    }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         PredictedPathSample::validate(self, vehicle_count)
     }
@@ -162,6 +180,9 @@ impl Sample for LoopStatsSample {
     const KIND: &'static str = "loop_stats";
     fn stamp(&self) -> &Stamp {
         &self.stamp
+    }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
     }
     fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
         LoopStatsSample::validate(self)
@@ -173,6 +194,9 @@ impl Sample for MpcCycleSample {
     fn stamp(&self) -> &Stamp {
         &self.stamp
     }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
+    }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         MpcCycleSample::validate(self, vehicle_count)
     }
@@ -183,6 +207,9 @@ impl Sample for ControlSample {
     fn stamp(&self) -> &Stamp {
         &self.stamp
     }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
+    }
     fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
         self.code().map(|_| ())
     }
@@ -192,6 +219,9 @@ impl Sample for StatusSample {
     const KIND: &'static str = "status";
     fn stamp(&self) -> &Stamp {
         &self.stamp
+    }
+    fn stamp_mut(&mut self) -> &mut Stamp {
+        &mut self.stamp
     }
     fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
         LoopKind::from_code(self.kind)?;
@@ -216,6 +246,10 @@ pub fn run_config(namespace: &str) -> Result<Config, IpcError> {
     config.global.prefix =
         FileName::new(format!("{namespace}_").as_bytes()).map_err(|e| bad(&e))?;
     let root = run_root(namespace);
+    ensure_private_dir(&runs_dir()).map_err(|e| IpcError::Iceoryx {
+        what: format!("creating {}", runs_dir()),
+        detail: e.to_string(),
+    })?;
     config
         .global
         .set_root_path(&Path::new(format!("{root}/").as_bytes()).map_err(|e| bad(&e))?);
@@ -226,15 +260,48 @@ pub fn run_config(namespace: &str) -> Result<Config, IpcError> {
     Ok(config)
 }
 
+/// The directory holding this user's runs: `/tmp/formation-<uid>`, readable by the user alone,
+/// so that one user's runs (root's, say) never lock another out of `/tmp/iceoryx2`, and no other
+/// user can open a run's files.
+pub fn runs_dir() -> String {
+    // SAFETY: getuid cannot fail and touches no memory.
+    let uid = unsafe { libc::getuid() };
+    format!("/tmp/formation-{uid}")
+}
+
 /// The directory holding a run's iceoryx2 files.
 pub fn run_root(namespace: &str) -> String {
-    format!("/tmp/iceoryx2/{namespace}")
+    format!("{}/{namespace}", runs_dir())
+}
+
+/// Creates `dir` with mode 0700 if it is missing, and refuses one that another user owns or that
+/// others may enter.
+fn ensure_private_dir(dir: &str) -> std::io::Result<()> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    match std::fs::DirBuilder::new().mode(0o700).create(dir) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+        Err(e) => return Err(e),
+    }
+    let meta = std::fs::symlink_metadata(dir)?;
+    // SAFETY: getuid cannot fail and touches no memory.
+    let uid = unsafe { libc::getuid() };
+    if !meta.is_dir() || meta.uid() != uid {
+        return Err(std::io::Error::other(format!(
+            "{dir} is not a directory of this user's"
+        )));
+    }
+    if meta.permissions().mode() & 0o077 != 0 {
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))?;
+    }
+    Ok(())
 }
 
 /// One process's connection to a run.
 pub struct RunIpc {
     node: Node<ipc::Service>,
     vehicle_count: usize,
+    epoch_ns: u64,
 }
 
 impl Debug for RunIpc {
@@ -261,7 +328,21 @@ impl RunIpc {
         Ok(Self {
             node,
             vehicle_count,
+            epoch_ns: crate::process::monotonic_ns(),
         })
+    }
+
+    /// Removes what the run's dead nodes (processes killed, or gone without cleaning up) left:
+    /// their ports on every service and their files. Returns how many nodes were cleaned up and
+    /// how many could not be.
+    pub fn cleanup_dead_nodes(&self) -> (u64, u64) {
+        let state = self.node.try_cleanup_dead_nodes();
+        (state.cleanups, state.failed_cleanups)
+    }
+
+    /// When this process joined the run (CLOCK_MONOTONIC, ns): the epoch of its samples.
+    pub fn epoch_ns(&self) -> u64 {
+        self.epoch_ns
     }
 
     fn service<T: Sample>(
@@ -327,6 +408,7 @@ impl RunIpc {
             notifier,
             topic,
             published: 0,
+            epoch_ns: self.epoch_ns,
         })
     }
 
@@ -352,7 +434,7 @@ impl RunIpc {
             listener,
             topic,
             vehicle_count: self.vehicle_count,
-            last_seq: None,
+            last: None,
             counts: Counts::default(),
         })
     }
@@ -364,6 +446,7 @@ pub struct Outbox<T: Sample> {
     notifier: Option<Notifier<ipc::Service>>,
     topic: Topic,
     published: u64,
+    epoch_ns: u64,
 }
 
 impl<T: Sample> Debug for Outbox<T> {
@@ -378,7 +461,18 @@ impl<T: Sample> Debug for Outbox<T> {
 impl<T: Sample> Outbox<T> {
     /// Publishes `sample` (copied into shared memory; nothing is allocated) and wakes the
     /// sleeping subscribers if this outbox was opened with `wake`.
-    pub fn publish(&mut self, sample: T) -> Result<(), IpcError> {
+    pub fn publish(&mut self, mut sample: T) -> Result<(), IpcError> {
+        sample.stamp_mut().epoch_ns = self.epoch_ns;
+        self.send(sample)
+    }
+
+    /// Publishes `sample` with its stamp exactly as given, epoch included: how the
+    /// fault-injection tests impersonate another publisher. The processes use [`Self::publish`].
+    pub fn publish_as_given(&mut self, sample: T) -> Result<(), IpcError> {
+        self.send(sample)
+    }
+
+    fn send(&mut self, sample: T) -> Result<(), IpcError> {
         let loan = self
             .publisher
             .loan_uninit()
@@ -434,6 +528,8 @@ pub struct Counts {
     /// Sequence numbers skipped between two accepted samples: samples lost on the way (overwritten
     /// in a full queue, or never sent).
     pub lost: u64,
+    /// Times the publisher came back with a new epoch (a restarted process).
+    pub publisher_restarts: u64,
 }
 
 /// A subscriber that checks every sample before handing it on.
@@ -442,7 +538,8 @@ pub struct Checked<T: Sample> {
     listener: Option<Listener<ipc::Service>>,
     topic: Topic,
     vehicle_count: usize,
-    last_seq: Option<u64>,
+    /// The (epoch, sequence number) of the last accepted sample.
+    last: Option<(u64, u64)>,
     counts: Counts,
 }
 
@@ -490,16 +587,24 @@ impl<T: Sample> Checked<T> {
             self.counts.dropped_invalid += 1;
             return None;
         }
-        let seq = value.stamp().seq;
-        match self.last_seq {
-            Some(last) if seq <= last => {
+        let (epoch, seq) = (value.stamp().epoch_ns, value.stamp().seq);
+        match self.last {
+            // A dead incarnation's sample, or a sequence number not moving forward.
+            Some((last_epoch, last_seq))
+                if epoch < last_epoch || (epoch == last_epoch && seq <= last_seq) =>
+            {
                 self.counts.dropped_invalid += 1;
                 return None;
             }
-            Some(last) => self.counts.lost += seq - last - 1,
+            Some((last_epoch, last_seq)) if epoch == last_epoch => {
+                self.counts.lost += seq - last_seq - 1;
+            }
+            // A restarted publisher: its sequence starts afresh (what it did not send while it
+            // was down is not counted as lost here; the launcher accounts for its outage).
+            Some(_) => self.counts.publisher_restarts += 1,
             None => {}
         }
-        self.last_seq = Some(seq);
+        self.last = Some((epoch, seq));
         self.counts.received += 1;
         Some(value)
     }
@@ -646,7 +751,8 @@ mod tests {
                 Counts {
                     received: 3,
                     dropped_invalid: 2,
-                    lost: 2
+                    lost: 2,
+                    publisher_restarts: 0,
                 }
             );
             outbox.publish(command(5, 0.1)).unwrap();
@@ -656,6 +762,80 @@ mod tests {
         }
         remove_run_files(&ns).unwrap();
         assert_eq!(run_files(&ns), Vec::<String>::new());
+    }
+
+    #[test]
+    fn a_restarted_publisher_starts_afresh_and_a_dead_ones_samples_are_refused() {
+        let ns = namespace("epoch");
+        {
+            let receiver = RunIpc::open(&ns, "receiver", 3).unwrap();
+            let mut inbox = receiver
+                .subscriber::<ActuatorSample>(Topic::Actuator(1), false)
+                .unwrap();
+            let old = RunIpc::open(&ns, "old", 3).unwrap();
+            let mut first = old
+                .publisher::<ActuatorSample>(Topic::Actuator(1), false)
+                .unwrap();
+            for seq in 0..5 {
+                first.publish(command(seq, 0.5)).unwrap();
+            }
+            let epoch = old.epoch_ns();
+            drop(first);
+            drop(old);
+            // The restarted process joins later, so its epoch is later; it counts from 0 again.
+            let new = RunIpc::open(&ns, "new", 3).unwrap();
+            assert!(new.epoch_ns() > epoch);
+            let mut second = new
+                .publisher::<ActuatorSample>(Topic::Actuator(1), false)
+                .unwrap();
+            second.publish(command(0, 0.6)).unwrap();
+            second.publish(command(1, 0.7)).unwrap();
+            // A sample of the dead incarnation still on its way (its epoch, a later seq).
+            let mut stale = command(9, 0.9);
+            stale.stamp.epoch_ns = epoch;
+            second.publish_as_given(stale).unwrap();
+            second.publish(command(2, 0.8)).unwrap();
+            let got: Vec<f64> = std::iter::from_fn(|| inbox.take().unwrap())
+                .map(|s| s.command().throttle)
+                .collect();
+            assert_eq!(got, vec![0.5, 0.5, 0.5, 0.5, 0.5, 0.6, 0.7, 0.8]);
+            assert_eq!(
+                inbox.counts(),
+                Counts {
+                    received: 8,
+                    dropped_invalid: 1,
+                    lost: 0,
+                    publisher_restarts: 1,
+                }
+            );
+        }
+        remove_run_files(&ns).unwrap();
+    }
+
+    #[test]
+    fn a_runs_files_are_the_users_alone() {
+        use std::os::unix::fs::PermissionsExt;
+        let ns = namespace("perm");
+        {
+            let run = RunIpc::open(&ns, "owner", 3).unwrap();
+            let _outbox = run
+                .publisher::<ActuatorSample>(Topic::Actuator(0), true)
+                .unwrap();
+            let _inbox = run
+                .subscriber::<ActuatorSample>(Topic::Actuator(0), true)
+                .unwrap();
+            let mode = |p: &str| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode(&runs_dir()), 0o700, "{}", runs_dir());
+            let shm: Vec<String> = run_files(&ns)
+                .into_iter()
+                .filter(|f| f.starts_with("/dev/shm/"))
+                .collect();
+            assert!(!shm.is_empty());
+            for f in &shm {
+                assert_eq!(mode(f) & 0o077, 0, "{f} is open to others");
+            }
+        }
+        remove_run_files(&ns).unwrap();
     }
 
     #[test]

@@ -9,6 +9,7 @@
 pub mod aircraft;
 pub mod alloc_count;
 pub mod command;
+pub mod failsafe;
 pub mod formation;
 pub mod ipc;
 pub mod loop_stats;

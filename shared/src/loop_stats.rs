@@ -8,6 +8,7 @@
 //! the newest input are kept as histograms.
 
 use crate::alloc_count::AllocationCounts;
+use crate::failsafe::StalenessWatch;
 use crate::samples::{IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp};
 use hdrhistogram::Histogram;
 
@@ -96,6 +97,7 @@ pub struct LoopAccount {
     allocations_at_steady_state: Option<AllocationCounts>,
     allocations_now: AllocationCounts,
     late_inputs: u64,
+    failsafe: (u64, u64, u64, u64),
 }
 
 impl LoopAccount {
@@ -121,7 +123,28 @@ impl LoopAccount {
             allocations_at_steady_state: None,
             allocations_now: AllocationCounts::default(),
             late_inputs: 0,
+            failsafe: (0, 0, 0, 0),
         }
+    }
+
+    /// Notes the loop's fail-safe so far from its staleness watches (the sim has one per
+    /// aircraft): entries and cycles summed, and the latest spell of any.
+    pub fn note_failsafe<'a>(&mut self, watches: impl IntoIterator<Item = &'a StalenessWatch>) {
+        let (mut entries, mut cycles) = (0, 0);
+        let mut latest: Option<(u64, Option<u64>)> = None;
+        for w in watches {
+            entries += w.entries();
+            cycles += w.cycles();
+            if let Some(spell) = w.last_spell() {
+                // A spell in force outranks ended ones; among equals the later start wins.
+                let key = |s: &(u64, Option<u64>)| (s.1.is_none(), s.0);
+                if latest.is_none_or(|l| key(&spell) > key(&l)) {
+                    latest = Some(spell);
+                }
+            }
+        }
+        let (entered, left) = latest.map_or((0, 0), |(e, l)| (e, l.unwrap_or(0)));
+        self.failsafe = (entries, cycles, entered, left);
     }
 
     /// Notes the process's allocation counts (from [`crate::alloc_count::counts`]) after a
@@ -226,6 +249,10 @@ impl LoopAccount {
                 .map_or(u64::MAX, |base| self.allocations_now.pool - base.pool),
             pool_high_water_blocks: self.allocations_now.pool_high_water,
             late_inputs: self.late_inputs,
+            failsafe_entries: self.failsafe.0,
+            failsafe_cycles: self.failsafe.1,
+            failsafe_entered_ns: self.failsafe.2,
+            failsafe_left_ns: self.failsafe.3,
         }
     }
 }

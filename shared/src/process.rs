@@ -53,6 +53,25 @@ pub struct ProcessArgs {
     /// loop's wake-up (`--rt` orders them with priorities instead).
     #[arg(long, conflicts_with = "rt")]
     pub sched_idle: bool,
+    /// Rejoin a run already flying, whose first release was at this CLOCK_MONOTONIC time (ns):
+    /// how the launcher restarts a process that died. The process announces Ready and goes on at
+    /// the run's current release without waiting for a start.
+    #[arg(long)]
+    pub join_at_ns: Option<u64>,
+}
+
+/// How often every process publishes its loop statistics, which are also its heartbeat: the
+/// launcher takes a process whose statistics stop for [`HANG_AFTER_S`] as hung.
+pub const HEARTBEAT_PERIOD_S: f64 = 0.1;
+
+/// Seconds without a heartbeat after which the launcher treats a process as hung (ten
+/// heartbeats missed: longer than any MPC cycle seen here, shorter than the 1.28 s of states a
+/// subscriber's queue holds).
+pub const HANG_AFTER_S: f64 = 1.0;
+
+/// Cycles between two heartbeats of a loop with period `period_s`.
+pub fn heartbeat_every(period_s: f64) -> u64 {
+    (HEARTBEAT_PERIOD_S / period_s).round().max(1.0) as u64
 }
 
 /// `--mode`.
@@ -282,9 +301,17 @@ impl LauncherLink {
     }
 
     /// Announces Ready, then waits for the launcher's Start; returns its first release time.
-    pub fn ready_and_wait_for_start(&mut self, timeout: Duration) -> Result<u64, ProcessError> {
+    /// With `join_at_ns` (a restart into a run already flying) it returns that at once.
+    pub fn ready_and_wait_for_start(
+        &mut self,
+        timeout: Duration,
+        join_at_ns: Option<u64>,
+    ) -> Result<u64, ProcessError> {
         self.timeout = timeout;
         self.announce(ProcessState::Ready)?;
+        if let Some(start) = join_at_ns {
+            return Ok(start);
+        }
         let began = monotonic_ns();
         loop {
             if let Some(start) = self.poll()? {
@@ -510,6 +537,8 @@ pub fn untraced_stamp(seq: u64, sim_time_ns: u64) -> Stamp {
         publish_ns: monotonic_ns(),
         source_seq: Stamp::NO_SOURCE,
         source_publish_ns: 0,
+        // Set by the outbox.
+        epoch_ns: 0,
     }
 }
 

@@ -59,6 +59,11 @@ pub struct Stamp {
     pub source_seq: u64,
     /// When that input was published (CLOCK_MONOTONIC, ns; 0: none).
     pub source_publish_ns: u64,
+    /// When the publishing process joined the run (CLOCK_MONOTONIC, ns), set by the outbox
+    /// that sends the sample: a restarted publisher has a later epoch, so its sequence numbers
+    /// start afresh without being taken for old ones, and a sample from a dead incarnation
+    /// (an older epoch) is refused.
+    pub epoch_ns: u64,
 }
 
 impl Stamp {
@@ -513,6 +518,18 @@ pub struct LoopStatsSample {
     /// Inputs that came too late for the cycle they were meant for, which ran on the previous
     /// one instead (the sim: actuator commands after their window, the previous command held).
     pub late_inputs: u64,
+    /// Times the loop entered its fail-safe because an input went stale (DESIGN section 6):
+    /// an autopilot without fresh guidance holding wings level at its altitude and airspeed, the
+    /// sim without fresh actuator commands holding an aircraft's trim, the MPC without fresh
+    /// states not planning.
+    pub failsafe_entries: u64,
+    /// Cycles run in the fail-safe.
+    pub failsafe_cycles: u64,
+    /// When the latest fail-safe spell began (CLOCK_MONOTONIC, ns); 0 before any. With
+    /// `failsafe_left_ns` it tells the launcher of a spell shorter than a heartbeat too.
+    pub failsafe_entered_ns: u64,
+    /// When that spell ended (ns); 0 while it lasts (or before any).
+    pub failsafe_left_ns: u64,
 }
 
 /// Cycles a loop runs before its allocations are counted as steady state (start-up fills
@@ -658,16 +675,16 @@ impl MpcCycleSample {
 
 // The layouts are part of the protocol between separately built binaries: any change must be
 // deliberate.
-const _: () = assert!(size_of::<ControlSample>() == 40 + 16);
-const _: () = assert!(size_of::<StatusSample>() == 40 + 16);
-const _: () = assert!(size_of::<MpcCycleSample>() == 40 + 16 + MAX_SOLVES * (4 + 4 + 8 + 8));
-const _: () = assert!(size_of::<Stamp>() == 40);
-const _: () = assert!(size_of::<VehicleStateSample>() == 40 + 8 + 8 + 8 * 18);
-const _: () = assert!(size_of::<ActuatorSample>() == 40 + 8 + 32);
-const _: () = assert!(size_of::<GuidanceSample>() == 40 + 8 + 8 + 40);
+const _: () = assert!(size_of::<ControlSample>() == 48 + 16);
+const _: () = assert!(size_of::<StatusSample>() == 48 + 16);
+const _: () = assert!(size_of::<MpcCycleSample>() == 48 + 16 + MAX_SOLVES * (4 + 4 + 8 + 8));
+const _: () = assert!(size_of::<Stamp>() == 48);
+const _: () = assert!(size_of::<VehicleStateSample>() == 48 + 8 + 8 + 8 * 18);
+const _: () = assert!(size_of::<ActuatorSample>() == 48 + 8 + 32);
+const _: () = assert!(size_of::<GuidanceSample>() == 48 + 8 + 8 + 40);
 const _: () = assert!(
     size_of::<PredictedPathSample>()
-        == 40
+        == 48
             + 8
             + 16
             + 8 * (3 * (PATH_CAPACITY + 1) * 2 + 3 * PATH_CAPACITY + PATH_CAPACITY)
@@ -676,7 +693,7 @@ const _: () = assert!(
 const _: () = assert!(size_of::<PercentilesNs>() == 48);
 const _: () = assert!(size_of::<IpcCounts>() == 32);
 const _: () =
-    assert!(size_of::<LoopStatsSample>() == 40 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 4 * 8);
+    assert!(size_of::<LoopStatsSample>() == 48 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 8 * 8);
 
 #[cfg(test)]
 mod tests {

@@ -1285,7 +1285,7 @@ fn the_collision_distance_is_three_metres() {
 
 // ---- the shipped scenarios ----
 
-const SHIPPED: [(&str, &str); 6] = [
+const SHIPPED: [(&str, &str); 7] = [
     (
         "triangle.toml",
         include_str!("../../../scenarios/triangle.toml"),
@@ -1307,7 +1307,22 @@ const SHIPPED: [(&str, &str); 6] = [
         "swarm9.toml",
         include_str!("../../../scenarios/swarm9.toml"),
     ),
+    (
+        "circuit.toml",
+        include_str!("../../../scenarios/circuit.toml"),
+    ),
 ];
+
+#[test]
+fn the_soak_circuit_is_closed_and_laps_in_about_200_s() {
+    let c = shipped("circuit.toml");
+    assert!(c.route.is_closed());
+    let lap = c.route.lap_duration_s();
+    assert!((190.0..215.0).contains(&lap), "{lap}");
+    // An hour's soak flies the same lap over and over: the route one lap on is where it was.
+    let (a, b) = (c.route.at_time(50.0), c.route.at_time(50.0 + 17.0 * lap));
+    assert!((a.position_ned_m - b.position_ned_m).norm() < 1e-6);
+}
 
 fn shipped(name: &str) -> Scenario {
     let (file, text) = SHIPPED.iter().find(|(f, _)| *f == name).unwrap();
