@@ -58,7 +58,15 @@ fn render(steps: &[Step]) -> String {
                 if !out.is_empty() {
                     out.push('.');
                 }
-                out.push_str(k);
+                // As TOML would write it: a key that is not bare (`""`, `"a.b"`) in quotes.
+                let bare = !k.is_empty()
+                    && k.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+                if bare {
+                    out.push_str(k);
+                } else {
+                    out.push_str(&format!("{k:?}"));
+                }
             }
             Step::Index(i) => out.push_str(&format!("[{i}]")),
         }
@@ -66,26 +74,27 @@ fn render(steps: &[Step]) -> String {
     out
 }
 
-/// The scenario text with its parsed, spanned tree (when it parses as TOML at all).
+/// The scenario text with its parsed, spanned tree. Where the text is not TOML, the tree is what
+/// the parser recovers around the broken parts, so that a syntax error inside a key or value that
+/// did parse (`horizon = 2x0`, an unterminated string) can still name it.
 pub(super) struct Locator<'a> {
     text: &'a str,
-    root: Option<Spanned<DeTable<'a>>>,
+    root: Spanned<DeTable<'a>>,
 }
 
 impl<'a> Locator<'a> {
     pub(super) fn new(text: &'a str) -> Self {
         Self {
             text,
-            root: DeTable::parse(text).ok(),
+            root: DeTable::parse_recoverable(text).0,
         }
     }
 
     /// The key path of the innermost key or value whose span holds `offset`, e.g.
-    /// `mpc.weights.position`; `None` outside every key (or if the text is not TOML).
+    /// `mpc.weights.position`; `None` outside every key.
     pub(super) fn path_at(&self, offset: usize) -> Option<String> {
-        let root = self.root.as_ref()?;
         let mut steps = Vec::new();
-        if search_table(root.get_ref(), offset, &mut steps) {
+        if search_table(self.root.get_ref(), offset, &mut steps) {
             Some(render(&steps))
         } else {
             None
@@ -95,8 +104,7 @@ impl<'a> Locator<'a> {
     /// The line of the key (or array element) a path names. Where the path goes deeper than the
     /// file (a key left to its default), the line of the deepest part that is there.
     pub(super) fn line_of(&self, path: &str) -> Option<usize> {
-        let root = self.root.as_ref()?;
-        let mut table = Some(root.get_ref());
+        let mut table = Some(self.root.get_ref());
         let mut array: Option<&[Spanned<DeValue<'a>>]> = None;
         let mut found: Option<usize> = None;
         for step in parse_path(path) {
@@ -138,6 +146,11 @@ fn contains(span: &std::ops::Range<usize>, offset: usize) -> bool {
 /// child is searched.
 fn search_table(table: &DeTable<'_>, offset: usize, steps: &mut Vec<Step>) -> bool {
     for (key, value) in table.iter() {
+        // A key with an empty span is no key of the text: the parser's stand-in, in a tree it
+        // recovered, for one that is missing (`= 1`).
+        if key.span().is_empty() {
+            continue;
+        }
         steps.push(Step::Key(key.get_ref().to_string()));
         if search_value(value, offset, steps) || contains(&key.span(), offset) {
             return true;
@@ -219,5 +232,24 @@ mod tests {
         let p = "route.waypoints[2].altitude_m";
         assert_eq!(render(&parse_path(p)), p);
         assert_eq!(render(&parse_path("a[1][2].b")), "a[1][2].b");
+        let odd = [
+            Step::Key("a.b".into()),
+            Step::Key(String::new()),
+            Step::Index(1),
+        ];
+        assert_eq!(render(&odd), "\"a.b\".\"\"[1]");
+    }
+
+    #[test]
+    fn a_recovered_tree_names_keys_around_syntax_errors_but_not_missing_ones() {
+        let text = "[mpc]\nhorizon = 2x0\n= [1, =]\n";
+        let loc = Locator::new(text);
+        assert_eq!(
+            loc.path_at(text.find("2x0").unwrap()).as_deref(),
+            Some("mpc.horizon")
+        );
+        // The key left out is the parser's stand-in, with an empty span: nothing to name.
+        assert_eq!(loc.path_at(text.find("[1").unwrap()), None);
+        assert_eq!(Locator::new("\"\" = 1").path_at(0).as_deref(), Some("\"\""));
     }
 }

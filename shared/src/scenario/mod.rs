@@ -128,7 +128,9 @@
 //! (no two vehicles closer than `d_min_m`, none within an obstacle's radius plus margin).
 //!
 //! Errors name the file, the line where there is one, and the field path
-//! (`mpc.control_horizon`, `route.waypoints[2].airspeed_mps`), and say what is wrong.
+//! (`mpc.control_horizon`, `route.waypoints[2].airspeed_mps`), and say what is wrong. A text that
+//! is not TOML gets line and column, and the key the error lies in where the parser could recover
+//! it (`horizon = 2x0`), not where it cannot (a duplicate key, a key with no value).
 
 mod locate;
 mod raw;
@@ -955,7 +957,7 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
     let duration_s = cx.positive("duration_s", raw.duration_s)?;
     let aircraft = aircraft(cx, raw.aircraft)?;
     let rates = rates(cx, &raw.rates)?;
-    let mpc = mpc(cx, &raw.mpc, &rates)?;
+    let mpc = mpc(cx, &raw.mpc, &raw.rates, &rates)?;
     let count = raw.vehicles.count;
     if !(1..=MAX_VEHICLES).contains(&count) {
         return Err(cx.err(
@@ -1101,7 +1103,7 @@ fn rates(cx: &Ctx<'_>, raw: &RawRates) -> Result<Rates> {
     Ok(rates)
 }
 
-fn mpc(cx: &Ctx<'_>, raw: &RawMpc, rates: &Rates) -> Result<MpcSettings> {
+fn mpc(cx: &Ctx<'_>, raw: &RawMpc, raw_rates: &RawRates, rates: &Rates) -> Result<MpcSettings> {
     let prediction_step_s = cx.positive("mpc.prediction_step_s", raw.prediction_step_s)?;
     let np = raw.horizon;
     let horizon_check = |field: &str, value: usize, max: usize, why: &str| {
@@ -1164,6 +1166,22 @@ fn mpc(cx: &Ctx<'_>, raw: &RawMpc, rates: &Rates) -> Result<MpcSettings> {
         Some(d) => cx.non_negative("mpc.compute_delay_s", d)?,
         None => rates.autopilot_period_s,
     };
+    if raw.compute_delay_s.is_none() && compute_delay_s >= rates.mpc_period_s {
+        // The default delay, one autopilot period, is too long only when the MPC runs at the
+        // autopilot's rate. Blame the rate the file gave: a key left out has no line to point at
+        // (and with no `[mpc]` table, nothing of `mpc` has one).
+        return Err(cx.err(
+            "rates.mpc_hz",
+            Problem::OutOfRange {
+                value: raw_rates.mpc_hz,
+                allowed: format!(
+                    "below rates.autopilot_hz ({} Hz) while mpc.compute_delay_s is left to its \
+                     default, one autopilot period, which must be less than one MPC period",
+                    raw_rates.autopilot_hz
+                ),
+            },
+        ));
+    }
     if compute_delay_s >= rates.mpc_period_s {
         return Err(cx.err(
             "mpc.compute_delay_s",

@@ -378,6 +378,32 @@ fn missing_keys_and_broken_toml_are_refused() {
     );
     assert_parse_error(&edit("[mpc]", "[mpc"), base_line("[mpc]"), None, "");
     assert_parse_error("name = \"unterminated\n", 1, None, "");
+    // A syntax error inside a key's value names the key: the parser recovers the rest.
+    assert_parse_error(
+        &edit("horizon = 20", "horizon = 2x0"),
+        base_line("horizon = 20"),
+        Some("mpc.horizon"),
+        "",
+    );
+    assert_parse_error(
+        &edit("altitude_m = 130.0", "altitude_m = 13x0.0"),
+        base_line("altitude_m = 130.0"),
+        Some("route.waypoints[2].altitude_m"),
+        "invalid float",
+    );
+    // A key left out has nothing to name; a quoted key that is not bare is quoted in the path.
+    assert_parse_error(
+        &edit("horizon = 20", "= 20"),
+        base_line("horizon = 20"),
+        None,
+        "",
+    );
+    assert_parse_error(
+        &edit("horizon = 20", "\"hori zon\" = 20"),
+        base_line("horizon = 20"),
+        Some("mpc.\"hori zon\""),
+        "unknown field",
+    );
     assert_parse_error(
         &edit("horizon = 20", "horizon = 20\nhorizon = 21"),
         base_line("horizon = 20") + 1,
@@ -1107,6 +1133,19 @@ fn mpc_settings_are_checked() {
         "mpc.compute_delay_s",
         "must not be negative",
     );
+    // Left to its default, one autopilot period, the delay is too long only for an MPC as fast
+    // as the autopilot: the rate is blamed, at its line, even with no `[mpc]` table to point at.
+    let e = assert_invalid(
+        &edit("mpc_hz = 10.0", "mpc_hz = 200.0"),
+        "rates.mpc_hz",
+        "below rates.autopilot_hz (200 Hz) while mpc.compute_delay_s is left to its default",
+    );
+    assert_eq!(e.line(), Some(base_line("mpc_hz")), "{e}");
+    let no_mpc = "name = \"x\"\nduration_s = 60\n[formation]\nshape = \"column\"\nspacing_m = 30\n\
+                  [route]\nkind = \"racetrack\"\nstraight_length_m = 1000\nturn_radius_m = 300\n\
+                  altitude_m = 100\nairspeed_mps = 25\n[rates]\nautopilot_hz = 10\n";
+    let e = assert_invalid(no_mpc, "rates.mpc_hz", "is 10, must be below");
+    assert_eq!(e.line(), Some(12), "the [rates] header: {e}");
     let s = load(&edit(
         "mode = \"centralized\"",
         "mode = \"decentralized\"\ncompute_delay_s = 0.02",
@@ -1505,30 +1544,724 @@ fn seeds() -> Vec<&'static str> {
     s
 }
 
+/// The file name the robustness tests give; every error must start with it.
+const FUZZ: &str = "fuzz.toml";
+
+/// Lines of `text` as an editor numbers them: after a final newline there is one more, empty,
+/// line, where an error about the end of the text points.
+fn line_count(text: &str) -> usize {
+    text.matches('\n').count() + 1
+}
+
+/// What every error promises, whatever the text: it starts with `fuzz.toml:<line>:`, the line
+/// one of the text's; a parse error goes on with its column, and names the key path it is in
+/// where the text is well-formed TOML (the schema's errors: an unknown key, a wrong type, a
+/// missing key) or where the parser could recover the key around a syntax error; a semantic
+/// error names its field, on a line that mentions it.
+fn check_error(text: &str, e: &ScenarioError) -> std::result::Result<(), TestCaseError> {
+    let msg = e.to_string();
+    let lines = line_count(text);
+    match e {
+        ScenarioError::Parse {
+            file,
+            line,
+            column,
+            field,
+            message,
+        } => {
+            prop_assert_eq!(file, FUZZ);
+            prop_assert!(
+                (1..=lines).contains(line),
+                "line {} of {}: {}",
+                line,
+                lines,
+                msg
+            );
+            let line_text = text.split('\n').nth(line - 1).unwrap_or("");
+            prop_assert!(
+                (1..=line_text.chars().count() + 1).contains(column),
+                "column {} of `{}`: {}",
+                column,
+                line_text,
+                msg
+            );
+            let at = format!("{FUZZ}:{line}:{column}: ");
+            prop_assert!(msg.starts_with(&at), "{}", msg);
+            prop_assert!(!message.is_empty(), "{}", msg);
+            match field {
+                Some(f) => {
+                    prop_assert!(!f.is_empty(), "{}", msg);
+                    prop_assert!(msg.starts_with(&format!("{at}`{f}`: ")), "{}", msg);
+                }
+                None => {
+                    // Well-formed TOML fails only the schema, and the schema's errors sit in a key
+                    // or value, but for a top-level key left out: the document as a whole is at
+                    // fault, at 1:1, and the message names the key.
+                    if toml::de::DeTable::parse(text).is_ok() {
+                        prop_assert!(
+                            (*line, *column) == (1, 1) && message.starts_with("missing field `"),
+                            "a schema error without its field: {}",
+                            msg
+                        );
+                    }
+                }
+            }
+        }
+        ScenarioError::Invalid {
+            file, line, field, ..
+        } => {
+            prop_assert_eq!(file, FUZZ);
+            // Every field blamed is in the file, or sits in a table that is: the top-level
+            // tables a scenario must have, or the one whose values make a default wrong.
+            let Some(line) = *line else {
+                return Err(TestCaseError::fail(format!("no line: {msg}")));
+            };
+            prop_assert!(
+                (1..=lines).contains(&line),
+                "line {} of {}: {}",
+                line,
+                lines,
+                msg
+            );
+            prop_assert!(
+                msg.starts_with(&format!("{FUZZ}:{line}: `{field}` ")),
+                "{}",
+                msg
+            );
+            // The line is the field's, or its nearest enclosing key's: it mentions one of the
+            // path's keys, or it is an element of an array the path indexes.
+            let line_text = text.split('\n').nth(line - 1).unwrap_or("");
+            let keys: Vec<&str> = field
+                .split(['.', '[', ']'])
+                .filter(|k| !k.is_empty() && !k.chars().all(|c| c.is_ascii_digit()))
+                .collect();
+            prop_assert!(!keys.is_empty(), "{}", msg);
+            prop_assert!(
+                keys.iter().any(|k| line_text.contains(k)) || field.contains('['),
+                "line {} (`{}`) does not mention {}: {}",
+                line,
+                line_text,
+                field,
+                msg
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The robustness tests' settings: deterministic (a fixed seed, no failure files) unless
+/// `PROPTEST_CASES` or `PROPTEST_RNG_SEED` ask for a longer or another run.
+fn fuzz_config(cases: u32) -> ProptestConfig {
+    let env = ProptestConfig::default();
+    let given = |name: &str| std::env::var_os(name).is_some();
+    ProptestConfig {
+        cases: if given("PROPTEST_CASES") {
+            env.cases
+        } else {
+            cases
+        },
+        rng_seed: if given("PROPTEST_RNG_SEED") {
+            env.rng_seed
+        } else {
+            proptest::test_runner::RngSeed::Fixed(0x5ce7a210)
+        },
+        failure_persistence: None,
+        ..env
+    }
+}
+
+// ---- the seeds' structure, read independently of the parser under test ----
+
+/// The type of a value in the schema.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    Number,
+    Text,
+    Bool,
+    Array,
+    Table,
+}
+
+/// Every key of the schema but the aircraft parameters': the table it belongs to (`""` the top
+/// level, `[]` any element of an array of tables), its name, the type of its value.
+const SCHEMA: &[(&str, &str, Kind)] = {
+    use Kind::*;
+    &[
+        ("", "name", Text),
+        ("", "duration_s", Number),
+        ("", "aircraft", Table),
+        ("", "formation", Table),
+        ("", "vehicles", Table),
+        ("", "route", Table),
+        ("", "obstacles", Array),
+        ("", "wind", Table),
+        ("", "rates", Table),
+        ("", "mpc", Table),
+        ("", "realtime", Table),
+        ("aircraft", "model", Text),
+        ("aircraft", "params", Table),
+        ("formation", "shape", Text),
+        ("formation", "spacing_m", Number),
+        ("formation", "architecture", Text),
+        ("formation", "offsets", Array),
+        ("formation", "events", Array),
+        ("formation.events[]", "at_s", Number),
+        ("formation.events[]", "shape", Text),
+        ("formation.events[]", "spacing_m", Number),
+        ("formation.events[]", "offsets", Array),
+        ("formation.events[]", "swap", Array),
+        ("formation.events[]", "description", Text),
+        ("vehicles", "count", Number),
+        ("vehicles", "initial", Array),
+        ("vehicles.initial[]", "north_m", Number),
+        ("vehicles.initial[]", "east_m", Number),
+        ("vehicles.initial[]", "altitude_m", Number),
+        ("vehicles.initial[]", "course_deg", Number),
+        ("vehicles.initial[]", "airspeed_mps", Number),
+        ("route", "kind", Text),
+        ("route", "waypoints", Array),
+        ("route", "closed", Bool),
+        ("route", "turn_radius_m", Number),
+        ("route", "center_north_m", Number),
+        ("route", "center_east_m", Number),
+        ("route", "heading_deg", Number),
+        ("route", "altitude_m", Number),
+        ("route", "airspeed_mps", Number),
+        ("route", "straight_length_m", Number),
+        ("route", "clockwise", Bool),
+        ("route", "loop_radius_m", Number),
+        ("route.waypoints[]", "north_m", Number),
+        ("route.waypoints[]", "east_m", Number),
+        ("route.waypoints[]", "altitude_m", Number),
+        ("route.waypoints[]", "airspeed_mps", Number),
+        ("obstacles[]", "north_m", Number),
+        ("obstacles[]", "east_m", Number),
+        ("obstacles[]", "radius_m", Number),
+        ("obstacles[]", "top_altitude_m", Number),
+        ("obstacles[]", "velocity_north_mps", Number),
+        ("obstacles[]", "velocity_east_mps", Number),
+        ("wind", "north_mps", Number),
+        ("wind", "east_mps", Number),
+        ("wind", "down_mps", Number),
+        ("wind", "gusts", Text),
+        ("wind", "seed", Number),
+        ("rates", "physics_hz", Number),
+        ("rates", "autopilot_hz", Number),
+        ("rates", "mpc_hz", Number),
+        ("mpc", "prediction_step_s", Number),
+        ("mpc", "horizon", Number),
+        ("mpc", "control_horizon", Number),
+        ("mpc", "constraint_horizon", Number),
+        ("mpc", "weights", Table),
+        ("mpc", "bounds", Table),
+        ("mpc", "d_min_m", Number),
+        ("mpc", "obstacle_margin_m", Number),
+        ("mpc", "slack_penalty", Number),
+        ("mpc", "mode", Text),
+        ("mpc", "linear_solver", Text),
+        ("mpc", "compute_delay_s", Number),
+        ("mpc.weights", "position", Number),
+        ("mpc.weights", "velocity", Number),
+        ("mpc.weights", "acceleration", Number),
+        ("mpc.weights", "terminal_position", Number),
+        ("mpc.weights", "terminal_velocity", Number),
+        ("mpc.weights", "vertical_scale", Number),
+        ("mpc.bounds", "airspeed_min_mps", Number),
+        ("mpc.bounds", "airspeed_max_mps", Number),
+        ("mpc.bounds", "bank_max_deg", Number),
+        ("mpc.bounds", "climb_rate_max_mps", Number),
+        ("mpc.bounds", "accel_along_max_mps2", Number),
+        ("mpc.bounds", "accel_vertical_max_mps2", Number),
+        ("mpc.bounds", "altitude_min_m", Number),
+        ("mpc.bounds", "altitude_max_m", Number),
+        ("realtime", "priorities", Table),
+        ("realtime", "pin", Table),
+        ("realtime.priorities", "sim", Number),
+        ("realtime.priorities", "autopilot", Number),
+        ("realtime.priorities", "mpc", Number),
+        ("realtime.pin", "sim", Number),
+        ("realtime.pin", "autopilot", Number),
+        ("realtime.pin", "mpc", Number),
+    ]
+};
+
+/// `formation.events[1]` -> `formation.events[]`, the name SCHEMA gives any element.
+fn schema_table(table: &str) -> String {
+    let mut out = String::new();
+    let mut in_index = false;
+    for c in table.chars() {
+        match c {
+            '[' => {
+                in_index = true;
+                out.push_str("[]");
+            }
+            ']' => in_index = false,
+            _ if !in_index => out.push(c),
+            _ => {}
+        }
+    }
+    out
+}
+
+fn is_schema_key(table: &str, key: &str) -> bool {
+    let t = schema_table(table);
+    SCHEMA.iter().any(|(st, k, _)| *st == t && *k == key)
+}
+
+/// The type of a value as a seed writes it.
+fn kind_of(value: &str) -> Kind {
+    match value.trim_start().chars().next() {
+        Some('"') => Kind::Text,
+        Some('t' | 'f') => Kind::Bool,
+        Some('[') => Kind::Array,
+        Some('{') => Kind::Table,
+        _ => Kind::Number,
+    }
+}
+
+/// One value of a seed, as the test reads it.
+#[derive(Debug, Clone)]
+struct SeedValue {
+    /// 0-based line.
+    line: usize,
+    /// Key path, e.g. `route.waypoints[2].altitude_m`.
+    path: String,
+    kind: Kind,
+    /// Where it is written.
+    at: ValueAt,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum ValueAt {
+    /// `key = value` on a line of its own.
+    Line,
+    /// `key = [` opening an array over the lines up to (not including) this one, its `]`.
+    MultiLine { close: usize },
+    /// The element `{ ... }` of an array written one per line.
+    Element,
+    /// `key = value` inside such an element.
+    InElement,
+}
+
+/// A seed, read line by line: its values, the table each line leaves the parser in, and which
+/// lines lie inside a multi-line array (where no key can be inserted). The seeds are simple
+/// enough (one key per line, arrays of inline tables one element per line) that this reading is
+/// exact; it panics on a line it does not understand.
+#[derive(Debug)]
+struct SeedMap {
+    lines: Vec<String>,
+    values: Vec<SeedValue>,
+    /// The table a key written after line `i` (0-based) would go in; `None` inside an array.
+    table_after: Vec<Option<String>>,
+    /// Every table path the seed has (headers and their parents), and every key path.
+    present: Vec<String>,
+    /// Lines holding a `[table]` or `[[array]]` header.
+    headers: Vec<usize>,
+}
+
+fn seed_map(text: &str) -> SeedMap {
+    let lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let mut values: Vec<SeedValue> = Vec::new();
+    let mut table_after = Vec::new();
+    let mut present: Vec<String> = Vec::new();
+    let mut headers = Vec::new();
+    let mut table = String::new();
+    let mut array: Option<(String, usize, usize)> = None; // path, elements so far, opening line
+    let mut array_counts: Vec<(String, usize)> = Vec::new();
+    let join = |table: &str, key: &str| {
+        if table.is_empty() {
+            key.to_string()
+        } else {
+            format!("{table}.{key}")
+        }
+    };
+    let mark = |present: &mut Vec<String>, path: &str| {
+        // The path and each of its parents.
+        for (i, c) in path.char_indices() {
+            if c == '.' || c == '[' {
+                present.push(path[..i].to_string());
+            }
+        }
+        present.push(path.to_string());
+    };
+    for (i, line) in lines.iter().enumerate() {
+        let t = line.trim();
+        if let Some((path, count, open)) = &mut array {
+            if t == "]" {
+                let v = values.iter_mut().find(|v| v.line == *open).unwrap();
+                v.at = ValueAt::MultiLine { close: i };
+                array = None;
+            } else if t.is_empty() || t.starts_with('#') {
+                // Nothing to read.
+            } else if let Some(inner) = t.strip_prefix('{').and_then(|r| r.split_once('}')) {
+                let element = format!("{path}[{count}]");
+                *count += 1;
+                mark(&mut present, &element);
+                values.push(SeedValue {
+                    line: i,
+                    path: element.clone(),
+                    kind: Kind::Table,
+                    at: ValueAt::Element,
+                });
+                for pair in inner.0.split(',') {
+                    let (k, v) = pair.split_once('=').expect("key = value in an element");
+                    let p = format!("{element}.{}", k.trim());
+                    mark(&mut present, &p);
+                    values.push(SeedValue {
+                        line: i,
+                        path: p,
+                        kind: kind_of(v),
+                        at: ValueAt::InElement,
+                    });
+                }
+            } else {
+                panic!("seed line {} not understood: {line}", i + 1);
+            }
+            table_after.push(None);
+            continue;
+        }
+        if t.is_empty() || t.starts_with('#') {
+            // Nothing to read.
+        } else if let Some(rest) = t.strip_prefix("[[") {
+            let name = rest.split("]]").next().unwrap().trim().to_string();
+            let n = match array_counts.iter_mut().find(|(p, _)| *p == name) {
+                Some((_, n)) => {
+                    *n += 1;
+                    *n
+                }
+                None => {
+                    array_counts.push((name.clone(), 0));
+                    0
+                }
+            };
+            table = format!("{name}[{n}]");
+            mark(&mut present, &table);
+            headers.push(i);
+        } else if let Some(rest) = t.strip_prefix('[') {
+            table = rest.split(']').next().unwrap().trim().to_string();
+            mark(&mut present, &table);
+            headers.push(i);
+        } else if let Some((k, v)) = t.split_once(" = ") {
+            let path = join(&table, k.trim());
+            mark(&mut present, &path);
+            if v.trim() == "[" {
+                array = Some((path.clone(), 0, i));
+            }
+            values.push(SeedValue {
+                line: i,
+                path,
+                kind: kind_of(v),
+                at: ValueAt::Line,
+            });
+        } else {
+            panic!("seed line {} not understood: {line}", i + 1);
+        }
+        table_after.push(array.is_none().then(|| table.clone()));
+    }
+    assert!(array.is_none(), "an array left open");
+    SeedMap {
+        lines,
+        values,
+        table_after,
+        present,
+        headers,
+    }
+}
+
+impl SeedMap {
+    fn text(lines: &[String]) -> String {
+        let mut t = lines.join("\n");
+        t.push('\n');
+        t
+    }
+
+    /// Lines after which a key can go, with the table it would land in.
+    fn insertion_points(&self) -> Vec<(usize, String)> {
+        self.table_after
+            .iter()
+            .enumerate()
+            .filter_map(|(i, t)| t.clone().map(|t| (i, t)))
+            .collect()
+    }
+
+    /// Keys of the schema a table of this seed could have but does not: (line after which to
+    /// insert, table, key, kind).
+    fn absent_keys(&self) -> Vec<(usize, String, &'static str, Kind)> {
+        let mut out = Vec::new();
+        for (after, table) in self.insertion_points() {
+            let t = schema_table(&table);
+            for (st, key, kind) in SCHEMA {
+                let path = if table.is_empty() {
+                    key.to_string()
+                } else {
+                    format!("{table}.{key}")
+                };
+                if *st == t && !self.present.contains(&path) {
+                    out.push((after, table.clone(), *key, *kind));
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A value of another type than `kind`. None of the arrays can be read as a table's fields in
+/// order (each starts with a boolean, which no table of the schema starts with): serde takes a
+/// table from an array that fills its fields one by one (`wind = [1.0, 2.0]` sets north_mps and
+/// east_mps, `mpc = []` keeps every default), which the parser does not refuse.
+fn wrong_value(kind: Kind, pick: usize) -> String {
+    let pool: &[&str] = match kind {
+        Kind::Number => &[
+            "\"12.5\"",
+            "true",
+            "[true]",
+            "[]",
+            "{ x = 1 }",
+            "1979-05-27",
+        ],
+        Kind::Text => &[
+            "1.5",
+            "7",
+            "false",
+            "[true]",
+            "[]",
+            "{ x = 1 }",
+            "1979-05-27",
+        ],
+        Kind::Bool => &["1", "1.5", "\"true\"", "[true]", "{ x = 1 }", "1979-05-27"],
+        Kind::Array => &["1", "\"[1, 2]\"", "true", "{ x = 1 }", "1979-05-27"],
+        Kind::Table => &["1", "2.5", "\"x\"", "true", "[true]", "[true, 1]"],
+    };
+    pool[pick % pool.len()].to_string()
+}
+
+/// `seed` with `value` given to the `n`-th of its values, or with a key the schema has but the
+/// seed does not inserted with it: the text, the path the error must name and its 1-based line.
+fn with_wrong_type(seed: &str, n: usize, pick: usize) -> (String, String, usize) {
+    let map = seed_map(seed);
+    let mut lines = map.lines.clone();
+    let absent = map.absent_keys();
+    let k = n % (map.values.len() + absent.len());
+    if let Some((after, table, key, kind)) = k.checked_sub(map.values.len()).map(|a| &absent[a]) {
+        let value = wrong_value(*kind, pick);
+        lines.insert(after + 1, format!("{key} = {value}"));
+        let path = if table.is_empty() {
+            key.to_string()
+        } else {
+            format!("{table}.{key}")
+        };
+        return (SeedMap::text(&lines), path, after + 2);
+    }
+    let v = &map.values[k];
+    let value = wrong_value(v.kind, pick);
+    let line = &lines[v.line];
+    match v.at {
+        ValueAt::Line => {
+            let key = line.split(" = ").next().unwrap();
+            lines[v.line] = format!("{key} = {value}");
+        }
+        ValueAt::MultiLine { close } => {
+            let key = line.split(" = ").next().unwrap();
+            lines[v.line] = format!("{key} = {value}");
+            lines.drain(v.line + 1..=close);
+        }
+        ValueAt::Element => {
+            let open = line.find('{').unwrap();
+            let close = line.rfind('}').unwrap();
+            lines[v.line] = format!("{}{value}{}", &line[..open], &line[close + 1..]);
+        }
+        ValueAt::InElement => {
+            let key = v.path.rsplit('.').next().unwrap();
+            let start = line.find(&format!("{key} = ")).unwrap() + key.len() + 3;
+            let end = start + line[start..].find([',', '}']).unwrap();
+            let end = line[..end].trim_end().len();
+            lines[v.line] = format!("{}{value}{}", &line[..start], &line[end..]);
+        }
+    }
+    (SeedMap::text(&lines), v.path.clone(), v.line + 1)
+}
+
+/// A key the schema does not have, as it is written and as its path reads.
+fn unknown_key() -> impl Strategy<Value = (String, String)> {
+    prop_oneof![
+        "[a-z][a-z0-9_]{0,11}".prop_map(|k| (k.clone(), k)),
+        // Not a bare key: its path quotes it.
+        "[a-z][a-z0-9_.-]{0,6}".prop_map(|k| (format!("\"{k} x\""), format!("\"{k} x\""))),
+    ]
+}
+
+/// How an unknown key is written into a seed.
+#[derive(Debug, Clone, Copy)]
+enum Placement {
+    /// `key = value` on a line of its own.
+    Line,
+    /// `key.sub = value`: a dotted key makes `key` a table.
+    Dotted,
+    /// `[table.key]` and a line under it, at the end of a table's body.
+    Header,
+    /// `key = value` inside a `{ ... }` element of an array.
+    InElement,
+}
+
+/// `seed` with the unknown `key` written at one of its places: the text, the path the error must
+/// name and its 1-based line; `None` if the seed has no place of that sort, or the key is one the
+/// schema has there.
+fn with_unknown_key(
+    seed: &str,
+    (key, key_path): &(String, String),
+    placement: Placement,
+    n: usize,
+    value: &str,
+) -> Option<(String, String, usize)> {
+    let map = seed_map(seed);
+    let mut lines = map.lines.clone();
+    let join = |table: &str| {
+        if table.is_empty() {
+            key_path.clone()
+        } else {
+            format!("{table}.{key_path}")
+        }
+    };
+    let (table, line) = match placement {
+        Placement::Line | Placement::Dotted => {
+            let points = map.insertion_points();
+            let (after, table) = &points[n % points.len()];
+            let written = match placement {
+                Placement::Line => format!("{key} = {value}"),
+                _ => format!("{key}.sub = {value}"),
+            };
+            lines.insert(after + 1, written);
+            (table.clone(), after + 2)
+        }
+        Placement::Header => {
+            // Tables (not elements of arrays of tables) and the end of their bodies: the line
+            // before the next header, or the last line.
+            let ends: Vec<(usize, String)> = map
+                .insertion_points()
+                .into_iter()
+                .filter(|(after, table)| {
+                    !table.contains('[')
+                        && (map.headers.contains(&(after + 1)) || *after + 1 == map.lines.len())
+                })
+                .collect();
+            let (after, table) = ends.get(n % ends.len().max(1))?.clone();
+            let header = if table.is_empty() {
+                key.clone()
+            } else {
+                format!("{table}.{key}")
+            };
+            lines.insert(after + 1, format!("[{header}]"));
+            lines.insert(after + 2, format!("x = {value}"));
+            (table, after + 2)
+        }
+        Placement::InElement => {
+            let elements: Vec<&SeedValue> = map
+                .values
+                .iter()
+                .filter(|v| v.at == ValueAt::Element)
+                .collect();
+            let v = elements.get(n % elements.len().max(1))?;
+            let open = lines[v.line].find('{').unwrap() + 1;
+            lines[v.line].insert_str(open, &format!(" {key} = {value},"));
+            (v.path.clone(), v.line + 1)
+        }
+    };
+    if is_schema_key(&table, key_path) {
+        return None;
+    }
+    Some((SeedMap::text(&lines), join(&table), line))
+}
+
+#[test]
+fn the_seeds_are_read_exactly() {
+    let base = seed_map(BASE);
+    let find = |path: &str| base.values.iter().find(|v| v.path == path).unwrap();
+    assert_eq!(
+        find("mpc.weights.vertical_scale").line + 1,
+        base_line("vertical_scale")
+    );
+    let w = find("route.waypoints[2].altitude_m");
+    assert_eq!(
+        (w.line + 1, w.kind),
+        (base_line("altitude_m = 130.0"), Kind::Number)
+    );
+    let close = BASE.lines().position(|l| l == "]").unwrap();
+    assert_eq!(find("route.waypoints").at, ValueAt::MultiLine { close });
+    assert_eq!(find("obstacles[0].radius_m").kind, Kind::Number);
+    assert_eq!(find("wind.gusts").kind, Kind::Text);
+    assert_eq!(find("route.closed").kind, Kind::Bool);
+    // Every value of every seed is a key of the schema; every seed validates.
+    for seed in seeds() {
+        let map = seed_map(seed);
+        for v in &map.values {
+            let (table, key) = match v.path.rsplit_once('.') {
+                Some((t, k)) => (t, k),
+                None => ("", v.path.as_str()),
+            };
+            // An element's path ends in its array's key: `route.waypoints[2]`.
+            let key = key.split('[').next().unwrap();
+            assert!(is_schema_key(table, key), "{} not in SCHEMA", v.path);
+        }
+        assert!(Scenario::from_toml_str(seed, FUZZ).is_ok());
+        assert!(!map.absent_keys().is_empty());
+    }
+    let crossing = seed_map(include_str!("../../../scenarios/crossing.toml"));
+    assert!(
+        crossing
+            .present
+            .contains(&"formation.events[1].swap".to_string())
+    );
+    // A wrong type and an unknown key, as the properties build them.
+    let (text, path, line) = with_wrong_type(BASE, 0, 0);
+    assert_eq!((path.as_str(), line), ("name", 1));
+    assert!(text.starts_with("name = 1.5\n"), "{text}");
+    let key = ("bogus".to_string(), "bogus".to_string());
+    let (text, path, line) = with_unknown_key(BASE, &key, Placement::InElement, 1, "1").unwrap();
+    assert_eq!(path, "route.waypoints[1].bogus");
+    assert!(
+        text.lines()
+            .nth(line - 1)
+            .unwrap()
+            .contains("{ bogus = 1, north_m = 1500.0")
+    );
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 512, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(fuzz_config(512))]
 
     #[test]
-    fn arbitrary_text_never_panics(text in "\\PC*") {
-        let _ = Scenario::from_toml_str(&text, "fuzz.toml");
+    fn arbitrary_text_never_panics_and_errors_name_file_and_line(text in "\\PC*") {
+        if let Err(e) = Scenario::from_toml_str(&text, FUZZ) {
+            check_error(&text, &e)?;
+        }
     }
 
     #[test]
-    fn toml_like_text_never_panics(text in "[a-z_\\[\\]\\.=\" 0-9\n{},-]{0,200}") {
-        let _ = Scenario::from_toml_str(&text, "fuzz.toml");
+    fn toml_like_text_never_panics_and_errors_name_file_and_line(
+        text in "[a-z_\\[\\]\\.=\" 0-9\n{},-]{0,200}",
+    ) {
+        if let Err(e) = Scenario::from_toml_str(&text, FUZZ) {
+            check_error(&text, &e)?;
+        }
     }
+}
+
+proptest! {
+    #![proptest_config(fuzz_config(2048))]
 
     #[test]
-    fn mutated_scenarios_never_panic(
+    fn mutated_scenarios_never_panic_and_errors_name_file_line_and_field(
         seed in 0usize..7,
         ops in prop::collection::vec((any::<usize>(), any::<usize>(), any::<u8>(), "\\PC{0,8}"), 1..6),
     ) {
         let text = mutate(seeds()[seed % 7], &ops);
-        let _ = Scenario::from_toml_str(&text, "fuzz.toml");
+        if let Err(e) = Scenario::from_toml_str(&text, FUZZ) {
+            check_error(&text, &e)?;
+        }
     }
 
     #[test]
-    fn scenarios_with_odd_values_never_panic_and_errors_name_a_field(
+    fn scenarios_with_odd_values_never_panic_and_errors_name_file_line_and_field(
         seed in 0usize..7,
         edits in prop::collection::vec((any::<usize>(), nasty_value()), 1..4),
     ) {
@@ -1536,14 +2269,71 @@ proptest! {
         for (n, value) in &edits {
             text = replace_value(&text, *n, value);
         }
-        if let Err(e) = Scenario::from_toml_str(&text, "fuzz.toml") {
-            let msg = e.to_string();
-            prop_assert!(msg.starts_with("fuzz.toml:"), "{}", msg);
-            // A semantic error always names its field; so does a parse error inside a key.
-            if let ScenarioError::Invalid { field, .. } = &e {
-                prop_assert!(msg.contains(&format!("`{field}`")), "{}", msg);
-            }
+        if let Err(e) = Scenario::from_toml_str(&text, FUZZ) {
+            check_error(&text, &e)?;
         }
+    }
+
+    /// A value of the wrong type (a string or a table where a number goes, a number where a
+    /// table or an array goes, ...), at any key of a seed or at a key the seed leaves out, is
+    /// refused by the schema, at the line of the value, naming its key path (or a path inside
+    /// the wrong value, where the error is about a part of it: `formation.shape.x` for
+    /// `shape = { x = 1 }`, `wind[0]` for `wind = [true]`).
+    #[test]
+    fn wrong_types_are_refused_at_their_key_and_line(
+        seed in 0usize..7,
+        n in any::<usize>(),
+        pick in any::<usize>(),
+    ) {
+        let (text, path, line) = with_wrong_type(seeds()[seed], n, pick);
+        let e = match Scenario::from_toml_str(&text, FUZZ) {
+            Ok(_) => return Err(TestCaseError::fail(format!("accepted `{path}`:\n{text}"))),
+            Err(e) => e,
+        };
+        check_error(&text, &e)?;
+        let msg = e.to_string();
+        let ScenarioError::Parse { line: l, field: Some(f), message, .. } = &e else {
+            return Err(TestCaseError::fail(format!("not a parse error naming a field: {msg}")));
+        };
+        prop_assert_eq!(*l, line, "{}", msg);
+        prop_assert!(
+            *f == path || f.starts_with(&format!("{path}.")) || f.starts_with(&format!("{path}[")),
+            "`{}` named instead of `{}`: {}", f, path, msg
+        );
+        prop_assert!(!message.starts_with("unknown field"), "{}", msg);
+    }
+
+    /// A key the schema does not have, written anywhere in a seed (a line of its own, a dotted
+    /// key, a table header, a key of an inline table), with any value, is refused at the line it
+    /// was written on, naming its path.
+    #[test]
+    fn unknown_keys_are_refused_at_their_path_and_line(
+        seed in 0usize..7,
+        key in unknown_key(),
+        placement in prop_oneof![
+            Just(Placement::Line),
+            Just(Placement::Dotted),
+            Just(Placement::Header),
+            Just(Placement::InElement),
+        ],
+        n in any::<usize>(),
+        value in nasty_value(),
+    ) {
+        let Some((text, path, line)) = with_unknown_key(seeds()[seed], &key, placement, n, &value)
+        else {
+            return Ok(());
+        };
+        let e = match Scenario::from_toml_str(&text, FUZZ) {
+            Ok(_) => return Err(TestCaseError::fail(format!("accepted `{path}`:\n{text}"))),
+            Err(e) => e,
+        };
+        check_error(&text, &e)?;
+        let msg = e.to_string();
+        prop_assert!(
+            matches!(&e, ScenarioError::Parse { line: l, field: Some(f), message, .. }
+                if *l == line && *f == path && message.starts_with("unknown field")),
+            "expected `{}` at line {}: {}", path, line, msg
+        );
     }
 }
 
