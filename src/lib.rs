@@ -7,10 +7,12 @@
 
 pub mod closed_loop;
 pub mod demo;
+pub mod faults;
 pub mod formation_run;
 pub mod metrics;
 pub mod report;
 pub mod scenario_files;
+pub mod soak;
 pub mod stack;
 pub mod step_response;
 pub mod trim_report;

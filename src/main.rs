@@ -2,9 +2,10 @@
 
 use clap::{Parser, Subcommand};
 use formation::demo::{self, Experiment};
+use formation::faults::{FaultKind, FaultSpec, RestartPolicy, Target};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
-use formation::{formation_run, metrics, report, scenario_files};
+use formation::{formation_run, metrics, report, scenario_files, soak};
 use shared::AircraftParams;
 use shared::process::{ArchitectureArg, ClockArg, ModeArg};
 use shared::scenario::PerProcess;
@@ -67,6 +68,54 @@ enum Command {
         /// Override the scenario's formation architecture.
         #[arg(long, value_enum)]
         architecture: Option<ArchitectureArg>,
+        /// Run in this iceoryx2 namespace instead of a fresh one (for injecting samples into
+        /// the live run from another process, as the tests do).
+        #[arg(long, conflicts_with_all = ["inprocess", "attach"])]
+        namespace: Option<String>,
+    },
+    /// Fly the process stack in real time for a long time, lap after lap of a closed route,
+    /// watching the invariants: no collision, no sample lost outside fault windows, memory and
+    /// descriptors flat, no file left; with --faults, kill and hang processes at random and check
+    /// that the stack recovers. Exit status 0 only if every invariant held.
+    Soak {
+        /// A shipped scenario's name or a scenario file with a closed route (default: circuit).
+        scenario: Option<String>,
+        /// Seconds to fly (wall and simulated: the soak runs in real time).
+        #[arg(long)]
+        duration: f64,
+        /// Inject faults: SIGKILL or SIGSTOP a randomly chosen process at random times.
+        #[arg(long)]
+        faults: bool,
+        /// Seed of the fault plan (which process, which fault, when).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// The kinds of process --faults may hit.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "autopilot,mpc"
+        )]
+        targets: Vec<Target>,
+        /// The faults --faults injects.
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "kill,hang")]
+        fault_kinds: Vec<FaultKind>,
+        /// Mean seconds from one fault's recovery to the next fault.
+        #[arg(long, default_value_t = 20.0)]
+        fault_gap: f64,
+        /// Seconds of warm-up before memory and descriptors are watched and faults begin
+        /// (default: a quarter of the duration, at most 20).
+        #[arg(long)]
+        warmup: Option<f64>,
+        /// Write the JSON report here.
+        #[arg(long)]
+        report: Option<std::path::PathBuf>,
+        /// Real-time setup of every process (as for `run`).
+        #[arg(long)]
+        rt: bool,
+        /// Override the scenario's MPC mode.
+        #[arg(long, value_enum)]
+        mode: Option<ModeArg>,
     },
     /// Fly the autopilot flight demo: one aircraft through course, altitude and airspeed steps.
     Demo,
@@ -128,6 +177,7 @@ fn main() -> ExitCode {
         report: None,
         mode: None,
         architecture: None,
+        namespace: None,
     });
     match command {
         Command::Run {
@@ -142,6 +192,7 @@ fn main() -> ExitCode {
             report,
             mode,
             architecture,
+            namespace,
         } => run_scenario(
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
             // The process stack on the realtime clock unless told otherwise.
@@ -151,12 +202,70 @@ fn main() -> ExitCode {
                 priorities,
                 pin,
                 attach,
+                namespace,
+                faults: None,
+                warmup_s: None,
+                soak: false,
             },
             duration,
             report.as_deref(),
             mode,
             architecture,
         ),
+        Command::Soak {
+            scenario,
+            duration,
+            faults,
+            seed,
+            targets,
+            fault_kinds,
+            fault_gap,
+            warmup,
+            report,
+            rt,
+            mode,
+        } => {
+            if !duration.is_finite() || duration <= 0.0 {
+                return usage_error(format!(
+                    "--duration must be a positive number of seconds, got {duration}"
+                ));
+            }
+            let warmup_s = warmup.unwrap_or((duration / 4.0).min(20.0));
+            if !warmup_s.is_finite() || warmup_s < 0.0 || warmup_s >= duration {
+                return usage_error(format!(
+                    "--warmup must be at least 0 and shorter than --duration, got {warmup_s}"
+                ));
+            }
+            if !fault_gap.is_finite() || fault_gap <= 0.0 {
+                return usage_error(format!(
+                    "--fault-gap must be a positive number of seconds, got {fault_gap}"
+                ));
+            }
+            run_scenario(
+                scenario.as_deref().unwrap_or("circuit"),
+                Some(ClockArg::Realtime),
+                StackSetup {
+                    rt,
+                    priorities: None,
+                    pin: None,
+                    attach: None,
+                    namespace: None,
+                    faults: faults.then_some(FaultSpec {
+                        seed,
+                        targets,
+                        kinds: fault_kinds,
+                        first_after_s: warmup_s,
+                        mean_gap_s: fault_gap,
+                    }),
+                    warmup_s: Some(warmup_s),
+                    soak: true,
+                },
+                Some(duration),
+                report.as_deref(),
+                mode,
+                None,
+            )
+        }
         Command::Demo => run_demo(),
         Command::Trim {
             airspeed,
@@ -179,12 +288,17 @@ fn per_process<T: Copy>(values: &[T]) -> Option<PerProcess<T>> {
     }
 }
 
-/// `--rt`, `--priorities`, `--pin`, `--attach`.
+/// `--rt`, `--priorities`, `--pin`, `--attach`, `--namespace`, and what a soak adds.
 struct StackSetup {
     rt: bool,
     priorities: Option<Vec<i32>>,
     pin: Option<Vec<usize>>,
     attach: Option<String>,
+    namespace: Option<String>,
+    faults: Option<FaultSpec>,
+    warmup_s: Option<f64>,
+    /// Judge the soak's invariants at the end (and exit 1 if one failed).
+    soak: bool,
 }
 
 fn run_scenario(
@@ -201,6 +315,13 @@ fn run_scenario(
         Err(e) => return usage_error(e),
     };
     shared::process::apply_overrides(&mut scenario, mode, architecture);
+    if rt.soak && !scenario.route.is_closed() {
+        return usage_error(format!(
+            "soak: scenario {} has an open route; a soak loops its route, so it needs a closed \
+             one (a racetrack, a figure eight or closed waypoints; the shipped `circuit` is one)",
+            scenario.name
+        ));
+    }
     let duration_s = duration.unwrap_or(scenario.duration_s);
     if !duration_s.is_finite() || duration_s <= 0.0 {
         return usage_error(format!(
@@ -263,7 +384,21 @@ fn run_scenario(
                     }
                 },
                 attach: rt.attach,
+                namespace: rt.namespace,
+                restart: Some(RestartPolicy::default()),
+                faults: rt.faults,
+                warmup_s: rt.warmup_s.unwrap_or(20.0),
             };
+            for ns in spec.attach.iter().chain(&spec.namespace) {
+                if let Err(e) = shared::ipc::run_config(ns) {
+                    return usage_error(format!("--attach/--namespace: {e}"));
+                }
+            }
+            if let Some(ns) = &spec.namespace
+                && !shared::ipc::run_files(ns).is_empty()
+            {
+                return usage_error(format!("--namespace {ns}: a run is already using it"));
+            }
             if let Some(ns) = &spec.attach
                 && let Err(e) = shared::ipc::run_config(ns)
             {
@@ -295,10 +430,33 @@ fn run_scenario(
     let mut report = report::build(&scenario, &recording, &metrics, &clock_name);
     if let Some(loops) = &loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
+        if !loops.faults.is_empty() || rt.soak {
+            report.faults = Some(loops.faults.clone());
+        }
+        if rt.soak {
+            report.soak = Some(soak::judge(soak::SoakFacts {
+                collisions: metrics.collisions,
+                lost_outside: loops.lost_outside_faults,
+                lost_inside: loops.lost_inside_faults,
+                faults: &loops.faults,
+                restarts: loops.restarts,
+                deadline_misses: loops.loops.iter().map(|(_, s)| s.deadline_misses).sum(),
+                resources: loops.resources.clone(),
+                files_left: loops.files_left.clone(),
+                warmup_s: rt.warmup_s.unwrap_or(0.0),
+                guidance_failsafe_bound_s: autopilot_proc::process_loop::GUIDANCE_STALE_PERIODS
+                    as f64
+                    * scenario.rates.mpc_period_s,
+            }));
+        }
     }
     print!("{}", report::summary(&report));
     if let Some(loops) = &loops {
         print!("{}", stack::loops_table(loops, &report));
+        print!("{}", stack::faults_table(&loops.faults));
+        if let Some(s) = &report.soak {
+            print!("{}", soak::summary(s));
+        }
         if loops.interrupted {
             println!(
                 "interrupted by a signal after {:.2} s of simulated time; the processes were stopped",
@@ -317,6 +475,9 @@ fn run_scenario(
         if let Err(e) = std::fs::write(path, json + "\n") {
             return usage_error(format!("cannot write report {}: {e}", path.display()));
         }
+    }
+    if report.soak.as_ref().is_some_and(|s| !s.passed) {
+        return ExitCode::FAILURE;
     }
     ExitCode::SUCCESS
 }

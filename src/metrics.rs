@@ -82,6 +82,14 @@ fn slot_position(scenario: &Scenario, row: &[VehicleState], i: usize, t: f64) ->
     }
 }
 
+/// The largest wingman's distance from its slot in one sample `row` at time `t` (m; 0 with one
+/// aircraft): what the launcher watches to see a formation re-form after a fault.
+pub fn formation_error_max_m(scenario: &Scenario, row: &[VehicleState], t: f64) -> f64 {
+    (1..row.len())
+        .map(|i| (row[i].position_ned_m - slot_position(scenario, row, i, t)).norm())
+        .fold(0.0, f64::max)
+}
+
 /// Computes every figure from `states[k][i]` sampled every `sample_period_s`.
 pub fn compute(scenario: &Scenario, states: &[Vec<VehicleState>], sample_period_s: f64) -> Metrics {
     let n = scenario.vehicles.len();

@@ -94,6 +94,13 @@ pub struct Report {
     /// summed over every process (the launcher's recording included).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ipc: Option<std::collections::BTreeMap<String, IpcCounts>>,
+    /// Process stack only: every fault (injected, or a death or hang the launcher noticed): what,
+    /// when, detection, time in fail-safe, recovery.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub faults: Option<Vec<crate::faults::FaultRecord>>,
+    /// `formation soak` only: the invariants and what was measured for them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub soak: Option<crate::soak::SoakReport>,
 }
 
 /// A distribution in us: min, p50, p90, p99, p99.9, max.
@@ -165,6 +172,10 @@ pub struct LoopReport {
     /// Inputs too late for their cycle, which ran on the previous one (the sim: actuator
     /// commands after their window, the previous command held).
     pub late_inputs: u64,
+    /// Times the loop entered its fail-safe (an input gone stale).
+    pub failsafe_entries: u64,
+    /// Cycles it ran in its fail-safe.
+    pub failsafe_cycles: u64,
 }
 
 /// The loops of a stack run, by kind.
@@ -257,6 +268,8 @@ pub fn add_stack(
                 .then_some(s.steady_state_pool_blocks),
             pool_high_water_blocks: s.pool_high_water_blocks,
             late_inputs: s.late_inputs,
+            failsafe_entries: s.failsafe_entries,
+            failsafe_cycles: s.failsafe_cycles,
         };
         for (total, c) in ipc.iter_mut().zip(&s.ipc) {
             *total = total.plus(c);
@@ -391,6 +404,8 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         loops: None,
         latency_us: None,
         ipc: None,
+        faults: None,
+        soak: None,
     }
 }
 

@@ -10,7 +10,12 @@
 //! `ps` shows each by name; the workspace also builds them as their own binaries for running by
 //! hand.
 
+use crate::faults::{
+    Detection, FailSafeSpell, FaultKind, FaultPlanner, FaultRecord, FaultSpec, PlannedFault,
+    RECOVERY_LIMIT_S, REFORMED_ERROR_M, RestartDecision, RestartHistory, RestartPolicy,
+};
 use crate::formation_run::{MpcCycle, Recording};
+use crate::soak::{ResourceReport, ResourceTrack};
 use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
 use shared::VehicleState;
@@ -85,6 +90,16 @@ pub struct StackSpec {
     /// Start no process: wait in this namespace for processes started by hand (the launcher
     /// prints their command lines), then run and record them as usual.
     pub attach: Option<String>,
+    /// Run in this namespace instead of a fresh one (for a test that injects samples into the
+    /// live run).
+    pub namespace: Option<String>,
+    /// Restart a process that dies or hangs under this policy (realtime only); without it a
+    /// death fails the run.
+    pub restart: Option<RestartPolicy>,
+    /// Inject faults (`formation soak --faults`).
+    pub faults: Option<FaultSpec>,
+    /// Wall seconds a process runs before its memory and descriptors are watched.
+    pub warmup_s: f64,
 }
 
 /// Runs the stack process this executable was started as, if its name (argv[0]) is one:
@@ -150,11 +165,14 @@ impl Inboxes {
     }
 }
 
-/// One process of the run.
+/// One process of the run (its current incarnation, and what is left of the earlier ones).
 struct Proc {
     name: String,
     kind: LoopKind,
     instance: u32,
+    /// argv[0] and the arguments it was started with, to start it again.
+    argv0: String,
+    args: Vec<String>,
     /// None for a process started by hand (`--attach`): its pid comes with its status.
     child: Option<Child>,
     pid: Option<u32>,
@@ -164,6 +182,22 @@ struct Proc {
     done: bool,
     final_stats: Option<LoopStatsSample>,
     exit: Option<Exited>,
+    /// 1 for the process first started, 2 after its first restart, and so on.
+    incarnation: u32,
+    /// When this incarnation was started (CLOCK_MONOTONIC, ns).
+    started_ns: u64,
+    /// When it reported ready, and when its last heartbeat (LoopStats sample) came.
+    ready_ns: Option<u64>,
+    heartbeat_ns: Option<u64>,
+    /// Its newest statistics (a killed incarnation's last word).
+    last_stats: Option<LoopStatsSample>,
+    /// Dead, to be started again at this time (ns).
+    restart_at_ns: Option<u64>,
+    history: RestartHistory,
+    /// Earlier incarnations: their names and last statistics.
+    retired: Vec<(String, LoopStatsSample)>,
+    resources: ResourceTrack,
+    retired_resources: Vec<ResourceReport>,
 }
 
 /// How a process ended.
@@ -188,6 +222,15 @@ impl Proc {
         self.exit
     }
 
+    /// Sends `signal` to the process (if it is still running).
+    fn signal(&self, signal: libc::c_int) {
+        if let (Some(pid), None) = (self.pid, self.exit) {
+            // SAFETY: kill sends a signal to a pid of ours (a child not yet reaped, or the pid
+            // the process reported); nothing in this process is touched.
+            unsafe { libc::kill(pid as libc::pid_t, signal) };
+        }
+    }
+
     /// Ends the process at once.
     fn kill(&mut self) {
         match (&mut self.child, self.pid) {
@@ -202,6 +245,54 @@ impl Proc {
             }
             (None, None) => {}
         }
+    }
+
+    /// The name of this incarnation in the deadline table.
+    fn incarnation_name(&self) -> String {
+        if self.incarnation == 1 {
+            self.name.clone()
+        } else {
+            format!("{} #{}", self.name, self.incarnation)
+        }
+    }
+
+    /// Starts the process (again): this executable under its argv[0], with `extra` arguments.
+    fn spawn(&mut self, exe: &std::path::Path, extra: &[String]) -> Result<(), StackError> {
+        let child = Command::new(exe)
+            .arg0(&self.argv0)
+            .args(&self.args)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .map_err(|source| StackError::Spawn {
+                name: self.name.clone(),
+                source,
+            })?;
+        self.pid = Some(child.id());
+        self.child = Some(child);
+        self.started_ns = monotonic_ns();
+        Ok(())
+    }
+
+    /// Files this incarnation away after its death, and makes ready for the next.
+    fn retire(&mut self) {
+        let name = format!("{} (died)", self.incarnation_name());
+        if let Some(s) = self.last_stats {
+            self.retired.push((name.clone(), s));
+        }
+        self.retired_resources.push(self.resources.report(&name));
+        self.resources = ResourceTrack::default();
+        self.incarnation += 1;
+        self.child = None;
+        self.pid = None;
+        self.ready = false;
+        self.done = false;
+        self.final_stats = None;
+        self.exit = None;
+        self.ready_ns = None;
+        self.heartbeat_ns = None;
+        self.last_stats = None;
     }
 }
 
@@ -230,8 +321,22 @@ fn alive(pid: u32) -> bool {
 /// The final loop statistics of every process of a stack run.
 #[derive(Debug, Clone)]
 pub struct StackStats {
-    /// One per process: its name and its last LoopStats sample.
+    /// One per process incarnation: its name and its last LoopStats sample (a restarted
+    /// process's earlier incarnations are named with their number and `died`).
     pub loops: Vec<(String, LoopStatsSample)>,
+    /// Every fault: injected, or a death or hang the launcher noticed.
+    pub faults: Vec<FaultRecord>,
+    /// Restarts made.
+    pub restarts: usize,
+    /// Samples lost (every subscriber's count) outside and inside fault windows (a fault's
+    /// window runs from it to one second after its recovery).
+    pub lost_outside_faults: u64,
+    /// See `lost_outside_faults`.
+    pub lost_inside_faults: u64,
+    /// Memory and descriptors of every process incarnation, and the launcher's (`launcher`).
+    pub resources: Vec<ResourceReport>,
+    /// The run's files still present after the launcher's cleanup at exit.
+    pub files_left: Vec<String>,
     /// The run was cut short by Ctrl-C or SIGTERM: the recording ends where it stopped.
     pub interrupted: bool,
     /// The launcher's own receiving, per sample kind ([`shared::samples::IPC_KINDS`] order).
@@ -318,7 +423,11 @@ impl StackSpec {
 pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackStats), StackError> {
     install_signal_handlers();
     INTERRUPTED.store(false, Ordering::SeqCst);
-    let namespace = spec.attach.clone().unwrap_or_else(unique_namespace);
+    let namespace = spec
+        .attach
+        .clone()
+        .or_else(|| spec.namespace.clone())
+        .unwrap_or_else(unique_namespace);
     // --rt: CPUs kept out of deep idle for the run (released when the file closes).
     let _awake = if spec.rt {
         match shared::process::hold_cpus_awake() {
@@ -337,9 +446,10 @@ pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackSta
     let result = fly(scenario, spec, &namespace);
     // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
     let cleaned = remove_run_files(&namespace);
-    let out = result?;
+    let (recording, mut stats) = result?;
     cleaned?;
-    Ok(out)
+    stats.files_left = shared::ipc::run_files(&namespace);
+    Ok((recording, stats))
 }
 
 fn fly(
@@ -416,41 +526,55 @@ fn fly(
             .cloned()
             .chain(spec.rt_args(kind))
             .collect();
-        let proc = |child: Option<Child>| Proc {
+        let mut proc = Proc {
             name: name.clone(),
             kind,
             instance,
-            pid: child.as_ref().map(Child::id),
-            child,
+            argv0: argv0.clone(),
+            args,
+            child: None,
+            pid: None,
             status,
             stats,
             ready: false,
             done: false,
             final_stats: None,
             exit: None,
+            incarnation: 1,
+            started_ns: monotonic_ns(),
+            ready_ns: None,
+            heartbeat_ns: None,
+            last_stats: None,
+            restart_at_ns: None,
+            history: RestartHistory::default(),
+            retired: Vec::new(),
+            resources: ResourceTrack::default(),
+            retired_resources: Vec::new(),
         };
         if spec.attach.is_some() {
-            println!("  {argv0} {}", args.join(" "));
-            procs.push(proc(None));
+            println!("  {argv0} {}", proc.args.join(" "));
+            procs.push(proc);
             continue;
         }
-        match Command::new(&exe)
-            .arg0(&argv0)
-            .args(&args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .spawn()
-        {
-            Ok(child) => procs.push(proc(Some(child))),
-            Err(source) => {
-                spawn_error = Some(StackError::Spawn { name, source });
+        match proc.spawn(&exe, &[]) {
+            Ok(()) => procs.push(proc),
+            Err(e) => {
+                spawn_error = Some(e);
                 break;
             }
         }
     }
     let outcome = match spawn_error {
         Some(e) => Err(e),
-        None => supervise(scenario, spec, &mut procs, &mut control, &mut inboxes),
+        None => supervise(
+            scenario,
+            spec,
+            &ipc,
+            &exe,
+            &mut procs,
+            &mut control,
+            &mut inboxes,
+        ),
     };
     if outcome.is_err() {
         let _ = send_control(&mut control, ControlCode::Stop, 0);
@@ -517,9 +641,75 @@ fn reap(procs: &mut [Proc], grace: Duration) {
     }
 }
 
+/// The launcher's running account of faults: the plan, the fault in progress, the records, and
+/// the samples lost inside and outside fault windows.
+struct FaultBook {
+    planner: Option<FaultPlanner>,
+    next: Option<PlannedFault>,
+    /// The fault in progress: its record's index and the process it hit.
+    active: Option<(usize, usize)>,
+    records: Vec<FaultRecord>,
+    /// Each process's latest fail-safe spell as its heartbeats tell: when it began and, once
+    /// over, when it ended (ns).
+    failsafe: Vec<Option<(u64, Option<u64>)>>,
+    /// The end of the last fault window (ns): samples lost before it are inside one.
+    window_end_ns: u64,
+    lost_seen: u64,
+    lost_inside: u64,
+    lost_outside: u64,
+    restarts: usize,
+    /// How many processes the plan may hit.
+    candidates: usize,
+}
+
+/// Seconds after a fault's recovery during which lost samples still count as the fault's
+/// (a heartbeat carries its process's counts at most 0.1 s late).
+const FAULT_WINDOW_TAIL_S: f64 = 1.0;
+
+impl FaultBook {
+    /// Opens the record of a fault hitting process `proc` at `at_ns`; it becomes the one in
+    /// progress if none is.
+    fn open(&mut self, what: String, proc: &Proc, index: usize, at_ns: u64, t0_ns: u64) -> usize {
+        self.records.push(FaultRecord {
+            what,
+            process: proc.incarnation_name(),
+            at_s: at_ns.saturating_sub(t0_ns) as f64 * 1e-9,
+            detection: None,
+            detected_after_s: None,
+            rejoined_after_s: None,
+            failsafe: Vec::new(),
+            recovered_after_s: None,
+        });
+        let r = self.records.len() - 1;
+        if self.active.is_none() {
+            self.active = Some((r, index));
+        }
+        self.window_end_ns = u64::MAX;
+        r
+    }
+
+    /// The record of the fault in progress on process `index`, opening one for a fault the
+    /// launcher did not inject.
+    fn record_of(&mut self, what: &str, proc: &Proc, index: usize, now: u64, t0: u64) -> usize {
+        match self.active {
+            Some((r, i)) if i == index => r,
+            _ => {
+                // Another fault in progress, or none: this one stands on its own.
+                let open = self.records.iter().rposition(|f| {
+                    f.process == proc.incarnation_name() && f.recovered_after_s.is_none()
+                });
+                open.unwrap_or_else(|| self.open(what.to_string(), proc, index, now, t0))
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
 fn supervise(
     scenario: &Scenario,
     spec: &StackSpec,
+    ipc: &RunIpc,
+    exe: &std::path::Path,
     procs: &mut [Proc],
     control: &mut Outbox<ControlSample>,
     inboxes: &mut Inboxes,
@@ -528,6 +718,33 @@ fn supervise(
     let timeout_ns = (spec.timeout_s * 1e9) as u64;
     let period_s = scenario.rates.autopilot_period_s;
     let ticks = (spec.duration_s / period_s).round() as usize;
+    let realtime = spec.clock == ClockArg::Realtime;
+    // Restarts and faults are for the realtime stack the launcher started itself.
+    let restart = spec.restart.filter(|_| realtime && spec.attach.is_none());
+    let mut book = FaultBook {
+        planner: spec
+            .faults
+            .clone()
+            .filter(|_| restart.is_some())
+            .map(FaultPlanner::new),
+        next: None,
+        active: None,
+        records: Vec::new(),
+        failsafe: vec![None; procs.len()],
+        window_end_ns: 0,
+        lost_seen: 0,
+        lost_inside: 0,
+        lost_outside: 0,
+        restarts: 0,
+        candidates: 0,
+    };
+    let candidates: Vec<usize> = match &book.planner {
+        Some(p) => (0..procs.len())
+            .filter(|&i| p.spec().targets.iter().any(|t| t.kind() == procs[i].kind))
+            .collect(),
+        None => Vec::new(),
+    };
+    book.candidates = candidates.len();
 
     // Ready (processes started by hand get longer: someone is typing their command lines).
     let ready_timeout_ns = match spec.attach {
@@ -536,7 +753,16 @@ fn supervise(
     };
     let began = monotonic_ns();
     while procs.iter().any(|p| !p.ready) {
-        poll_processes(procs)?;
+        if let Some(i) = poll_processes(procs, &mut book)?.first() {
+            let p = &procs[*i];
+            return Err(StackError::Process {
+                name: p.name.clone(),
+                detail: format!(
+                    "{} before the run started",
+                    p.exit.map_or_else(String::new, |e| e.to_string())
+                ),
+            });
+        }
         if INTERRUPTED.load(Ordering::SeqCst) {
             return Err(StackError::Interrupted);
         }
@@ -560,6 +786,7 @@ fn supervise(
             ClockArg::Realtime => START_MARGIN_NS,
             ClockArg::Lockstep => 0,
         };
+    let run_end_ns = first_release + (spec.duration_s * 1e9) as u64;
     send_control(control, ControlCode::Start, first_release)?;
     {
         use std::io::Write;
@@ -568,6 +795,13 @@ fn supervise(
         let _ = writeln!(out, "started: {}", names.join(", "));
         let _ = out.flush();
     }
+    if let Some(p) = book.planner.as_mut() {
+        book.next = p.next(None, candidates.len());
+    }
+    let run_s = |now: u64| now.saturating_sub(first_release) as f64 * 1e-9;
+    let hang_ns = (shared::process::HANG_AFTER_S * 1e9) as u64;
+    let mut launcher_resources = ResourceTrack::default();
+    let mut last_sample_ns = 0u64;
 
     // Record until every process is done.
     let mut states: Vec<Vec<VehicleState>> = Vec::with_capacity(ticks);
@@ -582,7 +816,9 @@ fn supervise(
     let mut released = false;
     loop {
         // Once every process has exited, one more pass takes what is still queued.
-        let finishing = procs.iter().all(|p| p.exit.is_some());
+        let finishing = procs
+            .iter()
+            .all(|p| p.exit.is_some() && p.restart_at_ns.is_none());
         // Ctrl-C or SIGTERM: ask every process to stop, and go on recording until they have.
         if INTERRUPTED.load(Ordering::SeqCst) && !stop_sent {
             send_control(control, ControlCode::Stop, 0)?;
@@ -622,7 +858,73 @@ fn supervise(
                 progressed = true;
             }
         }
-        poll_processes(procs)?;
+        let died = poll_processes(procs, &mut book)?;
+        let now = monotonic_ns();
+        if restart.is_none() {
+            if let Some(&i) = died.first() {
+                let p = &procs[i];
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: match p.exit {
+                        Some(Exited::Gone) => "ended before finishing its loop".into(),
+                        Some(e) => e.to_string(),
+                        None => "died".into(),
+                    },
+                });
+            }
+        } else if let Some(policy) = restart {
+            supervise_faults(
+                procs,
+                &mut book,
+                &policy,
+                ipc,
+                exe,
+                &died,
+                &candidates,
+                now,
+                first_release,
+                run_end_ns,
+                hang_ns,
+                stop_sent,
+            )?;
+            note_recovery(
+                scenario,
+                procs,
+                &mut book,
+                &states,
+                period_s,
+                now,
+                first_release,
+            );
+            // Lost samples: every subscriber's count, the launcher's and each incarnation's.
+            let lost: u64 = inboxes.traffic().iter().map(|c| c.lost).sum::<u64>()
+                + procs
+                    .iter()
+                    .flat_map(|p| p.retired.iter().map(|(_, s)| s).chain(p.last_stats.iter()))
+                    .flat_map(|s| s.ipc.iter())
+                    .map(|c| c.lost)
+                    .sum::<u64>();
+            let fresh = lost.saturating_sub(book.lost_seen);
+            book.lost_seen = lost;
+            if book.window_end_ns == u64::MAX || now <= book.window_end_ns {
+                book.lost_inside += fresh;
+            } else {
+                book.lost_outside += fresh;
+            }
+            // Memory and descriptors, once a second.
+            if now - last_sample_ns >= 1_000_000_000 {
+                last_sample_ns = now;
+                for p in procs.iter_mut().filter(|p| p.exit.is_none()) {
+                    if let Some((rss, fds)) = p.pid.and_then(crate::soak::sample_process) {
+                        let age = (now - p.started_ns) as f64 * 1e-9;
+                        p.resources.note(age, spec.warmup_s, rss, fds);
+                    }
+                }
+                if let Some((rss, fds)) = crate::soak::sample_process(std::process::id()) {
+                    launcher_resources.note(run_s(now), spec.warmup_s, rss, fds);
+                }
+            }
+        }
         if finishing {
             break;
         }
@@ -649,7 +951,7 @@ fn supervise(
             }
         }
     }
-    poll_processes(procs)?;
+    poll_processes(procs, &mut book)?;
     let interrupted = stop_sent && !released;
     for p in procs.iter().filter(|_| !interrupted) {
         if !p.done {
@@ -668,14 +970,15 @@ fn supervise(
             states.len()
         )));
     }
+    // A state lost on the way is a hole in the recording; an invalid one (refused and counted)
+    // is not, since the valid state of its tick arrived too.
     for inbox in inboxes.states.iter() {
         let c = inbox.counts();
-        if c.lost > 0 || c.dropped_invalid > 0 {
+        if c.lost > 0 {
             return Err(StackError::Lost(format!(
-                "{:?}: {} lost, {} invalid",
+                "{:?}: {} lost",
                 inbox.topic(),
-                c.lost,
-                c.dropped_invalid
+                c.lost
             )));
         }
     }
@@ -685,6 +988,8 @@ fn supervise(
         .filter(|parts| parts[0].stamp.source_seq < recorded_ticks)
         .map(|mut parts| {
             parts.sort_by_key(|c| c.instance);
+            // A restarted MPC may have published the same cycle as its dead incarnation.
+            parts.dedup_by_key(|c| c.instance);
             let solves: Vec<SolveRecord> = parts
                 .iter()
                 .flat_map(|c| {
@@ -704,10 +1009,17 @@ fn supervise(
             }
         })
         .collect();
-    let loops = procs
-        .iter()
-        .filter_map(|p| p.final_stats.map(|s| (p.name.clone(), s)))
-        .collect();
+    let mut loops = Vec::new();
+    let mut resources = Vec::new();
+    for p in procs.iter() {
+        loops.extend(p.retired.iter().cloned());
+        if let Some(s) = p.final_stats {
+            loops.push((p.incarnation_name(), s));
+        }
+        resources.extend(p.retired_resources.iter().cloned());
+        resources.push(p.resources.report(&p.incarnation_name()));
+    }
+    resources.push(launcher_resources.report("launcher"));
     Ok((
         Recording {
             sample_period_s: period_s,
@@ -720,17 +1032,207 @@ fn supervise(
             loops,
             interrupted,
             launcher_ipc: inboxes.traffic(),
+            faults: book.records,
+            restarts: book.restarts,
+            lost_outside_faults: book.lost_outside,
+            lost_inside_faults: book.lost_inside,
+            resources,
+            files_left: Vec::new(),
         },
     ))
 }
 
-/// Reads every process's status and statistics, and notices exits.
-fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
+/// Realtime with a restart policy: injects the planned faults, takes a process whose heartbeat
+/// stopped as hung (and kills it), cleans up after the dead, and starts them again.
+#[allow(clippy::too_many_arguments)]
+fn supervise_faults(
+    procs: &mut [Proc],
+    book: &mut FaultBook,
+    policy: &RestartPolicy,
+    ipc: &RunIpc,
+    exe: &std::path::Path,
+    died: &[usize],
+    candidates: &[usize],
+    now: u64,
+    t0: u64,
+    run_end_ns: u64,
+    hang_ns: u64,
+    stopping: bool,
+) -> Result<(), StackError> {
+    let run_s = |t: u64| t.saturating_sub(t0) as f64 * 1e-9;
+    // Inject the next planned fault when its time has come and no fault is in progress.
+    if let Some(f) = book.next
+        && book.active.is_none()
+        && !stopping
+        && run_s(now) >= f.at_s
+        && now + 2_000_000_000 < run_end_ns
+    {
+        let i = candidates[f.candidate % candidates.len()];
+        if procs[i].ready && procs[i].exit.is_none() {
+            let what = match f.kind {
+                FaultKind::Kill => "injected kill (SIGKILL)",
+                FaultKind::Hang => "injected hang (SIGSTOP)",
+            };
+            let r = book.open(what.into(), &procs[i], i, now, t0);
+            book.active = Some((r, i));
+            procs[i].signal(match f.kind {
+                FaultKind::Kill => libc::SIGKILL,
+                FaultKind::Hang => libc::SIGSTOP,
+            });
+            book.next = None;
+        }
+    }
+    // A process whose heartbeat stopped is hung: treated as dead.
+    let mut died = died.to_vec();
+    for (i, p) in procs.iter_mut().enumerate() {
+        let Some(ready) = p.ready_ns else { continue };
+        let last = p.heartbeat_ns.unwrap_or(ready).max(ready);
+        if p.exit.is_none() && !p.done && !stopping && now.saturating_sub(last) > hang_ns {
+            let r = book.record_of("hung (heartbeat stopped)", p, i, now, t0);
+            let at = (book.records[r].at_s * 1e9) as u64 + t0;
+            book.records[r].detection = Some(Detection::Heartbeat);
+            book.records[r].detected_after_s = Some(now.saturating_sub(at) as f64 * 1e-9);
+            // A stopped process is killed as it is (SIGKILL needs no SIGCONT).
+            p.kill();
+            p.check_exit();
+            died.push(i);
+        }
+    }
+    // The dead: note the detection, clean up their iceoryx2 resources, schedule the restart.
+    for &i in &died {
+        let p = &mut procs[i];
+        if p.done || stopping {
+            continue;
+        }
+        let what = format!(
+            "died ({})",
+            p.exit.map_or_else(|| "gone".to_string(), |e| e.to_string())
+        );
+        let r = book.record_of(&what, p, i, now, t0);
+        if book.records[r].detection.is_none() {
+            let at = (book.records[r].at_s * 1e9) as u64 + t0;
+            book.records[r].detection = Some(Detection::Exit);
+            book.records[r].detected_after_s = Some(now.saturating_sub(at) as f64 * 1e-9);
+        }
+        let _ = ipc.cleanup_dead_nodes();
+        let lived_s = now.saturating_sub(p.started_ns) as f64 * 1e-9;
+        match policy.on_death(&mut p.history, run_s(now), lived_s) {
+            RestartDecision::After(backoff_s) => {
+                let at = now + (backoff_s * 1e9) as u64;
+                p.retire();
+                if at + 1_000_000_000 < run_end_ns {
+                    p.restart_at_ns = Some(at);
+                } else {
+                    // Too close to the end to come back: the run ends without it.
+                    p.done = true;
+                    p.exit = Some(Exited::Gone);
+                }
+            }
+            RestartDecision::GiveUp { restarts } => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: format!(
+                        "died again after {restarts} restarts within {} s; not restarting",
+                        policy.window_s
+                    ),
+                });
+            }
+        }
+    }
+    // Restarts due: the process joins the run already flying.
     for p in procs.iter_mut() {
+        if p.restart_at_ns.is_some_and(|t| now >= t) && !stopping {
+            p.restart_at_ns = None;
+            p.spawn(exe, &["--join-at-ns".to_string(), t0.to_string()])?;
+            book.restarts += 1;
+        }
+    }
+    Ok(())
+}
+
+/// Follows the fault in progress: when its process is back, notes the rejoin; tracks every
+/// process's fail-safe; and closes the fault once the formation has re-formed (every wingman
+/// within [`REFORMED_ERROR_M`] of its slot, no process in its fail-safe) or the recovery limit
+/// has passed.
+fn note_recovery(
+    scenario: &Scenario,
+    procs: &[Proc],
+    book: &mut FaultBook,
+    states: &[Vec<VehicleState>],
+    period_s: f64,
+    now: u64,
+    t0: u64,
+) {
+    let Some((r, target)) = book.active else {
+        return;
+    };
+    let at_ns = (book.records[r].at_s * 1e9) as u64 + t0;
+    let since = |t: u64| t.saturating_sub(at_ns) as f64 * 1e-9;
+    let p = &procs[target];
+    if book.records[r].rejoined_after_s.is_none()
+        && p.ready
+        && p.exit.is_none()
+        && p.started_ns > at_ns
+    {
+        book.records[r].rejoined_after_s = Some(since(p.ready_ns.unwrap_or(now)));
+    }
+    for (i, q) in procs.iter().enumerate() {
+        // A spell that began after the fault (or just before it: the same outage) is the fault's.
+        let Some((entered, left)) = book.failsafe[i] else {
+            continue;
+        };
+        if entered + 50_000_000 < at_ns {
+            continue;
+        }
+        let name = q.incarnation_name();
+        let entered_after_s = since(entered.max(at_ns));
+        let duration_s = since(left.unwrap_or(now)) - entered_after_s;
+        let spells = &mut book.records[r].failsafe;
+        match spells
+            .iter_mut()
+            .find(|s| s.process == name && (s.entered_after_s - entered_after_s).abs() < 1e-9)
+        {
+            Some(s) => s.duration_s = duration_s,
+            None => spells.push(FailSafeSpell {
+                process: name,
+                entered_after_s,
+                duration_s,
+            }),
+        }
+    }
+    let back = book.records[r].rejoined_after_s.is_some();
+    let calm = book
+        .failsafe
+        .iter()
+        .all(|s| s.is_none_or(|(_, left)| left.is_some()));
+    let reformed = states.last().is_some_and(|row| {
+        let t = (states.len() - 1) as f64 * period_s;
+        crate::metrics::formation_error_max_m(scenario, row, t) <= REFORMED_ERROR_M
+    });
+    if back && calm && reformed {
+        book.records[r].recovered_after_s = Some(since(now));
+    }
+    if back && calm && reformed || since(now) > RECOVERY_LIMIT_S {
+        book.active = None;
+        book.window_end_ns = now + (FAULT_WINDOW_TAIL_S * 1e9) as u64;
+        let end_s = now.saturating_sub(t0) as f64 * 1e-9;
+        if let Some(planner) = book.planner.as_mut() {
+            book.next = planner.next(Some(end_s), book.candidates);
+        }
+    }
+}
+
+/// Reads every process's status and statistics, and notices exits; returns the processes that
+/// died (exited before finishing their loop) since the last call.
+fn poll_processes(procs: &mut [Proc], book: &mut FaultBook) -> Result<Vec<usize>, StackError> {
+    let now = monotonic_ns();
+    let mut died = Vec::new();
+    for (i, p) in procs.iter_mut().enumerate() {
         while let Some(s) = p.status.take()? {
             match s.state() {
                 Ok(ProcessState::Ready) => {
                     p.ready = true;
+                    p.ready_ns = Some(now);
                     p.pid.get_or_insert(s.pid);
                 }
                 Ok(ProcessState::Done) => p.done = true,
@@ -744,28 +1246,33 @@ fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
             }
         }
         while let Some(s) = p.stats.take()? {
-            if s.kind == p.kind as u32 && s.instance == p.instance && s.is_final == 1 {
-                p.final_stats = Some(s);
+            if s.kind == p.kind as u32 && s.instance == p.instance {
+                p.heartbeat_ns = Some(now);
+                p.last_stats = Some(s);
+                book.failsafe[i] = (s.failsafe_entered_ns != 0).then_some((
+                    s.failsafe_entered_ns,
+                    (s.failsafe_left_ns != 0).then_some(s.failsafe_left_ns),
+                ));
+                if s.is_final == 1 {
+                    p.final_stats = Some(s);
+                }
             }
         }
         let seen = p.exit.is_some();
-        match p.check_exit() {
-            Some(Exited::Status(status)) if !seen && !status.success() => {
-                return Err(StackError::Process {
-                    name: p.name.clone(),
-                    detail: format!("exited with {status}"),
-                });
-            }
-            Some(Exited::Gone) if !seen && !p.done => {
-                return Err(StackError::Process {
-                    name: p.name.clone(),
-                    detail: "ended before finishing its loop".into(),
-                });
-            }
-            _ => {}
+        // Died: ended before finishing its loop, or ended badly.
+        let died_now = match p.check_exit() {
+            Some(Exited::Status(status)) => !p.done || !status.success(),
+            Some(Exited::Gone) => !p.done,
+            None => false,
+        };
+        if died_now && !seen {
+            died.push(i);
+        }
+        if p.exit.is_some() {
+            book.failsafe[i] = None;
         }
     }
-    Ok(())
+    Ok(died)
 }
 
 /// The deadline table of a stack run: one row per process loop, then the end-to-end latencies
@@ -773,11 +1280,11 @@ fn poll_processes(procs: &mut [Proc]) -> Result<(), StackError> {
 pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String {
     let us = |ns: u64| ns as f64 / 1e3;
     let mut out = String::from(
-        "loop              period   cycles  misses skipped    late  exec p50/p99/max (us)        jitter p99 (us)\n",
+        "loop                        period   cycles  misses skipped    late  exec p50/p99/max (us)        jitter p99 (us) fail-safe\n",
     );
     for (name, s) in &stats.loops {
         out.push_str(&format!(
-            "{:<16} {:>5.0} ms {:>8} {:>7} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1}\n",
+            "{:<26} {:>5.0} ms {:>8} {:>7} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1} {:>9}\n",
             name,
             s.period_ns as f64 / 1e6,
             s.cycles,
@@ -788,6 +1295,7 @@ pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String
             us(s.execution.p99),
             us(s.execution.max),
             us(s.jitter.p99),
+            s.failsafe_entries,
         ));
     }
     if let Some(l) = &report.latency_us {
@@ -808,6 +1316,39 @@ pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String
                 c.published, c.received, c.dropped_invalid, c.lost
             ));
         }
+    }
+    out
+}
+
+/// The faults of a stack run, one line each (empty without faults).
+pub fn faults_table(faults: &[FaultRecord]) -> String {
+    if faults.is_empty() {
+        return String::new();
+    }
+    let secs = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |s| format!("{s:.3}"));
+    let mut out = String::from(
+        "fault                    process                 at (s) detected rejoined recovered  fail-safe: process entered/for (s)\n",
+    );
+    for f in faults {
+        let spells: Vec<String> = f
+            .failsafe
+            .iter()
+            .map(|s| format!("{} {:.3}/{:.2}", s.process, s.entered_after_s, s.duration_s))
+            .collect();
+        out.push_str(&format!(
+            "{:<24} {:<22} {:>7.1} {:>8} {:>8} {:>9}  {}\n",
+            f.what,
+            f.process,
+            f.at_s,
+            secs(f.detected_after_s),
+            secs(f.rejoined_after_s),
+            secs(f.recovered_after_s),
+            if spells.is_empty() {
+                "none".to_string()
+            } else {
+                spells.join(", ")
+            }
+        ));
     }
     out
 }

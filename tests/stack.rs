@@ -48,19 +48,23 @@ fn scratch(name: &str) -> String {
 }
 
 /// Every file of the runs a launcher with this pid made (its namespaces start with
-/// `formation_<pid>_`), in /dev/shm and /tmp/iceoryx2.
+/// `formation_<pid>_`), in /dev/shm, /tmp/iceoryx2 and the user's run directory.
 fn leftovers(launcher_pid: u32) -> Vec<String> {
     files_starting_with(&format!("formation_{launcher_pid}_"))
 }
 
-/// Every entry of /dev/shm and /tmp/iceoryx2 whose name starts with `prefix`.
+/// Every entry of /dev/shm, /tmp/iceoryx2 and the user's run directory whose name starts with `prefix`.
 fn files_starting_with(prefix: &str) -> Vec<String> {
-    ["/dev/shm", "/tmp/iceoryx2"]
-        .iter()
-        .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
-        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
-        .map(|e| e.path().display().to_string())
-        .collect()
+    [
+        "/dev/shm".to_string(),
+        "/tmp/iceoryx2".to_string(),
+        shared::ipc::runs_dir(),
+    ]
+    .iter()
+    .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
+    .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+    .map(|e| e.path().display().to_string())
+    .collect()
 }
 
 /// Live processes whose command line names one of this launcher's namespaces.

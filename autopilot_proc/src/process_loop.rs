@@ -8,21 +8,30 @@
 //!
 //! Realtime: released by the arrival of its state (an event wake-up), it takes the newest
 //! guidance that has arrived and answers at once; its deadline is the sim's actuator window.
+//! Guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`] MPC periods is stale: the
+//! autopilot then holds wings level at its altitude and airspeed (its fail-safe, counted) until
+//! fresh guidance comes.
 
 use crate::autopilot::Autopilot;
 use crate::design::DesignParams;
 use shared::GuidanceCommand;
+use shared::failsafe::{Freshness, StalenessWatch};
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, publish_stats,
-    wait_for,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
+    publish_stats, wait_for,
 };
 use shared::samples::{
     ActuatorSample, GuidanceSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns,
 };
 use shared::scenario::Scenario;
 use sim_proc::process_loop::ACTUATOR_WINDOW_DIVISOR;
+
+/// Guidance older than this many MPC periods (counted from the state it was planned from) is
+/// stale: the autopilot then enters its fail-safe, within two MPC periods of the MPC's last
+/// command whenever in its cycle the MPC stopped.
+pub const GUIDANCE_STALE_PERIODS: u64 = 2;
 
 /// The tick at which the command of the MPC cycle run at tick `mpc_tick` takes effect: the first
 /// tick whose time reaches the cycle's time plus the compute delay (the in-process run's rule).
@@ -64,7 +73,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
         LoopKind::Autopilot,
         &scenario.realtime,
     );
-    link.ready_and_wait_for_start(timeout)?;
+    link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
     shared::alloc_count::serve_small_blocks_from_pool();
@@ -77,8 +86,15 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
         period_ns
     };
     let mut account = LoopAccount::new(LoopKind::Autopilot, vehicle, period_ns, deadline_ns);
-    let stats_every = (1.0 / period_s).round().max(1.0) as u64;
+    let stats_every = heartbeat_every(period_s);
     let mut guidance: Option<GuidanceCommand> = None;
+    // Realtime: guidance computed from a state older than two MPC periods is stale, and the
+    // autopilot holds wings level at the altitude and airspeed it had when it went stale
+    // (lockstep waits for every guidance, so nothing goes stale there).
+    let mpc_period_ns = sim_time_to_ns(scenario.rates.mpc_period_s);
+    let mut guidance_watch = realtime
+        .then(|| StalenessWatch::new(GUIDANCE_STALE_PERIODS * mpc_period_ns, monotonic_ns()));
+    let mut failsafe_command: Option<GuidanceCommand> = None;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
         let mut next = 0u64;
@@ -123,6 +139,9 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                     account
                         .record_latency(monotonic_ns().saturating_sub(g.stamp.source_publish_ns));
                     guidance = Some(g.command());
+                    if let Some(w) = guidance_watch.as_mut() {
+                        w.fresh(g.stamp.source_publish_ns);
+                    }
                 }
             } else if effective_tick(&scenario, mpc_tick) == k {
                 let g = wait_for(
@@ -137,7 +156,22 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             }
             // In lockstep a cycle is released when its inputs are there.
             let started = monotonic_ns();
-            let in_force = guidance.unwrap_or(command);
+            let mut in_force = guidance.unwrap_or(command);
+            if let Some(w) = guidance_watch.as_mut() {
+                match w.assess(started) {
+                    Freshness::Fresh => failsafe_command = None,
+                    Freshness::Stale { .. } => {
+                        in_force = *failsafe_command.get_or_insert_with(|| {
+                            GuidanceCommand::hold(
+                                state.airspeed_mps,
+                                state.course_rad,
+                                state.altitude_m(),
+                            )
+                        });
+                    }
+                }
+                account.note_failsafe([&*w]);
+            }
             let actuators = autopilot
                 .step(&in_force, &state)
                 .map_err(|e| ProcessError::Failed(format!("tick {k}: {e}")))?;
@@ -149,6 +183,8 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                 publish_ns: monotonic_ns(),
                 source_seq: k,
                 source_publish_ns: sample.stamp.publish_ns,
+                // Set by the outbox.
+                epoch_ns: 0,
             };
             actuator_out.publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
             let finished = monotonic_ns();

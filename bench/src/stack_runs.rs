@@ -59,6 +59,11 @@ pub fn fly(
         priorities: scenario.realtime.priorities,
         pins: scenario.realtime.pin,
         attach: None,
+        namespace: None,
+        // A benchmark measures a healthy stack: a death fails it.
+        restart: None,
+        faults: None,
+        warmup_s: 20.0,
     };
     let started = Instant::now();
     let (recording, loops) = stack::run(&scenario, &spec).map_err(|e| e.to_string())?;

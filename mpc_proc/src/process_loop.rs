@@ -9,17 +9,20 @@
 //!
 //! Realtime: cycle c is released at t_0 + c T_mpc on CLOCK_MONOTONIC; it plans from every
 //! aircraft's newest state (and, decentralized, the others' newest plans), and a cycle that
-//! overruns skips to the next release still ahead, counting what it skipped.
+//! overruns skips to the next release still ahead, counting what it skipped. A cycle whose newest
+//! states are older than half a period (the sim dead or hung) does not plan (its fail-safe,
+//! counted). A restarted MPC (`--join-at-ns`) joins at the first release still ahead.
 
 use crate::controller::{AltitudeLoopModel, FormationMpc};
 use crate::published::{path_sample, plan_from_sample};
 use autopilot_proc::DesignParams;
 use shared::VehicleState;
+use shared::failsafe::{Freshness, StalenessWatch};
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, publish_stats,
-    sleep_until_ns, wait_for, wait_until,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
+    publish_stats, sleep_until_ns, wait_for, wait_until,
 };
 use shared::samples::{
     GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, Stamp,
@@ -87,7 +90,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Mpc, instance), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
     shared::process::apply_realtime_setup(args, "mpc_proc", LoopKind::Mpc, &scenario.realtime);
-    let start_ns = link.ready_and_wait_for_start(timeout)?;
+    let start_ns = link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
     shared::alloc_count::serve_small_blocks_from_pool();
@@ -98,12 +101,22 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
 
     let ticks = (duration_s / period_s).round() as u64;
     let mut account = LoopAccount::new(LoopKind::Mpc, instance, mpc_period_ns, mpc_period_ns);
-    let stats_every = (1.0 / scenario.rates.mpc_period_s).round().max(1.0) as u64;
+    let stats_every = heartbeat_every(scenario.rates.mpc_period_s);
+    // Realtime: a cycle whose newest states are older than half an MPC period (the sim dead or
+    // hung) does not plan: the MPC's fail-safe, counted; the autopilots then fall back on theirs.
+    let mut state_watch =
+        realtime.then(|| StalenessWatch::new(mpc_period_ns / 2, start_ns.max(monotonic_ns())));
     let mut states: Vec<VehicleState> = Vec::with_capacity(n);
     let mut stamps: Vec<Stamp> = Vec::with_capacity(n);
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
-        let mut cycle = 0u64;
+        // A restarted MPC joins at the first release still ahead.
+        let mut cycle = match args.join_at_ns {
+            Some(_) => monotonic_ns()
+                .saturating_sub(start_ns)
+                .div_ceil(mpc_period_ns),
+            None => 0,
+        };
         let mut newest: Vec<Option<VehicleStateSample>> = vec![None; n];
         while cycle * mpc_every < ticks {
             let release = if realtime {
@@ -116,13 +129,34 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             states.clear();
             stamps.clear();
             let m = if realtime {
-                newest_states(
+                let m = newest_states(
                     &mut states_in,
                     &mut newest,
                     &mut link,
                     release,
                     mpc_period_ns,
-                )?
+                )?;
+                let watch = state_watch.as_mut().expect("realtime has a state watch");
+                if let Some(oldest) = newest.iter().flatten().map(|s| s.stamp.publish_ns).min()
+                    && m.is_some()
+                {
+                    watch.fresh(oldest);
+                }
+                let fresh = watch.assess(monotonic_ns()) == Freshness::Fresh;
+                account.note_failsafe([&*watch]);
+                match m {
+                    Some(m) if fresh => m,
+                    // Nothing fresh to plan from: skip to the next release.
+                    _ => {
+                        if (cycle + 1).is_multiple_of(stats_every) {
+                            publish_stats(&mut stats, &account, 0, false)?;
+                        }
+                        let (next, skipped) = schedule.next_after(cycle, monotonic_ns());
+                        account.skipped(skipped);
+                        cycle = next;
+                        continue;
+                    }
+                }
             } else {
                 let m = cycle * mpc_every;
                 for (j, inbox) in states_in.iter_mut().enumerate() {
@@ -182,6 +216,8 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                     publish_ns: monotonic_ns(),
                     source_seq: m,
                     source_publish_ns: stamps[v as usize].publish_ns,
+                    // Set by the outbox.
+                    epoch_ns: 0,
                 };
                 guidance_out[idx].publish(GuidanceSample::new(
                     stamp,
@@ -203,6 +239,8 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                     publish_ns: monotonic_ns(),
                     source_seq: m,
                     source_publish_ns: stamps[0].publish_ns,
+                    // Set by the outbox.
+                    epoch_ns: 0,
                 },
                 instance,
                 solves: out.solves.len().min(MAX_SOLVES) as u32,
@@ -280,14 +318,14 @@ fn note_traffic(
 
 /// Realtime: every aircraft's newest state, all of one tick (the sim publishes them together; a
 /// cycle released between two of them waits, at most half a period, for the rest). Returns the
-/// tick.
+/// tick, or `None` when some aircraft has no state at all (the caller skips the cycle).
 fn newest_states(
     inboxes: &mut [Checked<VehicleStateSample>],
     newest: &mut [Option<VehicleStateSample>],
     link: &mut LauncherLink,
     release_ns: u64,
     period_ns: u64,
-) -> Result<u64, ProcessError> {
+) -> Result<Option<u64>, ProcessError> {
     let deadline = release_ns + period_ns / 2;
     for (inbox, slot) in inboxes.iter_mut().zip(newest.iter_mut()) {
         if let Some(s) = inbox.latest()? {
@@ -297,26 +335,20 @@ fn newest_states(
             *slot = wait_until(inbox, link, deadline, |_| true)?;
         }
     }
-    let target = newest.iter().flatten().map(|s| s.stamp.seq).max();
-    let Some(target) = target else {
-        return Err(ProcessError::Failed(
-            "no vehicle state arrived within half an MPC period of the release".into(),
-        ));
+    let Some(target) = newest.iter().flatten().map(|s| s.stamp.seq).max() else {
+        return Ok(None);
     };
-    for (j, (inbox, slot)) in inboxes.iter_mut().zip(newest.iter_mut()).enumerate() {
-        if slot.is_none_or(|s| s.stamp.seq < target) {
-            match wait_until(inbox, link, deadline, |s| s.stamp.seq >= target)? {
-                Some(s) => *slot = Some(s),
-                None if slot.is_some() => {}
-                None => {
-                    return Err(ProcessError::Failed(format!(
-                        "vehicle {j}'s state did not arrive"
-                    )));
-                }
-            }
+    for (inbox, slot) in inboxes.iter_mut().zip(newest.iter_mut()) {
+        if slot.is_none_or(|s| s.stamp.seq < target)
+            && let Some(s) = wait_until(inbox, link, deadline, |s| s.stamp.seq >= target)?
+        {
+            *slot = Some(s);
         }
     }
-    Ok(target)
+    if newest.iter().any(Option::is_none) {
+        return Ok(None);
+    }
+    Ok(Some(target))
 }
 
 /// The command line of `mpc_proc`.

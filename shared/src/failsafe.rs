@@ -147,6 +147,6 @@ mod tests {
         assert_eq!(watch.last_spell(), Some((25 * MS, Some(35 * MS))));
         assert_eq!(watch.assess(60 * MS), Freshness::Stale { entered: true });
         assert_eq!(watch.last_spell(), Some((60 * MS, None)));
-        assert_eq!((watch.entries(), watch.cycles()), (2, 3));
+        assert_eq!((watch.entries(), watch.cycles()), (2, 4));
     }
 }

@@ -7,7 +7,9 @@
 //!   (`/tmp/formation-<uid>/<namespace>/`, under a directory of mode 0700), so two runs (or two
 //!   tests) on one machine never see each other's services or shared memory, and other users
 //!   cannot open them. iceoryx2 is built without its `dev_permissions` feature, so its
-//!   shared-memory objects are the owner's alone (mode 0600), the narrowest it offers.
+//!   shared-memory objects are the owner's alone (mode 0600), the narrowest it offers; the one
+//!   exception, which iceoryx2 makes world-writable whatever its settings, is its 16-byte
+//!   global management segment (a counter handing out node ids).
 //! - QoS, the same for every service: sized for the largest run ([`MAX_VEHICLES`] aircraft, each
 //!   with its own autopilot and MPC process, plus the sim and the launcher), safe overflow (a slow
 //!   subscriber loses the oldest samples, a publisher never blocks), no history.
@@ -779,6 +781,10 @@ mod tests {
             for seq in 0..5 {
                 first.publish(command(seq, 0.5)).unwrap();
             }
+            // (iceoryx2 drops what a publisher sent and nobody took once it is gone.)
+            let mut got: Vec<f64> = std::iter::from_fn(|| inbox.take().unwrap())
+                .map(|s| s.command().throttle)
+                .collect();
             let epoch = old.epoch_ns();
             drop(first);
             drop(old);
@@ -795,9 +801,7 @@ mod tests {
             stale.stamp.epoch_ns = epoch;
             second.publish_as_given(stale).unwrap();
             second.publish(command(2, 0.8)).unwrap();
-            let got: Vec<f64> = std::iter::from_fn(|| inbox.take().unwrap())
-                .map(|s| s.command().throttle)
-                .collect();
+            got.extend(std::iter::from_fn(|| inbox.take().unwrap()).map(|s| s.command().throttle));
             assert_eq!(got, vec![0.5, 0.5, 0.5, 0.5, 0.5, 0.6, 0.7, 0.8]);
             assert_eq!(
                 inbox.counts(),
@@ -831,7 +835,14 @@ mod tests {
                 .filter(|f| f.starts_with("/dev/shm/"))
                 .collect();
             assert!(!shm.is_empty());
-            for f in &shm {
+            // iceoryx2 makes one object world-writable whatever its settings: the global
+            // management segment, a 16-byte counter that hands out node ids. Every other
+            // object is the owner's alone.
+            let (global, own): (Vec<&String>, Vec<&String>) =
+                shm.iter().partition(|f| f.ends_with(".global_mgmt"));
+            assert_eq!(global.len(), 1, "{shm:?}");
+            assert!(own.len() >= 2, "{shm:?}");
+            for f in own {
                 assert_eq!(mode(f) & 0o077, 0, "{f} is open to others");
             }
         }

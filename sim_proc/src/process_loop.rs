@@ -8,15 +8,19 @@
 //!
 //! Realtime: tick k is released at t_0 + k T on CLOCK_MONOTONIC (absolute, no drift); the sim
 //! publishes the states, waits for each autopilot's command up to a window after the release
-//! (its deadline), holds the previous command for one that is late (counted), and steps.
+//! (its deadline), holds the previous command for one that is late (counted), and steps. An
+//! aircraft without a fresh command for [`ACTUATOR_STALE_PERIODS`] periods (its autopilot dead
+//! or hung) flies its trim controls until one comes (the fail-safe, counted).
 
 use crate::aircraft::Aircraft;
 use crate::fleet::start_plant;
+use shared::ActuatorCommand;
+use shared::failsafe::{Freshness, StalenessWatch};
 use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
 use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
 use shared::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, monotonic_ns, publish_stats,
-    sleep_until_ns, wait_for, wait_until,
+    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
+    publish_stats, sleep_until_ns, wait_for, wait_until,
 };
 use shared::samples::{ActuatorSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns};
 use std::time::Duration;
@@ -24,6 +28,11 @@ use std::time::Duration;
 /// In realtime an autopilot's command must reach the sim within 1/this of the period after the
 /// state's release (1 ms at 200 Hz) to be applied over that period.
 pub const ACTUATOR_WINDOW_DIVISOR: u64 = 5;
+
+/// In realtime an aircraft whose newest command answered a state older than this many periods
+/// (20 ms at 200 Hz: its autopilot missed four windows in a row) flies its trim controls until a
+/// fresh command comes: the sim's fail-safe, counted.
+pub const ACTUATOR_STALE_PERIODS: u64 = 4;
 
 /// Ticks the sim may run ahead of the launcher's recording in lockstep (well inside a
 /// subscriber's queue of [`shared::ipc::SUBSCRIBER_BUFFER`] samples).
@@ -36,10 +45,19 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let timeout = args.timeout()?;
     let realtime = args.clock == ClockArg::Realtime;
     let n = scenario.vehicles.len();
-    let mut plants: Vec<Aircraft> = (0..n)
-        .map(|i| start_plant(&scenario, i).map(|(p, _)| p))
-        .collect::<Result<_, _>>()
-        .map_err(|e| ProcessError::Failed(e.to_string()))?;
+    if args.join_at_ns.is_some() {
+        return Err(ProcessError::Argument(
+            "sim_proc cannot rejoin a run: it holds the aircraft, and restarting them from \
+             their last published states is not built"
+                .into(),
+        ));
+    }
+    let (mut plants, trims): (Vec<Aircraft>, Vec<ActuatorCommand>) = (0..n)
+        .map(|i| start_plant(&scenario, i))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ProcessError::Failed(e.to_string()))?
+        .into_iter()
+        .unzip();
     let period_s = scenario.rates.autopilot_period_s;
     let steps_per_period = scenario.rates.physics_steps_per_autopilot_period();
     let period_ns = sim_time_to_ns(period_s);
@@ -54,7 +72,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Sim, 0), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
     shared::process::apply_realtime_setup(args, "sim_proc", LoopKind::Sim, &scenario.realtime);
-    let start_ns = link.ready_and_wait_for_start(timeout)?;
+    let start_ns = link.ready_and_wait_for_start(timeout, None)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
     shared::alloc_count::serve_small_blocks_from_pool();
@@ -69,7 +87,17 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let ticks = (duration_s / period_s).round() as u64;
     let mut account = LoopAccount::new(LoopKind::Sim, 0, period_ns, period_ns);
     let mut refused = 0u64;
-    let stats_every = (1.0 / period_s).round().max(1.0) as u64;
+    let stats_every = heartbeat_every(period_s);
+    // Realtime: an aircraft whose last applied command answered a state older than
+    // ACTUATOR_STALE_PERIODS periods gets its trim controls instead (lockstep waits for every
+    // command).
+    let mut command_watches: Vec<StalenessWatch> = if realtime {
+        (0..n)
+            .map(|_| StalenessWatch::new(ACTUATOR_STALE_PERIODS * period_ns, start_ns))
+            .collect()
+    } else {
+        Vec::new()
+    };
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
         for k in 0..ticks {
@@ -93,6 +121,8 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                     publish_ns: monotonic_ns(),
                     source_seq: Stamp::NO_SOURCE,
                     source_publish_ns: 0,
+                    // Set by the outbox.
+                    epoch_ns: 0,
                 };
                 out.publish(VehicleStateSample::new(
                     stamp,
@@ -126,11 +156,14 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                     )?)
                 };
                 let stepping = monotonic_ns();
-                let command = match cmd {
+                let mut command = match cmd {
                     Some(cmd) => {
                         account
                             .record_latency(stepping.saturating_sub(cmd.stamp.source_publish_ns));
                         oldest_input = oldest_input.min(cmd.stamp.publish_ns);
+                        if let Some(w) = command_watches.get_mut(i) {
+                            w.fresh(cmd.stamp.source_publish_ns);
+                        }
                         Some(cmd.command())
                     }
                     // Too late for this period: the previous command is held.
@@ -139,6 +172,12 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                         None
                     }
                 };
+                // No fresh command for several periods: the aircraft flies its trim.
+                if let Some(w) = command_watches.get_mut(i)
+                    && w.assess(release) != Freshness::Fresh
+                {
+                    command = Some(trims[i]);
+                }
                 let applied = plant
                     .fly_period(command.as_ref(), steps_per_period)
                     .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
@@ -163,6 +202,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
             });
             account.note_allocations(shared::alloc_count::counts());
+            account.note_failsafe(&command_watches);
             if (k + 1).is_multiple_of(stats_every) {
                 note_traffic(&mut account, &states, &actuators);
                 publish_stats(&mut stats, &account, sim_ns, false)?;
