@@ -13,7 +13,8 @@
 //! - QoS, the same for every service: sized for the largest run ([`MAX_VEHICLES`] aircraft, each
 //!   with its own autopilot and MPC process, plus the sim and the launcher), safe overflow (a slow
 //!   subscriber loses the oldest samples, a publisher never blocks), no history.
-//! - Received samples are checked ([`Checked`]): finite values, aircraft index in range, sequence
+//! - Received samples are checked ([`Checked`]): finite values, aircraft index in range and the
+//!   topic's own, sequence
 //!   moving forward within the publisher's epoch (a restarted publisher starts a new one; a dead
 //!   one's sample is refused). A bad sample is dropped and counted; gaps in the sequence are
 //!   counted as lost.
@@ -99,6 +100,14 @@ pub enum Topic {
 }
 
 impl Topic {
+    /// The aircraft whose samples the topic carries, for one aircraft's topics.
+    pub fn vehicle(&self) -> Option<u32> {
+        match *self {
+            Topic::State(i) | Topic::Actuator(i) | Topic::Guidance(i) | Topic::Path(i) => Some(i),
+            _ => None,
+        }
+    }
+
     /// The iceoryx2 service name.
     pub fn service_name(&self) -> String {
         match self {
@@ -122,6 +131,10 @@ pub trait Sample: Debug + Copy + ZeroCopySend + 'static {
     fn stamp(&self) -> &Stamp;
     /// Its stamp, for the outbox to set the epoch.
     fn stamp_mut(&mut self) -> &mut Stamp;
+    /// The aircraft it is about, for samples of one aircraft's topic.
+    fn vehicle(&self) -> Option<u32> {
+        None
+    }
     /// Checks a received sample for a run of `vehicle_count` aircraft.
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError>;
 }
@@ -133,6 +146,9 @@ impl Sample for VehicleStateSample {
     }
     fn stamp_mut(&mut self) -> &mut Stamp {
         &mut self.stamp
+    }
+    fn vehicle(&self) -> Option<u32> {
+        Some(self.vehicle)
     }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         VehicleStateSample::validate(self, vehicle_count)
@@ -147,6 +163,9 @@ impl Sample for ActuatorSample {
     fn stamp_mut(&mut self) -> &mut Stamp {
         &mut self.stamp
     }
+    fn vehicle(&self) -> Option<u32> {
+        Some(self.vehicle)
+    }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         ActuatorSample::validate(self, vehicle_count)
     }
@@ -160,6 +179,9 @@ impl Sample for GuidanceSample {
     fn stamp_mut(&mut self) -> &mut Stamp {
         &mut self.stamp
     }
+    fn vehicle(&self) -> Option<u32> {
+        Some(self.vehicle)
+    }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         GuidanceSample::validate(self, vehicle_count)
     }
@@ -172,6 +194,9 @@ impl Sample for PredictedPathSample {
     }
     fn stamp_mut(&mut self) -> &mut Stamp {
         &mut self.stamp
+    }
+    fn vehicle(&self) -> Option<u32> {
+        Some(self.vehicle)
     }
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
         PredictedPathSample::validate(self, vehicle_count)
@@ -524,7 +549,8 @@ pub fn traffic<'a, T: Sample>(
 pub struct Counts {
     /// Samples that passed the checks.
     pub received: u64,
-    /// Samples dropped: not finite, another run's aircraft, or a sequence number not after the
+    /// Samples dropped: not finite, another aircraft than the topic's or the run's, from a dead
+    /// incarnation of the publisher, or with a sequence number not after the
     /// previous one.
     pub dropped_invalid: u64,
     /// Sequence numbers skipped between two accepted samples: samples lost on the way (overwritten
@@ -585,7 +611,12 @@ impl<T: Sample> Checked<T> {
     }
 
     fn accept(&mut self, value: T) -> Option<T> {
-        if value.validate(self.vehicle_count).is_err() {
+        // Checked, and about this topic's aircraft (a sample of another one on it is refused).
+        let wrong_aircraft = matches!(
+            (self.topic.vehicle(), value.vehicle()),
+            (Some(t), Some(v)) if t != v
+        );
+        if wrong_aircraft || value.validate(self.vehicle_count).is_err() {
             self.counts.dropped_invalid += 1;
             return None;
         }
