@@ -73,7 +73,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
         LoopKind::Autopilot,
         &scenario.realtime,
     );
-    link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
+    let start_ns = link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
     shared::alloc_count::serve_small_blocks_from_pool();
@@ -92,8 +92,14 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     // autopilot holds wings level at the altitude and airspeed it had when it went stale
     // (lockstep waits for every guidance, so nothing goes stale there).
     let mpc_period_ns = sim_time_to_ns(scenario.rates.mpc_period_s);
-    let mut guidance_watch = realtime
-        .then(|| StalenessWatch::new(GUIDANCE_STALE_PERIODS * mpc_period_ns, monotonic_ns()));
+    // Its grace runs from the first release (the start comes a little ahead of it), or from
+    // now for a restart joining a run already flying.
+    let mut guidance_watch = realtime.then(|| {
+        StalenessWatch::new(
+            GUIDANCE_STALE_PERIODS * mpc_period_ns,
+            start_ns.max(monotonic_ns()),
+        )
+    });
     let mut failsafe_command: Option<GuidanceCommand> = None;
     // A stop from the launcher ends the loop early; either way the final statistics go out.
     let outcome = (|| -> Result<(), ProcessError> {
@@ -202,7 +208,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             account.note_allocations(shared::alloc_count::counts());
             if (k + 1).is_multiple_of(stats_every) {
                 note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
-                publish_stats(&mut stats, &account, stamp.sim_time_ns, false)?;
+                publish_stats(&mut stats, &mut account, stamp.sim_time_ns, false)?;
             }
         }
         Ok(())
@@ -210,7 +216,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
     finish(outcome, &mut link, || {
         note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
-        publish_stats(&mut stats, &account, end_ns, true)
+        publish_stats(&mut stats, &mut account, end_ns, true)
     })
 }
 

@@ -149,7 +149,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                     // Nothing fresh to plan from: skip to the next release.
                     _ => {
                         if (cycle + 1).is_multiple_of(stats_every) {
-                            publish_stats(&mut stats, &account, 0, false)?;
+                            publish_stats(&mut stats, &mut account, 0, false)?;
                         }
                         let (next, skipped) = schedule.next_after(cycle, monotonic_ns());
                         account.skipped(skipped);
@@ -277,7 +277,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                     &path_out,
                     &paths_in,
                 );
-                publish_stats(&mut stats, &account, sim_ns, false)?;
+                publish_stats(&mut stats, &mut account, sim_ns, false)?;
             }
             if realtime {
                 // An overrun skips to the next release still ahead, counting the ones it missed.
@@ -299,7 +299,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             &path_out,
             &paths_in,
         );
-        publish_stats(&mut stats, &account, end_ns, true)
+        publish_stats(&mut stats, &mut account, end_ns, true)
     })
 }
 

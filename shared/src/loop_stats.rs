@@ -98,6 +98,11 @@ pub struct LoopAccount {
     allocations_now: AllocationCounts,
     late_inputs: u64,
     failsafe: (u64, u64, u64, u64),
+    /// The percentiles of jitter, execution, input age and latency, and the cycle count they
+    /// were computed at: reading them out of the histograms walks every bucket (about a
+    /// millisecond for four), too much for every 10 Hz heartbeat inside a 200 Hz loop, so they
+    /// are refreshed once a second and at the end.
+    summaries: Option<(u64, [PercentilesNs; 4])>,
 }
 
 impl LoopAccount {
@@ -124,6 +129,7 @@ impl LoopAccount {
             allocations_now: AllocationCounts::default(),
             late_inputs: 0,
             failsafe: (0, 0, 0, 0),
+            summaries: None,
         }
     }
 
@@ -217,8 +223,29 @@ impl LoopAccount {
         self.misses
     }
 
-    /// The account as a sample, stamped `stamp`; `is_final` marks the loop's last one.
-    pub fn sample(&self, stamp: Stamp, is_final: bool) -> LoopStatsSample {
+    /// The percentiles, refreshed if a second of cycles has passed since they were computed (or
+    /// `fresh` asks for it).
+    fn summaries(&mut self, fresh: bool) -> [PercentilesNs; 4] {
+        let every = (1_000_000_000 / self.period_ns.max(1)).max(1);
+        match self.summaries {
+            Some((at, s)) if !fresh && self.cycles < at + every => s,
+            _ => {
+                let s = [
+                    percentiles(&self.jitter),
+                    percentiles(&self.execution),
+                    percentiles(&self.input_age),
+                    percentiles(&self.latency),
+                ];
+                self.summaries = Some((self.cycles, s));
+                s
+            }
+        }
+    }
+
+    /// The account as a sample, stamped `stamp`; `is_final` marks the loop's last one. The
+    /// counters are always current; the percentiles at most a second old (current in the last).
+    pub fn sample(&mut self, stamp: Stamp, is_final: bool) -> LoopStatsSample {
+        let [jitter, execution, input_age, latency] = self.summaries(is_final);
         LoopStatsSample {
             stamp,
             kind: self.kind as u32,
@@ -230,16 +257,16 @@ impl LoopAccount {
             cycles: self.cycles,
             deadline_misses: self.misses,
             skipped_releases: self.skipped,
-            jitter: percentiles(&self.jitter),
-            execution: percentiles(&self.execution),
-            input_age: percentiles(&self.input_age),
+            jitter,
+            execution,
+            input_age,
             worst_cycle: self.worst.0,
             worst_cycle_sim_time_ns: self.worst.1,
             worst_cycle_ns: self.worst.2,
             solves: self.solves,
             solve_failures: self.solve_failures,
             iterations_max: self.iterations_max,
-            latency: percentiles(&self.latency),
+            latency,
             ipc: self.ipc,
             steady_state_allocations: self
                 .allocations_at_steady_state
@@ -314,5 +341,38 @@ mod tests {
         );
         assert_eq!((s.solves, s.solve_failures, s.iterations_max), (3, 1, 17));
         assert_eq!(s.validate(), Ok(()));
+    }
+
+    #[test]
+    fn heartbeats_carry_current_counters_and_percentiles_at_most_a_second_old() {
+        let mut a = LoopAccount::new(LoopKind::Sim, 0, 5 * MS, 5 * MS);
+        let cycle = |a: &mut LoopAccount, k: u64, exec: u64| {
+            a.record(&CycleTimes {
+                release_ns: k * 5 * MS,
+                start_ns: k * 5 * MS,
+                finish_ns: k * 5 * MS + exec,
+                sim_time_ns: k * 5 * MS,
+                input_age_ns: None,
+            })
+        };
+        let near = |v: u64, want: u64| (v as f64 - want as f64).abs() <= want as f64 * 1e-3;
+        cycle(&mut a, 0, MS);
+        assert!(near(a.sample(Stamp::default(), false).execution.max, MS));
+        // 100 cycles (half a second) later: the counters move, the percentiles wait.
+        for k in 1..=100 {
+            cycle(&mut a, k, 2 * MS);
+        }
+        let s = a.sample(Stamp::default(), false);
+        assert_eq!(s.cycles, 101);
+        assert!(near(s.execution.max, MS));
+        // The final sample is always current; so is one a second after the last refresh.
+        assert!(near(a.sample(Stamp::default(), true).execution.max, 2 * MS));
+        for k in 101..=400 {
+            cycle(&mut a, k, 3 * MS);
+        }
+        assert!(near(
+            a.sample(Stamp::default(), false).execution.max,
+            3 * MS
+        ));
     }
 }

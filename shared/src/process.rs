@@ -519,7 +519,7 @@ pub fn hold_cpus_awake() -> std::io::Result<std::fs::File> {
 /// Publishes `account`'s statistics, about simulated time `sim_time_ns` (`is_final` at exit).
 pub fn publish_stats(
     stats: &mut Outbox<LoopStatsSample>,
-    account: &LoopAccount,
+    account: &mut LoopAccount,
     sim_time_ns: u64,
     is_final: bool,
 ) -> Result<(), ProcessError> {

@@ -205,7 +205,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
             account.note_failsafe(&command_watches);
             if (k + 1).is_multiple_of(stats_every) {
                 note_traffic(&mut account, &states, &actuators);
-                publish_stats(&mut stats, &account, sim_ns, false)?;
+                publish_stats(&mut stats, &mut account, sim_ns, false)?;
             }
         }
         Ok(())
@@ -213,7 +213,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
     finish(outcome, &mut link, || {
         note_traffic(&mut account, &states, &actuators);
-        publish_stats(&mut stats, &account, end_ns, true)?;
+        publish_stats(&mut stats, &mut account, end_ns, true)?;
         if refused > 0 {
             eprintln!("sim_proc: {refused} actuator commands refused by the plant");
         }
