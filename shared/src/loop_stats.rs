@@ -99,9 +99,9 @@ pub struct LoopAccount {
     late_inputs: u64,
     failsafe: (u64, u64, u64, u64),
     /// The percentiles of jitter, execution, input age and latency, and the cycle count they
-    /// were computed at: reading them out of the histograms walks every bucket (about a
-    /// millisecond for four), too much for every 10 Hz heartbeat inside a 200 Hz loop, so they
-    /// are refreshed once a second and at the end.
+    /// were computed at: reading them out walks every bucket of four histograms, work the 10 Hz
+    /// heartbeat of a 200 Hz loop need not do each time, so they are refreshed once a second
+    /// and at the end.
     summaries: Option<(u64, [PercentilesNs; 4])>,
 }
 
