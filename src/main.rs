@@ -347,12 +347,6 @@ fn run_scenario(
         }
         Some(clock) => {
             let clock_name = shared::process::arg_name(clock);
-            println!(
-                "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
-                 time, as separate processes, clock {clock_name}...",
-                scenario.name,
-                scenario.vehicles.len(),
-            );
             let spec = StackSpec {
                 scenario: name.to_string(),
                 mode,
@@ -417,6 +411,13 @@ fn run_scenario(
                     ));
                 }
             }
+            // Only now that every argument has been checked.
+            println!(
+                "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
+                 time, as separate processes, clock {clock_name}...",
+                scenario.name,
+                scenario.vehicles.len(),
+            );
             match stack::run(&scenario, &spec) {
                 Ok((r, loops)) => (r, clock_name, Some(loops)),
                 Err(e) => {
