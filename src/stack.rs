@@ -658,8 +658,10 @@ struct FaultBook {
     lost_inside: u64,
     lost_outside: u64,
     restarts: usize,
-    /// How many processes the plan may hit.
-    candidates: usize,
+    /// The processes the plan may hit (indices into the run's processes).
+    candidates: Vec<usize>,
+    /// When each record's fault happened (ns), beside `records` (which carry it in seconds).
+    at_ns: Vec<u64>,
 }
 
 /// Seconds after a fault's recovery during which lost samples still count as the fault's
@@ -684,6 +686,7 @@ impl FaultBook {
         if self.active.is_none() {
             self.active = Some((r, index));
         }
+        self.at_ns.push(at_ns);
         self.window_end_ns = u64::MAX;
         r
     }
@@ -736,15 +739,15 @@ fn supervise(
         lost_inside: 0,
         lost_outside: 0,
         restarts: 0,
-        candidates: 0,
+        candidates: Vec::new(),
+        at_ns: Vec::new(),
     };
-    let candidates: Vec<usize> = match &book.planner {
+    book.candidates = match &book.planner {
         Some(p) => (0..procs.len())
             .filter(|&i| p.spec().targets.iter().any(|t| t.kind() == procs[i].kind))
             .collect(),
         None => Vec::new(),
     };
-    book.candidates = candidates.len();
 
     // Ready (processes started by hand get longer: someone is typing their command lines).
     let ready_timeout_ns = match spec.attach {
@@ -796,7 +799,7 @@ fn supervise(
         let _ = out.flush();
     }
     if let Some(p) = book.planner.as_mut() {
-        book.next = p.next(None, candidates.len());
+        book.next = p.next(None, book.candidates.len());
     }
     let run_s = |now: u64| now.saturating_sub(first_release) as f64 * 1e-9;
     let hang_ns = (shared::process::HANG_AFTER_S * 1e9) as u64;
@@ -880,7 +883,6 @@ fn supervise(
                 ipc,
                 exe,
                 &died,
-                &candidates,
                 now,
                 first_release,
                 run_end_ns,
@@ -906,7 +908,8 @@ fn supervise(
                     .sum::<u64>();
             let fresh = lost.saturating_sub(book.lost_seen);
             book.lost_seen = lost;
-            if book.window_end_ns == u64::MAX || now <= book.window_end_ns {
+            // u64::MAX while a fault is in progress.
+            if now <= book.window_end_ns {
                 book.lost_inside += fresh;
             } else {
                 book.lost_outside += fresh;
@@ -1052,7 +1055,6 @@ fn supervise_faults(
     ipc: &RunIpc,
     exe: &std::path::Path,
     died: &[usize],
-    candidates: &[usize],
     now: u64,
     t0: u64,
     run_end_ns: u64,
@@ -1067,7 +1069,7 @@ fn supervise_faults(
         && run_s(now) >= f.at_s
         && now + 2_000_000_000 < run_end_ns
     {
-        let i = candidates[f.candidate % candidates.len()];
+        let i = book.candidates[f.candidate % book.candidates.len()];
         if procs[i].ready && procs[i].exit.is_none() {
             let what = match f.kind {
                 FaultKind::Kill => "injected kill (SIGKILL)",
@@ -1089,7 +1091,7 @@ fn supervise_faults(
         let last = p.heartbeat_ns.unwrap_or(ready).max(ready);
         if p.exit.is_none() && !p.done && !stopping && now.saturating_sub(last) > hang_ns {
             let r = book.record_of("hung (heartbeat stopped)", p, i, now, t0);
-            let at = (book.records[r].at_s * 1e9) as u64 + t0;
+            let at = book.at_ns[r];
             book.records[r].detection = Some(Detection::Heartbeat);
             book.records[r].detected_after_s = Some(now.saturating_sub(at) as f64 * 1e-9);
             // A stopped process is killed as it is (SIGKILL needs no SIGCONT).
@@ -1110,7 +1112,7 @@ fn supervise_faults(
         );
         let r = book.record_of(&what, p, i, now, t0);
         if book.records[r].detection.is_none() {
-            let at = (book.records[r].at_s * 1e9) as u64 + t0;
+            let at = book.at_ns[r];
             book.records[r].detection = Some(Detection::Exit);
             book.records[r].detected_after_s = Some(now.saturating_sub(at) as f64 * 1e-9);
         }
@@ -1166,7 +1168,7 @@ fn note_recovery(
     let Some((r, target)) = book.active else {
         return;
     };
-    let at_ns = (book.records[r].at_s * 1e9) as u64 + t0;
+    let at_ns = book.at_ns[r];
     let since = |t: u64| t.saturating_sub(at_ns) as f64 * 1e-9;
     let p = &procs[target];
     if book.records[r].rejoined_after_s.is_none()
@@ -1217,7 +1219,7 @@ fn note_recovery(
         book.window_end_ns = now + (FAULT_WINDOW_TAIL_S * 1e9) as u64;
         let end_s = now.saturating_sub(t0) as f64 * 1e-9;
         if let Some(planner) = book.planner.as_mut() {
-            book.next = planner.next(Some(end_s), book.candidates);
+            book.next = planner.next(Some(end_s), book.candidates.len());
         }
     }
 }

@@ -338,7 +338,7 @@ fn two_runs_at_once_never_see_each_others_samples() {
     let _serial = one_at_a_time();
     // Lockstep is deterministic: any sample of one run reaching the other would change its
     // trajectory or its counts.
-    let (reference, _) = {
+    let reference = {
         let path = scratch("alone.json");
         let out = Command::new(env!("CARGO_BIN_EXE_formation"))
             .args([
@@ -353,7 +353,7 @@ fn two_runs_at_once_never_see_each_others_samples() {
             .output()
             .unwrap();
         assert!(out.status.success());
-        (read_report(&path)["trajectory_digest"].clone(), ())
+        read_report(&path)["trajectory_digest"].clone()
     };
     let start = |name: &str| {
         let path = scratch(name);
