@@ -914,8 +914,10 @@ fn supervise(
             } else {
                 book.lost_outside += fresh;
             }
-            // Memory and descriptors, once a second.
-            if now - last_sample_ns >= 1_000_000_000 {
+            // Memory and descriptors, once a second, outside fault windows only: while a process
+            // is dead and coming back, its peers' connections to it close and reopen, and a
+            // baseline or a peak taken then would be that, not a leak.
+            if now > book.window_end_ns && now - last_sample_ns >= 1_000_000_000 {
                 last_sample_ns = now;
                 for p in procs.iter_mut().filter(|p| p.exit.is_none()) {
                     if let Some((rss, fds)) = p.pid.and_then(crate::soak::sample_process) {
