@@ -365,7 +365,9 @@ impl End {
     }
 
     /// Until the peer answers: iceoryx2 delivers only to subscribers that exist when a sample is
-    /// sent, so pings are repeated every 10 ms until one comes back.
+    /// sent, so pings are repeated every 10 ms until one comes back. Echoes of earlier pings
+    /// that arrive within a ping's 10 ms are passed over, not answered with a new ping: a new
+    /// ping for each stale echo would keep the exchange one echo behind for ever.
     fn connect(
         &mut self,
         state: &VehicleState,
@@ -376,10 +378,14 @@ impl End {
         while Instant::now() < deadline {
             *seq += 1;
             self.send(&sample(state, 0, *seq), name)?;
-            if let Some(s) = self.receive(Duration::from_millis(10), name)?
-                && s.time_s as u64 == *seq
-            {
-                return Ok(());
+            let window_end = Instant::now() + Duration::from_millis(10);
+            loop {
+                let left = window_end.saturating_duration_since(Instant::now());
+                match self.receive(left, name)? {
+                    Some(s) if s.time_s as u64 == *seq => return Ok(()),
+                    Some(_) if !left.is_zero() => continue,
+                    _ => break,
+                }
             }
         }
         Err(IpcBenchError::Timeout {
