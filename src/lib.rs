@@ -9,6 +9,7 @@ pub mod closed_loop;
 pub mod demo;
 pub mod faults;
 pub mod formation_run;
+pub mod inspect;
 pub mod metrics;
 pub mod report;
 pub mod scenario_files;

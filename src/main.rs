@@ -27,8 +27,7 @@ struct Cli {
 enum Command {
     /// Fly a scenario with the formation MPC (the default command, with the `triangle` scenario).
     Run {
-        /// A shipped scenario's name (triangle, obstacles, crossing, gusts, reconfigure, swarm9)
-        /// or a scenario file.
+        /// A shipped scenario's name (`formation scenarios` lists them) or a scenario file.
         scenario: Option<String>,
         /// Step sim, autopilot and MPC in this one process on simulated time instead (the
         /// reference the process stack is checked against).
@@ -117,6 +116,14 @@ enum Command {
         #[arg(long, value_enum)]
         mode: Option<ModeArg>,
     },
+    /// Validate a scenario and print what it describes (aircraft, formation, route, obstacles,
+    /// wind, rates, MPC sizes) without flying it. Exit status 2 if it is not valid.
+    Check {
+        /// A scenario file, or a shipped scenario's name.
+        scenario: String,
+    },
+    /// List the shipped scenarios (each usable by name in place of a file).
+    Scenarios,
     /// Fly the autopilot flight demo: one aircraft through course, altitude and airspeed steps.
     Demo,
     /// Trim the Aerosonde for a straight or turning, level, climbing or descending flight.
@@ -266,6 +273,17 @@ fn main() -> ExitCode {
                 None,
             )
         }
+        Command::Check { scenario } => run_check(&scenario),
+        Command::Scenarios => match formation::inspect::list_shipped() {
+            Ok(text) => {
+                print!("{text}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("formation: a shipped scenario does not load: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Demo => run_demo(),
         Command::Trim {
             airspeed,
@@ -481,6 +499,21 @@ fn run_scenario(
         return ExitCode::FAILURE;
     }
     ExitCode::SUCCESS
+}
+
+fn run_check(name: &str) -> ExitCode {
+    let scenario = match scenario_files::load(name) {
+        Ok(s) => s,
+        Err(e) => return usage_error(e),
+    };
+    match formation::inspect::qp_sizes(&scenario) {
+        Ok(qps) => {
+            print!("{}", formation::inspect::describe(&scenario, &qps));
+            println!("valid");
+            ExitCode::SUCCESS
+        }
+        Err(e) => usage_error(format!("{name}: the MPC cannot be built for it: {e}")),
+    }
 }
 
 fn run_trim(airspeed: f64, gamma_deg: f64, radius: Option<f64>, json: bool) -> ExitCode {

@@ -134,3 +134,56 @@ fn bad_real_time_options_exit_2_before_any_process_starts() {
         );
     }
 }
+
+#[test]
+fn check_describes_a_valid_file_and_refuses_a_bad_one_with_exit_2() {
+    let path = scratch("check-obstacles.toml");
+    let text = shared::shipped::SHIPPED
+        .iter()
+        .find(|(n, _)| *n == "obstacles")
+        .map(|(_, t)| *t)
+        .unwrap();
+    std::fs::write(&path, text).unwrap();
+    let out = formation(&["check", path.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let said = String::from_utf8_lossy(&out.stdout);
+    // What the file describes, each part on its line: three obstacles, the QP's size.
+    assert_eq!(said.matches("  obstacle ").count(), 3, "{said}");
+    assert!(
+        said.contains("3 aircraft: a leader and 2 wingmen"),
+        "{said}"
+    );
+    assert!(said.contains("one QP a cycle: "), "{said}");
+    assert!(said.trim_end().ends_with("valid"), "{said}");
+
+    let bad = scratch("check-bad.toml");
+    std::fs::write(&bad, text.replace("radius_m = 50.0", "radius_m = -50.0")).unwrap();
+    let out = formation(&["check", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("check-bad.toml") && err.contains("radius_m"),
+        "{err}"
+    );
+    assert!(out.stdout.is_empty());
+}
+
+#[test]
+fn scenarios_lists_every_shipped_one_and_each_checks() {
+    let out = formation(&["scenarios"]);
+    assert!(out.status.success());
+    let listed = String::from_utf8_lossy(&out.stdout);
+    for (name, _) in shared::shipped::SHIPPED {
+        assert!(
+            listed.lines().any(|l| l.starts_with(name)),
+            "{name}: {listed}"
+        );
+        let out = formation(&["check", name]);
+        assert!(out.status.success(), "{name}");
+    }
+}

@@ -23,6 +23,11 @@ pub const SHIPPED: [(&str, &str); 7] = [
 /// The scenario `cargo run` flies with no argument.
 pub const DEFAULT: &str = "triangle";
 
+/// The shipped scenarios' names, comma-separated.
+pub fn shipped_names() -> String {
+    SHIPPED.map(|(n, _)| n).join(", ")
+}
+
 /// Why a scenario could not be loaded.
 #[derive(Debug, Error)]
 pub enum LoadError {
@@ -35,9 +40,7 @@ pub enum LoadError {
         source: std::io::Error,
     },
     /// Neither a file nor a shipped scenario.
-    #[error(
-        "no scenario file or shipped scenario named '{0}' (shipped: triangle, obstacles, crossing, gusts, reconfigure, swarm9)"
-    )]
+    #[error("no scenario file or shipped scenario named '{0}' (shipped: {names})", names = shipped_names())]
     Unknown(String),
     /// The file is not a valid scenario.
     #[error(transparent)]

@@ -1,0 +1,326 @@
+//! What a scenario describes, told without flying it: `formation check FILE` and `formation
+//! scenarios`. The sizes of the MPC's QPs come from building the MPC itself, so what is printed
+//! is what a run would solve.
+
+use crate::formation_run::{self, RunError};
+use mpc_proc::FormationMpc;
+use shared::AircraftParams;
+use shared::scenario::Scenario;
+use std::fmt::Write;
+
+/// The snake_case name serde gives a unit variant (`leader_follower`, `triangle`, ...).
+fn serde_name<T: serde::Serialize>(value: &T) -> String {
+    match serde_json::to_value(value) {
+        Ok(serde_json::Value::String(s)) => s,
+        _ => "?".to_string(),
+    }
+}
+
+/// The size of one QP of the MPC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QpSize {
+    /// Decision variables.
+    pub variables: usize,
+    /// Constraint rows.
+    pub constraints: usize,
+}
+
+/// The QPs a run of `scenario` solves each MPC cycle: one for the formation (centralized) or one
+/// per aircraft (decentralized). The MPC is built and plans once from the start to find out.
+pub fn qp_sizes(scenario: &Scenario) -> Result<Vec<QpSize>, RunError> {
+    let mut mpc = FormationMpc::new(scenario, formation_run::altitude_loop_model(scenario)?)?;
+    // The QPs are built on first use: plan once from the start.
+    let states: Vec<_> = formation_run::build_loops(scenario)?
+        .iter()
+        .map(|l| l.plant().vehicle_state())
+        .collect();
+    mpc.step(0.0, &states)?;
+    Ok(mpc
+        .qps()
+        .map(|qp| QpSize {
+            variables: qp.variables(),
+            constraints: qp.constraints(),
+        })
+        .collect())
+}
+
+/// The text `formation check` prints: aircraft, formation, route, obstacles, wind, rates and MPC
+/// sizes.
+pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
+    let mut out = String::new();
+    let s = scenario;
+    let n = s.vehicles.len();
+    let _ = writeln!(out, "scenario {}: {} s of flight", s.name, s.duration_s);
+    let model = if s.aircraft == AircraftParams::aerosonde() {
+        "an Aerosonde (Beard & McLain)".to_string()
+    } else {
+        format!(
+            "a custom aircraft ({} kg, {} m span)",
+            s.aircraft.mass_kg, s.aircraft.span_m
+        )
+    };
+    let roles = match n {
+        1 => "one aircraft".to_string(),
+        _ => format!("{n} aircraft: a leader and {} wingmen", n - 1),
+    };
+    let _ = writeln!(out, "  aircraft    {roles}, each {model}");
+    let f = &s.formation;
+    let _ = writeln!(
+        out,
+        "  formation   {}, spacing {} m, {}",
+        serde_name(&f.shape),
+        f.spacing_m,
+        serde_name(&f.architecture)
+    );
+    for (i, slot) in f.slots.iter().enumerate() {
+        let _ = writeln!(
+            out,
+            "              slot {i}: {:+.1} m forward, {:+.1} m right, {:+.1} m down",
+            slot.x + 0.0,
+            slot.y + 0.0,
+            slot.z + 0.0
+        );
+    }
+    for e in &s.events {
+        let _ = writeln!(out, "  event       at {} s: {}", e.time_s, e.description);
+    }
+    for (i, v) in s.vehicles.iter().enumerate() {
+        let p = v.position_ned_m;
+        let _ = writeln!(
+            out,
+            "  start {i:<5} {:.0} m N, {:.0} m E, {:.0} m up, course {:.0} deg, {} m/s",
+            p.x,
+            p.y,
+            -p.z,
+            v.course_rad.to_degrees(),
+            v.airspeed_mps
+        );
+    }
+    let r = &s.route;
+    let radius = r.min_turn_radius_m();
+    let _ = writeln!(
+        out,
+        "  route       {}, {:.0} m a {}, {:.0} s at the route's speeds\n              \
+         tightest turn {}, steepest climb {:.2} m/s",
+        if r.is_closed() { "closed" } else { "open" },
+        r.lap_length_m(),
+        if r.is_closed() { "lap" } else { "pass" },
+        r.lap_duration_s(),
+        if radius.is_finite() {
+            format!("{radius:.0} m")
+        } else {
+            "none".to_string()
+        },
+        r.max_climb_rate_mps()
+    );
+    if s.obstacles.is_empty() {
+        let _ = writeln!(out, "  obstacles   none");
+    }
+    for (i, o) in s.obstacles.iter().enumerate() {
+        let top = o
+            .top_altitude_m
+            .map_or_else(|| "unbounded above".to_string(), |t| format!("top {t} m"));
+        let drift = if o.velocity_ne_mps.norm() > 0.0 {
+            format!(
+                ", drifting {:+.1} m/s N {:+.1} m/s E",
+                o.velocity_ne_mps.x, o.velocity_ne_mps.y
+            )
+        } else {
+            String::new()
+        };
+        let _ = writeln!(
+            out,
+            "  obstacle {i:<2} centre {:.0} m N, {:.0} m E, radius {} m (+{} m margin), {top}{drift}",
+            o.center_ne_m.x, o.center_ne_m.y, o.radius_m, s.mpc.obstacle_margin_m
+        );
+    }
+    let w = &s.wind;
+    let _ = writeln!(
+        out,
+        "  wind        steady {:.1} m/s (N {:+.1}, E {:+.1}, D {:+.1}), gusts {} (seed {})",
+        w.steady_ned_mps.norm(),
+        w.steady_ned_mps.x,
+        w.steady_ned_mps.y,
+        w.steady_ned_mps.z,
+        w.gusts,
+        w.seed
+    );
+    let rates = &s.rates;
+    let _ = writeln!(
+        out,
+        "  rates       physics {:.0} Hz (RK4), autopilot {:.0} Hz, MPC {:.0} Hz",
+        1.0 / rates.physics_step_s,
+        1.0 / rates.autopilot_period_s,
+        1.0 / rates.mpc_period_s
+    );
+    let m = &s.mpc;
+    let _ = writeln!(
+        out,
+        "  MPC         {}, Np {} x {} s ({} s ahead), Nu {}, Nc {}, d_min {} m, solver {}",
+        m.mode,
+        m.horizon,
+        m.prediction_step_s,
+        m.horizon as f64 * m.prediction_step_s,
+        m.control_horizon,
+        m.constraint_horizon,
+        m.d_min_m,
+        serde_name(&m.linear_solver)
+    );
+    match qps {
+        [one] => {
+            let _ = writeln!(
+                out,
+                "              one QP a cycle: {} variables, {} constraint rows",
+                one.variables, one.constraints
+            );
+        }
+        many => {
+            let vars: Vec<String> = many.iter().map(|q| q.variables.to_string()).collect();
+            let rows: Vec<String> = many.iter().map(|q| q.constraints.to_string()).collect();
+            let _ = writeln!(
+                out,
+                "              {} QPs a cycle (one per aircraft): {} variables, {} constraint rows",
+                many.len(),
+                vars.join("/"),
+                rows.join("/")
+            );
+        }
+    }
+    let p = &s.realtime.priorities;
+    let pin = s.realtime.pin.map_or_else(
+        || "not pinned".to_string(),
+        |p| format!("pinned {},{},{}", p.sim, p.autopilot, p.mpc),
+    );
+    let _ = writeln!(
+        out,
+        "  realtime    --rt priorities sim {}, autopilot {}, mpc {}; {pin}",
+        p.sim, p.autopilot, p.mpc
+    );
+    out
+}
+
+/// The first sentence of a scenario file's leading comment: its one-line description.
+pub fn summary_line(text: &str) -> String {
+    let comment: Vec<&str> = text
+        .lines()
+        .map_while(|l| l.trim_start().strip_prefix('#'))
+        .map(str::trim)
+        .take_while(|l| !l.is_empty())
+        .collect();
+    let joined = comment.join(" ");
+    match joined.find(". ") {
+        Some(end) => joined[..=end].to_string(),
+        None => joined,
+    }
+}
+
+/// `text` cut into lines of at most `width` characters at spaces (a longer word stands alone).
+fn wrap(text: &str, width: usize) -> Vec<String> {
+    let mut lines = vec![String::new()];
+    for word in text.split_whitespace() {
+        let line = lines.last_mut().expect("never empty");
+        if !line.is_empty() && line.len() + 1 + word.len() > width {
+            lines.push(word.to_string());
+        } else {
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+    }
+    lines
+}
+
+/// The text `formation scenarios` prints: every shipped scenario with its size and description.
+pub fn list_shipped() -> Result<String, shared::shipped::LoadError> {
+    let mut out = String::new();
+    for (name, text) in shared::shipped::SHIPPED {
+        let s = shared::shipped::load(name)?;
+        let _ = writeln!(
+            out,
+            "{name:<12} {} aircraft, {} MPC, {:.0} s, {} obstacle{}, {} route{}",
+            s.vehicles.len(),
+            s.mpc.mode,
+            s.duration_s,
+            s.obstacles.len(),
+            if s.obstacles.len() == 1 { "" } else { "s" },
+            if s.route.is_closed() {
+                "closed"
+            } else {
+                "open"
+            },
+            if name == shared::shipped::DEFAULT {
+                " (the default)"
+            } else {
+                ""
+            }
+        );
+        for line in wrap(&summary_line(text), 82) {
+            let _ = writeln!(out, "             {line}");
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_scenario_is_described_with_its_qp_size() {
+        let s = shared::shipped::load("triangle").unwrap();
+        let qps = qp_sizes(&s).unwrap();
+        // Centralized: one QP; 3 aircraft x (6 x Np states + 3 x Nu inputs) and the slacks.
+        assert_eq!(qps.len(), 1);
+        assert!(qps[0].variables > 3 * 6 * s.mpc.horizon);
+        let text = describe(&s, &qps);
+        assert!(
+            text.contains("3 aircraft: a leader and 2 wingmen"),
+            "{text}"
+        );
+        assert!(
+            text.contains("triangle, spacing 35 m, leader_follower"),
+            "{text}"
+        );
+        assert!(text.contains("obstacles   none"), "{text}");
+        assert!(
+            text.contains(&format!("{} variables", qps[0].variables)),
+            "{text}"
+        );
+        assert!(text.contains("MPC 10 Hz"), "{text}");
+    }
+
+    #[test]
+    fn decentralized_lists_one_qp_per_aircraft() {
+        let mut s = shared::shipped::load("obstacles").unwrap();
+        s.mpc.mode = shared::scenario::MpcMode::Decentralized;
+        let qps = qp_sizes(&s).unwrap();
+        assert_eq!(qps.len(), 3);
+        let text = describe(&s, &qps);
+        assert!(text.contains("3 QPs a cycle (one per aircraft)"), "{text}");
+        assert_eq!(text.matches("  obstacle ").count(), s.obstacles.len());
+    }
+
+    #[test]
+    fn the_summary_line_is_the_first_sentence_of_the_leading_comment() {
+        let text = "# One two. Three\n# four.\n\nname = \"x\"\n";
+        assert_eq!(summary_line(text), "One two.");
+        assert_eq!(
+            summary_line("# Only this\n# and that\nname = 1"),
+            "Only this and that"
+        );
+        assert_eq!(summary_line("name = 1"), "");
+        assert_eq!(wrap("aa bb cc", 5), ["aa bb", "cc"]);
+        assert_eq!(wrap("toolongword x", 4), ["toolongword", "x"]);
+    }
+
+    #[test]
+    fn every_shipped_scenario_is_listed() {
+        let text = list_shipped().unwrap();
+        for (name, _) in shared::shipped::SHIPPED {
+            assert!(text.contains(name), "{name}: {text}");
+        }
+        assert!(text.contains("triangle     3 aircraft"), "{text}");
+        assert!(text.contains("(the default)"));
+    }
+}
