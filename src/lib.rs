@@ -11,6 +11,7 @@ pub mod faults;
 pub mod formation_run;
 pub mod inspect;
 pub mod metrics;
+pub mod plots;
 pub mod report;
 pub mod scenario_files;
 pub mod soak;

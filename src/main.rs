@@ -5,7 +5,7 @@ use formation::demo::{self, Experiment};
 use formation::faults::{FaultKind, FaultSpec, RestartPolicy, Target};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
-use formation::{formation_run, metrics, report, scenario_files, soak};
+use formation::{formation_run, metrics, plots, report, scenario_files, soak};
 use shared::AircraftParams;
 use shared::process::{ArchitectureArg, ClockArg, ModeArg};
 use shared::scenario::PerProcess;
@@ -44,6 +44,10 @@ enum Command {
         /// Write the JSON report here.
         #[arg(long)]
         report: Option<std::path::PathBuf>,
+        /// Write the run's figures (map, altitude, formation error, separation, MPC compute
+        /// time, loop execution times) into this directory, as PNG and SVG.
+        #[arg(long, value_name = "DIR")]
+        plot: Option<std::path::PathBuf>,
         /// Real-time setup of every process: SCHED_FIFO (see --priorities), mlockall, a
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
         #[arg(long, conflicts_with = "inprocess")]
@@ -109,6 +113,9 @@ enum Command {
         /// Write the JSON report here.
         #[arg(long)]
         report: Option<std::path::PathBuf>,
+        /// Write the run's figures into this directory (as for `run`).
+        #[arg(long, value_name = "DIR")]
+        plot: Option<std::path::PathBuf>,
         /// Real-time setup of every process (as for `run`).
         #[arg(long)]
         rt: bool,
@@ -182,6 +189,7 @@ fn main() -> ExitCode {
         attach: None,
         duration: None,
         report: None,
+        plot: None,
         mode: None,
         architecture: None,
         namespace: None,
@@ -197,6 +205,7 @@ fn main() -> ExitCode {
             attach,
             duration,
             report,
+            plot,
             mode,
             architecture,
             namespace,
@@ -215,7 +224,10 @@ fn main() -> ExitCode {
                 soak: false,
             },
             duration,
-            report.as_deref(),
+            Outputs {
+                report: report.as_deref(),
+                plot: plot.as_deref(),
+            },
             mode,
             architecture,
         ),
@@ -229,6 +241,7 @@ fn main() -> ExitCode {
             fault_gap,
             warmup,
             report,
+            plot,
             rt,
             mode,
         } => {
@@ -268,7 +281,10 @@ fn main() -> ExitCode {
                     soak: true,
                 },
                 Some(duration),
-                report.as_deref(),
+                Outputs {
+                    report: report.as_deref(),
+                    plot: plot.as_deref(),
+                },
                 mode,
                 None,
             )
@@ -319,15 +335,24 @@ struct StackSetup {
     soak: bool,
 }
 
+/// What a run writes besides its summary.
+struct Outputs<'a> {
+    /// The JSON report.
+    report: Option<&'a std::path::Path>,
+    /// The figures' directory.
+    plot: Option<&'a std::path::Path>,
+}
+
 fn run_scenario(
     name: &str,
     clock: Option<ClockArg>,
     rt: StackSetup,
     duration: Option<f64>,
-    report_path: Option<&std::path::Path>,
+    outputs: Outputs<'_>,
     mode: Option<ModeArg>,
     architecture: Option<ArchitectureArg>,
 ) -> ExitCode {
+    let report_path = outputs.report;
     let mut scenario = match scenario_files::load(name) {
         Ok(s) => s,
         Err(e) => return usage_error(e),
@@ -345,6 +370,12 @@ fn run_scenario(
         return usage_error(format!(
             "--duration must be a positive number of seconds, got {duration_s}"
         ));
+    }
+    // A directory that cannot be made is the user's mistake, told before anything flies.
+    if let Some(dir) = outputs.plot
+        && let Err(e) = std::fs::create_dir_all(dir)
+    {
+        return usage_error(format!("--plot: cannot create {}: {e}", dir.display()));
     }
     let mode_name = scenario.mpc.mode;
     let (recording, clock_name, loops) = match clock {
@@ -481,6 +512,30 @@ fn run_scenario(
                 "interrupted by a signal after {:.2} s of simulated time; the processes were stopped",
                 metrics.sim_time_s
             );
+        }
+    }
+    if let Some(dir) = outputs.plot {
+        let (loop_times, run) = match &loops {
+            Some(l) => (
+                plots::loop_times_of_stack(&l.loops),
+                format!("process stack, clock {clock_name}"),
+            ),
+            None => (
+                plots::loop_times_in_process(&scenario, &recording),
+                "in process".to_string(),
+            ),
+        };
+        match plots::write_all(dir, &scenario, &recording, &loop_times, &run) {
+            Ok(files) => println!(
+                "figures: {} files in {} ({})",
+                files.len(),
+                dir.display(),
+                plots::FIGURES.join(", ")
+            ),
+            Err(e) => {
+                eprintln!("formation: {e}");
+                return ExitCode::FAILURE;
+            }
         }
     }
     if let Some(path) = report_path {

@@ -181,6 +181,74 @@ pub fn compute(scenario: &Scenario, states: &[Vec<VehicleState>], sample_period_
     }
 }
 
+/// The figures of a run against time, one row every `every`-th recorded sample: what the plots
+/// draw.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Series {
+    /// Simulated time of each row (s).
+    pub time_s: Vec<f64>,
+    /// `altitude_m[i]`: vehicle i's altitude (m).
+    pub altitude_m: Vec<Vec<f64>>,
+    /// The route's altitude (m).
+    pub route_altitude_m: Vec<f64>,
+    /// `formation_error_m[w]`: wingman w + 1's distance from its slot (m).
+    pub formation_error_m: Vec<Vec<f64>>,
+    /// The smallest distance between two aircraft (m); infinite with one aircraft.
+    pub min_separation_m: Vec<f64>,
+    /// The smallest clearance from an obstacle's surface (m), infinite where every aircraft is
+    /// above every obstacle; empty without obstacles.
+    pub min_obstacle_clearance_m: Vec<f64>,
+}
+
+/// The rows of [`Series`] from `states[k][i]` sampled every `sample_period_s`, by the same rules
+/// as [`compute`].
+pub fn series(
+    scenario: &Scenario,
+    states: &[Vec<VehicleState>],
+    sample_period_s: f64,
+    every: usize,
+) -> Series {
+    let n = scenario.vehicles.len();
+    let mut out = Series {
+        altitude_m: vec![Vec::new(); n],
+        formation_error_m: vec![Vec::new(); n.saturating_sub(1)],
+        ..Series::default()
+    };
+    for (k, row) in states.iter().enumerate().step_by(every.max(1)) {
+        let t = k as f64 * sample_period_s;
+        out.time_s.push(t);
+        for (i, s) in row.iter().enumerate().take(n) {
+            out.altitude_m[i].push(s.altitude_m());
+        }
+        out.route_altitude_m
+            .push(-scenario.route.at_time(t).position_ned_m.z);
+        for i in 1..n.min(row.len()) {
+            let e = (row[i].position_ned_m - slot_position(scenario, row, i, t)).norm();
+            out.formation_error_m[i - 1].push(e);
+        }
+        let mut separation = f64::INFINITY;
+        for i in 0..row.len() {
+            for j in (i + 1)..row.len() {
+                separation = separation.min((row[i].position_ned_m - row[j].position_ned_m).norm());
+            }
+        }
+        out.min_separation_m.push(separation);
+        if !scenario.obstacles.is_empty() {
+            let clearance = row
+                .iter()
+                .flat_map(|s| {
+                    scenario
+                        .obstacles
+                        .iter()
+                        .map(move |o| o.clearance_m(&s.position_ned_m, t))
+                })
+                .fold(f64::INFINITY, f64::min);
+            out.min_obstacle_clearance_m.push(clearance);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -269,6 +337,32 @@ mod tests {
         // Over both wingmen: (4 + 8) / 2 mean square.
         assert!((m.formation_error_rms_m - 6.0f64.sqrt()).abs() < 1e-9);
         assert!((m.formation_error_final_rms_m - 10.0f64.sqrt()).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_series_agree_with_the_run_wide_figures() {
+        let scenario = scenario_files::load("obstacles").unwrap();
+        let states = perfect(&scenario, 30.0, |k, row| {
+            let t = k as f64 * PERIOD_S;
+            row[1].position_ned_m.z += if t < 10.0 { 6.0 } else { 1.0 };
+        });
+        let m = compute(&scenario, &states, PERIOD_S);
+        let s = series(&scenario, &states, PERIOD_S, 1);
+        assert_eq!(s.time_s.len(), states.len());
+        assert_eq!(s.formation_error_m.len(), 2);
+        let smallest = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+        assert_eq!(smallest(&s.min_separation_m), m.min_separation_m);
+        assert_eq!(
+            Some(smallest(&s.min_obstacle_clearance_m)),
+            m.min_obstacle_clearance_m
+        );
+        assert!((s.formation_error_m[0][0] - 6.0).abs() < 1e-9);
+        assert!((s.formation_error_m[0][300] - 1.0).abs() < 1e-9);
+        assert!((s.altitude_m[0][0] - s.route_altitude_m[0]).abs() < 1e-9);
+        // Every 10th row: 60 of 600.
+        let thin = series(&scenario, &states, PERIOD_S, 10);
+        assert_eq!(thin.time_s.len(), 60);
+        assert_eq!(thin.time_s[1], 10.0 * PERIOD_S);
     }
 
     #[test]

@@ -9,7 +9,9 @@
 
 use crate::alloc_count::AllocationCounts;
 use crate::failsafe::StalenessWatch;
-use crate::samples::{IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp};
+use crate::samples::{
+    ExecutionBuckets, IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp,
+};
 use hdrhistogram::Histogram;
 
 /// The release schedule of a periodic loop: t_0 + k T.
@@ -87,6 +89,7 @@ pub struct LoopAccount {
     skipped: u64,
     jitter: Histogram<u64>,
     execution: Histogram<u64>,
+    execution_buckets: ExecutionBuckets,
     input_age: Histogram<u64>,
     worst: (u64, u64, u64),
     solves: u64,
@@ -118,6 +121,7 @@ impl LoopAccount {
             skipped: 0,
             jitter: histogram(),
             execution: histogram(),
+            execution_buckets: ExecutionBuckets::default(),
             input_age: histogram(),
             worst: (0, 0, 0),
             solves: 0,
@@ -189,6 +193,7 @@ impl LoopAccount {
         // Zero cannot be recorded with a lower bound of 1 ns: count it as 1 ns.
         let _ = self.jitter.record(jitter.max(1));
         let _ = self.execution.record(execution.max(1));
+        self.execution_buckets.record(execution);
         if let Some(age) = t.input_age_ns {
             let _ = self.input_age.record(age.max(1));
         }
@@ -280,6 +285,7 @@ impl LoopAccount {
             failsafe_cycles: self.failsafe.1,
             failsafe_entered_ns: self.failsafe.2,
             failsafe_left_ns: self.failsafe.3,
+            execution_buckets: self.execution_buckets,
         }
     }
 }

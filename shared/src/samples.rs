@@ -450,6 +450,70 @@ impl IpcCounts {
     }
 }
 
+/// Buckets of [`ExecutionBuckets`]: quarter octaves from 1.024 us, 20 octaves (to 1.07 s).
+pub const EXECUTION_BUCKETS: usize = 80;
+
+/// The smallest execution time (ns) of the second bucket: the first holds everything below.
+const EXECUTION_BUCKETS_FROM_NS: u64 = 1 << 10;
+
+/// A loop's execution times as a histogram of fixed buckets, small enough to travel in every
+/// [`LoopStatsSample`] so that the launcher can draw it. Bucket `b` holds the times in
+/// [`Self::bounds_ns`]`(b)`: four to an octave, each octave split into quarters of equal width,
+/// from 1.024 us on; the first holds everything shorter, the last everything longer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation::ExecutionBuckets")]
+pub struct ExecutionBuckets {
+    /// Cycles per bucket.
+    pub counts: [u64; EXECUTION_BUCKETS],
+}
+
+impl Default for ExecutionBuckets {
+    fn default() -> Self {
+        Self {
+            counts: [0; EXECUTION_BUCKETS],
+        }
+    }
+}
+
+impl ExecutionBuckets {
+    /// The bucket of an execution time of `ns`.
+    pub fn bucket(ns: u64) -> usize {
+        if ns < EXECUTION_BUCKETS_FROM_NS {
+            return 0;
+        }
+        let octave = 63 - ns.leading_zeros() as usize; // >= 10
+        let quarter = ((ns >> (octave - 2)) & 3) as usize;
+        (4 * (octave - 10) + quarter).min(EXECUTION_BUCKETS - 1)
+    }
+
+    /// The range of bucket `b` (ns): [low, high).
+    pub fn bounds_ns(b: usize) -> (u64, u64) {
+        let low = |b: usize| {
+            let (octave, quarter) = (b / 4 + 10, (b % 4) as u64);
+            (4 + quarter) << (octave - 2)
+        };
+        (low(b), low(b + 1))
+    }
+
+    /// Counts one cycle that took `ns`.
+    pub fn record(&mut self, ns: u64) {
+        self.counts[Self::bucket(ns)] += 1;
+    }
+
+    /// Adds another histogram's counts to this one.
+    pub fn add(&mut self, other: &ExecutionBuckets) {
+        for (a, b) in self.counts.iter_mut().zip(&other.counts) {
+            *a += b;
+        }
+    }
+
+    /// Cycles counted.
+    pub fn total(&self) -> u64 {
+        self.counts.iter().sum()
+    }
+}
+
 /// The data sample kinds counted in [`LoopStatsSample::ipc`], in this order.
 pub const IPC_KINDS: [&str; 4] = [
     "vehicle_state",
@@ -530,6 +594,8 @@ pub struct LoopStatsSample {
     pub failsafe_entered_ns: u64,
     /// When that spell ended (ns); 0 while it lasts (or before any).
     pub failsafe_left_ns: u64,
+    /// Execution times (the same cycles as `execution`) as a histogram.
+    pub execution_buckets: ExecutionBuckets,
 }
 
 /// Cycles a loop runs before its allocations are counted as steady state (start-up fills
@@ -692,12 +758,43 @@ const _: () = assert!(
 );
 const _: () = assert!(size_of::<PercentilesNs>() == 48);
 const _: () = assert!(size_of::<IpcCounts>() == 32);
-const _: () =
-    assert!(size_of::<LoopStatsSample>() == 48 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 8 * 8);
+const _: () = assert!(
+    size_of::<LoopStatsSample>()
+        == 48 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 8 * 8 + EXECUTION_BUCKETS * 8
+);
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn execution_buckets_tile_the_range_in_quarter_octaves() {
+        assert_eq!(ExecutionBuckets::bucket(0), 0);
+        assert_eq!(ExecutionBuckets::bucket(1023), 0);
+        assert_eq!(ExecutionBuckets::bounds_ns(0), (1024, 1280));
+        // Every bucket's range starts where the previous one's ends, and its bounds map to it.
+        for b in 1..EXECUTION_BUCKETS {
+            let (low, high) = ExecutionBuckets::bounds_ns(b);
+            assert_eq!(low, ExecutionBuckets::bounds_ns(b - 1).1);
+            assert_eq!(ExecutionBuckets::bucket(low), b);
+            if b < EXECUTION_BUCKETS - 1 {
+                assert_eq!(ExecutionBuckets::bucket(high - 1), b);
+            }
+        }
+        // 5 ms falls in [4.194, 5.243) ms; a minute in the last bucket.
+        let b = ExecutionBuckets::bucket(5_000_000);
+        assert_eq!(ExecutionBuckets::bounds_ns(b), (4_194_304, 5_242_880));
+        assert_eq!(
+            ExecutionBuckets::bucket(60_000_000_000),
+            EXECUTION_BUCKETS - 1
+        );
+        let mut h = ExecutionBuckets::default();
+        h.record(5_000_000);
+        h.record(10);
+        let mut sum = h;
+        sum.add(&h);
+        assert_eq!((h.total(), sum.total(), sum.counts[b]), (2, 4, 2));
+    }
 
     fn state() -> VehicleState {
         VehicleState {

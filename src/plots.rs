@@ -1,0 +1,965 @@
+//! The figures of a run (`--plot DIR`), each written as PNG and SVG with plotters:
+//!
+//! - `map`: top-down, the route, the obstacles, every aircraft's track and the formation at
+//!   intervals;
+//! - `altitude`: every aircraft's altitude and the route's against time;
+//! - `formation_error`: each wingman's distance from its slot against time;
+//! - `separation`: the smallest distance between two aircraft and the smallest obstacle
+//!   clearance against time, with their limits;
+//! - `mpc_solve_time`: each MPC cycle's compute time against time, with the MPC period;
+//! - `loop_times`: a histogram of execution time per loop, its deadline marked.
+//!
+//! The numbers come from [`crate::metrics::series`] and the run's recording; this module only
+//! draws. Text is set in DejaVu Sans, built into the binary, so a machine without fonts draws
+//! the same PNGs.
+
+use crate::formation_run::Recording;
+use crate::metrics::{self, Series};
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+use shared::samples::{ExecutionBuckets, LoopKind, LoopStatsSample};
+use shared::scenario::Scenario;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Why the figures could not be written.
+#[derive(Debug, Error)]
+pub enum PlotError {
+    /// The directory could not be made.
+    #[error("cannot create the plot directory {path}: {source}")]
+    Dir {
+        /// The directory.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A figure could not be drawn or written.
+    #[error("cannot draw {path}: {detail}")]
+    Draw {
+        /// The file.
+        path: String,
+        /// Why.
+        detail: String,
+    },
+}
+
+/// One loop's execution times, for the `loop_times` figure.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopTimes {
+    /// What the loop is (`sim_proc`, `autopilot_proc x3`, ...).
+    pub name: String,
+    /// Its relative deadline (ns).
+    pub deadline_ns: u64,
+    /// Its cycles' execution times.
+    pub buckets: ExecutionBuckets,
+    /// Cycles that missed the deadline.
+    pub misses: u64,
+}
+
+/// The loops of a process-stack run, one per process kind (the instances of a kind and the
+/// incarnations of a restarted process summed), in sim, autopilot, MPC order.
+pub fn loop_times_of_stack(loops: &[(String, LoopStatsSample)]) -> Vec<LoopTimes> {
+    [LoopKind::Sim, LoopKind::Autopilot, LoopKind::Mpc]
+        .into_iter()
+        .filter_map(|kind| {
+            let of_kind: Vec<&LoopStatsSample> = loops
+                .iter()
+                .map(|(_, s)| s)
+                .filter(|s| s.kind == kind as u32)
+                .collect();
+            let first = of_kind.first()?;
+            let mut buckets = ExecutionBuckets::default();
+            for s in &of_kind {
+                buckets.add(&s.execution_buckets);
+            }
+            let instances: std::collections::BTreeSet<u32> =
+                of_kind.iter().map(|s| s.instance).collect();
+            let process = match kind {
+                LoopKind::Sim => "sim_proc",
+                LoopKind::Autopilot => "autopilot_proc",
+                LoopKind::Mpc => "mpc_proc",
+            };
+            Some(LoopTimes {
+                name: match instances.len() {
+                    1 => process.to_string(),
+                    k => format!("{process} x{k}"),
+                },
+                deadline_ns: first.deadline_ns,
+                buckets,
+                misses: of_kind.iter().map(|s| s.deadline_misses).sum(),
+            })
+        })
+        .collect()
+}
+
+/// The loops of an in-process run: each aircraft's autopilot period (its autopilot step and
+/// physics steps) against the autopilot period, and each MPC cycle against the MPC period.
+pub fn loop_times_in_process(scenario: &Scenario, recording: &Recording) -> Vec<LoopTimes> {
+    let period_ns = (scenario.rates.autopilot_period_s * 1e9).round() as u64;
+    let mut vehicle = ExecutionBuckets::default();
+    for v in recording.vehicle_period_ns.iter_recorded() {
+        let b = ExecutionBuckets::bucket(v.value_iterated_to());
+        vehicle.counts[b] += v.count_at_value();
+    }
+    let over = recording
+        .vehicle_period_ns
+        .count_between(period_ns + 1, u64::MAX);
+    let mpc_ns = (scenario.rates.mpc_period_s * 1e9).round() as u64;
+    let mut mpc = ExecutionBuckets::default();
+    let mut mpc_over = 0;
+    for c in &recording.mpc_cycles {
+        let ns = (c.compute_s * 1e9) as u64;
+        mpc.record(ns);
+        mpc_over += u64::from(ns > mpc_ns);
+    }
+    vec![
+        LoopTimes {
+            name: "aircraft period (autopilot + physics)".into(),
+            deadline_ns: period_ns,
+            buckets: vehicle,
+            misses: over,
+        },
+        LoopTimes {
+            name: "MPC cycle".into(),
+            deadline_ns: mpc_ns,
+            buckets: mpc,
+            misses: mpc_over,
+        },
+    ]
+}
+
+/// The figures' file stems, in the order they are written.
+pub const FIGURES: [&str; 6] = [
+    "map",
+    "altitude",
+    "formation_error",
+    "separation",
+    "mpc_solve_time",
+    "loop_times",
+];
+
+/// Rows of the time series: one every 0.1 s at most.
+const SERIES_STEP_S: f64 = 0.1;
+
+/// What the figures draw, computed once for both formats.
+struct Figures<'a> {
+    scenario: &'a Scenario,
+    title: String,
+    series: Series,
+    /// Per aircraft: (east, north) every row (m).
+    tracks: Vec<Vec<(f64, f64)>>,
+    /// The formation at intervals: time and every aircraft's (east, north).
+    snapshots: Vec<(f64, Vec<(f64, f64)>)>,
+    /// The route's (east, north) every second.
+    route: Vec<(f64, f64)>,
+    /// MPC cycles: time (s) and compute time (ms).
+    mpc_ms: Vec<(f64, f64)>,
+    loops: &'a [LoopTimes],
+}
+
+/// Writes every figure into `dir` (made if missing) as PNG and SVG; returns the files written.
+/// `run` says what flew, for the titles (`stack, clock realtime`, say).
+pub fn write_all(
+    dir: &Path,
+    scenario: &Scenario,
+    recording: &Recording,
+    loops: &[LoopTimes],
+    run: &str,
+) -> Result<Vec<PathBuf>, PlotError> {
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::Dir {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    register_font();
+    let figures = Figures::new(scenario, recording, loops, run);
+    let mut written = Vec::new();
+    for stem in FIGURES {
+        let size = figures.size(stem);
+        for ext in ["png", "svg"] {
+            let path = dir.join(format!("{stem}.{ext}"));
+            let drawn = if ext == "png" {
+                let root = BitMapBackend::new(&path, size).into_drawing_area();
+                figures.draw(stem, &root)
+            } else {
+                let root = SVGBackend::new(&path, size).into_drawing_area();
+                figures.draw(stem, &root)
+            };
+            drawn.map_err(|e| PlotError::Draw {
+                path: path.display().to_string(),
+                detail: e.to_string(),
+            })?;
+            written.push(path);
+        }
+    }
+    Ok(written)
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // DejaVu Sans is a valid font: registering it cannot fail.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+    });
+}
+
+type Drawn = Result<(), Box<dyn std::error::Error>>;
+
+/// The colour of aircraft (or series) `i`: the ten of matplotlib's `tab10`, in turn.
+fn color(i: usize) -> RGBColor {
+    const TAB10: [(u8, u8, u8); 10] = [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (127, 127, 127),
+        (188, 189, 34),
+        (23, 190, 207),
+    ];
+    let (r, g, b) = TAB10[i % TAB10.len()];
+    RGBColor(r, g, b)
+}
+
+fn aircraft_label(i: usize) -> String {
+    if i == 0 {
+        "aircraft 0 (leader)".to_string()
+    } else {
+        format!("aircraft {i}")
+    }
+}
+
+/// The smallest and largest of `values` (finite ones only), or `fallback` if there are none.
+fn extent(values: impl IntoIterator<Item = f64>, fallback: (f64, f64)) -> (f64, f64) {
+    let (lo, hi) = values
+        .into_iter()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo <= hi { (lo, hi) } else { fallback }
+}
+
+/// `(lo, hi)` widened by `fraction` of its span on both sides, and to at least `min_span`.
+fn padded((lo, hi): (f64, f64), fraction: f64, min_span: f64) -> (f64, f64) {
+    let mid = 0.5 * (lo + hi);
+    let half = (0.5 * (hi - lo) * (1.0 + 2.0 * fraction)).max(0.5 * min_span);
+    (mid - half, mid + half)
+}
+
+/// A roomy interval between formation snapshots: about eight over the run, a round number.
+fn snapshot_interval_s(duration_s: f64) -> f64 {
+    let raw = duration_s / 8.0;
+    [
+        1.0, 2.0, 5.0, 10.0, 15.0, 20.0, 30.0, 60.0, 120.0, 300.0, 600.0,
+    ]
+    .into_iter()
+    .find(|&s| s >= raw)
+    .unwrap_or(600.0)
+}
+
+impl<'a> Figures<'a> {
+    fn new(
+        scenario: &'a Scenario,
+        recording: &Recording,
+        loops: &'a [LoopTimes],
+        run: &str,
+    ) -> Self {
+        let dt = recording.sample_period_s;
+        let every = ((SERIES_STEP_S / dt).round() as usize).max(1);
+        let series = metrics::series(scenario, &recording.states, dt, every);
+        let n = scenario.vehicles.len();
+        let tracks = (0..n)
+            .map(|i| {
+                recording
+                    .states
+                    .iter()
+                    .step_by(every)
+                    .filter_map(|row| row.get(i))
+                    .map(|s| (s.position_ned_m.y, s.position_ned_m.x))
+                    .collect()
+            })
+            .collect();
+        let end_s = recording.states.len() as f64 * dt;
+        let interval = snapshot_interval_s(end_s);
+        let snapshots = (0..)
+            .map(|k| k as f64 * interval)
+            .take_while(|&t| t < end_s)
+            .filter_map(|t| {
+                let row = recording.states.get((t / dt).round() as usize)?;
+                Some((
+                    t,
+                    row.iter()
+                        .map(|s| (s.position_ned_m.y, s.position_ned_m.x))
+                        .collect(),
+                ))
+            })
+            .collect();
+        let route = (0..=end_s.ceil() as usize)
+            .map(|t| {
+                let p = scenario.route.at_time(t as f64).position_ned_m;
+                (p.y, p.x)
+            })
+            .collect();
+        let mpc_ms = recording
+            .mpc_cycles
+            .iter()
+            .map(|c| (c.time_s, c.compute_s * 1e3))
+            .collect();
+        Self {
+            scenario,
+            title: format!("{} ({run})", scenario.name),
+            series,
+            tracks,
+            snapshots,
+            route,
+            mpc_ms,
+            loops,
+        }
+    }
+
+    fn size(&self, stem: &str) -> (u32, u32) {
+        match stem {
+            "map" => (1200, 1000),
+            "separation" => (1200, 800),
+            "loop_times" => (1200, 60 + 300 * self.loops.len().max(1) as u32),
+            _ => (1200, 600),
+        }
+    }
+
+    fn end_s(&self) -> f64 {
+        self.series.time_s.last().copied().unwrap_or(0.0).max(1.0)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, stem: &str, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE)?;
+        match stem {
+            "map" => self.map(root)?,
+            "altitude" => self.altitude(root)?,
+            "formation_error" => self.formation_error(root)?,
+            "separation" => self.separation(root)?,
+            "mpc_solve_time" => self.mpc_solve_time(root)?,
+            _ => self.loop_times(root)?,
+        }
+        root.present()?;
+        Ok(())
+    }
+
+    fn map<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        let end_s = self.end_s();
+        let obstacle_points = self.scenario.obstacles.iter().flat_map(|o| {
+            [0.0, end_s].into_iter().flat_map(move |t| {
+                let c = o.center_at(t);
+                [
+                    (c.y - o.radius_m, c.x - o.radius_m),
+                    (c.y + o.radius_m, c.x + o.radius_m),
+                ]
+            })
+        });
+        let all: Vec<(f64, f64)> = self
+            .tracks
+            .iter()
+            .flatten()
+            .chain(&self.route)
+            .copied()
+            .chain(obstacle_points)
+            .collect();
+        let east = padded(
+            extent(all.iter().map(|p| p.0), (-100.0, 100.0)),
+            0.05,
+            200.0,
+        );
+        let north = padded(
+            extent(all.iter().map(|p| p.1), (-100.0, 100.0)),
+            0.05,
+            200.0,
+        );
+        // Equal scales: the plotting area is about 1090 x 860 pixels.
+        let aspect = 1090.0 / 860.0;
+        let (w, h) = (east.1 - east.0, north.1 - north.0);
+        let (east, north) = if w / h < aspect {
+            (padded(east, 0.0, h * aspect), north)
+        } else {
+            (east, padded(north, 0.0, w / aspect))
+        };
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!("{}: top view, formation every {:.0} s", self.title, {
+                    snapshot_interval_s(end_s)
+                }),
+                ("sans-serif", 24),
+            )
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(east.0..east.1, north.0..north.1)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("east (m)")
+            .y_desc("north (m)")
+            .light_line_style(WHITE)
+            .draw()?;
+        for (k, o) in self.scenario.obstacles.iter().enumerate() {
+            let circle = |t: f64, r: f64| -> Vec<(f64, f64)> {
+                let c = o.center_at(t);
+                (0..=64)
+                    .map(|j| {
+                        let a = j as f64 / 64.0 * std::f64::consts::TAU;
+                        (c.y + r * a.sin(), c.x + r * a.cos())
+                    })
+                    .collect()
+            };
+            let drifts = o.velocity_ne_mps.norm() > 0.0;
+            let times: &[f64] = if drifts { &[0.0, end_s] } else { &[0.0] };
+            for (j, &t) in times.iter().enumerate() {
+                let fill = if j == 0 && drifts { 0.15 } else { 0.35 };
+                let s = chart.draw_series(std::iter::once(Polygon::new(
+                    circle(t, o.radius_m),
+                    BLACK.mix(fill).filled(),
+                )))?;
+                if k == 0 && j == 0 {
+                    s.label("obstacle (with its margin dashed)")
+                        .legend(|(x, y)| {
+                            Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLACK.mix(0.35).filled())
+                        });
+                }
+                chart.draw_series(DashedLineSeries::new(
+                    circle(t, o.radius_m + self.scenario.mpc.obstacle_margin_m),
+                    6,
+                    4,
+                    BLACK.mix(0.6).stroke_width(1),
+                ))?;
+            }
+            let c = o.center_at(0.0);
+            let top = o
+                .top_altitude_m
+                .map_or_else(String::new, |t| format!(", top {t:.0} m"));
+            let drift = if drifts {
+                format!(", drifting to {:.0} s", end_s)
+            } else {
+                String::new()
+            };
+            chart.draw_series(std::iter::once(Text::new(
+                format!("obstacle {k}{top}{drift}"),
+                (c.y + o.radius_m, c.x + o.radius_m),
+                ("sans-serif", 15),
+            )))?;
+        }
+        chart
+            .draw_series(DashedLineSeries::new(
+                self.route.iter().copied(),
+                10,
+                6,
+                BLACK.stroke_width(1),
+            ))?
+            .label("route")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        for (i, track) in self.tracks.iter().enumerate() {
+            let c = color(i);
+            chart
+                .draw_series(LineSeries::new(track.iter().copied(), c.stroke_width(2)))?
+                .label(aircraft_label(i))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        for (t, row) in &self.snapshots {
+            if let Some(&leader) = row.first() {
+                for &p in row.iter().skip(1) {
+                    chart.draw_series(LineSeries::new([leader, p], BLACK.mix(0.5)))?;
+                }
+                chart.draw_series(std::iter::once(Text::new(
+                    format!("{t:.0} s"),
+                    (leader.0 + 8.0, leader.1 + 8.0),
+                    ("sans-serif", 14),
+                )))?;
+            }
+            chart.draw_series(
+                row.iter()
+                    .enumerate()
+                    .map(|(i, &p)| Circle::new(p, 4, color(i).filled())),
+            )?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()?;
+        Ok(())
+    }
+
+    fn altitude<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        let s = &self.series;
+        let y = padded(
+            extent(
+                s.altitude_m
+                    .iter()
+                    .flatten()
+                    .chain(&s.route_altitude_m)
+                    .copied(),
+                (90.0, 110.0),
+            ),
+            0.1,
+            10.0,
+        );
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("{}: altitude", self.title), ("sans-serif", 24))
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..self.end_s(), y.0..y.1)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("time (s)")
+            .y_desc("altitude (m)")
+            .draw()?;
+        chart
+            .draw_series(DashedLineSeries::new(
+                s.time_s
+                    .iter()
+                    .copied()
+                    .zip(s.route_altitude_m.iter().copied()),
+                10,
+                6,
+                BLACK.stroke_width(1),
+            ))?
+            .label("route")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        for (i, alt) in s.altitude_m.iter().enumerate() {
+            let c = color(i);
+            chart
+                .draw_series(LineSeries::new(
+                    s.time_s.iter().copied().zip(alt.iter().copied()),
+                    c.stroke_width(2),
+                ))?
+                .label(aircraft_label(i))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        legend(&mut chart)
+    }
+
+    fn formation_error<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        let s = &self.series;
+        let top = extent(s.formation_error_m.iter().flatten().copied(), (0.0, 1.0)).1;
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!(
+                    "{}: formation error (the first {:.0} s, shaded, are settling)",
+                    self.title,
+                    metrics::WINDOW_S
+                ),
+                ("sans-serif", 24),
+            )
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..self.end_s(), 0.0..(top * 1.1).max(1.0))?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("time (s)")
+            .y_desc("distance from slot (m)")
+            .draw()?;
+        chart.draw_series(std::iter::once(Rectangle::new(
+            [(0.0, 0.0), (metrics::WINDOW_S.min(self.end_s()), top * 1.1)],
+            BLACK.mix(0.06).filled(),
+        )))?;
+        if s.formation_error_m.is_empty() {
+            chart.draw_series(std::iter::once(Text::new(
+                "one aircraft: no formation",
+                (0.4 * self.end_s(), 0.5),
+                ("sans-serif", 20),
+            )))?;
+            return Ok(());
+        }
+        for (w, e) in s.formation_error_m.iter().enumerate() {
+            let c = color(w + 1);
+            chart
+                .draw_series(LineSeries::new(
+                    s.time_s.iter().copied().zip(e.iter().copied()),
+                    c.stroke_width(2),
+                ))?
+                .label(format!("aircraft {} (wingman)", w + 1))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+        }
+        legend(&mut chart)
+    }
+
+    fn separation<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        let s = &self.series;
+        let panels = root.split_evenly((2, 1));
+        let d_min = self.scenario.mpc.d_min_m;
+        let collision = Scenario::COLLISION_DISTANCE_M;
+        let end = self.end_s();
+        // Separations far beyond the limit say nothing: the axis stops at the data or at
+        // 20 d_min, whichever is lower (what is above is drawn at the top).
+        let (lowest, highest) = extent(s.min_separation_m.iter().copied(), (0.0, d_min));
+        let cap = (highest * 1.1).min(20.0 * d_min).max(2.0 * d_min);
+        let mut chart = ChartBuilder::on(&panels[0])
+            .caption(
+                format!(
+                    "{}: smallest distance between two aircraft (lowest {:.1} m)",
+                    self.title, lowest
+                ),
+                ("sans-serif", 22),
+            )
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..end, 0.0..cap)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("time (s)")
+            .y_desc("separation (m)")
+            .draw()?;
+        for segment in finite_segments(&s.time_s, &s.min_separation_m, cap) {
+            chart.draw_series(LineSeries::new(segment, color(0).stroke_width(2)))?;
+        }
+        limit(
+            &mut chart,
+            end,
+            d_min,
+            RED,
+            &format!("d_min {d_min} m (the MPC's constraint)"),
+        )?;
+        limit(
+            &mut chart,
+            end,
+            collision,
+            BLACK,
+            &format!("collision {collision} m"),
+        )?;
+        legend(&mut chart)?;
+
+        if self.scenario.obstacles.is_empty() {
+            panels[1].draw(&Text::new(
+                "no obstacles in this scenario",
+                (480, 150),
+                ("sans-serif", 22),
+            ))?;
+            return Ok(());
+        }
+        let margin = self.scenario.mpc.obstacle_margin_m;
+        let lowest = extent(s.min_obstacle_clearance_m.iter().copied(), (0.0, margin)).0;
+        let cap = (6.0 * margin).max(100.0);
+        let floor = lowest.min(0.0) - 0.1 * cap;
+        let mut chart = ChartBuilder::on(&panels[1])
+            .caption(
+                format!(
+                    "smallest clearance from an obstacle's surface (lowest {lowest:.1} m; \
+                     gaps: above every obstacle)"
+                ),
+                ("sans-serif", 22),
+            )
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..end, floor..cap)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("time (s)")
+            .y_desc("clearance (m)")
+            .draw()?;
+        for segment in finite_segments(&s.time_s, &s.min_obstacle_clearance_m, cap) {
+            chart.draw_series(LineSeries::new(segment, color(2).stroke_width(2)))?;
+        }
+        limit(
+            &mut chart,
+            end,
+            margin,
+            RED,
+            &format!("margin {margin} m (the MPC's keep-out)"),
+        )?;
+        limit(&mut chart, end, 0.0, BLACK, "surface")?;
+        legend(&mut chart)
+    }
+
+    fn mpc_solve_time<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        let period_ms = self.scenario.rates.mpc_period_s * 1e3;
+        let top = extent(self.mpc_ms.iter().map(|p| p.1), (0.0, 1.0)).1;
+        let mut sorted: Vec<f64> = self.mpc_ms.iter().map(|p| p.1).collect();
+        sorted.sort_by(f64::total_cmp);
+        let p = |q: f64| {
+            sorted
+                .get(((sorted.len() as f64 * q).ceil() as usize).saturating_sub(1))
+                .copied()
+                .unwrap_or(0.0)
+        };
+        let mut chart = ChartBuilder::on(root)
+            .caption(
+                format!(
+                    "{}: MPC cycle compute time ({} cycles, p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms)",
+                    self.title,
+                    sorted.len(),
+                    p(0.5),
+                    p(0.99),
+                    top
+                ),
+                ("sans-serif", 22),
+            )
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..self.end_s(), 0.0..(top.max(period_ms) * 1.1))?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("time (s)")
+            .y_desc("compute time (ms)")
+            .draw()?;
+        let c = color(0);
+        chart
+            .draw_series(
+                self.mpc_ms
+                    .iter()
+                    .map(|&(t, ms)| Circle::new((t, ms), 2, c.filled())),
+            )?
+            .label("one MPC cycle (its QP solves and commands)")
+            .legend(move |(x, y)| Circle::new((x + 10, y), 3, c.filled()));
+        limit(
+            &mut chart,
+            self.end_s(),
+            period_ms,
+            RED,
+            &format!("MPC period {period_ms:.0} ms (the deadline)"),
+        )?;
+        legend(&mut chart)
+    }
+
+    fn loop_times<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        let (title, body) = root.split_vertically(50);
+        title.draw(&Text::new(
+            format!("{}: execution time per loop, deadline in red", self.title),
+            (20, 15),
+            ("sans-serif", 24),
+        ))?;
+        if self.loops.is_empty() {
+            return Ok(());
+        }
+        let panels = body.split_evenly((self.loops.len(), 1));
+        for (k, (lp, panel)) in self.loops.iter().zip(&panels).enumerate() {
+            let used: Vec<(f64, f64, u64)> = lp
+                .buckets
+                .counts
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| **c > 0)
+                .map(|(b, &c)| {
+                    let (lo, hi) = ExecutionBuckets::bounds_ns(b);
+                    // The first bucket also holds everything shorter: drawn from 0.5 us.
+                    let lo = if b == 0 { 500 } else { lo };
+                    (lo as f64 * 1e-3, hi as f64 * 1e-3, c)
+                })
+                .collect();
+            let deadline_us = lp.deadline_ns as f64 * 1e-3;
+            let x_lo = used.first().map_or(1.0, |u| u.0).min(deadline_us) / 1.5;
+            let x_hi = used.last().map_or(1.0, |u| u.1).max(deadline_us) * 1.5;
+            let most = used.iter().map(|u| u.2).max().unwrap_or(1) as f64;
+            let total = lp.buckets.total();
+            let mut chart = ChartBuilder::on(panel)
+                .caption(
+                    format!(
+                        "{}: {} cycles, {} past the deadline of {}",
+                        lp.name,
+                        total,
+                        lp.misses,
+                        human_us(deadline_us)
+                    ),
+                    ("sans-serif", 20),
+                )
+                .margin(12)
+                .x_label_area_size(45)
+                .y_label_area_size(70)
+                .build_cartesian_2d((x_lo..x_hi).log_scale(), (0.5..most * 2.0).log_scale())?;
+            chart
+                .configure_mesh()
+                .label_style(("sans-serif", 15))
+                .axis_desc_style(("sans-serif", 16))
+                .x_desc("execution time")
+                .y_desc("cycles")
+                .x_labels(8)
+                .x_label_formatter(&|v| human_us(*v))
+                .y_label_formatter(&|v| format!("{v:.0}"))
+                .draw()?;
+            let c = color(k);
+            chart.draw_series(used.iter().map(|&(lo, hi, count)| {
+                Rectangle::new([(lo, 0.5), (hi, count as f64)], c.mix(0.8).filled())
+            }))?;
+            chart.draw_series(LineSeries::new(
+                [(deadline_us, 0.5), (deadline_us, most * 2.0)],
+                RED.stroke_width(2),
+            ))?;
+        }
+        Ok(())
+    }
+}
+
+/// `1.5 ms`, `5 ms`, `250 us`, `0.5 us`.
+fn human_us(us: f64) -> String {
+    let short = |v: f64| {
+        let text = format!("{v:.1}");
+        text.strip_suffix(".0").map_or(text.clone(), str::to_string)
+    };
+    if us >= 1000.0 {
+        format!("{} ms", short(us / 1000.0))
+    } else {
+        format!("{} us", short(us))
+    }
+}
+
+/// The runs of `(t, v)` with `v` finite, `v` clamped to `cap`: the pieces of a line with gaps.
+fn finite_segments(time_s: &[f64], values: &[f64], cap: f64) -> Vec<Vec<(f64, f64)>> {
+    let mut segments: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for (&t, &v) in time_s.iter().zip(values) {
+        if v.is_finite() {
+            segments
+                .last_mut()
+                .expect("never empty")
+                .push((t, v.min(cap)));
+        } else if !segments.last().is_some_and(Vec::is_empty) {
+            segments.push(Vec::new());
+        }
+    }
+    segments.retain(|s| !s.is_empty());
+    segments
+}
+
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A labelled horizontal line at `value` across the chart.
+fn limit<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    end_s: f64,
+    value: f64,
+    c: RGBColor,
+    label: &str,
+) -> Drawn
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .draw_series(DashedLineSeries::new(
+            [(0.0, value), (end_s, value)],
+            8,
+            5,
+            c.stroke_width(2),
+        ))?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    Ok(())
+}
+
+fn legend<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>) -> Drawn
+where
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_break_at_infinite_values_and_clamp_to_the_cap() {
+        let t = [0.0, 1.0, 2.0, 3.0, 4.0];
+        let v = [1.0, f64::INFINITY, 5.0, 50.0, f64::INFINITY];
+        assert_eq!(
+            finite_segments(&t, &v, 10.0),
+            vec![vec![(0.0, 1.0)], vec![(2.0, 5.0), (3.0, 10.0)]]
+        );
+    }
+
+    #[test]
+    fn the_stack_loops_are_summed_per_kind() {
+        let stats = |kind: LoopKind, instance: u32, ns: u64, misses: u64| {
+            let mut s = LoopStatsSample {
+                kind: kind as u32,
+                instance,
+                deadline_ns: 5_000_000,
+                deadline_misses: misses,
+                ..LoopStatsSample::default()
+            };
+            s.execution_buckets.record(ns);
+            (format!("{kind:?} {instance}"), s)
+        };
+        let loops = [
+            stats(LoopKind::Sim, 0, 100_000, 1),
+            stats(LoopKind::Autopilot, 0, 20_000, 0),
+            stats(LoopKind::Autopilot, 1, 20_000, 2),
+            // A restarted autopilot's second incarnation: the same instance.
+            stats(LoopKind::Autopilot, 1, 40_000, 0),
+            stats(LoopKind::Mpc, 0, 9_000_000, 0),
+        ];
+        let t = loop_times_of_stack(&loops);
+        let names: Vec<&str> = t.iter().map(|l| l.name.as_str()).collect();
+        assert_eq!(names, ["sim_proc", "autopilot_proc x2", "mpc_proc"]);
+        assert_eq!((t[1].buckets.total(), t[1].misses), (3, 2));
+        assert_eq!(t[2].deadline_ns, 5_000_000);
+    }
+
+    #[test]
+    fn durations_read_in_the_unit_that_suits_them() {
+        assert_eq!(human_us(5000.0), "5 ms");
+        assert_eq!(human_us(1500.0), "1.5 ms");
+        assert_eq!(human_us(250.0), "250 us");
+        assert_eq!(human_us(0.5), "0.5 us");
+    }
+
+    #[test]
+    fn snapshots_are_a_round_interval_about_an_eighth_of_the_run() {
+        assert_eq!(snapshot_interval_s(240.0), 30.0);
+        assert_eq!(snapshot_interval_s(60.0), 10.0);
+        assert_eq!(snapshot_interval_s(3.0), 1.0);
+    }
+}

@@ -1,0 +1,160 @@
+//! `--plot DIR`: every figure is written as PNG and SVG, is not blank, and draws what the run
+//! measured.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const FIGURES: [&str; 6] = [
+    "map",
+    "altitude",
+    "formation_error",
+    "separation",
+    "mpc_solve_time",
+    "loop_times",
+];
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("plots")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn formation(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(args)
+        .output()
+        .expect("run formation");
+    assert!(
+        out.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The share of pixels that are not white, and how many distinct colours the PNG has.
+fn ink(path: &Path) -> (f64, usize, image::RgbImage) {
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    let inked = img.pixels().filter(|p| p.0 != [255, 255, 255]).count();
+    let colors: std::collections::HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+    (
+        inked as f64 / (img.width() * img.height()) as f64,
+        colors.len(),
+        img,
+    )
+}
+
+/// Every figure in `dir`, as PNG (decoded, inked) and SVG (with drawn lines and `title`).
+fn assert_every_figure_drawn(dir: &Path, title: &str) {
+    for stem in FIGURES {
+        let png = dir.join(format!("{stem}.png"));
+        let (share, colors, img) = ink(&png);
+        assert!(img.width() == 1200 && img.height() >= 600, "{stem}");
+        // Axes, text and data: a blank or axes-only figure has far less ink and few colours.
+        assert!(share > 0.02, "{stem}.png: {:.3} of it inked", share);
+        assert!(colors > 20, "{stem}.png: {colors} colours");
+        let svg = std::fs::read_to_string(dir.join(format!("{stem}.svg"))).expect("svg written");
+        assert!(svg.starts_with("<svg"), "{stem}.svg");
+        assert!(svg.contains(title), "{stem}.svg lacks its title");
+        let lines = svg.matches("<polyline").count() + svg.matches("<path").count();
+        assert!(lines > 3, "{stem}.svg: {lines} lines");
+    }
+}
+
+#[test]
+fn an_in_process_run_draws_every_figure_with_its_data() {
+    let dir = scratch("inprocess");
+    let out = formation(&[
+        "run",
+        "obstacles",
+        "--inprocess",
+        "--duration",
+        "40",
+        "--plot",
+        dir.to_str().unwrap(),
+    ]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("figures: 12 files"), "{said}");
+    assert_every_figure_drawn(&dir, "obstacles (in process)");
+    // The tracks are drawn in the aircraft's colours: the leader's blue and the wingmen's orange
+    // and green, on the map and the altitude plot alike.
+    for stem in ["map", "altitude"] {
+        let (_, _, img) = ink(&dir.join(format!("{stem}.png")));
+        for rgb in [[31, 119, 180], [255, 127, 14], [44, 160, 44]] {
+            let n = img.pixels().filter(|p| p.0 == rgb).count();
+            assert!(n > 200, "{stem}: {n} pixels of {rgb:?}");
+        }
+    }
+    // 40 s at 10 Hz: 400 MPC cycles; at 200 Hz, three aircraft: 24000 aircraft periods.
+    let svg = std::fs::read_to_string(dir.join("mpc_solve_time.svg")).unwrap();
+    assert!(svg.contains("400 cycles"), "mpc_solve_time.svg");
+    let svg = std::fs::read_to_string(dir.join("loop_times.svg")).unwrap();
+    assert!(svg.contains("24000 cycles"), "loop_times.svg");
+    assert!(svg.contains("MPC cycle: 400 cycles"), "loop_times.svg");
+    // The obstacles' clearance is drawn, not the no-obstacle note.
+    let svg = std::fs::read_to_string(dir.join("separation.svg")).unwrap();
+    assert!(svg.contains("smallest clearance"));
+}
+
+#[test]
+fn a_stack_run_draws_each_process_kinds_execution_times() {
+    let dir = scratch("stack");
+    let report = dir.with_extension("json");
+    formation(&[
+        "run",
+        "triangle",
+        "--clock",
+        "lockstep",
+        "--duration",
+        "10",
+        "--plot",
+        dir.to_str().unwrap(),
+        "--report",
+        report.to_str().unwrap(),
+    ]);
+    assert_every_figure_drawn(&dir, "triangle (process stack, clock lockstep)");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let cycles = |kind: &str| -> u64 {
+        r["loops"][kind]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|l| l["cycles"].as_u64().unwrap())
+            .sum()
+    };
+    // Each panel counts the cycles the processes reported.
+    let svg = std::fs::read_to_string(dir.join("loop_times.svg")).unwrap();
+    for (panel, kind) in [
+        ("sim_proc", "sim"),
+        ("autopilot_proc x3", "autopilot"),
+        ("mpc_proc", "mpc"),
+    ] {
+        let caption = format!("{panel}: {} cycles", cycles(kind));
+        assert!(svg.contains(&caption), "loop_times.svg lacks '{caption}'");
+    }
+    // No obstacles in the triangle: the clearance panel says so.
+    let svg = std::fs::read_to_string(dir.join("separation.svg")).unwrap();
+    assert!(svg.contains("no obstacles in this scenario"));
+}
+
+#[test]
+fn a_plot_directory_that_cannot_be_made_exits_2_before_flying() {
+    let file = scratch("not-a-dir");
+    std::fs::create_dir_all(file.parent().unwrap()).unwrap();
+    std::fs::write(&file, "a file").unwrap();
+    let target = file.join("figures");
+    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["run", "triangle", "--inprocess", "--plot"])
+        .arg(&target)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--plot") && err.lines().count() == 1, "{err}");
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("Flying"));
+}
