@@ -9,6 +9,7 @@
 //! process; then every aircraft's autopilot and plant advance one period.
 
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
+use crate::progress::RunProgress;
 use autopilot_proc::DesignParams;
 use hdrhistogram::Histogram;
 use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
@@ -112,7 +113,18 @@ pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, Run
 
 /// Flies `scenario` for `duration_s` of simulated time.
 pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> {
-    run_observed(scenario, duration_s, |_| {})
+    fly(scenario, duration_s, |_| {}, |_| {})
+}
+
+/// [`run`], telling `on_progress` after every MPC cycle how far it has got; its deadline misses
+/// are the cycles slower than their period (an MPC cycle than the MPC period, an aircraft's
+/// autopilot period than that period), since nothing here waits for a clock.
+pub fn run_reporting(
+    scenario: &Scenario,
+    duration_s: f64,
+    on_progress: impl FnMut(&RunProgress),
+) -> Result<Recording, RunError> {
+    fly(scenario, duration_s, |_| {}, on_progress)
 }
 
 /// [`run`], calling `after_mpc` after every MPC cycle with the MPC, whose QPs then hold the data
@@ -120,7 +132,16 @@ pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> 
 pub fn run_observed(
     scenario: &Scenario,
     duration_s: f64,
+    after_mpc: impl FnMut(&FormationMpc),
+) -> Result<Recording, RunError> {
+    fly(scenario, duration_s, after_mpc, |_| {})
+}
+
+fn fly(
+    scenario: &Scenario,
+    duration_s: f64,
     mut after_mpc: impl FnMut(&FormationMpc),
+    mut on_progress: impl FnMut(&RunProgress),
 ) -> Result<Recording, RunError> {
     let mut loops = build_loops(scenario)?;
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
@@ -144,6 +165,8 @@ pub fn run_observed(
         mpc_cycles: Vec::new(),
         vehicle_period_ns: histogram(),
     };
+    let period_ns = (period * 1e9).round() as u64;
+    let mut overruns = 0u64;
     for cycle in 0..cycles {
         let t = cycle as f64 * period;
         let states: Vec<VehicleState> = loops.iter().map(|l| l.plant().vehicle_state()).collect();
@@ -152,6 +175,12 @@ pub fn run_observed(
             let out = mpc.step(t, &states)?;
             let compute_s = started.elapsed().as_secs_f64();
             after_mpc(&mpc);
+            overruns += u64::from(compute_s > rates.mpc_period_s);
+            on_progress(&RunProgress {
+                sim_time_s: t,
+                deadline_misses: overruns,
+                wall_s: None,
+            });
             recording.mpc_cycles.push(MpcCycle {
                 time_s: t,
                 solves: out.solves,
@@ -171,12 +200,17 @@ pub fn run_observed(
             let started = Instant::now();
             lp.step(&guidance[i])
                 .map_err(|source| RunError::Loop { vehicle: i, source })?;
-            let _ = recording
-                .vehicle_period_ns
-                .record(started.elapsed().as_nanos().max(1) as u64);
+            let took_ns = started.elapsed().as_nanos().max(1) as u64;
+            overruns += u64::from(took_ns > period_ns);
+            let _ = recording.vehicle_period_ns.record(took_ns);
         }
         recording.states.push(states);
         debug_assert_eq!(recording.states.last().map(Vec::len), Some(n));
     }
+    on_progress(&RunProgress {
+        sim_time_s: cycles as f64 * period,
+        deadline_misses: overruns,
+        wall_s: None,
+    });
     Ok(recording)
 }

@@ -12,6 +12,7 @@ pub mod formation_run;
 pub mod inspect;
 pub mod metrics;
 pub mod plots;
+pub mod progress;
 pub mod report;
 pub mod scenario_files;
 pub mod soak;

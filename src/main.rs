@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 use formation::demo::{self, Experiment};
 use formation::faults::{FaultKind, FaultSpec, RestartPolicy, Target};
+use formation::progress::{ProgressDisplay, ProgressMode};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, plots, report, scenario_files, soak};
@@ -48,6 +49,10 @@ enum Command {
         /// time, loop execution times) into this directory, as PNG and SVG.
         #[arg(long, value_name = "DIR")]
         plot: Option<std::path::PathBuf>,
+        /// No progress display while the run goes on (by default a bar on a terminal, a line
+        /// at every tenth of the run otherwise, on stderr).
+        #[arg(long, short)]
+        quiet: bool,
         /// Real-time setup of every process: SCHED_FIFO (see --priorities), mlockall, a
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
         #[arg(long, conflicts_with = "inprocess")]
@@ -116,6 +121,9 @@ enum Command {
         /// Write the run's figures into this directory (as for `run`).
         #[arg(long, value_name = "DIR")]
         plot: Option<std::path::PathBuf>,
+        /// No progress display (as for `run`).
+        #[arg(long, short)]
+        quiet: bool,
         /// Real-time setup of every process (as for `run`).
         #[arg(long)]
         rt: bool,
@@ -190,6 +198,7 @@ fn main() -> ExitCode {
         duration: None,
         report: None,
         plot: None,
+        quiet: false,
         mode: None,
         architecture: None,
         namespace: None,
@@ -206,6 +215,7 @@ fn main() -> ExitCode {
             duration,
             report,
             plot,
+            quiet,
             mode,
             architecture,
             namespace,
@@ -227,6 +237,7 @@ fn main() -> ExitCode {
             Outputs {
                 report: report.as_deref(),
                 plot: plot.as_deref(),
+                quiet,
             },
             mode,
             architecture,
@@ -242,6 +253,7 @@ fn main() -> ExitCode {
             warmup,
             report,
             plot,
+            quiet,
             rt,
             mode,
         } => {
@@ -284,6 +296,7 @@ fn main() -> ExitCode {
                 Outputs {
                     report: report.as_deref(),
                     plot: plot.as_deref(),
+                    quiet,
                 },
                 mode,
                 None,
@@ -341,6 +354,8 @@ struct Outputs<'a> {
     report: Option<&'a std::path::Path>,
     /// The figures' directory.
     plot: Option<&'a std::path::Path>,
+    /// No progress display.
+    quiet: bool,
 }
 
 fn run_scenario(
@@ -386,7 +401,10 @@ fn run_scenario(
                 scenario.name,
                 scenario.vehicles.len(),
             );
-            match formation_run::run(&scenario, duration_s) {
+            let mut display = ProgressDisplay::new(ProgressMode::detect(outputs.quiet), duration_s);
+            let flown = formation_run::run_reporting(&scenario, duration_s, |p| display.update(p));
+            display.finish();
+            match flown {
                 Ok(r) => (r, "inprocess".to_string(), None),
                 Err(e) => {
                     eprintln!("formation: run failed: {e}");
@@ -467,7 +485,10 @@ fn run_scenario(
                 scenario.name,
                 scenario.vehicles.len(),
             );
-            match stack::run(&scenario, &spec) {
+            let mut display = ProgressDisplay::new(ProgressMode::detect(outputs.quiet), duration_s);
+            let flown = stack::run(&scenario, &spec, &mut |p| display.update(p));
+            display.finish();
+            match flown {
                 Ok((r, loops)) => (r, clock_name, Some(loops)),
                 Err(e) => {
                     eprintln!("formation: run failed: {e}");

@@ -15,6 +15,7 @@ use crate::faults::{
     RECOVERY_LIMIT_S, REFORMED_ERROR_M, RestartDecision, RestartHistory, RestartPolicy,
 };
 use crate::formation_run::{MpcCycle, Recording};
+use crate::progress::RunProgress;
 use crate::soak::{ResourceReport, ResourceTrack};
 use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
@@ -345,6 +346,9 @@ pub struct StackStats {
 
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
+/// Recorded ticks between two progress reports (0.1 s at 200 Hz).
+const PROGRESS_EVERY_TICKS: usize = 20;
+
 /// How far after the start command the first realtime release is (ns).
 const START_MARGIN_NS: u64 = 200_000_000;
 
@@ -420,7 +424,11 @@ impl StackSpec {
 }
 
 /// Flies `scenario` (named to the processes by `spec`) as separate processes on `spec.clock`.
-pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackStats), StackError> {
+pub fn run(
+    scenario: &Scenario,
+    spec: &StackSpec,
+    on_progress: &mut dyn FnMut(&RunProgress),
+) -> Result<(Recording, StackStats), StackError> {
     install_signal_handlers();
     INTERRUPTED.store(false, Ordering::SeqCst);
     let namespace = spec
@@ -443,7 +451,7 @@ pub fn run(scenario: &Scenario, spec: &StackSpec) -> Result<(Recording, StackSta
     } else {
         None
     };
-    let result = fly(scenario, spec, &namespace);
+    let result = fly(scenario, spec, &namespace, on_progress);
     // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
     let cleaned = remove_run_files(&namespace);
     let (recording, mut stats) = result?;
@@ -456,6 +464,7 @@ fn fly(
     scenario: &Scenario,
     spec: &StackSpec,
     namespace: &str,
+    on_progress: &mut dyn FnMut(&RunProgress),
 ) -> Result<(Recording, StackStats), StackError> {
     let n = scenario.vehicles.len();
     let ipc = RunIpc::open(namespace, "launcher", n)?;
@@ -574,6 +583,7 @@ fn fly(
             &mut procs,
             &mut control,
             &mut inboxes,
+            on_progress,
         ),
     };
     if outcome.is_err() {
@@ -716,6 +726,7 @@ fn supervise(
     procs: &mut [Proc],
     control: &mut Outbox<ControlSample>,
     inboxes: &mut Inboxes,
+    on_progress: &mut dyn FnMut(&RunProgress),
 ) -> Result<(Recording, StackStats), StackError> {
     let n = scenario.vehicles.len();
     let timeout_ns = (spec.timeout_s * 1e9) as u64;
@@ -844,6 +855,17 @@ fn supervise(
             }
             let r = entry.remove();
             states.push(r.into_iter().flatten().collect());
+            if states.len().is_multiple_of(PROGRESS_EVERY_TICKS) {
+                on_progress(&RunProgress {
+                    sim_time_s: states.len() as f64 * period_s,
+                    deadline_misses: procs
+                        .iter()
+                        .flat_map(|p| p.retired.iter().map(|(_, s)| s).chain(p.last_stats.iter()))
+                        .map(|s| s.deadline_misses)
+                        .sum(),
+                    wall_s: Some(run_s(monotonic_ns())),
+                });
+            }
         }
         // Lockstep flow control only: in realtime nothing waits for the recording, and a
         // notification no one sleeps on would only fill the processes' event queues.

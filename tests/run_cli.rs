@@ -187,3 +187,35 @@ fn scenarios_lists_every_shipped_one_and_each_checks() {
         assert!(out.status.success(), "{name}");
     }
 }
+
+#[test]
+fn progress_is_a_line_per_tenth_off_a_terminal_and_quiet_silences_it() {
+    // Off a terminal (the test's pipe): one plain line at each tenth of the run, on stderr.
+    let out = formation(&["run", "triangle", "--inprocess", "--duration", "10"]);
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let lines: Vec<&str> = err.lines().filter(|l| l.starts_with("sim ")).collect();
+    assert_eq!(lines.len(), 10, "{err}");
+    assert!(lines[0].starts_with("sim 1.0/10 s  real-time x"), "{err}");
+    assert!(lines[9].starts_with("sim 10.0/10 s"), "{err}");
+    assert!(
+        lines.iter().all(|l| l.contains("deadline misses ")),
+        "{err}"
+    );
+    // Nothing of it on stdout, where the summary goes.
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("real-time x"));
+    let out = formation(&[
+        "run",
+        "triangle",
+        "--inprocess",
+        "--duration",
+        "10",
+        "--quiet",
+    ]);
+    assert!(out.status.success());
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

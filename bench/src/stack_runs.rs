@@ -66,7 +66,8 @@ pub fn fly(
         warmup_s: 20.0,
     };
     let started = Instant::now();
-    let (recording, loops) = stack::run(&scenario, &spec).map_err(|e| e.to_string())?;
+    let (recording, loops) =
+        stack::run(&scenario, &spec, &mut |_| {}).map_err(|e| e.to_string())?;
     let wall_s = started.elapsed().as_secs_f64();
     let clock_name = match clock {
         ClockArg::Realtime => "realtime",
