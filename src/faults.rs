@@ -6,7 +6,7 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use shared::samples::LoopKind;
 
 /// How the launcher restarts a process that died (DESIGN section 6): after a back-off that
@@ -183,7 +183,7 @@ impl FaultPlanner {
 }
 
 /// A process's time in its fail-safe during one fault.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FailSafeSpell {
     /// The process (its name in the deadline table).
     pub process: String,
@@ -194,7 +194,7 @@ pub struct FailSafeSpell {
 }
 
 /// How a dead or hung process was noticed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Detection {
     /// Its exit (the launcher reaps its children).
@@ -204,7 +204,7 @@ pub enum Detection {
 }
 
 /// One fault of a run, injected or not.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FaultRecord {
     /// What happened: an injected kill or hang, or a death the launcher did not cause.
     pub what: String,

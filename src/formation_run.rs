@@ -10,9 +10,12 @@
 
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use crate::progress::RunProgress;
+use crate::runlog::{NoRecorder, Recorder};
 use autopilot_proc::DesignParams;
 use hdrhistogram::Histogram;
 use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
+use shared::process::untraced_stamp;
+use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample, sim_time_to_ns};
 use shared::scenario::Scenario;
 use shared::{GuidanceCommand, VehicleState};
 use sim_proc::{FleetError, start_plant};
@@ -113,18 +116,20 @@ pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, Run
 
 /// Flies `scenario` for `duration_s` of simulated time.
 pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, |_| {}, |_| {})
+    fly(scenario, duration_s, |_| {}, |_| {}, &mut NoRecorder)
 }
 
-/// [`run`], telling `on_progress` after every MPC cycle how far it has got; its deadline misses
-/// are the cycles slower than their period (an MPC cycle than the MPC period, an aircraft's
-/// autopilot period than that period), since nothing here waits for a clock.
-pub fn run_reporting(
+/// [`run`], telling `on_progress` after every MPC cycle how far it has got, and `recorder`
+/// every state, command and plan as the samples the process stack would publish. The deadline
+/// misses it reports are the cycles slower than their period (an MPC cycle than the MPC period,
+/// an aircraft's autopilot period than that period), since nothing here waits for a clock.
+pub fn run_recorded(
     scenario: &Scenario,
     duration_s: f64,
     on_progress: impl FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
 ) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, |_| {}, on_progress)
+    fly(scenario, duration_s, |_| {}, on_progress, recorder)
 }
 
 /// [`run`], calling `after_mpc` after every MPC cycle with the MPC, whose QPs then hold the data
@@ -134,7 +139,7 @@ pub fn run_observed(
     duration_s: f64,
     after_mpc: impl FnMut(&FormationMpc),
 ) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, after_mpc, |_| {})
+    fly(scenario, duration_s, after_mpc, |_| {}, &mut NoRecorder)
 }
 
 fn fly(
@@ -142,8 +147,10 @@ fn fly(
     duration_s: f64,
     mut after_mpc: impl FnMut(&FormationMpc),
     mut on_progress: impl FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
 ) -> Result<Recording, RunError> {
     let mut loops = build_loops(scenario)?;
+    let logging = recorder.enabled();
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
     let rates = &scenario.rates;
     let period = rates.autopilot_period_s;
@@ -170,6 +177,12 @@ fn fly(
     for cycle in 0..cycles {
         let t = cycle as f64 * period;
         let states: Vec<VehicleState> = loops.iter().map(|l| l.plant().vehicle_state()).collect();
+        let stamp = untraced_stamp(cycle, sim_time_to_ns(t));
+        if logging {
+            for (i, s) in states.iter().enumerate() {
+                recorder.state(&VehicleStateSample::new(stamp, i as u32, s));
+            }
+        }
         if cycle % mpc_every == 0 {
             let started = Instant::now();
             let out = mpc.step(t, &states)?;
@@ -186,6 +199,18 @@ fn fly(
                 solves: out.solves,
                 compute_s,
             });
+            if logging {
+                let effective_ns = sim_time_to_ns(out.effective_time_s);
+                for (v, command) in mpc.owned().iter().zip(&out.commands) {
+                    let v32 = *v as u32;
+                    recorder.guidance(&GuidanceSample::new(stamp, v32, effective_ns, command));
+                    if let Some(Some(plan)) = mpc.plans().get(*v)
+                        && let Ok(path) = mpc_proc::published::path_sample(stamp, v32, plan)
+                    {
+                        recorder.path(&path);
+                    }
+                }
+            }
             let effective_tick = scenario
                 .rates
                 .first_tick_reaching(out.effective_time_s, cycle);
@@ -198,11 +223,15 @@ fn fly(
         }
         for (i, lp) in loops.iter_mut().enumerate() {
             let started = Instant::now();
-            lp.step(&guidance[i])
+            let sample = lp
+                .step(&guidance[i])
                 .map_err(|source| RunError::Loop { vehicle: i, source })?;
             let took_ns = started.elapsed().as_nanos().max(1) as u64;
             overruns += u64::from(took_ns > period_ns);
             let _ = recording.vehicle_period_ns.record(took_ns);
+            if logging {
+                recorder.actuator(&ActuatorSample::new(stamp, i as u32, &sample.actuators));
+            }
         }
         recording.states.push(states);
         debug_assert_eq!(recording.states.last().map(Vec::len), Some(n));

@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod plots;
 pub mod progress;
 pub mod report;
+pub mod runlog;
 pub mod scenario_files;
 pub mod soak;
 pub mod stack;

@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 use formation::demo::{self, Experiment};
 use formation::faults::{FaultKind, FaultSpec, RestartPolicy, Target};
 use formation::progress::{ProgressDisplay, ProgressMode};
+use formation::runlog::{NoRecorder, Recorder, RunEnd, RunInfo, RunLog};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, plots, report, scenario_files, soak};
@@ -53,6 +54,10 @@ enum Command {
         /// at every tenth of the run otherwise, on stderr).
         #[arg(long, short)]
         quiet: bool,
+        /// Record every sample of the run in this MCAP file (opens in Foxglove; `formation
+        /// report FILE` makes the report again from it).
+        #[arg(long, value_name = "FILE.mcap")]
+        log: Option<std::path::PathBuf>,
         /// Real-time setup of every process: SCHED_FIFO (see --priorities), mlockall, a
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
         #[arg(long, conflicts_with = "inprocess")]
@@ -124,6 +129,10 @@ enum Command {
         /// No progress display (as for `run`).
         #[arg(long, short)]
         quiet: bool,
+        /// Record every sample of the run in this MCAP file (opens in Foxglove; `formation
+        /// report FILE` makes the report again from it).
+        #[arg(long, value_name = "FILE.mcap")]
+        log: Option<std::path::PathBuf>,
         /// Real-time setup of every process (as for `run`).
         #[arg(long)]
         rt: bool,
@@ -139,6 +148,15 @@ enum Command {
     },
     /// List the shipped scenarios (each usable by name in place of a file).
     Scenarios,
+    /// Make a run's report again from its log (`--log FILE.mcap`): the summary, the deadline
+    /// table of a stack run, and with --report the JSON report.
+    Report {
+        /// The log.
+        log: std::path::PathBuf,
+        /// Write the JSON report here.
+        #[arg(long)]
+        report: Option<std::path::PathBuf>,
+    },
     /// Fly the autopilot flight demo: one aircraft through course, altitude and airspeed steps.
     Demo,
     /// Trim the Aerosonde for a straight or turning, level, climbing or descending flight.
@@ -199,6 +217,7 @@ fn main() -> ExitCode {
         report: None,
         plot: None,
         quiet: false,
+        log: None,
         mode: None,
         architecture: None,
         namespace: None,
@@ -216,6 +235,7 @@ fn main() -> ExitCode {
             report,
             plot,
             quiet,
+            log,
             mode,
             architecture,
             namespace,
@@ -238,6 +258,7 @@ fn main() -> ExitCode {
                 report: report.as_deref(),
                 plot: plot.as_deref(),
                 quiet,
+                log: log.as_deref(),
             },
             mode,
             architecture,
@@ -254,6 +275,7 @@ fn main() -> ExitCode {
             report,
             plot,
             quiet,
+            log,
             rt,
             mode,
         } => {
@@ -297,12 +319,14 @@ fn main() -> ExitCode {
                     report: report.as_deref(),
                     plot: plot.as_deref(),
                     quiet,
+                    log: log.as_deref(),
                 },
                 mode,
                 None,
             )
         }
         Command::Check { scenario } => run_check(&scenario),
+        Command::Report { log, report } => report_from_log(&log, report.as_deref()),
         Command::Scenarios => match formation::inspect::list_shipped() {
             Ok(text) => {
                 print!("{text}");
@@ -356,6 +380,8 @@ struct Outputs<'a> {
     plot: Option<&'a std::path::Path>,
     /// No progress display.
     quiet: bool,
+    /// The MCAP log.
+    log: Option<&'a std::path::Path>,
 }
 
 fn run_scenario(
@@ -393,6 +419,32 @@ fn run_scenario(
         return usage_error(format!("--plot: cannot create {}: {e}", dir.display()));
     }
     let mode_name = scenario.mpc.mode;
+    let mut log = match outputs.log {
+        None => None,
+        Some(path) => {
+            let (scenario_text, scenario_file) = match scenario_files::load_text(name) {
+                Ok(t) => t,
+                Err(e) => return usage_error(e),
+            };
+            let info = RunInfo {
+                scenario_text,
+                scenario_file,
+                mode: scenario.mpc.mode,
+                architecture: scenario.formation.architecture,
+                clock: clock.map_or_else(|| "inprocess".to_string(), shared::process::arg_name),
+                duration_s,
+            };
+            match RunLog::create(path, &scenario, &info) {
+                Ok(l) => Some(l),
+                Err(e) => return usage_error(format!("--log: {e}")),
+            }
+        }
+    };
+    let mut no_recorder = NoRecorder;
+    let recorder: &mut dyn Recorder = match log.as_mut() {
+        Some(l) => l,
+        None => &mut no_recorder,
+    };
     let (recording, clock_name, loops) = match clock {
         None => {
             println!(
@@ -402,7 +454,8 @@ fn run_scenario(
                 scenario.vehicles.len(),
             );
             let mut display = ProgressDisplay::new(ProgressMode::detect(outputs.quiet), duration_s);
-            let flown = formation_run::run_reporting(&scenario, duration_s, |p| display.update(p));
+            let flown =
+                formation_run::run_recorded(&scenario, duration_s, |p| display.update(p), recorder);
             display.finish();
             match flown {
                 Ok(r) => (r, "inprocess".to_string(), None),
@@ -486,7 +539,7 @@ fn run_scenario(
                 scenario.vehicles.len(),
             );
             let mut display = ProgressDisplay::new(ProgressMode::detect(outputs.quiet), duration_s);
-            let flown = stack::run(&scenario, &spec, &mut |p| display.update(p));
+            let flown = stack::run(&scenario, &spec, &mut |p| display.update(p), recorder);
             display.finish();
             match flown {
                 Ok((r, loops)) => (r, clock_name, Some(loops)),
@@ -535,6 +588,34 @@ fn run_scenario(
             );
         }
     }
+    if let Some(mut log) = log {
+        log.mpc_cycles(&recording.mpc_cycles);
+        let end = RunEnd {
+            sim_time_s: metrics.sim_time_s,
+            interrupted: loops.as_ref().is_some_and(|l| l.interrupted),
+            launcher_ipc: loops.as_ref().map(|l| l.launcher_ipc),
+            vehicle_period_ns: formation::runlog::histogram_pairs(&recording.vehicle_period_ns),
+            faults: loops.as_ref().map(|l| l.faults.clone()),
+        };
+        let path = outputs
+            .log
+            .map(|p| p.display().to_string())
+            .unwrap_or_default();
+        match log.finish(&end) {
+            Ok(messages) => {
+                let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+                println!(
+                    "log: {path} ({messages} messages, {:.1} MB; open it in Foxglove, or \
+                     `formation report {path}`)",
+                    bytes as f64 / 1e6
+                );
+            }
+            Err(e) => {
+                eprintln!("formation: the log is incomplete: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
     if let Some(dir) = outputs.plot {
         let (loop_times, run) = match &loops {
             Some(l) => (
@@ -573,6 +654,46 @@ fn run_scenario(
     }
     if report.soak.as_ref().is_some_and(|s| !s.passed) {
         return ExitCode::FAILURE;
+    }
+    ExitCode::SUCCESS
+}
+
+fn report_from_log(path: &std::path::Path, out: Option<&std::path::Path>) -> ExitCode {
+    let contents = match formation::runlog::read(path) {
+        Ok(c) => c,
+        Err(e) => return usage_error(e),
+    };
+    let scenario = match contents.info.scenario() {
+        Ok(s) => s,
+        Err(e) => return usage_error(format!("{}: its scenario: {e}", path.display())),
+    };
+    let recording = &contents.recording;
+    let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let mut built = report::build(&scenario, recording, &metrics, &contents.info.clock);
+    if let Some(ipc) = contents.end.launcher_ipc {
+        report::add_stack(&mut built, &contents.loops, ipc);
+        if contents.end.faults.as_ref().is_some_and(|f| !f.is_empty()) {
+            built.faults = contents.end.faults.clone();
+        }
+    }
+    println!(
+        "From the log {} ({} states of {} aircraft):",
+        path.display(),
+        recording.states.len(),
+        scenario.vehicles.len()
+    );
+    print!("{}", report::summary(&built));
+    if let Some(out) = out {
+        let json = match serde_json::to_string_pretty(&built) {
+            Ok(j) => j,
+            Err(e) => {
+                eprintln!("formation: cannot encode the report: {e}");
+                return ExitCode::FAILURE;
+            }
+        };
+        if let Err(e) = std::fs::write(out, json + "\n") {
+            return usage_error(format!("cannot write report {}: {e}", out.display()));
+        }
     }
     ExitCode::SUCCESS
 }

@@ -16,6 +16,7 @@ use crate::faults::{
 };
 use crate::formation_run::{MpcCycle, Recording};
 use crate::progress::RunProgress;
+use crate::runlog::Recorder;
 use crate::soak::{ResourceReport, ResourceTrack};
 use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
@@ -134,21 +135,25 @@ struct Inboxes {
 }
 
 impl Inboxes {
-    /// Takes every queued command and plan (counted by their subscribers); true if any came.
-    fn drain_commands(&mut self) -> Result<bool, IpcError> {
+    /// Takes every queued command and plan (counted by their subscribers) and hands it to
+    /// `recorder`; true if any came.
+    fn drain_commands(&mut self, recorder: &mut dyn Recorder) -> Result<bool, IpcError> {
         let mut any = false;
         for inbox in &mut self.actuators {
-            while inbox.take()?.is_some() {
+            while let Some(s) = inbox.take()? {
+                recorder.actuator(&s);
                 any = true;
             }
         }
         for inbox in &mut self.guidance {
-            while inbox.take()?.is_some() {
+            while let Some(s) = inbox.take()? {
+                recorder.guidance(&s);
                 any = true;
             }
         }
         for inbox in &mut self.paths {
-            while inbox.take()?.is_some() {
+            while let Some(s) = inbox.take()? {
+                recorder.path(&s);
                 any = true;
             }
         }
@@ -428,6 +433,7 @@ pub fn run(
     scenario: &Scenario,
     spec: &StackSpec,
     on_progress: &mut dyn FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
 ) -> Result<(Recording, StackStats), StackError> {
     install_signal_handlers();
     INTERRUPTED.store(false, Ordering::SeqCst);
@@ -451,7 +457,7 @@ pub fn run(
     } else {
         None
     };
-    let result = fly(scenario, spec, &namespace, on_progress);
+    let result = fly(scenario, spec, &namespace, on_progress, recorder);
     // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
     let cleaned = remove_run_files(&namespace);
     let (recording, mut stats) = result?;
@@ -465,6 +471,7 @@ fn fly(
     spec: &StackSpec,
     namespace: &str,
     on_progress: &mut dyn FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
 ) -> Result<(Recording, StackStats), StackError> {
     let n = scenario.vehicles.len();
     let ipc = RunIpc::open(namespace, "launcher", n)?;
@@ -584,6 +591,7 @@ fn fly(
             &mut control,
             &mut inboxes,
             on_progress,
+            recorder,
         ),
     };
     if outcome.is_err() {
@@ -727,6 +735,7 @@ fn supervise(
     control: &mut Outbox<ControlSample>,
     inboxes: &mut Inboxes,
     on_progress: &mut dyn FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
 ) -> Result<(Recording, StackStats), StackError> {
     let n = scenario.vehicles.len();
     let timeout_ns = (spec.timeout_s * 1e9) as u64;
@@ -767,7 +776,7 @@ fn supervise(
     };
     let began = monotonic_ns();
     while procs.iter().any(|p| !p.ready) {
-        if let Some(i) = poll_processes(procs, &mut book)?.first() {
+        if let Some(i) = poll_processes(procs, &mut book, recorder)?.first() {
             let p = &procs[*i];
             return Err(StackError::Process {
                 name: p.name.clone(),
@@ -845,6 +854,7 @@ fn supervise(
                     .entry(s.stamp.seq)
                     .or_insert_with(|| vec![None; n]);
                 r[i] = Some(s.state());
+                recorder.state(&s);
                 progressed = true;
             }
         }
@@ -876,14 +886,14 @@ fn supervise(
             send_control(control, ControlCode::Recorded, last)?;
             recorded_sent = Some(last);
         }
-        progressed |= inboxes.drain_commands()?;
+        progressed |= inboxes.drain_commands(recorder)?;
         for inbox in inboxes.cycles.iter_mut() {
             while let Some(c) = inbox.take()? {
                 cycles.entry(c.stamp.seq).or_default().push(c);
                 progressed = true;
             }
         }
-        let died = poll_processes(procs, &mut book)?;
+        let died = poll_processes(procs, &mut book, recorder)?;
         let now = monotonic_ns();
         if restart.is_none() {
             if let Some(&i) = died.first() {
@@ -978,7 +988,7 @@ fn supervise(
             }
         }
     }
-    poll_processes(procs, &mut book)?;
+    poll_processes(procs, &mut book, recorder)?;
     let interrupted = stop_sent && !released;
     for p in procs.iter().filter(|_| !interrupted) {
         if !p.done {
@@ -1250,7 +1260,11 @@ fn note_recovery(
 
 /// Reads every process's status and statistics, and notices exits; returns the processes that
 /// died (exited before finishing their loop) since the last call.
-fn poll_processes(procs: &mut [Proc], book: &mut FaultBook) -> Result<Vec<usize>, StackError> {
+fn poll_processes(
+    procs: &mut [Proc],
+    book: &mut FaultBook,
+    recorder: &mut dyn Recorder,
+) -> Result<Vec<usize>, StackError> {
     let now = monotonic_ns();
     let mut died = Vec::new();
     for (i, p) in procs.iter_mut().enumerate() {
@@ -1282,6 +1296,7 @@ fn poll_processes(procs: &mut [Proc], book: &mut FaultBook) -> Result<Vec<usize>
                 if s.is_final == 1 {
                     p.final_stats = Some(s);
                 }
+                recorder.loop_stats(&p.incarnation_name(), &s);
             }
         }
         let seen = p.exit.is_some();

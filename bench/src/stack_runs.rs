@@ -66,8 +66,13 @@ pub fn fly(
         warmup_s: 20.0,
     };
     let started = Instant::now();
-    let (recording, loops) =
-        stack::run(&scenario, &spec, &mut |_| {}).map_err(|e| e.to_string())?;
+    let (recording, loops) = stack::run(
+        &scenario,
+        &spec,
+        &mut |_| {},
+        &mut formation::runlog::NoRecorder,
+    )
+    .map_err(|e| e.to_string())?;
     let wall_s = started.elapsed().as_secs_f64();
     let clock_name = match clock {
         ClockArg::Realtime => "realtime",

@@ -45,7 +45,9 @@ pub enum SampleError {
 }
 
 /// What every sample carries first.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("formation::Stamp")]
 pub struct Stamp {
@@ -405,7 +407,9 @@ impl LoopKind {
 }
 
 /// A distribution's summary in ns: min, p50, p90, p99, p99.9, max.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("formation::PercentilesNs")]
 pub struct PercentilesNs {
@@ -424,7 +428,9 @@ pub struct PercentilesNs {
 }
 
 /// One sample kind's traffic as one process saw it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("formation::IpcCounts")]
 pub struct IpcCounts {
@@ -460,12 +466,37 @@ const EXECUTION_BUCKETS_FROM_NS: u64 = 1 << 10;
 /// [`LoopStatsSample`] so that the launcher can draw it. Bucket `b` holds the times in
 /// [`Self::bounds_ns`]`(b)`: four to an octave, each octave split into quarters of equal width,
 /// from 1.024 us on; the first holds everything shorter, the last everything longer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
 #[type_name("formation::ExecutionBuckets")]
 pub struct ExecutionBuckets {
     /// Cycles per bucket.
+    #[serde(with = "bucket_counts")]
     pub counts: [u64; EXECUTION_BUCKETS],
+}
+
+/// serde for the bucket counts (serde's own arrays stop at 32): a sequence of exactly
+/// [`EXECUTION_BUCKETS`] numbers.
+mod bucket_counts {
+    use super::EXECUTION_BUCKETS;
+    use serde::{Deserialize, Deserializer, Serializer, de::Error};
+
+    pub fn serialize<S: Serializer>(
+        counts: &[u64; EXECUTION_BUCKETS],
+        s: S,
+    ) -> Result<S::Ok, S::Error> {
+        s.collect_seq(counts.iter())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<[u64; EXECUTION_BUCKETS], D::Error> {
+        let v = Vec::<u64>::deserialize(d)?;
+        let n = v.len();
+        v.try_into().map_err(|_| {
+            D::Error::custom(format!("{n} bucket counts, expected {EXECUTION_BUCKETS}"))
+        })
+    }
 }
 
 impl Default for ExecutionBuckets {
@@ -522,8 +553,11 @@ pub const IPC_KINDS: [&str; 4] = [
     "predicted_path",
 ];
 
-/// A periodic loop's deadline accounting (DESIGN section 5), published at 1 Hz and at exit.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+/// A periodic loop's deadline accounting (DESIGN section 5), published with every heartbeat
+/// (10 Hz) and at exit.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[repr(C)]
 #[type_name("formation::LoopStatsSample")]
 pub struct LoopStatsSample {

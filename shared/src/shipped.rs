@@ -50,6 +50,13 @@ pub enum LoadError {
 /// Loads `name_or_path`: a file if it names one (or looks like a path: it has a `/` or ends in
 /// `.toml`), else a shipped scenario's name.
 pub fn load(name_or_path: &str) -> Result<Scenario, LoadError> {
+    let (text, file_name) = load_text(name_or_path)?;
+    Ok(Scenario::from_toml_str(&text, &file_name)?)
+}
+
+/// The text of scenario `name_or_path` (found as [`load`] finds it) and the file name its errors
+/// name: what a run's log keeps, to load the same scenario again.
+pub fn load_text(name_or_path: &str) -> Result<(String, String), LoadError> {
     let path = Path::new(name_or_path);
     let looks_like_path = name_or_path.contains('/') || name_or_path.ends_with(".toml");
     if path.is_file() || looks_like_path {
@@ -57,13 +64,10 @@ pub fn load(name_or_path: &str) -> Result<Scenario, LoadError> {
             path: name_or_path.to_string(),
             source,
         })?;
-        return Ok(Scenario::from_toml_str(&text, name_or_path)?);
+        return Ok((text, name_or_path.to_string()));
     }
     match SHIPPED.iter().find(|(n, _)| *n == name_or_path) {
-        Some((n, text)) => Ok(Scenario::from_toml_str(
-            text,
-            &format!("scenarios/{n}.toml"),
-        )?),
+        Some((n, text)) => Ok((text.to_string(), format!("scenarios/{n}.toml"))),
         None => Err(LoadError::Unknown(name_or_path.to_string())),
     }
 }
