@@ -209,20 +209,23 @@ fn register_font() {
 
 type Drawn = Result<(), Box<dyn std::error::Error>>;
 
-/// The colour of aircraft (or series) `i`: the ten of matplotlib's `tab10`, in turn.
+/// The ten colours of matplotlib's `tab10`, which aircraft (and series) take in turn, here and
+/// in the log's 3-D scene.
+pub const TAB10: [(u8, u8, u8); 10] = [
+    (31, 119, 180),
+    (255, 127, 14),
+    (44, 160, 44),
+    (214, 39, 40),
+    (148, 103, 189),
+    (140, 86, 75),
+    (227, 119, 194),
+    (127, 127, 127),
+    (188, 189, 34),
+    (23, 190, 207),
+];
+
+/// The colour of aircraft (or series) `i`.
 fn color(i: usize) -> RGBColor {
-    const TAB10: [(u8, u8, u8); 10] = [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (214, 39, 40),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (127, 127, 127),
-        (188, 189, 34),
-        (23, 190, 207),
-    ];
     let (r, g, b) = TAB10[i % TAB10.len()];
     RGBColor(r, g, b)
 }

@@ -331,20 +331,8 @@ fn quaternion(q: &UnitQuaternion<f64>) -> Value {
 }
 
 fn color(i: usize, alpha: f64) -> Value {
-    // The plots' colours (matplotlib tab10).
-    const TAB10: [(u8, u8, u8); 10] = [
-        (31, 119, 180),
-        (255, 127, 14),
-        (44, 160, 44),
-        (214, 39, 40),
-        (148, 103, 189),
-        (140, 86, 75),
-        (227, 119, 194),
-        (127, 127, 127),
-        (188, 189, 34),
-        (23, 190, 207),
-    ];
-    let (r, g, b) = TAB10[i % TAB10.len()];
+    // The plots' colours.
+    let (r, g, b) = crate::plots::TAB10[i % crate::plots::TAB10.len()];
     json!({"r": f64::from(r) / 255.0, "g": f64::from(g) / 255.0, "b": f64::from(b) / 255.0, "a": alpha})
 }
 

@@ -4,14 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const FIGURES: [&str; 6] = [
-    "map",
-    "altitude",
-    "formation_error",
-    "separation",
-    "mpc_solve_time",
-    "loop_times",
-];
+use formation::plots::FIGURES;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
