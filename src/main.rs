@@ -156,6 +156,9 @@ enum Command {
         /// Write the JSON report here.
         #[arg(long)]
         report: Option<std::path::PathBuf>,
+        /// Draw the run's figures from the log into this directory (as `run --plot` does).
+        #[arg(long, value_name = "DIR")]
+        plot: Option<std::path::PathBuf>,
     },
     /// Fly the autopilot flight demo: one aircraft through course, altitude and airspeed steps.
     Demo,
@@ -326,7 +329,9 @@ fn main() -> ExitCode {
             )
         }
         Command::Check { scenario } => run_check(&scenario),
-        Command::Report { log, report } => report_from_log(&log, report.as_deref()),
+        Command::Report { log, report, plot } => {
+            report_from_log(&log, report.as_deref(), plot.as_deref())
+        }
         Command::Scenarios => match formation::inspect::list_shipped() {
             Ok(text) => {
                 print!("{text}");
@@ -658,7 +663,11 @@ fn run_scenario(
     ExitCode::SUCCESS
 }
 
-fn report_from_log(path: &std::path::Path, out: Option<&std::path::Path>) -> ExitCode {
+fn report_from_log(
+    path: &std::path::Path,
+    out: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
+) -> ExitCode {
     let contents = match formation::runlog::read(path) {
         Ok(c) => c,
         Err(e) => return usage_error(e),
@@ -683,6 +692,24 @@ fn report_from_log(path: &std::path::Path, out: Option<&std::path::Path>) -> Exi
         scenario.vehicles.len()
     );
     print!("{}", report::summary(&built));
+    if let Some(dir) = plot {
+        let stack = contents.end.launcher_ipc.is_some();
+        let (loop_times, run) = if stack {
+            (
+                plots::loop_times_of_stack(&contents.loops),
+                format!("process stack, clock {}", contents.info.clock),
+            )
+        } else {
+            (
+                plots::loop_times_in_process(&scenario, recording),
+                "in process".to_string(),
+            )
+        };
+        match plots::write_all(dir, &scenario, recording, &loop_times, &run) {
+            Ok(files) => println!("figures: {} files in {}", files.len(), dir.display()),
+            Err(e) => return usage_error(e),
+        }
+    }
     if let Some(out) = out {
         let json = match serde_json::to_string_pretty(&built) {
             Ok(j) => j,

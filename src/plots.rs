@@ -485,9 +485,11 @@ impl<'a> Figures<'a> {
                 for &p in row.iter().skip(1) {
                     chart.draw_series(LineSeries::new([leader, p], BLACK.mix(0.5)))?;
                 }
+                // 12 pixels right of the leader, clear of its marker.
+                let dx = 12.0 * (east.1 - east.0) / 1090.0;
                 chart.draw_series(std::iter::once(Text::new(
                     format!("{t:.0} s"),
-                    (leader.0 + 8.0, leader.1 + 8.0),
+                    (leader.0 + dx, leader.1),
                     ("sans-serif", 14),
                 )))?;
             }

@@ -147,6 +147,25 @@ fn an_in_process_log_holds_every_sample_with_foxglove_schemas_and_makes_the_same
     );
     // The report made from the log is the run's own, number for number.
     assert_eq!(report_again(&log, "inprocess-again.json"), json_of(&report));
+    // And its figures are drawn from it.
+    let dir = scratch("inprocess-figures");
+    let _ = std::fs::remove_dir_all(&dir);
+    formation(&[
+        "report",
+        log.to_str().unwrap(),
+        "--plot",
+        dir.to_str().unwrap(),
+    ]);
+    for stem in formation::plots::FIGURES {
+        for ext in ["png", "svg"] {
+            let f = dir.join(format!("{stem}.{ext}"));
+            assert!(
+                std::fs::metadata(&f).is_ok_and(|m| m.len() > 10_000),
+                "{}",
+                f.display()
+            );
+        }
+    }
 }
 
 #[test]
