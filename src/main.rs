@@ -601,6 +601,7 @@ fn run_scenario(
             launcher_ipc: loops.as_ref().map(|l| l.launcher_ipc),
             vehicle_period_ns: formation::runlog::histogram_pairs(&recording.vehicle_period_ns),
             faults: loops.as_ref().map(|l| l.faults.clone()),
+            soak: rt.soak,
         };
         let path = outputs
             .log
@@ -622,17 +623,8 @@ fn run_scenario(
         }
     }
     if let Some(dir) = outputs.plot {
-        let (loop_times, run) = match &loops {
-            Some(l) => (
-                plots::loop_times_of_stack(&l.loops),
-                format!("process stack, clock {clock_name}"),
-            ),
-            None => (
-                plots::loop_times_in_process(&scenario, &recording),
-                "in process".to_string(),
-            ),
-        };
-        match plots::write_all(dir, &scenario, &recording, &loop_times, &run) {
+        let stack_loops = loops.as_ref().map(|l| l.loops.as_slice());
+        match plots::write_run(dir, &scenario, &recording, stack_loops, &clock_name) {
             Ok(files) => println!(
                 "figures: {} files in {} ({})",
                 files.len(),
@@ -681,7 +673,8 @@ fn report_from_log(
     let mut built = report::build(&scenario, recording, &metrics, &contents.info.clock);
     if let Some(ipc) = contents.end.launcher_ipc {
         report::add_stack(&mut built, &contents.loops, ipc);
-        if contents.end.faults.as_ref().is_some_and(|f| !f.is_empty()) {
+        // As the run's own report: the faults of a soak, or of a run that had any.
+        if contents.end.soak || contents.end.faults.as_ref().is_some_and(|f| !f.is_empty()) {
             built.faults = contents.end.faults.clone();
         }
     }
@@ -693,19 +686,12 @@ fn report_from_log(
     );
     print!("{}", report::summary(&built));
     if let Some(dir) = plot {
-        let stack = contents.end.launcher_ipc.is_some();
-        let (loop_times, run) = if stack {
-            (
-                plots::loop_times_of_stack(&contents.loops),
-                format!("process stack, clock {}", contents.info.clock),
-            )
-        } else {
-            (
-                plots::loop_times_in_process(&scenario, recording),
-                "in process".to_string(),
-            )
-        };
-        match plots::write_all(dir, &scenario, recording, &loop_times, &run) {
+        let stack_loops = contents
+            .end
+            .launcher_ipc
+            .is_some()
+            .then_some(contents.loops.as_slice());
+        match plots::write_run(dir, &scenario, recording, stack_loops, &contents.info.clock) {
             Ok(files) => println!("figures: {} files in {}", files.len(), dir.display()),
             Err(e) => return usage_error(e),
         }

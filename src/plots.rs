@@ -129,6 +129,29 @@ pub fn loop_times_in_process(scenario: &Scenario, recording: &Recording) -> Vec<
     ]
 }
 
+/// Writes a run's figures into `dir`: a process-stack run's loops from its processes'
+/// heartbeats (`stack_loops`), an in-process run's from its recording. `clock` is the run's
+/// (`realtime`, `lockstep` or `inprocess`). Returns the files written.
+pub fn write_run(
+    dir: &Path,
+    scenario: &Scenario,
+    recording: &Recording,
+    stack_loops: Option<&[(String, LoopStatsSample)]>,
+    clock: &str,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let (loop_times, run) = match stack_loops {
+        Some(loops) => (
+            loop_times_of_stack(loops),
+            format!("process stack, clock {clock}"),
+        ),
+        None => (
+            loop_times_in_process(scenario, recording),
+            "in process".to_string(),
+        ),
+    };
+    write_all(dir, scenario, recording, &loop_times, &run)
+}
+
 /// The figures' file stems, in the order they are written.
 pub const FIGURES: [&str; 6] = [
     "map",

@@ -137,6 +137,9 @@ pub struct RunEnd {
     pub vehicle_period_ns: Vec<(u64, u64)>,
     /// The stack: every fault.
     pub faults: Option<Vec<FaultRecord>>,
+    /// The run was a `formation soak` (its report lists the faults even when there were none).
+    #[serde(default)]
+    pub soak: bool,
 }
 
 /// One QP solve as logged.
@@ -466,7 +469,7 @@ impl LogWriter {
                 json!({"sim_time_s": number(), "interrupted": {"type": "boolean"},
                        "launcher_ipc": {"type": ["array", "null"]},
                        "vehicle_period_ns": {"type": "array"},
-                       "faults": {"type": ["array", "null"]}}),
+                       "faults": {"type": ["array", "null"]}, "soak": {"type": "boolean"}}),
             ),
         )?;
         let n = scenario.vehicles.len();
@@ -872,6 +875,8 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
         detail: e.to_string(),
     })?;
     let mut info: Option<RunInfo> = None;
+    // The scenario's aircraft, known from /run/info (written first).
+    let mut vehicles = 0usize;
     let mut end: Option<RunEnd> = None;
     let mut rows: BTreeMap<u64, Vec<Option<VehicleState>>> = BTreeMap::new();
     let mut cycles = Vec::new();
@@ -891,10 +896,14 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
         };
         match topic {
             "/run/info" => {
-                info = Some(
-                    serde_json::from_value(parse("run info")?)
-                        .map_err(|e| bad(format!("/run/info: {e}")))?,
-                )
+                let i: RunInfo = serde_json::from_value(parse("run info")?)
+                    .map_err(|e| bad(format!("/run/info: {e}")))?;
+                vehicles = i
+                    .scenario()
+                    .map_err(|e| bad(format!("its scenario: {e}")))?
+                    .vehicles
+                    .len();
+                info = Some(i);
             }
             "/run/end" => {
                 end = Some(
@@ -932,8 +941,9 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
             t if t.starts_with("/aircraft/") && t.ends_with("/state") => {
                 let m: StateMessage = serde_json::from_value(parse("a state")?)
                     .map_err(|e| bad(format!("{topic}: {e}")))?;
-                let n = info.as_ref().map_or(0, |i| i.scenario_vehicle_count());
-                let row = rows.entry(m.stamp.seq).or_insert_with(|| vec![None; n]);
+                let row = rows
+                    .entry(m.stamp.seq)
+                    .or_insert_with(|| vec![None; vehicles]);
                 match row.get_mut(m.vehicle as usize) {
                     Some(slot) => *slot = Some(m.state),
                     None => return Err(bad(format!("{topic}: aircraft {}", m.vehicle))),
@@ -945,6 +955,15 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
     // The launcher's order: by kind (sim, autopilots, MPCs), then instance; a process's earlier
     // incarnations first, as they reported first.
     loops.sort_by_key(|(_, s)| (s.kind, s.instance));
+    // An incarnation followed by another of the same process died and was restarted: the
+    // launcher's deadline table says so.
+    for k in 1..loops.len() {
+        let same =
+            |a: &LoopStatsSample, b: &LoopStatsSample| (a.kind, a.instance) == (b.kind, b.instance);
+        if same(&loops[k - 1].1, &loops[k].1) {
+            loops[k - 1].0.push_str(" (died)");
+        }
+    }
     let info = info.ok_or_else(|| bad("no /run/info".into()))?;
     let end = end.ok_or_else(|| bad("no /run/end (the run did not finish writing)".into()))?;
     let scenario = info
@@ -976,13 +995,6 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
         end,
         counts,
     })
-}
-
-impl RunInfo {
-    /// The number of aircraft of the scenario, 0 if its text does not load.
-    fn scenario_vehicle_count(&self) -> usize {
-        self.scenario().map_or(0, |s| s.vehicles.len())
-    }
 }
 
 /// The (value, count) pairs of a histogram: how `/run/end` carries one.
