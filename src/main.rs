@@ -43,21 +43,8 @@ enum Command {
         /// Simulated seconds to fly (default: the scenario's duration).
         #[arg(long)]
         duration: Option<f64>,
-        /// Write the JSON report here.
-        #[arg(long)]
-        report: Option<std::path::PathBuf>,
-        /// Write the run's figures (map, altitude, formation error, separation, MPC compute
-        /// time, loop execution times) into this directory, as PNG and SVG.
-        #[arg(long, value_name = "DIR")]
-        plot: Option<std::path::PathBuf>,
-        /// No progress display while the run goes on (by default a bar on a terminal, a line
-        /// at every tenth of the run otherwise, on stderr).
-        #[arg(long, short)]
-        quiet: bool,
-        /// Record every sample of the run in this MCAP file (opens in Foxglove; `formation
-        /// report FILE` makes the report again from it).
-        #[arg(long, value_name = "FILE.mcap")]
-        log: Option<std::path::PathBuf>,
+        #[command(flatten)]
+        outputs: OutputArgs,
         /// Real-time setup of every process: SCHED_FIFO (see --priorities), mlockall, a
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
         #[arg(long, conflicts_with = "inprocess")]
@@ -120,19 +107,8 @@ enum Command {
         /// (default: a quarter of the duration, at most 20).
         #[arg(long)]
         warmup: Option<f64>,
-        /// Write the JSON report here.
-        #[arg(long)]
-        report: Option<std::path::PathBuf>,
-        /// Write the run's figures into this directory (as for `run`).
-        #[arg(long, value_name = "DIR")]
-        plot: Option<std::path::PathBuf>,
-        /// No progress display (as for `run`).
-        #[arg(long, short)]
-        quiet: bool,
-        /// Record every sample of the run in this MCAP file (opens in Foxglove; `formation
-        /// report FILE` makes the report again from it).
-        #[arg(long, value_name = "FILE.mcap")]
-        log: Option<std::path::PathBuf>,
+        #[command(flatten)]
+        outputs: OutputArgs,
         /// Real-time setup of every process (as for `run`).
         #[arg(long)]
         rt: bool,
@@ -179,6 +155,26 @@ enum Command {
     },
 }
 
+/// What a run writes besides its summary (`run` and `soak`).
+#[derive(Debug, Default, clap::Args)]
+struct OutputArgs {
+    /// Write the JSON report here.
+    #[arg(long)]
+    report: Option<std::path::PathBuf>,
+    /// Write the run's figures (map, altitude, formation error, separation, MPC compute time,
+    /// loop execution times) into this directory, as PNG and SVG.
+    #[arg(long, value_name = "DIR")]
+    plot: Option<std::path::PathBuf>,
+    /// No progress display while the run goes on (by default a bar on a terminal, a line at
+    /// every tenth of the run otherwise, on stderr).
+    #[arg(long, short)]
+    quiet: bool,
+    /// Record every sample of the run in this MCAP file (opens in Foxglove; `formation report
+    /// FILE` makes the report again from it).
+    #[arg(long, value_name = "FILE.mcap")]
+    log: Option<std::path::PathBuf>,
+}
+
 /// A user's mistake: one line on stderr, exit status 2.
 fn usage_error(message: impl std::fmt::Display) -> ExitCode {
     eprintln!("formation: {message}");
@@ -217,10 +213,7 @@ fn main() -> ExitCode {
         pin: None,
         attach: None,
         duration: None,
-        report: None,
-        plot: None,
-        quiet: false,
-        log: None,
+        outputs: OutputArgs::default(),
         mode: None,
         architecture: None,
         namespace: None,
@@ -235,10 +228,7 @@ fn main() -> ExitCode {
             pin,
             attach,
             duration,
-            report,
-            plot,
-            quiet,
-            log,
+            outputs,
             mode,
             architecture,
             namespace,
@@ -257,12 +247,7 @@ fn main() -> ExitCode {
                 soak: false,
             },
             duration,
-            Outputs {
-                report: report.as_deref(),
-                plot: plot.as_deref(),
-                quiet,
-                log: log.as_deref(),
-            },
+            &outputs,
             mode,
             architecture,
         ),
@@ -275,10 +260,7 @@ fn main() -> ExitCode {
             fault_kinds,
             fault_gap,
             warmup,
-            report,
-            plot,
-            quiet,
-            log,
+            outputs,
             rt,
             mode,
         } => {
@@ -318,12 +300,7 @@ fn main() -> ExitCode {
                     soak: true,
                 },
                 Some(duration),
-                Outputs {
-                    report: report.as_deref(),
-                    plot: plot.as_deref(),
-                    quiet,
-                    log: log.as_deref(),
-                },
+                &outputs,
                 mode,
                 None,
             )
@@ -377,28 +354,16 @@ struct StackSetup {
     soak: bool,
 }
 
-/// What a run writes besides its summary.
-struct Outputs<'a> {
-    /// The JSON report.
-    report: Option<&'a std::path::Path>,
-    /// The figures' directory.
-    plot: Option<&'a std::path::Path>,
-    /// No progress display.
-    quiet: bool,
-    /// The MCAP log.
-    log: Option<&'a std::path::Path>,
-}
-
 fn run_scenario(
     name: &str,
     clock: Option<ClockArg>,
     rt: StackSetup,
     duration: Option<f64>,
-    outputs: Outputs<'_>,
+    outputs: &OutputArgs,
     mode: Option<ModeArg>,
     architecture: Option<ArchitectureArg>,
 ) -> ExitCode {
-    let report_path = outputs.report;
+    let report_path = outputs.report.as_deref();
     let mut scenario = match scenario_files::load(name) {
         Ok(s) => s,
         Err(e) => return usage_error(e),
@@ -418,13 +383,13 @@ fn run_scenario(
         ));
     }
     // A directory that cannot be made is the user's mistake, told before anything flies.
-    if let Some(dir) = outputs.plot
+    if let Some(dir) = &outputs.plot
         && let Err(e) = std::fs::create_dir_all(dir)
     {
         return usage_error(format!("--plot: cannot create {}: {e}", dir.display()));
     }
     let mode_name = scenario.mpc.mode;
-    let mut log = match outputs.log {
+    let mut log = match &outputs.log {
         None => None,
         Some(path) => {
             let (scenario_text, scenario_file) = match scenario_files::load_text(name) {
@@ -605,6 +570,7 @@ fn run_scenario(
         };
         let path = outputs
             .log
+            .as_ref()
             .map(|p| p.display().to_string())
             .unwrap_or_default();
         match log.finish(&end) {
@@ -622,7 +588,7 @@ fn run_scenario(
             }
         }
     }
-    if let Some(dir) = outputs.plot {
+    if let Some(dir) = &outputs.plot {
         let stack_loops = loops.as_ref().map(|l| l.loops.as_slice());
         match plots::write_run(dir, &scenario, &recording, stack_loops, &clock_name) {
             Ok(files) => println!(

@@ -14,18 +14,8 @@ fn scratch(name: &str) -> PathBuf {
     dir
 }
 
-fn formation(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args(args)
-        .output()
-        .expect("run formation");
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+mod common;
+use common::formation_ok as formation;
 
 /// The share of pixels that are not white, and how many distinct colours the PNG has.
 fn ink(path: &Path) -> (f64, usize, image::RgbImage) {

@@ -11,18 +11,8 @@ fn scratch(name: &str) -> PathBuf {
     dir.join(name)
 }
 
-fn formation(args: &[&str]) -> std::process::Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args(args)
-        .output()
-        .expect("run formation");
-    assert!(
-        out.status.success(),
-        "{args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+mod common;
+use common::formation_ok as formation;
 
 /// Per topic: (schema name, schema encoding, message encoding, messages), every message's data
 /// checked to be a JSON object; and the messages of `keep` topics.
