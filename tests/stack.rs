@@ -175,12 +175,19 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
 
 #[test]
 fn sigterm_stops_the_processes_cleanly_and_still_reports() {
-    let report = scratch("sigterm.json");
+    for clock in ["lockstep", "realtime"] {
+        sigterm_stops(clock);
+    }
+}
+
+fn sigterm_stops(clock: &str) {
+    let report = scratch(&format!("sigterm-{clock}.json"));
     let _ = std::fs::remove_file(&report);
+    // In real time, 20 s: its first progress line (at 2 s) says the flight is under way.
+    let duration = if clock == "realtime" { "20" } else { "240" };
     let mut child = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args([
-            "run", "triangle", "--clock", "lockstep", "--report", &report,
-        ])
+        .args(["run", "triangle", "--clock", clock, "--duration", duration])
+        .args(["--report", &report])
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -199,6 +206,15 @@ fn sigterm_stops_the_processes_cleanly_and_still_reports() {
         stdout.push_str(&line);
     }
     assert_eq!(orphans(pid).len(), 5, "sim, three autopilots and the MPC");
+    if clock == "realtime" {
+        // Flying: the first progress line (off a terminal, one at each tenth of the run).
+        let mut progress = std::io::BufReader::new(child.stderr.take().expect("piped stderr"));
+        let mut line = String::new();
+        while !line.starts_with("sim ") {
+            line.clear();
+            assert!(progress.read_line(&mut line).unwrap() > 0, "no progress");
+        }
+    }
     // SAFETY: kill sends a signal to the child we started; it cannot affect this process.
     assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) }, 0);
     lines.read_to_string(&mut stdout).unwrap();
@@ -212,7 +228,22 @@ fn sigterm_stops_the_processes_cleanly_and_still_reports() {
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).expect("report written")).unwrap();
     let flown = r["sim_time_s"].as_f64().unwrap();
-    assert!(flown < 240.0, "flew {flown} s");
+    assert!(
+        flown < duration.parse::<f64>().unwrap(),
+        "{clock}: flew {flown} s"
+    );
+    // Every loop stopped with the run: none went on in its fail-safe once the sim had stopped
+    // (the MPC did, in real time, until its 240 s were up).
+    for kind in ["sim", "autopilot", "mpc"] {
+        for l in r["loops"][kind].as_array().unwrap() {
+            let cycles = l["failsafe_cycles"].as_u64().unwrap();
+            assert!(
+                cycles <= 2,
+                "{clock}: {} {cycles} fail-safe cycles",
+                l["process"]
+            );
+        }
+    }
     assert_eq!(leftovers(pid), Vec::<String>::new());
     assert_eq!(orphans(pid), Vec::<String>::new());
 }

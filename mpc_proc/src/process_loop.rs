@@ -146,8 +146,13 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                 account.note_failsafe([&*watch]);
                 match m {
                     Some(m) if fresh => m,
-                    // Nothing fresh to plan from: skip to the next release.
+                    // Nothing fresh to plan from: skip to the next release, unless the
+                    // launcher has stopped the run (the sim stops first, so states go stale
+                    // then; nothing else on this path looks at the launcher).
                     _ => {
+                        if link.stop_requested()? {
+                            return Err(ProcessError::Stopped);
+                        }
                         if (cycle + 1).is_multiple_of(stats_every) {
                             publish_stats(&mut stats, &mut account, 0, false)?;
                         }
