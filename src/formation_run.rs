@@ -74,7 +74,8 @@ pub struct Recording {
     pub vehicle_period_ns: Histogram<u64>,
 }
 
-fn histogram() -> Histogram<u64> {
+/// An empty [`Recording::vehicle_period_ns`]: 1 ns to 60 s at 3 significant digits.
+pub fn vehicle_period_histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static histogram bounds are valid")
 }
 
@@ -170,7 +171,7 @@ fn fly(
         sample_period_s: period,
         states: Vec::with_capacity(cycles as usize),
         mpc_cycles: Vec::new(),
-        vehicle_period_ns: histogram(),
+        vehicle_period_ns: vehicle_period_histogram(),
     };
     let period_ns = (period * 1e9).round() as u64;
     let mut overruns = 0u64;

@@ -524,9 +524,7 @@ fn run_scenario(
     let mut report = report::build(&scenario, &recording, &metrics, &clock_name);
     if let Some(loops) = &loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
-        if !loops.faults.is_empty() || rt.soak {
-            report.faults = Some(loops.faults.clone());
-        }
+        report::add_faults(&mut report, &loops.faults, rt.soak);
         if rt.soak {
             report.soak = Some(soak::judge(soak::SoakFacts {
                 collisions: metrics.collisions,
@@ -639,10 +637,8 @@ fn report_from_log(
     let mut built = report::build(&scenario, recording, &metrics, &contents.info.clock);
     if let Some(ipc) = contents.end.launcher_ipc {
         report::add_stack(&mut built, &contents.loops, ipc);
-        // As the run's own report: the faults of a soak, or of a run that had any.
-        if contents.end.soak || contents.end.faults.as_ref().is_some_and(|f| !f.is_empty()) {
-            built.faults = contents.end.faults.clone();
-        }
+        let faults = contents.end.faults.as_deref().unwrap_or_default();
+        report::add_faults(&mut built, faults, contents.end.soak);
     }
     println!(
         "From the log {} ({} states of {} aircraft):",

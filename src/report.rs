@@ -222,6 +222,14 @@ fn latency(p: &PercentilesNs) -> LatencyPercentiles {
     }
 }
 
+/// Adds a stack run's faults: listed in a soak's report even when there were none, in another
+/// run's only if there were any.
+pub fn add_faults(report: &mut Report, faults: &[crate::faults::FaultRecord], soak: bool) {
+    if soak || !faults.is_empty() {
+        report.faults = Some(faults.to_vec());
+    }
+}
+
 /// Adds a stack run's loops, latencies and sample accounting to its report. `launcher_ipc` is
 /// the launcher's own receiving, per sample kind.
 pub fn add_stack(

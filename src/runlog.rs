@@ -200,8 +200,10 @@ struct LogWriter {
     scenario: Scenario,
     messages: u64,
     next_scene_ns: u64,
-    /// Each aircraft's latest state and plan (ENU points), for the scene.
-    latest: Vec<(Option<VehicleState>, Vec<Value>)>,
+    /// The route's points (ENU, one a second over the run or a lap), for the scene.
+    route_enu: Vec<Value>,
+    /// Each aircraft's latest plan (ENU points), for the scene.
+    plans: Vec<Vec<Value>>,
 }
 
 impl std::fmt::Debug for LogWriter {
@@ -502,7 +504,13 @@ impl LogWriter {
             scenario: scenario.clone(),
             messages: 0,
             next_scene_ns: 0,
-            latest: vec![(None, Vec::new()); n],
+            route_enu: {
+                let end = scenario.route.lap_duration_s().max(scenario.duration_s);
+                (0..=end.ceil() as usize)
+                    .map(|k| enu(&scenario.route.at_time(k as f64).position_ned_m))
+                    .collect()
+            },
+            plans: vec![Vec::new(); n],
         };
         let info_channel = log.channels.info;
         log.write(info_channel, 0, &json!(info));
@@ -535,20 +543,12 @@ impl LogWriter {
     fn scene(&mut self, ns: u64) {
         let t = ns as f64 * 1e-9;
         let mut entities = Vec::new();
-        let end = self
-            .scenario
-            .route
-            .lap_duration_s()
-            .max(self.scenario.duration_s);
-        let route: Vec<Value> = (0..=end.ceil() as usize)
-            .map(|k| enu(&self.scenario.route.at_time(k as f64).position_ned_m))
-            .collect();
         entities.push(entity(
             ns,
             "world",
             "route",
             false,
-            json!({"lines": [line(route, 2.0, json!({"r": 0.2, "g": 0.2, "b": 0.2, "a": 0.8}))]}),
+            json!({"lines": [line(self.route_enu.clone(), 2.0, json!({"r": 0.2, "g": 0.2, "b": 0.2, "a": 0.8}))]}),
         ));
         for (k, o) in self.scenario.obstacles.iter().enumerate() {
             let c = o.center_at(t);
@@ -567,7 +567,7 @@ impl LogWriter {
                     "color": {"r": 0.5, "g": 0.5, "b": 0.5, "a": 0.6}}]}),
             ));
         }
-        for (i, (_, plan)) in self.latest.iter().enumerate() {
+        for (i, plan) in self.plans.iter().enumerate() {
             let (x, y, z) = BODY_SIZE_M;
             entities.push(entity(
                 ns,
@@ -640,12 +640,10 @@ impl LogWriter {
 impl LogWriter {
     fn state(&mut self, sample: &shared::samples::VehicleStateSample) {
         let i = sample.vehicle as usize;
-        let (Some(&channel), Some(latest)) = (self.channels.state.get(i), self.latest.get_mut(i))
-        else {
+        let Some(&channel) = self.channels.state.get(i) else {
             return;
         };
         let state = sample.state();
-        latest.0 = Some(state);
         let ns = sample.stamp.sim_time_ns;
         let message = StateMessage {
             stamp: sample.stamp,
@@ -665,7 +663,7 @@ impl LogWriter {
             }),
         );
         // The scene once every aircraft's state of the tick is in (the last aircraft's).
-        if i + 1 == self.latest.len() && ns >= self.next_scene_ns {
+        if i + 1 == self.plans.len() && ns >= self.next_scene_ns {
             self.next_scene_ns = ns + 1_000_000_000 / SCENE_HZ;
             self.scene(ns);
         }
@@ -710,8 +708,8 @@ impl LogWriter {
         } else {
             &sample.positions_ned_m[..steps]
         };
-        if let Some(latest) = self.latest.get_mut(i) {
-            latest.1 = points.iter().map(|p| enu(&Vector3::from(*p))).collect();
+        if let Some(plan) = self.plans.get_mut(i) {
+            *plan = points.iter().map(|p| enu(&Vector3::from(*p))).collect();
         }
         let value = json!({
             "stamp": sample.stamp, "vehicle": sample.vehicle,
@@ -976,8 +974,7 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
         }
         states.push(row.into_iter().flatten().collect());
     }
-    let mut vehicle_period_ns = Histogram::new_with_bounds(1, 60_000_000_000, 3)
-        .expect("static histogram bounds are valid");
+    let mut vehicle_period_ns = crate::formation_run::vehicle_period_histogram();
     for &(value, count) in &end.vehicle_period_ns {
         vehicle_period_ns
             .record_n(value, count)

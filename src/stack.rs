@@ -18,7 +18,6 @@ use crate::formation_run::{MpcCycle, Recording};
 use crate::progress::RunProgress;
 use crate::runlog::Recorder;
 use crate::soak::{ResourceReport, ResourceTrack};
-use hdrhistogram::Histogram;
 use mpc_proc::SolveRecord;
 use shared::VehicleState;
 use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files, traffic};
@@ -1062,8 +1061,7 @@ fn supervise(
             sample_period_s: period_s,
             states,
             mpc_cycles,
-            vehicle_period_ns: Histogram::new_with_bounds(1, 60_000_000_000, 3)
-                .expect("static histogram bounds are valid"),
+            vehicle_period_ns: crate::formation_run::vehicle_period_histogram(),
         },
         StackStats {
             loops,
@@ -1296,7 +1294,9 @@ fn poll_processes(
                 if s.is_final == 1 {
                     p.final_stats = Some(s);
                 }
-                recorder.loop_stats(&p.incarnation_name(), &s);
+                if recorder.enabled() {
+                    recorder.loop_stats(&p.incarnation_name(), &s);
+                }
             }
         }
         let seen = p.exit.is_some();

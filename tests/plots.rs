@@ -63,12 +63,30 @@ fn an_in_process_run_draws_every_figure_with_its_data() {
     let said = String::from_utf8_lossy(&out.stdout);
     assert!(said.contains("figures: 12 files"), "{said}");
     assert_every_figure_drawn(&dir, "obstacles (in process)");
-    // The tracks are drawn in the aircraft's colours: the leader's blue and the wingmen's orange
-    // and green, on the map and the altitude plot alike.
-    for stem in ["map", "altitude"] {
+    // The data are drawn, each series in its colour (the axes, grid and text are grey and black,
+    // so a figure whose data went missing has none of these pixels): the tracks and altitudes
+    // of the leader (blue) and wingmen (orange, green); the wingmen's formation errors; the
+    // separation (blue) and clearance (green) lines; the MPC cycles (blue points); the
+    // histogram bars (80 % of the colour over white).
+    const BLUE: [u8; 3] = [31, 119, 180];
+    const ORANGE: [u8; 3] = [255, 127, 14];
+    const GREEN: [u8; 3] = [44, 160, 44];
+    let over_white = |c: [u8; 3]| c.map(|v| (0.8 * f64::from(v) + 0.2 * 255.0).round() as u8);
+    for (stem, colours) in [
+        ("map", vec![BLUE, ORANGE, GREEN]),
+        ("altitude", vec![BLUE, ORANGE, GREEN]),
+        ("formation_error", vec![ORANGE, GREEN]),
+        ("separation", vec![BLUE, GREEN]),
+        ("mpc_solve_time", vec![BLUE]),
+        ("loop_times", vec![over_white(BLUE), over_white(ORANGE)]),
+    ] {
         let (_, _, img) = ink(&dir.join(format!("{stem}.png")));
-        for rgb in [[31, 119, 180], [255, 127, 14], [44, 160, 44]] {
-            let n = img.pixels().filter(|p| p.0 == rgb).count();
+        for rgb in colours {
+            // Within 2 of the colour in each channel (the bars' blend may round either way).
+            let n = img
+                .pixels()
+                .filter(|p| p.0.iter().zip(rgb).all(|(a, b)| a.abs_diff(b) <= 2))
+                .count();
             assert!(n > 200, "{stem}: {n} pixels of {rgb:?}");
         }
     }
