@@ -5,9 +5,10 @@
 //! then advances the period's physics steps with that command held (zero computation delay: the
 //! in-process loop models an autopilot released by the state sample and answering at once).
 
-use autopilot_proc::{Autopilot, AutopilotError, DesignParams, InnerTargets};
+use aircraft_model::RigidBodyState;
+use autopilot::{Autopilot, AutopilotError, DesignParams, InnerTargets};
+use plant::{Aircraft, PlantError, WindModel};
 use shared::{ActuatorCommand, AircraftParams, GuidanceCommand, VehicleState};
-use sim_proc::{Aircraft, PlantError, RigidBodyState, WindModel};
 use thiserror::Error;
 
 /// Rates of the closed loop.
@@ -20,10 +21,10 @@ pub struct LoopRates {
 }
 
 impl Default for LoopRates {
-    /// 1 kHz physics, 200 Hz autopilot (design notes section 3).
+    /// 1 kHz physics, 200 Hz autopilot (`docs/ARCHITECTURE.md`, "Data flow and rates").
     fn default() -> Self {
         Self {
-            physics_step_s: sim_proc::DEFAULT_PHYSICS_STEP_S,
+            physics_step_s: plant::DEFAULT_PHYSICS_STEP_S,
             physics_steps_per_control: 5,
         }
     }

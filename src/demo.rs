@@ -1,15 +1,16 @@
-//! The flight demo of issue 2: one Aerosonde under the autopilot, started at trim at 25 m/s,
+//! The autopilot's flight demo: one Aerosonde under the autopilot, started at trim at 25 m/s,
 //! flown through a course step, an altitude step, an airspeed step and a minute of light
 //! turbulence. The tests assert on these same runs; `cargo run --release` prints their figures.
 
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates, LoopSample};
 use crate::step_response::{StepFigures, measure};
-use autopilot_proc::{DesignParams, wrap_angle};
+use aircraft_model::TrimError;
+use aircraft_model::trim::{TrimRequest, trim};
+use autopilot::{DesignParams, wrap_angle};
 use nalgebra::Vector3;
+use plant::wind::WindError;
+use plant::{DrydenGust, DrydenParams, WindModel};
 use shared::{AircraftParams, GuidanceCommand};
-use sim_proc::trim::{TrimRequest, trim};
-use sim_proc::wind::WindError;
-use sim_proc::{DrydenGust, DrydenParams, TrimError, WindModel};
 use thiserror::Error;
 
 /// Airspeed of the starting trim (m/s).
@@ -274,8 +275,8 @@ fn opt(v: Option<f64>, unit: &str) -> String {
     v.map_or_else(|| "never".to_string(), |v| format!("{v:.2} {unit}"))
 }
 
-/// One promise of issue 2 checked against a run: what was promised, what was measured, whether it
-/// holds.
+/// One of the autopilot's promises checked against a run: what was promised, what was measured,
+/// whether it holds.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Check {
     /// The promise.
@@ -295,7 +296,7 @@ fn check(promise: &str, measured: String, holds: bool) -> Check {
 }
 
 impl Run {
-    /// The promises of issue 2 that this run speaks to.
+    /// The autopilot's promises that this run speaks to.
     pub fn checks(&self) -> Vec<Check> {
         let f = self.figures();
         let settle = f.step.and_then(|s| s.settling_time_s);
@@ -436,7 +437,7 @@ pub fn report(runs: &[Run]) -> String {
             t.residual
         ));
     }
-    if let Ok((g, _)) = autopilot_proc::design(&params, &DesignParams::default()) {
+    if let Ok((g, _)) = autopilot::design(&params, &DesignParams::default()) {
         out.push_str(&format!(
             "Gains from the trim's transfer functions: roll kp {:.3} kd {:.4} | course kp {:.3} \
              ki {:.3} | yaw damper kr {:.4} (Dutch roll zeta {:.2})\n  pitch kp {:.3} kd {:.4} \
@@ -458,7 +459,7 @@ pub fn report(runs: &[Run]) -> String {
         ));
     }
     out.push_str(&table(runs));
-    out.push_str("\nIssue 2's promises, measured on these runs:\n");
+    out.push_str("\nThe autopilot's promises, measured on these runs:\n");
     for run in runs {
         for c in run.checks() {
             out.push_str(&format!(

@@ -9,9 +9,9 @@ use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use shared::samples::LoopKind;
 
-/// How the launcher restarts a process that died (DESIGN section 6): after a back-off that
-/// doubles while the process keeps dying young, and never more than `max_restarts` times within
-/// `window_s`, after which the run fails (a crash loop is not flying).
+/// How the launcher restarts a process that died (`docs/ARCHITECTURE.md`, "Fail-safes"): after a
+/// back-off that doubles while the process keeps dying young, and never more than `max_restarts`
+/// times within `window_s`, after which the run fails (a crash loop is not flying).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RestartPolicy {
     /// The first back-off (s).

@@ -11,14 +11,15 @@
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use crate::progress::RunProgress;
 use crate::runlog::{NoRecorder, Recorder};
-use autopilot_proc::DesignParams;
+use autopilot::{DesignError, DesignParams};
 use hdrhistogram::Histogram;
-use mpc_proc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
-use shared::process::untraced_stamp;
+use mpc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
+use plant::{FleetError, start_plant};
+use runtime::process::untraced_stamp;
 use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample, sim_time_to_ns};
 use shared::scenario::Scenario;
+use shared::schedule::effective_tick;
 use shared::{GuidanceCommand, VehicleState};
-use sim_proc::{FleetError, start_plant};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -41,7 +42,7 @@ pub enum RunError {
     Mpc(#[from] MpcError),
     /// The autopilot could not be designed for the scenario's aircraft.
     #[error("autopilot design: {0}")]
-    Design(String),
+    Design(#[from] DesignError),
     /// The rates do not divide.
     #[error(
         "the MPC period must be a whole number of autopilot periods and the autopilot period a whole number of physics steps"
@@ -85,7 +86,7 @@ fn whole_ratio(a: f64, b: f64) -> Option<u64> {
 }
 
 /// Builds one closed loop per vehicle at its start condition (the sim process builds the same
-/// plants with [`sim_proc::start_plant`]).
+/// plants with [`plant::start_plant`]).
 pub fn build_loops(scenario: &Scenario) -> Result<Vec<ClosedLoop>, RunError> {
     let loop_rates = loop_rates(scenario)?;
     let design = DesignParams::default();
@@ -111,8 +112,10 @@ pub fn loop_rates(scenario: &Scenario) -> Result<LoopRates, RunError> {
 
 /// The MPC's model of the autopilot's altitude loop, from the autopilot's own design.
 pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, RunError> {
-    AltitudeLoopModel::of_autopilot(&scenario.aircraft, &DesignParams::default())
-        .map_err(|e| RunError::Design(e.to_string()))
+    Ok(autopilot::altitude_loop_model(
+        &scenario.aircraft,
+        &DesignParams::default(),
+    )?)
 }
 
 /// Flies `scenario` for `duration_s` of simulated time.
@@ -206,16 +209,13 @@ fn fly(
                     let v32 = *v as u32;
                     recorder.guidance(&GuidanceSample::new(stamp, v32, effective_ns, command));
                     if let Some(Some(plan)) = mpc.plans().get(*v)
-                        && let Ok(path) = mpc_proc::published::path_sample(stamp, v32, plan)
+                        && let Ok(path) = mpc::published::path_sample(stamp, v32, plan)
                     {
                         recorder.path(&path);
                     }
                 }
             }
-            let effective_tick = scenario
-                .rates
-                .first_tick_reaching(out.effective_time_s, cycle);
-            pending = Some((effective_tick, out.commands));
+            pending = Some((effective_tick(scenario, cycle), out.commands));
         }
         if let Some((effective_tick, _)) = &pending
             && *effective_tick <= cycle

@@ -3,7 +3,7 @@
 //! is what a run would solve.
 
 use crate::formation_run::{self, RunError};
-use mpc_proc::FormationMpc;
+use mpc::FormationMpc;
 use shared::AircraftParams;
 use shared::scenario::Scenario;
 use std::fmt::Write;

@@ -1,5 +1,6 @@
 //! `formation`: the command line of the formation-flight stack.
 
+use aircraft_model::{TrimRequest, trim};
 use clap::{Parser, Subcommand};
 use formation::demo::{self, Experiment};
 use formation::faults::{FaultKind, FaultSpec, RestartPolicy, Target};
@@ -8,10 +9,9 @@ use formation::runlog::{NoRecorder, Recorder, RunEnd, RunInfo, RunLog};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, plots, report, scenario_files, soak};
+use runtime::process::{ArchitectureArg, ClockArg, ModeArg};
 use shared::AircraftParams;
-use shared::process::{ArchitectureArg, ClockArg, ModeArg};
 use shared::scenario::PerProcess;
-use sim_proc::{TrimRequest, trim};
 use std::process::ExitCode;
 
 #[derive(Debug, Parser)]
@@ -184,7 +184,7 @@ fn usage_error(message: impl std::fmt::Display) -> ExitCode {
 /// Counts allocations, so that the stack's processes (this executable under other names) can
 /// report their steady-state loops' allocations.
 #[global_allocator]
-static ALLOCATOR: shared::alloc_count::CountingAllocator = shared::alloc_count::CountingAllocator;
+static ALLOCATOR: runtime::alloc_count::CountingAllocator = runtime::alloc_count::CountingAllocator;
 
 fn main() -> ExitCode {
     // The launcher starts the stack's processes as this executable under their own names.
@@ -368,7 +368,7 @@ fn run_scenario(
         Ok(s) => s,
         Err(e) => return usage_error(e),
     };
-    shared::process::apply_overrides(&mut scenario, mode, architecture);
+    runtime::process::apply_overrides(&mut scenario, mode, architecture);
     if rt.soak && !scenario.route.is_closed() {
         return usage_error(format!(
             "soak: scenario {} has an open route; a soak loops its route, so it needs a closed \
@@ -401,7 +401,7 @@ fn run_scenario(
                 scenario_file,
                 mode: scenario.mpc.mode,
                 architecture: scenario.formation.architecture,
-                clock: clock.map_or_else(|| "inprocess".to_string(), shared::process::arg_name),
+                clock: clock.map_or_else(|| "inprocess".to_string(), runtime::process::arg_name),
                 duration_s,
             };
             match RunLog::create(path, &scenario, &info) {
@@ -436,7 +436,7 @@ fn run_scenario(
             }
         }
         Some(clock) => {
-            let clock_name = shared::process::arg_name(clock);
+            let clock_name = runtime::process::arg_name(clock);
             let spec = StackSpec {
                 scenario: name.to_string(),
                 mode,
@@ -474,22 +474,22 @@ fn run_scenario(
                 warmup_s: rt.warmup_s.unwrap_or(20.0),
             };
             for ns in spec.attach.iter().chain(&spec.namespace) {
-                if let Err(e) = shared::ipc::run_config(ns) {
+                if let Err(e) = runtime::ipc::run_config(ns) {
                     return usage_error(format!("--attach/--namespace: {e}"));
                 }
             }
             if let Some(ns) = &spec.namespace
-                && !shared::ipc::run_files(ns).is_empty()
+                && !runtime::ipc::run_files(ns).is_empty()
             {
                 return usage_error(format!("--namespace {ns}: a run is already using it"));
             }
             if let Some(ns) = &spec.attach
-                && let Err(e) = shared::ipc::run_config(ns)
+                && let Err(e) = runtime::ipc::run_config(ns)
             {
                 return usage_error(format!("--attach: {e}"));
             }
             if let Some(pins) = spec.pins {
-                let cpus = shared::process::pinnable_cpus();
+                let cpus = runtime::process::pinnable_cpus();
                 if let Some(bad) = [pins.sim, pins.autopilot, pins.mpc]
                     .into_iter()
                     .find(|&c| c >= cpus)
@@ -536,8 +536,7 @@ fn run_scenario(
                 resources: loops.resources.clone(),
                 files_left: loops.files_left.clone(),
                 warmup_s: rt.warmup_s.unwrap_or(0.0),
-                guidance_failsafe_bound_s: autopilot_proc::process_loop::GUIDANCE_STALE_PERIODS
-                    as f64
+                guidance_failsafe_bound_s: shared::schedule::GUIDANCE_STALE_PERIODS as f64
                     * scenario.rates.mpc_period_s,
             }));
         }

@@ -134,7 +134,7 @@ impl Distribution {
     }
 }
 
-/// One process loop's deadline accounting (DESIGN section 5).
+/// One process loop's deadline accounting (`docs/ARCHITECTURE.md`, "Deadlines").
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LoopReport {
     /// The process, as the loop table names it.
@@ -370,7 +370,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
             if s.solved {
                 let _ = iterations.record(u64::from(s.iterations));
                 let _ = solve_us.record((s.solver_time_s * 1e6).round().max(1.0) as u64);
-                if s.max_slack_m > mpc_proc::controller::SLACK_USED_M {
+                if s.max_slack_m > mpc::controller::SLACK_USED_M {
                     slack_used += 1;
                     slack_max_m = slack_max_m.max(s.max_slack_m);
                 }

@@ -25,7 +25,7 @@
 use crate::faults::FaultRecord;
 use crate::formation_run::{MpcCycle, Recording};
 use hdrhistogram::Histogram;
-use mpc_proc::SolveRecord;
+use mpc::SolveRecord;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -763,10 +763,8 @@ impl RunLog {
         let writing = std::thread::Builder::new()
             .name("run log".into())
             .spawn(move || {
-                let param = libc::sched_param { sched_priority: 0 };
-                // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this
-                // thread. Refused, the thread writes at normal priority: nothing to report.
-                unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+                // Refused, the thread writes at normal priority: nothing to report.
+                let _ = runtime::process::set_scheduler(runtime::process::Policy::Idle);
                 for entry in entries {
                     match entry {
                         Entry::State(s) => writer.state(&s),

@@ -18,19 +18,25 @@ use crate::formation_run::{MpcCycle, Recording};
 use crate::progress::RunProgress;
 use crate::runlog::Recorder;
 use crate::soak::{ResourceReport, ResourceTrack};
-use mpc_proc::SolveRecord;
+use mpc::SolveRecord;
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use runtime::ipc::{Checked, IpcError, Outbox, RunIpc, remove_run_files, traffic};
+use runtime::process::{
+    ArchitectureArg, ClockArg, ModeArg, arg_name, monotonic_ns, untraced_stamp,
+};
 use shared::VehicleState;
-use shared::ipc::{Checked, IpcError, Outbox, RunIpc, Topic, remove_run_files, traffic};
-use shared::process::{ArchitectureArg, ClockArg, ModeArg, arg_name, monotonic_ns, untraced_stamp};
 use shared::samples::{
     ActuatorSample, ControlCode, ControlSample, GuidanceSample, IpcCounts, LoopKind,
     LoopStatsSample, MpcCycleSample, PredictedPathSample, ProcessState, StatusSample,
     VehicleStateSample,
 };
 use shared::scenario::{MpcMode, PerProcess, Scenario};
+use shared::topic::Topic;
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Duration;
 use thiserror::Error;
 
@@ -56,6 +62,10 @@ pub enum StackError {
         /// Its exit status or report.
         detail: String,
     },
+    /// The autopilot could not be designed for the scenario's aircraft (the MPC needs its
+    /// altitude loop).
+    #[error(transparent)]
+    Design(Box<crate::formation_run::RunError>),
     /// Something did not happen in time.
     #[error("timed out waiting for {0}")]
     Timeout(String),
@@ -228,11 +238,10 @@ impl Proc {
     }
 
     /// Sends `signal` to the process (if it is still running).
-    fn signal(&self, signal: libc::c_int) {
+    fn signal(&self, signal: Signal) {
         if let (Some(pid), None) = (self.pid, self.exit) {
-            // SAFETY: kill sends a signal to a pid of ours (a child not yet reaped, or the pid
-            // the process reported); nothing in this process is touched.
-            unsafe { libc::kill(pid as libc::pid_t, signal) };
+            // A process that is already gone has nothing left to signal.
+            let _ = kill(Pid::from_raw(pid as i32), signal);
         }
     }
 
@@ -244,9 +253,7 @@ impl Proc {
                 let _ = child.wait();
             }
             (None, Some(pid)) => {
-                // SAFETY: kill sends a signal to the pid the process reported; nothing in this
-                // process is touched.
-                unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+                let _ = kill(Pid::from_raw(pid as i32), Signal::SIGKILL);
             }
             (None, None) => {}
         }
@@ -348,31 +355,26 @@ pub struct StackStats {
     pub launcher_ipc: [IpcCounts; 4],
 }
 
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
-
 /// Recorded ticks between two progress reports (0.1 s at 200 Hz).
 const PROGRESS_EVERY_TICKS: usize = 20;
 
 /// How far after the start command the first realtime release is (ns).
 const START_MARGIN_NS: u64 = 200_000_000;
 
-extern "C" fn on_signal(_: libc::c_int) {
-    INTERRUPTED.store(true, Ordering::SeqCst);
-}
-
-/// Routes SIGINT and SIGTERM to a flag the launcher polls, so that it stops its processes and
-/// cleans up instead of dying with them running.
-fn install_signal_handlers() {
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe; sigaction is given
-    // a zeroed, then filled, struct we own.
-    unsafe {
-        let mut action: libc::sigaction = std::mem::zeroed();
-        action.sa_sigaction = on_signal as *const () as usize;
-        libc::sigemptyset(&mut action.sa_mask);
-        for signal in [libc::SIGINT, libc::SIGTERM] {
-            libc::sigaction(signal, &action, std::ptr::null_mut());
+/// Routes SIGINT and SIGTERM to the flag the launcher polls, so that it stops its processes and
+/// cleans up instead of dying with them running. Registered once per process; every run clears
+/// the flag when it starts.
+fn interrupted() -> &'static Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&flag)) {
+                eprintln!("formation: warning: cannot catch signal {signal}: {e}");
+            }
         }
-    }
+        flag
+    })
 }
 
 fn unique_namespace() -> String {
@@ -434,8 +436,7 @@ pub fn run(
     on_progress: &mut dyn FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
 ) -> Result<(Recording, StackStats), StackError> {
-    install_signal_handlers();
-    INTERRUPTED.store(false, Ordering::SeqCst);
+    interrupted().store(false, Ordering::SeqCst);
     let namespace = spec
         .attach
         .clone()
@@ -443,7 +444,7 @@ pub fn run(
         .unwrap_or_else(unique_namespace);
     // --rt: CPUs kept out of deep idle for the run (released when the file closes).
     let _awake = if spec.rt {
-        match shared::process::hold_cpus_awake() {
+        match runtime::process::hold_cpus_awake() {
             Ok(f) => Some(f),
             Err(e) => {
                 eprintln!(
@@ -461,7 +462,7 @@ pub fn run(
     let cleaned = remove_run_files(&namespace);
     let (recording, mut stats) = result?;
     cleaned?;
-    stats.files_left = shared::ipc::run_files(&namespace);
+    stats.files_left = runtime::ipc::run_files(&namespace);
     Ok((recording, stats))
 }
 
@@ -474,29 +475,33 @@ fn fly(
 ) -> Result<(Recording, StackStats), StackError> {
     let n = scenario.vehicles.len();
     let ipc = RunIpc::open(namespace, "launcher", n)?;
-    let mut control: Outbox<ControlSample> = ipc.publisher(Topic::Control, true)?;
+    let mut control: Outbox<ControlSample> = ipc.publisher(Topic::control(), true)?;
     let mpc_instances: Vec<Option<u32>> = match scenario.mpc.mode {
         MpcMode::Centralized => vec![None],
         MpcMode::Decentralized => (0..n as u32).map(Some).collect(),
     };
-    let per_vehicle = |topic: fn(u32) -> Topic| (0..n as u32).map(topic);
+    let vehicles = || 0..n as u32;
     let mut inboxes = Inboxes {
         // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls
         // in realtime: a listener costs the sim one notification per state it publishes.
-        states: per_vehicle(Topic::State)
-            .map(|t| ipc.subscriber(t, t == Topic::State(0) && spec.clock == ClockArg::Lockstep))
+        states: vehicles()
+            .map(Topic::state)
+            .map(|t| ipc.subscriber(t, t == Topic::state(0) && spec.clock == ClockArg::Lockstep))
             .collect::<Result<_, _>>()?,
         cycles: mpc_instances
             .iter()
-            .map(|v| ipc.subscriber(Topic::MpcCycles(v.unwrap_or(0)), false))
+            .map(|v| ipc.subscriber(Topic::mpc_cycles(v.unwrap_or(0)), false))
             .collect::<Result<_, _>>()?,
-        actuators: per_vehicle(Topic::Actuator)
+        actuators: vehicles()
+            .map(Topic::actuator)
             .map(|t| ipc.subscriber(t, false))
             .collect::<Result<_, _>>()?,
-        guidance: per_vehicle(Topic::Guidance)
+        guidance: vehicles()
+            .map(Topic::guidance)
             .map(|t| ipc.subscriber(t, false))
             .collect::<Result<_, _>>()?,
-        paths: per_vehicle(Topic::Path)
+        paths: vehicles()
+            .map(Topic::path)
             .map(|t| ipc.subscriber(t, false))
             .collect::<Result<_, _>>()?,
     };
@@ -521,6 +526,16 @@ fn fly(
         source,
     })?;
     let common = spec.args(namespace);
+    // The MPC is handed the autopilot's altitude loop as data (it links no autopilot).
+    let altitude_loop = crate::formation_run::altitude_loop_model(scenario)
+        .map_err(|e| StackError::Design(Box::new(e)))?;
+    let mpc_args = [
+        "--altitude-loop".to_string(),
+        format!(
+            "{},{},{}",
+            altitude_loop.natural_frequency_rps, altitude_loop.damping, altitude_loop.band_m
+        ),
+    ];
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
     if spec.attach.is_some() {
         println!("Waiting for these processes, started by hand, to report ready:");
@@ -533,13 +548,14 @@ fn fly(
         } else {
             format!("{argv0} {instance}")
         };
-        let status = ipc.subscriber(Topic::Status(kind, instance), true)?;
-        let stats = ipc.subscriber(Topic::LoopStats(kind, instance), false)?;
+        let status = ipc.subscriber(Topic::status(kind, instance), true)?;
+        let stats = ipc.subscriber(Topic::loop_stats(kind, instance), false)?;
         let args: Vec<String> = extra
             .iter()
             .chain(&common)
             .cloned()
             .chain(spec.rt_args(kind))
+            .chain(mpc_args.iter().filter(|_| kind == LoopKind::Mpc).cloned())
             .collect();
         let mut proc = Proc {
             name: name.clone(),
@@ -785,7 +801,7 @@ fn supervise(
                 ),
             });
         }
-        if INTERRUPTED.load(Ordering::SeqCst) {
+        if interrupted().load(Ordering::SeqCst) {
             return Err(StackError::Interrupted);
         }
         if monotonic_ns() - began > ready_timeout_ns {
@@ -821,7 +837,7 @@ fn supervise(
         book.next = p.next(None, book.candidates.len());
     }
     let run_s = |now: u64| now.saturating_sub(first_release) as f64 * 1e-9;
-    let hang_ns = (shared::process::HANG_AFTER_S * 1e9) as u64;
+    let hang_ns = (runtime::process::HANG_AFTER_S * 1e9) as u64;
     let mut launcher_resources = ResourceTrack::default();
     let mut last_sample_ns = 0u64;
 
@@ -842,7 +858,7 @@ fn supervise(
             .iter()
             .all(|p| p.exit.is_some() && p.restart_at_ns.is_none());
         // Ctrl-C or SIGTERM: ask every process to stop, and go on recording until they have.
-        if INTERRUPTED.load(Ordering::SeqCst) && !stop_sent {
+        if interrupted().load(Ordering::SeqCst) && !stop_sent {
             send_control(control, ControlCode::Stop, 0)?;
             stop_sent = true;
         }
@@ -1110,8 +1126,8 @@ fn supervise_faults(
             let r = book.open(what.into(), &procs[i], i, now, t0);
             book.active = Some((r, i));
             procs[i].signal(match f.kind {
-                FaultKind::Kill => libc::SIGKILL,
-                FaultKind::Hang => libc::SIGSTOP,
+                FaultKind::Kill => Signal::SIGKILL,
+                FaultKind::Hang => Signal::SIGSTOP,
             });
             book.next = None;
         }

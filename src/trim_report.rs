@@ -1,7 +1,7 @@
 //! The printed and JSON forms of a trim, for `formation trim`.
 
+use aircraft_model::Trim;
 use serde::Serialize;
-use sim_proc::Trim;
 
 /// One trim, flat, with units in the key names.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

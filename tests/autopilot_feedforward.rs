@@ -2,8 +2,8 @@
 //! for: a planner that knows its own climb rate and bank tracks a moving reference more closely.
 
 use formation::demo::{START_AIRSPEED_MPS, START_ALTITUDE_M, trimmed_loop};
+use plant::DrydenParams;
 use shared::GuidanceCommand;
-use sim_proc::DrydenParams;
 
 const CLIMB_RATE_MPS: f64 = 2.0;
 const RAMP_START_S: f64 = 1.0;
@@ -65,7 +65,7 @@ fn steady_turn_rms_course_error_rad(with_feedforward: bool) -> f64 {
     let errors: Vec<f64> = samples
         .iter()
         .filter(|s| s.state.time_s >= 1.0)
-        .map(|s| autopilot_proc::wrap_angle(s.state.course_rad - reference(s.state.time_s)))
+        .map(|s| autopilot::wrap_angle(s.state.course_rad - reference(s.state.time_s)))
         .collect();
     (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt()
 }

@@ -1,5 +1,5 @@
-//! Issue 2's closed-loop promises: the Aerosonde under the autopilot at 200 Hz (physics 1 ms),
-//! from trim at 25 m/s, flown in process on simulated time.
+//! The autopilot's closed-loop promises: the Aerosonde under the autopilot at 200 Hz (physics
+//! 1 ms), from trim at 25 m/s, flown in process on simulated time.
 
 use formation::demo::{Experiment, Run, STEP_TIME_S, fly};
 use shared::AircraftParams;

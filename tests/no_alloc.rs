@@ -1,10 +1,11 @@
 //! The control step and the physics step allocate nothing: a counting global allocator watches
 //! 10 s of closed-loop flight after a warm-up.
 
-use autopilot_proc::{Autopilot, DesignParams};
+use aircraft_model::{TrimRequest, trim};
+use autopilot::{Autopilot, DesignParams};
+use plant::{Aircraft, WindModel};
+use plant::{DrydenGust, DrydenParams};
 use shared::{AircraftParams, GuidanceCommand};
-use sim_proc::{Aircraft, TrimRequest, WindModel, trim};
-use sim_proc::{DrydenGust, DrydenParams};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 

@@ -1,5 +1,5 @@
-//! Reliability of the process stack (issue 6): a soak with faults injected recovers from every
-//! one; bad samples injected into a live run's services are dropped and counted, never
+//! Reliability of the process stack: a soak with faults injected recovers from every one; bad
+//! samples injected into a live run's services are dropped and counted, never
 //! propagated; two runs at once never see each other's samples.
 //!
 //! The soak runs in real time, so which process is hit when is the seeded plan's, but how long
@@ -8,9 +8,10 @@
 //! nothing leaked or left); the bounds in seconds are the soak's own verdict (`formation soak`
 //! judges them and exits 1 if one fails, and CI runs it).
 
+use runtime::ipc::RunIpc;
 use shared::GuidanceCommand;
-use shared::ipc::{RunIpc, Topic};
 use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample};
+use shared::topic::Topic;
 use std::io::BufRead;
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -39,7 +40,7 @@ fn read_report(path: &str) -> serde_json::Value {
 
 /// Every entry of /dev/shm and the user's run directory whose name starts with `prefix`.
 fn files_starting_with(prefix: &str) -> Vec<String> {
-    ["/dev/shm".to_string(), shared::ipc::runs_dir()]
+    ["/dev/shm".to_string(), runtime::ipc::runs_dir()]
         .iter()
         .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
         .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
@@ -151,7 +152,7 @@ fn a_soak_with_faults_recovers_from_every_fault_and_leaves_nothing() {
 
 /// Waits (up to 30 s) for a sample on `inbox` (the live run's own) with a sequence number of at
 /// least `min_seq`.
-fn sample_from<T: shared::ipc::Sample>(inbox: &mut shared::ipc::Checked<T>, min_seq: u64) -> T {
+fn sample_from<T: shared::topic::Sample>(inbox: &mut runtime::ipc::Checked<T>, min_seq: u64) -> T {
     for _ in 0..30_000 {
         if let Some(s) = inbox.latest().unwrap()
             && s.stamp().seq >= min_seq
@@ -203,22 +204,22 @@ fn bad_samples_injected_into_a_live_run_are_dropped_and_counted_and_the_flight_g
     {
         let ipc = RunIpc::open(&namespace, "injector", 3).unwrap();
         let mut state_in = ipc
-            .subscriber::<VehicleStateSample>(Topic::State(0), false)
+            .subscriber::<VehicleStateSample>(Topic::state(0), false)
             .unwrap();
         let mut guidance_in = ipc
-            .subscriber::<GuidanceSample>(Topic::Guidance(1), false)
+            .subscriber::<GuidanceSample>(Topic::guidance(1), false)
             .unwrap();
         let mut actuator_in = ipc
-            .subscriber::<ActuatorSample>(Topic::Actuator(2), false)
+            .subscriber::<ActuatorSample>(Topic::actuator(2), false)
             .unwrap();
         let mut state_out = ipc
-            .publisher::<VehicleStateSample>(Topic::State(0), false)
+            .publisher::<VehicleStateSample>(Topic::state(0), false)
             .unwrap();
         let mut guidance_out = ipc
-            .publisher::<GuidanceSample>(Topic::Guidance(1), false)
+            .publisher::<GuidanceSample>(Topic::guidance(1), false)
             .unwrap();
         let mut actuator_out = ipc
-            .publisher::<ActuatorSample>(Topic::Actuator(2), false)
+            .publisher::<ActuatorSample>(Topic::actuator(2), false)
             .unwrap();
         // Two seconds into the flight every subscriber has taken samples of every topic, and the
         // "backward" sequence numbers (a second back) are behind what each has seen whichever

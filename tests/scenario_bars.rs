@@ -1,4 +1,4 @@
-//! Issue 3's bars: every shipped scenario flown in process on simulated time, centralized and
+//! The scenario bars: every shipped scenario flown in process on simulated time, centralized and
 //! decentralized (triangle also as a virtual structure), judged by the metrics module.
 
 use formation::report::Report;

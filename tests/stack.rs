@@ -16,12 +16,22 @@ fn fly_for(
     args: &[&str],
     report: &str,
 ) -> (u32, std::process::Output, serde_json::Value) {
+    fly_scenario("triangle", duration_s, args, report)
+}
+
+/// `formation run SCENARIO --duration DURATION_S --report REPORT ARGS...`.
+fn fly_scenario(
+    scenario: &str,
+    duration_s: &str,
+    args: &[&str],
+    report: &str,
+) -> (u32, std::process::Output, serde_json::Value) {
     // A report left by an earlier run must not stand in for this one's.
     let _ = std::fs::remove_file(report);
     let child = Command::new(env!("CARGO_BIN_EXE_formation"))
         .args([
             "run",
-            "triangle",
+            scenario,
             "--duration",
             duration_s,
             "--report",
@@ -58,7 +68,7 @@ fn files_starting_with(prefix: &str) -> Vec<String> {
     [
         "/dev/shm".to_string(),
         "/tmp/iceoryx2".to_string(),
-        shared::ipc::runs_dir(),
+        runtime::ipc::runs_dir(),
     ]
     .iter()
     .flat_map(|d| std::fs::read_dir(d).into_iter().flatten().flatten())
@@ -173,6 +183,71 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
     }
 }
 
+/// Every shipped scenario, with the simulated seconds each is flown for here: long enough to
+/// reach what the scenario is about where that comes early (the crossing's and the
+/// reconfiguration's first events, the first obstacle pass), short enough to keep the suite's time.
+const SHIPPED_SPANS: [(&str, &str); 7] = [
+    ("triangle", "10"),
+    ("circuit", "10"),
+    ("crossing", "20"),
+    ("gusts", "10"),
+    ("obstacles", "32"),
+    ("reconfigure", "15"),
+    ("swarm9", "6"),
+];
+
+#[test]
+fn lockstep_processes_fly_the_in_process_trajectory_of_every_shipped_scenario() {
+    let shipped: Vec<&str> = shared::shipped::SHIPPED.iter().map(|(n, _)| *n).collect();
+    let mut covered: Vec<&str> = SHIPPED_SPANS.iter().map(|(n, _)| *n).collect();
+    covered.sort_unstable();
+    let mut all = shipped.clone();
+    all.sort_unstable();
+    assert_eq!(covered, all, "every shipped scenario is flown here");
+    for (scenario, duration) in SHIPPED_SPANS {
+        let spec = shared::shipped::load(scenario).unwrap();
+        let vehicles = spec.vehicles.len() as u64;
+        let ticks = (duration.parse::<f64>().unwrap() / spec.rates.autopilot_period_s).round();
+        for mode in ["centralized", "decentralized"] {
+            let what = format!("{scenario} {mode}");
+            let (_, out, reference) = fly_scenario(
+                scenario,
+                duration,
+                &["--inprocess", "--mode", mode],
+                &scratch(&format!("every-inprocess-{scenario}-{mode}.json")),
+            );
+            assert!(
+                out.status.success(),
+                "{what}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let (pid, out, stack) = fly_scenario(
+                scenario,
+                duration,
+                &["--clock", "lockstep", "--mode", mode, "--quiet"],
+                &scratch(&format!("every-lockstep-{scenario}-{mode}.json")),
+            );
+            assert!(
+                out.status.success(),
+                "{what}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let digest = &reference["trajectory_digest"];
+            assert!(digest.is_string(), "{what}");
+            assert_eq!(
+                &stack["trajectory_digest"], digest,
+                "{what}: lockstep digest differs"
+            );
+            // Every state of every aircraft was published and recorded, none lost.
+            let states = &stack["ipc"]["vehicle_state"];
+            assert_eq!(states["published"], ticks as u64 * vehicles, "{what}");
+            assert_eq!(states["lost"], 0, "{what}");
+            assert_eq!(states["dropped_invalid"], 0, "{what}");
+            assert_eq!(leftovers(pid), Vec::<String>::new(), "{what}");
+        }
+    }
+}
+
 #[test]
 fn sigterm_stops_the_processes_cleanly_and_still_reports() {
     for clock in ["lockstep", "realtime"] {
@@ -216,7 +291,11 @@ fn sigterm_stops(clock: &str) {
         }
     }
     // SAFETY: kill sends a signal to the child we started; it cannot affect this process.
-    assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGTERM) }, 0);
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .expect("the launcher takes SIGTERM");
     lines.read_to_string(&mut stdout).unwrap();
     let out = child.wait_with_output().expect("formation exits");
     assert!(

@@ -8,38 +8,25 @@
 //!
 //! Realtime: released by the arrival of its state (an event wake-up), it takes the newest
 //! guidance that has arrived and answers at once; its deadline is the sim's actuator window.
-//! Guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`] MPC periods is stale: the
+//! Guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`](shared::schedule::GUIDANCE_STALE_PERIODS) MPC periods is stale: the
 //! autopilot then holds wings level at its altitude and airspeed (its fail-safe, counted) until
 //! fresh guidance comes.
 
-use crate::autopilot::Autopilot;
-use crate::design::DesignParams;
-use shared::GuidanceCommand;
-use shared::failsafe::{Freshness, StalenessWatch};
-use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
-use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::process::{
+use autopilot::Autopilot;
+use autopilot::DesignParams;
+use runtime::ipc::{Checked, Outbox, RunIpc, traffic};
+use runtime::process::{
     ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
     publish_stats, wait_for,
 };
+use shared::GuidanceCommand;
+use shared::failsafe::{Freshness, StalenessWatch};
+use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{
     ActuatorSample, GuidanceSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns,
 };
-use shared::scenario::Scenario;
-use sim_proc::process_loop::ACTUATOR_WINDOW_DIVISOR;
-
-/// Guidance older than this many MPC periods (counted from the state it was planned from) is
-/// stale: the autopilot then enters its fail-safe, within two MPC periods of the MPC's last
-/// command whenever in its cycle the MPC stopped.
-pub const GUIDANCE_STALE_PERIODS: u64 = 2;
-
-/// The tick at which the command of the MPC cycle run at tick `mpc_tick` takes effect: the first
-/// tick whose time reaches the cycle's time plus the compute delay (the in-process run's rule).
-pub fn effective_tick(scenario: &Scenario, mpc_tick: u64) -> u64 {
-    let effective_s =
-        mpc_tick as f64 * scenario.rates.autopilot_period_s + scenario.mpc.compute_delay_s;
-    scenario.rates.first_tick_reaching(effective_s, mpc_tick)
-}
+use shared::schedule::{ACTUATOR_WINDOW_DIVISOR, GUIDANCE_STALE_PERIODS, effective_tick};
+use shared::topic::Topic;
 
 /// Runs the autopilot of aircraft `vehicle` to the end of the run.
 pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
@@ -57,17 +44,17 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let period_ns = sim_time_to_ns(period_s);
     let mpc_every = scenario.rates.autopilot_periods_per_mpc_period();
     let mut autopilot = Autopilot::new(&scenario.aircraft, &DesignParams::default(), period_s)
-        .map_err(|e| ProcessError::Failed(e.to_string()))?;
+        .map_err(ProcessError::failed("designing the autopilot"))?;
 
     let ipc = RunIpc::open(&args.namespace, &format!("autopilot_proc_{vehicle}"), n)?;
-    let mut state_in = ipc.subscriber::<VehicleStateSample>(Topic::State(vehicle), true)?;
+    let mut state_in = ipc.subscriber::<VehicleStateSample>(Topic::state(vehicle), true)?;
     // Realtime takes the newest guidance when its state comes, so it needs no listener (and the
     // MPC no notification); lockstep sleeps until the guidance due arrives.
-    let mut guidance_in = ipc.subscriber::<GuidanceSample>(Topic::Guidance(vehicle), !realtime)?;
-    let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::Actuator(vehicle), true)?;
-    let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Autopilot, vehicle), false)?;
+    let mut guidance_in = ipc.subscriber::<GuidanceSample>(Topic::guidance(vehicle), !realtime)?;
+    let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::actuator(vehicle), true)?;
+    let mut stats = ipc.publisher(Topic::loop_stats(LoopKind::Autopilot, vehicle), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
-    shared::process::apply_realtime_setup(
+    runtime::process::apply_realtime_setup(
         args,
         "autopilot_proc",
         LoopKind::Autopilot,
@@ -76,7 +63,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let start_ns = link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
-    shared::alloc_count::serve_small_blocks_from_pool();
+    runtime::alloc_count::serve_small_blocks_from_pool();
 
     let ticks = (duration_s / period_s).round() as u64;
     // Realtime: released by its state's publication, it must answer within the sim's window.
@@ -180,7 +167,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
             }
             let actuators = autopilot
                 .step(&in_force, &state)
-                .map_err(|e| ProcessError::Failed(format!("tick {k}: {e}")))?;
+                .map_err(|e| ProcessError::failed(format!("tick {k}"))(e))?;
             // Its own sequence counts its commands (gaps are losses); the state it answers is
             // the source.
             let stamp = Stamp {
@@ -205,7 +192,7 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
                 sim_time_ns: sample.stamp.sim_time_ns,
                 input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
             });
-            account.note_allocations(shared::alloc_count::counts());
+            account.note_allocations(runtime::alloc_count::counts());
             if (k + 1).is_multiple_of(stats_every) {
                 note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
                 publish_stats(&mut stats, &mut account, stamp.sim_time_ns, false)?;
@@ -251,6 +238,6 @@ struct Cli {
 /// outcome to an exit status.
 pub fn process_main() -> std::process::ExitCode {
     let cli = <Cli as clap::Parser>::parse();
-    shared::process::set_process_name(&format!("autopilot_{}", cli.vehicle));
-    shared::process::exit_code("autopilot_proc", run(&cli.args, cli.vehicle))
+    runtime::process::set_process_name(&format!("autopilot_{}", cli.vehicle));
+    runtime::process::exit_code("autopilot_proc", run(&cli.args, cli.vehicle))
 }

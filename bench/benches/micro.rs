@@ -2,7 +2,7 @@
 //! the triangle. `cargo bench -p bench`.
 
 use formation::formation_run::{altitude_loop_model, build_loops};
-use mpc_proc::FormationMpc;
+use mpc::FormationMpc;
 use shared::GuidanceCommand;
 
 fn main() {
@@ -17,7 +17,7 @@ fn triangle() -> shared::scenario::Scenario {
 #[divan::bench]
 fn plant_step(bencher: divan::Bencher) {
     let scenario = triangle();
-    let (mut plant, command) = sim_proc::start_plant(&scenario, 0).expect("trims");
+    let (mut plant, command) = plant::start_plant(&scenario, 0).expect("trims");
     bencher.bench_local(|| plant.fly_period(Some(&command), 1).expect("steps"));
 }
 

@@ -1,14 +1,17 @@
 //! Cross-process ping-pong of the real [`VehicleStateSample`] over iceoryx2 (polled and
-//! event-driven, through the stack's own `shared::ipc` ports), a Unix domain socket and a pipe
+//! event-driven, through the stack's own `runtime::ipc` ports), a Unix domain socket and a pipe
 //! carrying the same bytes, and a hardware floor: two threads bouncing one cache line.
 //!
 //! The parent (this process) times each round trip; one-way latency is half of it. The peer is
 //! this same executable started again as `bench ipc-peer`, which echoes every sample back.
 
 use crate::stats::{Percentiles, histogram_ns, percentiles};
+use nix::sched::{CpuSet, sched_getaffinity, sched_setaffinity};
+use nix::unistd::Pid;
+use runtime::ipc::{Checked, Outbox, RunIpc, remove_run_files};
 use serde::Serialize;
-use shared::ipc::{Checked, Outbox, RunIpc, Topic, remove_run_files};
 use shared::samples::VehicleStateSample;
+use shared::topic::Topic;
 use shared::vehicle::VehicleState;
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -68,7 +71,7 @@ pub enum IpcBenchError {
     },
     /// iceoryx2 refused a port.
     #[error("{0}")]
-    Iceoryx(#[from] shared::ipc::IpcError),
+    Iceoryx(#[from] runtime::ipc::IpcError),
     /// The peer did not answer in time.
     #[error("{transport}: the peer did not answer within {seconds} s")]
     Timeout {
@@ -124,7 +127,7 @@ fn from_bytes(bytes: &[u8; SAMPLE_BYTES]) -> VehicleStateSample {
 
 /// The sample bounced: a real aircraft state, vehicle `vehicle`, sequence `seq`.
 fn sample(state: &VehicleState, vehicle: u32, seq: u64) -> VehicleStateSample {
-    VehicleStateSample::new(shared::process::untraced_stamp(seq, seq), vehicle, state)
+    VehicleStateSample::new(runtime::process::untraced_stamp(seq, seq), vehicle, state)
 }
 
 /// Pins the calling thread to CPU `cpu` (by its number, whatever the current mask is).
@@ -149,7 +152,7 @@ pub fn ping_pong(
             source,
         }
     };
-    let cpus = shared::process::pinnable_cpus();
+    let cpus = runtime::process::pinnable_cpus();
     if pinned && cpus < 2 {
         return Err(IpcBenchError::NotEnoughCpus(cpus));
     }
@@ -230,22 +233,17 @@ pub fn ping_pong(
 }
 
 /// The calling thread's CPU affinity, to put back after pinning.
-struct SavedAffinity(libc::cpu_set_t);
+struct SavedAffinity(Option<CpuSet>);
 
 impl SavedAffinity {
     fn save() -> Self {
-        // SAFETY: a zeroed cpu_set_t is a valid empty set, which sched_getaffinity fills.
-        unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set);
-            Self(set)
-        }
+        Self(sched_getaffinity(Pid::from_raw(0)).ok())
     }
 
     fn restore(&self) {
-        // SAFETY: the set was filled by sched_getaffinity for this thread.
-        unsafe {
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0);
+        if let Some(set) = &self.0 {
+            // Refused, the thread keeps the pinning of the measurement: nothing to put back.
+            let _ = sched_setaffinity(Pid::from_raw(0), set);
         }
     }
 }
@@ -289,8 +287,8 @@ impl End {
         let wake = transport == Transport::IceoryxEvent;
         let ipc = RunIpc::open(namespace, node, 2)?;
         Ok(End::Iceoryx {
-            inbox: ipc.subscriber(Topic::State(from), wake)?,
-            outbox: ipc.publisher(Topic::State(to), wake)?,
+            inbox: ipc.subscriber(Topic::state(from), wake)?,
+            outbox: ipc.publisher(Topic::state(to), wake)?,
             wake,
             _ipc: ipc,
         })
@@ -456,7 +454,7 @@ pub fn peer(
 pub fn cache_line_floor(pinned: bool, round_trips: u64) -> Result<PingPong, IpcBenchError> {
     #[repr(align(64))]
     struct Line(AtomicU64);
-    let cpus = shared::process::pinnable_cpus();
+    let cpus = runtime::process::pinnable_cpus();
     if pinned && cpus < 2 {
         return Err(IpcBenchError::NotEnoughCpus(cpus));
     }

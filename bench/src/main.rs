@@ -5,13 +5,13 @@
 use bench::ipc::{self, Transport};
 use bench::suite::{self, Section, SuiteMode};
 use clap::{Parser, Subcommand};
-use shared::process::arg_name;
+use runtime::process::arg_name;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 /// Counts allocations: the stack's processes, started as this executable, report them.
 #[global_allocator]
-static ALLOCATOR: shared::alloc_count::CountingAllocator = shared::alloc_count::CountingAllocator;
+static ALLOCATOR: runtime::alloc_count::CountingAllocator = runtime::alloc_count::CountingAllocator;
 
 #[derive(Debug, Parser)]
 #[command(name = "bench", about = "Benchmarks of the formation stack")]

@@ -23,7 +23,7 @@ fn csc(m: &clarabel::algebra::CscMatrix<f64>) -> CscMatrix<'_> {
 
 /// OSQP's bounds l <= Ax <= u for clarabel's Ax + s = b: equalities l = u = b, the rest
 /// -inf <= Ax <= b.
-fn bounds(qp: &mpc_proc::QpData) -> (Vec<f64>, Vec<f64>) {
+fn bounds(qp: &mpc::QpData) -> (Vec<f64>, Vec<f64>) {
     let l = (0..qp.b.len())
         .map(|i| {
             if i < qp.equalities {

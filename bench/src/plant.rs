@@ -24,7 +24,7 @@ pub struct StepCost {
 /// of one autopilot period with the trim command held, as the sim flies between commands.
 pub fn plant_cost(scenario: &Scenario, steps: u64) -> Result<StepCost, String> {
     let (mut plant, command) =
-        sim_proc::start_plant(scenario, 0).map_err(|e| format!("plant: {e}"))?;
+        plant::start_plant(scenario, 0).map_err(|e| format!("plant: {e}"))?;
     let per_period = scenario.rates.physics_steps_per_autopilot_period();
     // Warm-up: one tenth.
     for _ in 0..(steps / 10).max(1) / per_period.max(1) {

@@ -7,7 +7,7 @@ use crate::stats::{Percentiles, summarize};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use formation::formation_run;
-use mpc_proc::{LinearSolver, QpData, clarabel_method, solver_settings};
+use mpc::{LinearSolver, QpData, clarabel_method, solver_settings};
 use serde::Serialize;
 use shared::scenario::{MpcMode, Scenario};
 use std::time::Instant;

@@ -5,8 +5,8 @@
 use formation::metrics;
 use formation::report::{self, LatencyReport};
 use formation::stack::{self, StackSpec};
+use runtime::process::{ClockArg, ModeArg, apply_overrides};
 use serde::Serialize;
-use shared::process::{ClockArg, ModeArg, apply_overrides};
 use std::time::Instant;
 
 /// One stack run's figures.

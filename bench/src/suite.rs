@@ -5,9 +5,9 @@ use crate::ipc::{self, PingPong, Transport};
 use crate::plant::{self, StepCost};
 use crate::qp::{self, QpCase, SolverRun};
 use crate::stack_runs::{self, StackRun};
-use mpc_proc::LINEAR_SOLVERS;
+use mpc::LINEAR_SOLVERS;
+use runtime::process::{ClockArg, ModeArg};
 use serde::Serialize;
-use shared::process::{ClockArg, ModeArg};
 use shared::scenario::MpcMode;
 use std::fmt::Write as _;
 use std::time::Instant;
@@ -98,7 +98,7 @@ impl Machine {
         };
         Self {
             cpu: field("model name").unwrap_or_else(|| "unknown".into()),
-            cpus: shared::process::pinnable_cpus(),
+            cpus: runtime::process::pinnable_cpus(),
             kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease")
                 .map(|s| s.trim().to_string())
                 .unwrap_or_else(|_| "unknown".into()),
@@ -239,15 +239,15 @@ fn ipc_section(
         .and_then(|l| l.first().map(|l| l.plant().vehicle_state()))
         .expect("the triangle's first aircraft trims");
     for (pinned, held_awake) in [(true, true), (false, true), (true, false)] {
-        if pinned && shared::process::pinnable_cpus() < 2 {
+        if pinned && runtime::process::pinnable_cpus() < 2 {
             report.not_possible.push(format!(
                 "pinned ping-pongs: this process may run on {} CPU(s), pinning needs 2",
-                shared::process::pinnable_cpus()
+                runtime::process::pinnable_cpus()
             ));
             continue;
         }
         let awake = if held_awake {
-            match shared::process::hold_cpus_awake() {
+            match runtime::process::hold_cpus_awake() {
                 Ok(f) => Some(f),
                 Err(e) => {
                     let line =

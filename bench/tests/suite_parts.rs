@@ -5,7 +5,7 @@
 use bench::ipc::{self, Transport};
 use bench::qp::{self, QpCase};
 use bench::suite;
-use mpc_proc::LINEAR_SOLVERS;
+use mpc::LINEAR_SOLVERS;
 use shared::scenario::MpcMode;
 
 fn start_state() -> shared::VehicleState {

@@ -13,34 +13,41 @@
 //! states are older than half a period (the sim dead or hung) does not plan (its fail-safe,
 //! counted). A restarted MPC (`--join-at-ns`) joins at the first release still ahead.
 
-use crate::controller::{AltitudeLoopModel, FormationMpc};
-use crate::published::{path_sample, plan_from_sample};
-use autopilot_proc::DesignParams;
-use shared::VehicleState;
-use shared::failsafe::{Freshness, StalenessWatch};
-use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
-use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
-use shared::process::{
+use mpc::published::{path_sample, plan_from_sample};
+use mpc::{AltitudeLoopModel, FormationMpc};
+use runtime::ipc::{Checked, Outbox, RunIpc, traffic};
+use runtime::process::{
     ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
     publish_stats, sleep_until_ns, wait_for, wait_until,
 };
+use shared::VehicleState;
+use shared::failsafe::{Freshness, StalenessWatch};
+use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{
     GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, Stamp,
     VehicleStateSample, sim_time_to_ns,
 };
 use shared::scenario::MpcMode;
+use shared::schedule::Schedule;
+use shared::topic::Topic;
 
 /// Runs the MPC to the end of the run: for every aircraft (`vehicle` None, centralized or
 /// decentralized in one process) or for aircraft `vehicle` alone (decentralized).
-pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError> {
+pub fn run(
+    args: &ProcessArgs,
+    vehicle: Option<u32>,
+    altitude_loop: AltitudeLoopModel,
+) -> Result<(), ProcessError> {
     let scenario = args.load_scenario()?;
     let duration_s = args.duration_s(&scenario)?;
     let timeout = args.timeout()?;
     let realtime = args.clock == ClockArg::Realtime;
     let n = scenario.vehicles.len();
-    let altitude_loop =
-        AltitudeLoopModel::of_autopilot(&scenario.aircraft, &DesignParams::default())
-            .map_err(|e| ProcessError::Failed(e.to_string()))?;
+    if !altitude_loop.is_valid() {
+        return Err(ProcessError::Argument(format!(
+            "--altitude-loop: every number must be finite and > 0, got {altitude_loop:?}"
+        )));
+    }
     let mut mpc = match vehicle {
         None => FormationMpc::new(&scenario, altitude_loop),
         Some(v) if scenario.mpc.mode == MpcMode::Decentralized && (v as usize) < n => {
@@ -52,7 +59,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
             )));
         }
     }
-    .map_err(|e| ProcessError::Failed(e.to_string()))?;
+    .map_err(ProcessError::failed("building the MPC"))?;
     let owned: Vec<u32> = mpc.owned().iter().map(|&i| i as u32).collect();
     let instance = vehicle.unwrap_or(0);
     let period_s = scenario.rates.autopilot_period_s;
@@ -67,33 +74,33 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
     // Realtime: released by its clock, it takes the newest states and polls for a missing one, so
     // the sim pays no wake-up notification to it per state; lockstep waits for each.
     let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
-        .map(|j| ipc.subscriber(Topic::State(j), !realtime))
+        .map(|j| ipc.subscriber(Topic::state(j), !realtime))
         .collect::<Result<_, _>>()?;
     // The others' plans, when this process plans for one aircraft only (realtime takes the
     // newest, so it needs no listener; lockstep sleeps until each arrives).
     let mut paths_in: Vec<(usize, Checked<PredictedPathSample>)> = match vehicle {
         Some(v) => (0..n as u32)
             .filter(|&j| j != v)
-            .map(|j| Ok((j as usize, ipc.subscriber(Topic::Path(j), !realtime)?)))
+            .map(|j| Ok((j as usize, ipc.subscriber(Topic::path(j), !realtime)?)))
             .collect::<Result<_, ProcessError>>()?,
         None => Vec::new(),
     };
     let mut guidance_out: Vec<Outbox<GuidanceSample>> = owned
         .iter()
-        .map(|&i| ipc.publisher(Topic::Guidance(i), true))
+        .map(|&i| ipc.publisher(Topic::guidance(i), true))
         .collect::<Result<_, _>>()?;
     let mut path_out: Vec<Outbox<PredictedPathSample>> = owned
         .iter()
-        .map(|&i| ipc.publisher(Topic::Path(i), true))
+        .map(|&i| ipc.publisher(Topic::path(i), true))
         .collect::<Result<_, _>>()?;
-    let mut cycles_out = ipc.publisher::<MpcCycleSample>(Topic::MpcCycles(instance), false)?;
-    let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Mpc, instance), false)?;
+    let mut cycles_out = ipc.publisher::<MpcCycleSample>(Topic::mpc_cycles(instance), false)?;
+    let mut stats = ipc.publisher(Topic::loop_stats(LoopKind::Mpc, instance), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
-    shared::process::apply_realtime_setup(args, "mpc_proc", LoopKind::Mpc, &scenario.realtime);
+    runtime::process::apply_realtime_setup(args, "mpc_proc", LoopKind::Mpc, &scenario.realtime);
     let start_ns = link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
-    shared::alloc_count::serve_small_blocks_from_pool();
+    runtime::alloc_count::serve_small_blocks_from_pool();
     let schedule = Schedule {
         start_ns,
         period_ns: mpc_period_ns,
@@ -186,7 +193,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                         && p.steps > 0
                     {
                         mpc.set_published_plan(*j, plan_from_sample(&p))
-                            .map_err(|e| ProcessError::Failed(e.to_string()))?;
+                            .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
                     }
                 }
             } else if m > 0 {
@@ -201,14 +208,14 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                     )?;
                     if p.steps > 0 {
                         mpc.set_published_plan(*j, plan_from_sample(&p))
-                            .map_err(|e| ProcessError::Failed(e.to_string()))?;
+                            .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
                     }
                 }
             }
             let started = monotonic_ns();
             let out = mpc
                 .step(m as f64 * period_s, &states)
-                .map_err(|e| ProcessError::Failed(format!("MPC cycle at tick {m}: {e}")))?;
+                .map_err(|e| ProcessError::failed(format!("MPC cycle at tick {m}"))(e))?;
             let computed = monotonic_ns();
             let sim_ns = stamps[0].sim_time_ns;
             let effective_ns = sim_time_to_ns(out.effective_time_s);
@@ -232,7 +239,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                 ))?;
                 let path = match &mpc.plans()[v as usize] {
                     Some(plan) => path_sample(stamp, v, plan)
-                        .map_err(|e| ProcessError::Failed(e.to_string()))?,
+                        .map_err(|e| ProcessError::failed(format!("vehicle {v}'s path"))(e))?,
                     None => PredictedPathSample::empty(stamp, v),
                 };
                 path_out[idx].publish(path)?;
@@ -272,7 +279,7 @@ pub fn run(args: &ProcessArgs, vehicle: Option<u32>) -> Result<(), ProcessError>
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(started.saturating_sub(oldest)),
             });
-            account.note_allocations(shared::alloc_count::counts());
+            account.note_allocations(runtime::alloc_count::counts());
             account.record_solves(out.solves.len() as u64, failures, iterations_max);
             if (cycle + 1).is_multiple_of(stats_every) {
                 note_traffic(
@@ -363,6 +370,16 @@ struct Cli {
     /// Plan for this aircraft only (decentralized); without it, for all.
     #[arg(long)]
     vehicle: Option<u32>,
+    /// The autopilot's closed altitude loop, as the MPC's guidance model takes it: natural
+    /// frequency (rad/s), damping, band half-width (m). The launcher computes it from the
+    /// autopilot's design and passes it here, so this process links no autopilot.
+    #[arg(
+        long,
+        value_name = "WN,ZETA,BAND",
+        value_delimiter = ',',
+        required = true
+    )]
+    altitude_loop: Vec<f64>,
     #[command(flatten)]
     args: ProcessArgs,
 }
@@ -371,9 +388,24 @@ struct Cli {
 /// an exit status.
 pub fn process_main() -> std::process::ExitCode {
     let cli = <Cli as clap::Parser>::parse();
-    shared::process::set_process_name(&match cli.vehicle {
+    runtime::process::set_process_name(&match cli.vehicle {
         Some(v) => format!("mpc_{v}"),
         None => "mpc".to_string(),
     });
-    shared::process::exit_code("mpc_proc", run(&cli.args, cli.vehicle))
+    let outcome = match cli.altitude_loop[..] {
+        [natural_frequency_rps, damping, band_m] => run(
+            &cli.args,
+            cli.vehicle,
+            AltitudeLoopModel {
+                natural_frequency_rps,
+                damping,
+                band_m,
+            },
+        ),
+        _ => Err(ProcessError::Argument(format!(
+            "--altitude-loop takes three numbers (WN,ZETA,BAND), got {}",
+            cli.altitude_loop.len()
+        ))),
+    };
+    runtime::process::exit_code("mpc_proc", outcome)
 }

@@ -2,10 +2,10 @@
 //! model, in one typed struct.
 //!
 //! The values of [`AircraftParams::aerosonde`] are the Aerosonde UAV of Beard & McLain, "Small
-//! Unmanned Aircraft" (2012), as published in their `mavsim` code (`parameters/aerosonde_parameters.py`);
-//! they were copied here from the project design notes, section 7.1. The struct derives
-//! `Deserialize`, so a scenario can give another aircraft as a TOML table; [`AircraftParams::validate`]
-//! checks it once, after which the physics trusts it.
+//! Unmanned Aircraft" (2012), as published in their `mavsim` code
+//! (`parameters/aerosonde_parameters.py`). The struct derives `Deserialize`, so a scenario can
+//! give another aircraft as a TOML table; [`AircraftParams::validate`] checks it once, after which
+//! the physics trusts it.
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -187,7 +187,8 @@ pub enum ParamsError {
 }
 
 impl AircraftParams {
-    /// The Aerosonde UAV (Beard & McLain, `mavsim` `aerosonde_parameters.py`; design notes 7.1).
+    /// The Aerosonde UAV (Beard & McLain, "Small Unmanned Aircraft" (2012), and their `mavsim`
+    /// code's `aerosonde_parameters.py`).
     pub fn aerosonde() -> Self {
         let ncells = 12.0;
         // KV given in the source as (1/145 RPM/V) converted to V s/rad; KQ equals KV in SI units.

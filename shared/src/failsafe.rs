@@ -1,5 +1,5 @@
-//! Staleness of an input and the fail-safe it triggers (DESIGN section 6), as pure arithmetic on
-//! times the loop measures itself: this module never reads a clock.
+//! Staleness of an input and the fail-safe it triggers (`docs/ARCHITECTURE.md`, "Fail-safes"),
+//! as pure arithmetic on times the loop measures itself: this module never reads a clock.
 //!
 //! A consumer notes when each fresh input was produced; at every cycle it asks whether the
 //! newest one is older than its staleness bound. Past the bound it is in its fail-safe (the

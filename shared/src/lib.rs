@@ -1,26 +1,29 @@
-//! Types that more than one part of the formation stack speaks: the aircraft's parameters, the
-//! actuator and guidance commands, and the vehicle state the plant reports.
+//! The vocabulary every part of the formation stack speaks, and the rules they share: the
+//! aircraft's parameters, the actuator and guidance commands, the vehicle state; scenarios,
+//! routes and formation slots; the fixed-layout samples and the streams that carry them; the
+//! rules of the schedule, the staleness watch behind every fail-safe, and deadline accounting.
 //!
-//! `shared` owns data and its validation: it never computes physics or control. Two modules do
-//! IO: [`ipc`], the single place where a process opens the run's iceoryx2 services (the sample
-//! types it carries are in [`samples`]), [`shipped`], which reads a scenario file, and [`process`], what every process of the stack
-//! does the same way (command line, handshake with the launcher, the monotonic clock).
+//! `shared` owns data, its validation and the arithmetic of time: it computes no physics or
+//! control, reads no clock and opens no port. The one module that touches the file system is
+//! [`shipped`], which reads a scenario file (the shipped ones are built in). The process
+//! runtime (`runtime`) carries the samples between processes.
 
 pub mod aircraft;
-pub mod alloc_count;
+pub mod altitude_loop;
 pub mod command;
 pub mod failsafe;
 pub mod formation;
-pub mod ipc;
 pub mod loop_stats;
-pub mod process;
 pub mod route;
 pub mod samples;
 pub mod scenario;
+pub mod schedule;
 pub mod shipped;
+pub mod topic;
 pub mod vehicle;
 
 pub use aircraft::{AircraftParams, ParamsError};
+pub use altitude_loop::AltitudeLoopModel;
 pub use command::{ActuatorCommand, GuidanceCommand};
 pub use formation::{Architecture, FormationShape};
 pub use route::{Route, RoutePoint, Waypoint};

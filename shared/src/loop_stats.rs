@@ -1,5 +1,5 @@
-//! Deadline accounting for a periodic loop (DESIGN section 5), as pure arithmetic on times the
-//! loop measures itself: this module never reads a clock.
+//! Deadline accounting for a periodic loop (`docs/ARCHITECTURE.md`, "Deadlines"), as pure
+//! arithmetic on times the loop measures itself: this module never reads a clock.
 //!
 //! For cycle k with period T: release r_k = t_0 + k T, start s_k, finish f_k, deadline
 //! d_k = r_k + D. A miss is f_k > d_k. A cycle that finishes past later releases skips them (the
@@ -7,40 +7,22 @@
 //! skipped release is counted. Release jitter s_k - r_k, execution time f_k - s_k and the age of
 //! the newest input are kept as histograms.
 
-use crate::alloc_count::AllocationCounts;
 use crate::failsafe::StalenessWatch;
 use crate::samples::{
     ExecutionBuckets, IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp,
 };
 use hdrhistogram::Histogram;
 
-/// The release schedule of a periodic loop: t_0 + k T.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Schedule {
-    /// First release (ns, on the loop's clock).
-    pub start_ns: u64,
-    /// Period (ns).
-    pub period_ns: u64,
-}
-
-impl Schedule {
-    /// Release time of cycle `k`.
-    pub fn release_ns(&self, k: u64) -> u64 {
-        self.start_ns + k * self.period_ns
-    }
-
-    /// The first release after `now_ns` strictly later than cycle `k`'s: the next cycle to run
-    /// once cycle `k` finished at `now_ns`, and how many releases in between were skipped.
-    pub fn next_after(&self, k: u64, now_ns: u64) -> (u64, u64) {
-        let next = k + 1;
-        let release = self.release_ns(next);
-        if now_ns <= release {
-            return (next, 0);
-        }
-        // The first release at or after `now_ns` is `behind` periods after release `next`.
-        let behind = (now_ns - release).div_ceil(self.period_ns);
-        (next + behind, behind)
-    }
+/// What a process's allocator has done so far (the counting allocator of the process runtime
+/// fills it; all zero where that allocator is not installed).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct AllocationCounts {
+    /// Calls that reached the system heap (allocations and reallocations).
+    pub heap: u64,
+    /// Blocks served by the pool.
+    pub pool: u64,
+    /// The most pool blocks in use at once.
+    pub pool_high_water: u64,
 }
 
 fn histogram() -> Histogram<u64> {
@@ -295,23 +277,6 @@ mod tests {
     use super::*;
 
     const MS: u64 = 1_000_000;
-
-    #[test]
-    fn an_overrun_skips_to_the_next_release_ahead_and_counts_what_it_skipped() {
-        let s = Schedule {
-            start_ns: 1_000 * MS,
-            period_ns: 5 * MS,
-        };
-        // Finished within its period: the next cycle, nothing skipped.
-        assert_eq!(s.next_after(0, s.release_ns(1) - 1), (1, 0));
-        assert_eq!(s.next_after(0, s.release_ns(1)), (1, 0));
-        // Finished just after release 1: release 1 is gone, run cycle 2.
-        assert_eq!(s.next_after(0, s.release_ns(1) + 1), (2, 1));
-        // Finished 12 ms late (past releases 1, 2 and 3): run cycle 4.
-        assert_eq!(s.next_after(0, s.release_ns(0) + 17 * MS), (4, 3));
-        // Exactly on release 3: that release still runs.
-        assert_eq!(s.next_after(0, s.release_ns(3)), (3, 2));
-    }
 
     #[test]
     fn misses_jitter_execution_and_the_worst_cycle_are_counted() {

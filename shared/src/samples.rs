@@ -13,7 +13,6 @@
 
 use crate::scenario::{MAX_HORIZON, MAX_VEHICLES};
 use crate::{ActuatorCommand, GuidanceCommand, VehicleState};
-use iceoryx2::prelude::ZeroCopySend;
 use nalgebra::Vector3;
 use thiserror::Error;
 
@@ -45,11 +44,8 @@ pub enum SampleError {
 }
 
 /// What every sample carries first.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
-#[type_name("formation::Stamp")]
 pub struct Stamp {
     /// Sequence number of this sample in its stream, from 0.
     pub seq: u64,
@@ -95,9 +91,8 @@ fn in_range(vehicle: u32, count: usize) -> Result<(), SampleError> {
 }
 
 /// One aircraft's state, as the sim publishes it every autopilot period.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C)]
-#[type_name("formation::VehicleStateSample")]
 pub struct VehicleStateSample {
     /// Stamp.
     pub stamp: Stamp,
@@ -183,9 +178,8 @@ impl VehicleStateSample {
 }
 
 /// One aircraft's surface and throttle command, from its autopilot to the sim.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C)]
-#[type_name("formation::ActuatorSample")]
 pub struct ActuatorSample {
     /// Stamp; its source is the state the command was computed from.
     pub stamp: Stamp,
@@ -232,9 +226,8 @@ impl ActuatorSample {
 }
 
 /// One aircraft's guidance command, from the MPC to its autopilot.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C)]
-#[type_name("formation::GuidanceSample")]
 pub struct GuidanceSample {
     /// Stamp; its source is the state of this aircraft the MPC cycle started from.
     pub stamp: Stamp,
@@ -298,9 +291,8 @@ pub const PATH_CAPACITY: usize = MAX_HORIZON;
 
 /// One aircraft's latest plan, from its MPC to the others (decentralized) and the launcher: the
 /// guidance model's trajectory over the horizon.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C)]
-#[type_name("formation::PredictedPathSample")]
 pub struct PredictedPathSample {
     /// Stamp; its source is the state of this aircraft the plan started from.
     pub stamp: Stamp,
@@ -407,11 +399,8 @@ impl LoopKind {
 }
 
 /// A distribution's summary in ns: min, p50, p90, p99, p99.9, max.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
-#[type_name("formation::PercentilesNs")]
 pub struct PercentilesNs {
     /// Smallest.
     pub min: u64,
@@ -428,11 +417,8 @@ pub struct PercentilesNs {
 }
 
 /// One sample kind's traffic as one process saw it.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
-#[type_name("formation::IpcCounts")]
 pub struct IpcCounts {
     /// Samples published.
     pub published: u64,
@@ -466,9 +452,8 @@ const EXECUTION_BUCKETS_FROM_NS: u64 = 1 << 10;
 /// [`LoopStatsSample`] so that the launcher can draw it. Bucket `b` holds the times in
 /// [`Self::bounds_ns`]`(b)`: four to an octave, each octave split into quarters of equal width,
 /// from 1.024 us on; the first holds everything shorter, the last everything longer.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
-#[type_name("formation::ExecutionBuckets")]
 pub struct ExecutionBuckets {
     /// Cycles per bucket.
     #[serde(with = "bucket_counts")]
@@ -553,13 +538,10 @@ pub const IPC_KINDS: [&str; 4] = [
     "predicted_path",
 ];
 
-/// A periodic loop's deadline accounting (DESIGN section 5), published with every heartbeat
-/// (10 Hz) and at exit.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
-)]
+/// A periodic loop's deadline accounting (`docs/ARCHITECTURE.md`, "Deadlines"), published with
+/// every heartbeat (10 Hz) and at exit.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 #[repr(C)]
-#[type_name("formation::LoopStatsSample")]
 pub struct LoopStatsSample {
     /// Stamp.
     pub stamp: Stamp,
@@ -616,10 +598,10 @@ pub struct LoopStatsSample {
     /// Inputs that came too late for the cycle they were meant for, which ran on the previous
     /// one instead (the sim: actuator commands after their window, the previous command held).
     pub late_inputs: u64,
-    /// Times the loop entered its fail-safe because an input went stale (DESIGN section 6):
-    /// an autopilot without fresh guidance holding wings level at its altitude and airspeed, the
-    /// sim without fresh actuator commands holding an aircraft's trim, the MPC without fresh
-    /// states not planning.
+    /// Times the loop entered its fail-safe because an input went stale (`docs/ARCHITECTURE.md`,
+    /// "Fail-safes"): an autopilot without fresh guidance holding wings level at its altitude and
+    /// airspeed, the sim without fresh actuator commands holding an aircraft's trim, the MPC
+    /// without fresh states not planning.
     pub failsafe_entries: u64,
     /// Cycles run in the fail-safe.
     pub failsafe_cycles: u64,
@@ -661,9 +643,8 @@ pub enum ControlCode {
 }
 
 /// A command from the launcher to the processes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[repr(C)]
-#[type_name("formation::ControlSample")]
 pub struct ControlSample {
     /// Stamp.
     pub stamp: Stamp,
@@ -700,9 +681,8 @@ pub enum ProcessState {
 }
 
 /// A process's report of its state to the launcher.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[repr(C)]
-#[type_name("formation::StatusSample")]
 pub struct StatusSample {
     /// Stamp.
     pub stamp: Stamp,
@@ -732,9 +712,8 @@ impl StatusSample {
 pub const MAX_SOLVES: usize = MAX_VEHICLES;
 
 /// One MPC cycle, as the MPC process reports it for the run report: what each QP solve did.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C)]
-#[type_name("formation::MpcCycleSample")]
 pub struct MpcCycleSample {
     /// Stamp; its source is the state tick the cycle started from.
     pub stamp: Stamp,

@@ -9,33 +9,26 @@
 //! Realtime: tick k is released at t_0 + k T on CLOCK_MONOTONIC (absolute, no drift); the sim
 //! publishes the states, waits for each autopilot's command up to a window after the release
 //! (its deadline), holds the previous command for one that is late (counted), and steps. An
-//! aircraft without a fresh command for [`ACTUATOR_STALE_PERIODS`] periods (its autopilot dead
+//! aircraft without a fresh command for [`ACTUATOR_STALE_PERIODS`](shared::schedule::ACTUATOR_STALE_PERIODS) periods (its autopilot dead
 //! or hung) flies its trim controls until one comes (the fail-safe, counted).
 
-use crate::aircraft::Aircraft;
-use crate::fleet::start_plant;
-use shared::ActuatorCommand;
-use shared::failsafe::{Freshness, StalenessWatch};
-use shared::ipc::{Checked, Outbox, RunIpc, Topic, traffic};
-use shared::loop_stats::{CycleTimes, LoopAccount, Schedule};
-use shared::process::{
+use plant::Aircraft;
+use plant::start_plant;
+use runtime::ipc::{Checked, Outbox, RunIpc, traffic};
+use runtime::process::{
     ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
     publish_stats, sleep_until_ns, wait_for, wait_until,
 };
+use shared::ActuatorCommand;
+use shared::failsafe::{Freshness, StalenessWatch};
+use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{ActuatorSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns};
+use shared::schedule::{ACTUATOR_STALE_PERIODS, ACTUATOR_WINDOW_DIVISOR, Schedule};
+use shared::topic::Topic;
 use std::time::Duration;
 
-/// In realtime an autopilot's command must reach the sim within 1/this of the period after the
-/// state's release (1 ms at 200 Hz) to be applied over that period.
-pub const ACTUATOR_WINDOW_DIVISOR: u64 = 5;
-
-/// In realtime an aircraft whose newest command answered a state older than this many periods
-/// (20 ms at 200 Hz: its autopilot missed four windows in a row) flies its trim controls until a
-/// fresh command comes: the sim's fail-safe, counted.
-pub const ACTUATOR_STALE_PERIODS: u64 = 4;
-
 /// Ticks the sim may run ahead of the launcher's recording in lockstep (well inside a
-/// subscriber's queue of [`shared::ipc::SUBSCRIBER_BUFFER`] samples).
+/// subscriber's queue of [`runtime::ipc::SUBSCRIBER_BUFFER`] samples).
 pub const RECORD_WINDOW: u64 = 128;
 
 /// Runs the sim process to the end of the run; `Ok` after a clean finish.
@@ -55,7 +48,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     let (mut plants, trims): (Vec<Aircraft>, Vec<ActuatorCommand>) = (0..n)
         .map(|i| start_plant(&scenario, i))
         .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| ProcessError::Failed(e.to_string()))?
+        .map_err(ProcessError::failed("building the plants"))?
         .into_iter()
         .unzip();
     let period_s = scenario.rates.autopilot_period_s;
@@ -64,18 +57,18 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
 
     let ipc = RunIpc::open(&args.namespace, "sim_proc", n)?;
     let mut states: Vec<Outbox<VehicleStateSample>> = (0..n as u32)
-        .map(|i| ipc.publisher(Topic::State(i), true))
+        .map(|i| ipc.publisher(Topic::state(i), true))
         .collect::<Result<_, _>>()?;
     let mut actuators: Vec<Checked<ActuatorSample>> = (0..n as u32)
-        .map(|i| ipc.subscriber(Topic::Actuator(i), true))
+        .map(|i| ipc.subscriber(Topic::actuator(i), true))
         .collect::<Result<_, _>>()?;
-    let mut stats = ipc.publisher(Topic::LoopStats(LoopKind::Sim, 0), false)?;
+    let mut stats = ipc.publisher(Topic::loop_stats(LoopKind::Sim, 0), false)?;
     let mut link = LauncherLink::open(&ipc, LoopKind::Sim, 0)?;
-    shared::process::apply_realtime_setup(args, "sim_proc", LoopKind::Sim, &scenario.realtime);
+    runtime::process::apply_realtime_setup(args, "sim_proc", LoopKind::Sim, &scenario.realtime);
     let start_ns = link.ready_and_wait_for_start(timeout, None)?;
     // From here on iceoryx2's per-sample control block (and any other small block) comes from
     // the fixed pool, not the system heap.
-    shared::alloc_count::serve_small_blocks_from_pool();
+    runtime::alloc_count::serve_small_blocks_from_pool();
     let schedule = Schedule {
         start_ns,
         period_ns,
@@ -180,7 +173,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 }
                 let applied = plant
                     .fly_period(command.as_ref(), steps_per_period)
-                    .map_err(|e| ProcessError::Failed(format!("vehicle {i}: {e}")))?;
+                    .map_err(|e| ProcessError::failed(format!("vehicle {i}"))(e))?;
                 // A non-finite command cannot pass validation; one the plant still refuses is
                 // counted and the previous one held.
                 if command.is_some() && !applied {
@@ -201,7 +194,7 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
                 sim_time_ns: sim_ns,
                 input_age_ns: Some(monotonic_ns().saturating_sub(oldest_input)),
             });
-            account.note_allocations(shared::alloc_count::counts());
+            account.note_allocations(runtime::alloc_count::counts());
             account.note_failsafe(&command_watches);
             if (k + 1).is_multiple_of(stats_every) {
                 note_traffic(&mut account, &states, &actuators);
@@ -274,6 +267,6 @@ struct Cli {
 /// an exit status.
 pub fn process_main() -> std::process::ExitCode {
     let cli = <Cli as clap::Parser>::parse();
-    shared::process::set_process_name("sim_proc");
-    shared::process::exit_code("sim_proc", run(&cli.args))
+    runtime::process::set_process_name("sim_proc");
+    runtime::process::exit_code("sim_proc", run(&cli.args))
 }

@@ -824,7 +824,7 @@ fn at_waypoint(waypoint: &Option<usize>) -> String {
 }
 
 impl Scenario {
-    /// Distance below which two aircraft count as collided (m): 3.0 (issue 3).
+    /// Distance below which two aircraft count as collided (m): 3.0, the same in every scenario.
     pub const COLLISION_DISTANCE_M: f64 = 3.0;
 
     /// Parses and validates a scenario. `file_name` is only used in error messages.

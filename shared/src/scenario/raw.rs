@@ -31,7 +31,7 @@ pub(super) struct RawScenario {
     pub realtime: RawRealtime,
 }
 
-/// `[realtime]`: the process stack's real-time setup (DESIGN section 4).
+/// `[realtime]`: the process stack's real-time setup (`docs/ARCHITECTURE.md`, "Real-time setup").
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawRealtime {
@@ -143,7 +143,7 @@ impl Default for RawVehicles {
     }
 }
 
-/// Three aircraft: the default triangle of the design (DESIGN section 1).
+/// Three aircraft: the default formation, a triangle of a leader and two wingmen.
 fn default_count() -> usize {
     3
 }
@@ -248,7 +248,8 @@ fn default_seed() -> u64 {
     1
 }
 
-/// DESIGN section 3: physics 1 kHz, autopilot 200 Hz, MPC 10 Hz.
+/// `[rates]`: physics 1 kHz, autopilot 200 Hz, MPC 10 Hz by default (`docs/ARCHITECTURE.md`,
+/// "Data flow and rates").
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawRates {
@@ -330,8 +331,8 @@ impl Default for RawMpc {
     }
 }
 
-/// 20 steps of 0.5 s: a 10 s horizon sees 250 m ahead at 25 m/s, several seconds before an
-/// obstacle as DESIGN section 3 asks.
+/// 20 steps of 0.5 s: a 10 s horizon sees 250 m ahead at 25 m/s, so the MPC sees an obstacle
+/// several seconds before the aircraft reach it.
 fn default_prediction_step_s() -> f64 {
     0.5
 }

@@ -12,6 +12,7 @@
 //! request the pool cannot serve (too big, over-aligned, pool full) goes to the system heap and
 //! is counted there, so a loop that does allocate for real still shows it.
 
+use shared::loop_stats::AllocationCounts;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::UnsafeCell;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -147,17 +148,6 @@ unsafe impl GlobalAlloc for CountingAllocator {
 /// the pool).
 pub fn serve_small_blocks_from_pool() {
     ARMED.store(true, Ordering::Relaxed);
-}
-
-/// What the allocator has done in this process so far.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct AllocationCounts {
-    /// Calls that reached the system heap (allocations and reallocations).
-    pub heap: u64,
-    /// Blocks served by the pool.
-    pub pool: u64,
-    /// The most pool blocks in use at once.
-    pub pool_high_water: u64,
 }
 
 /// The counts so far (all zero forever where the counting allocator is not the global one).

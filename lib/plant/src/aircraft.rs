@@ -1,16 +1,16 @@
 //! The plant: one aircraft's rigid body, its forces and the wind it flies through, advanced by RK4
 //! at a fixed physics step.
 
-use crate::air_data::{WindSample, vehicle_state};
-use crate::forces::{ForcesMoments, forces_moments};
-use crate::rigid_body::{MassProperties, derivatives, rk4_step};
-use crate::state::RigidBodyState;
 use crate::wind::WindModel;
+use aircraft_model::air_data::{WindSample, vehicle_state};
+use aircraft_model::forces::{ForcesMoments, forces_moments};
+use aircraft_model::rigid_body::{MassProperties, derivatives, rk4_step};
+use aircraft_model::state::RigidBodyState;
 use shared::aircraft::ControlLimits;
 use shared::{ActuatorCommand, AircraftParams, ParamsError, VehicleState};
 use thiserror::Error;
 
-/// Default physics step (s): 1 kHz, design notes section 3.
+/// Default physics step (s): 1 kHz (`docs/ARCHITECTURE.md`, "Data flow and rates").
 pub const DEFAULT_PHYSICS_STEP_S: f64 = 0.001;
 
 /// Why a plant could not be built or stepped.
@@ -203,7 +203,8 @@ mod tests {
     use super::*;
     use nalgebra::{Quaternion, Vector3};
 
-    /// Design notes 7.1: the reference point and its published forces, moments and derivatives.
+    /// Case 1 of the forces-and-moments check in Beard & McLain's `mavsim` code: the reference
+    /// point and the forces, moments and derivatives published with it.
     fn reference() -> (RigidBodyState, ActuatorCommand) {
         let state = RigidBodyState {
             position_ned_m: Vector3::new(0.0, 0.0, -100.0),

@@ -2,14 +2,18 @@
 //! with the launcher's overrides, the ready/start/done handshake with the launcher, waiting for an
 //! input while watching for a stop, and reading CLOCK_MONOTONIC.
 
-use crate::formation::Architecture;
-use crate::ipc::{Checked, IpcError, Outbox, RunIpc, Sample, Topic};
-use crate::loop_stats::LoopAccount;
-use crate::samples::{
+use crate::ipc::{Checked, IpcError, Outbox, RunIpc};
+use nix::sys::mman::{MlockAllFlags, mlockall};
+use nix::sys::time::TimeSpec;
+use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
+use shared::formation::Architecture;
+use shared::loop_stats::LoopAccount;
+use shared::samples::{
     ControlCode, ControlSample, LoopKind, LoopStatsSample, ProcessState, Stamp, StatusSample,
 };
-use crate::scenario::{MpcMode, RealtimeSpec, Scenario};
-use crate::shipped::{self, LoadError};
+use shared::scenario::{MpcMode, RealtimeSpec, Scenario};
+use shared::shipped::{self, LoadError};
+use shared::topic::{Sample, Topic};
 use std::time::Duration;
 use thiserror::Error;
 
@@ -166,9 +170,27 @@ pub enum ProcessError {
     /// The launcher asked to stop.
     #[error("stopped by the launcher")]
     Stopped,
-    /// The computation itself failed.
-    #[error("{0}")]
-    Failed(String),
+    /// The law itself (plant, autopilot or MPC) failed.
+    #[error("{what}: {source}")]
+    Failed {
+        /// What was being done.
+        what: String,
+        /// The law's error.
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
+}
+
+impl ProcessError {
+    /// A map from a law's error to [`ProcessError::Failed`], saying what was being done.
+    pub fn failed<E: std::error::Error + Send + Sync + 'static>(
+        what: impl Into<String>,
+    ) -> impl FnOnce(E) -> ProcessError {
+        let what = what.into();
+        move |e| ProcessError::Failed {
+            what,
+            source: Box::new(e),
+        }
+    }
 }
 
 impl ProcessArgs {
@@ -207,34 +229,23 @@ impl ProcessArgs {
 /// CLOCK_MONOTONIC now (ns): the clock every process stamps with, so stamps compare across
 /// processes.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into the timespec we own; CLOCK_MONOTONIC always exists on
-    // Linux.
-    unsafe {
-        libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts);
-    }
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+    // CLOCK_MONOTONIC always exists on Linux, and clock_gettime cannot fail for it.
+    let ts = clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or(TimeSpec::new(0, 0));
+    ts.tv_sec() as u64 * 1_000_000_000 + ts.tv_nsec() as u64
 }
 
-/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (an absolute release: no drift).
+/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (an absolute release: no drift). An
+/// interruption by a signal returns early, which the caller's loop handles.
 pub fn sleep_until_ns(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: clock_nanosleep reads the timespec we own; a null remainder is allowed with
-    // TIMER_ABSTIME. An interruption by a signal returns early, which the caller's loop handles.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
+    let deadline = TimeSpec::new(
+        (deadline_ns / 1_000_000_000) as libc::time_t,
+        (deadline_ns % 1_000_000_000) as libc::c_long,
+    );
+    let _ = clock_nanosleep(
+        ClockId::CLOCK_MONOTONIC,
+        ClockNanosleepFlags::TIMER_ABSTIME,
+        &deadline,
+    );
 }
 
 /// A process's link to the launcher: its status outbox and the control inbox.
@@ -261,8 +272,8 @@ impl LauncherLink {
     /// Opens the status and control ports of process `kind` number `instance`.
     pub fn open(ipc: &RunIpc, kind: LoopKind, instance: u32) -> Result<Self, ProcessError> {
         Ok(Self {
-            status: ipc.publisher(Topic::Status(kind, instance), true)?,
-            control: ipc.subscriber(Topic::Control, true)?,
+            status: ipc.publisher(Topic::status(kind, instance), true)?,
+            control: ipc.subscriber(Topic::control(), true)?,
             kind,
             instance,
             stop: false,
@@ -398,11 +409,10 @@ pub fn exit_code(process: &str, result: Result<(), ProcessError>) -> std::proces
 
 /// Sets the name `ps` and `top` show for this process (Linux's 15-character comm).
 pub fn set_process_name(name: &str) {
-    let mut bytes: Vec<u8> = name.bytes().filter(|&b| b != 0).take(15).collect();
-    bytes.push(0);
-    // SAFETY: PR_SET_NAME reads a NUL-terminated string of at most 16 bytes, which `bytes` is.
-    unsafe {
-        libc::prctl(libc::PR_SET_NAME, bytes.as_ptr() as libc::c_ulong, 0, 0, 0);
+    let bytes: Vec<u8> = name.bytes().filter(|&b| b != 0).take(15).collect();
+    if let Ok(name) = std::ffi::CString::new(bytes) {
+        // A name the kernel refuses leaves the executable's own: nothing to report.
+        let _ = nix::sys::prctl::set_name(&name);
     }
 }
 
@@ -458,31 +468,20 @@ pub fn apply_realtime_setup(
     let priority = args.priority.unwrap_or(defaults.priorities.of(kind));
     let cpu = args.cpu.or(defaults.pin.map(|p| p.of(kind)));
     let mut refused: Vec<String> = Vec::new();
-    // SAFETY: prctl with PR_SET_TIMERSLACK takes one integer argument.
-    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) } != 0 {
-        refused.push(format!("timer slack ({})", std::io::Error::last_os_error()));
+    if let Err(e) = nix::sys::prctl::set_timerslack(1) {
+        refused.push(format!("timer slack ({e})"));
     }
-    if args.sched_idle {
-        let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this process.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) } != 0 {
-            refused.push(format!("SCHED_IDLE ({})", std::io::Error::last_os_error()));
-        }
+    if args.sched_idle
+        && let Err(e) = set_scheduler(Policy::Idle)
+    {
+        refused.push(format!("SCHED_IDLE ({e})"));
     }
     if args.rt {
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
-        // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is this process.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            refused.push(format!(
-                "SCHED_FIFO {priority} ({})",
-                std::io::Error::last_os_error()
-            ));
+        if let Err(e) = set_scheduler(Policy::Fifo(priority)) {
+            refused.push(format!("SCHED_FIFO {priority} ({e})"));
         }
-        // SAFETY: mlockall takes flags only.
-        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-            refused.push(format!("mlockall ({})", std::io::Error::last_os_error()));
+        if let Err(e) = mlockall(MlockAllFlags::MCL_CURRENT | MlockAllFlags::MCL_FUTURE) {
+            refused.push(format!("mlockall ({e})"));
         }
         prefault_stack();
     }
@@ -497,6 +496,32 @@ pub fn apply_realtime_setup(
             refused.join(", ")
         );
     }
+}
+
+/// A scheduling policy (Linux applies it to the calling thread).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Policy {
+    /// SCHED_IDLE: runs only when nothing else wants the CPU.
+    Idle,
+    /// SCHED_FIFO at this priority (1 to 99).
+    Fifo(i32),
+}
+
+/// Sets the calling thread's scheduling policy (a single-threaded process's). nix has no
+/// `sched_setscheduler`, so this is the runtime's one direct libc call.
+pub fn set_scheduler(policy: Policy) -> std::io::Result<()> {
+    let (class, priority) = match policy {
+        Policy::Idle => (libc::SCHED_IDLE, 0),
+        Policy::Fifo(p) => (libc::SCHED_FIFO, p),
+    };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: sched_setscheduler reads the sched_param we own; pid 0 is the calling thread.
+    if unsafe { libc::sched_setscheduler(0, class, &param) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(())
 }
 
 /// How many CPUs this process may be pinned to (numbered from 0).

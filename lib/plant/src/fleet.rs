@@ -4,9 +4,9 @@
 //! their plants here, so both fly the same aircraft from the same start.
 
 use crate::aircraft::{Aircraft, PlantError};
-use crate::state::EulerAngles;
-use crate::trim::{TrimError, TrimRequest, trim};
 use crate::wind::{DrydenGust, DrydenParams, WindError, WindModel};
+use aircraft_model::state::EulerAngles;
+use aircraft_model::trim::{TrimError, TrimRequest, trim};
 use shared::ActuatorCommand;
 use shared::scenario::{GustLevel, Scenario};
 use thiserror::Error;

@@ -1,5 +1,6 @@
 //! The inner loop: successive loop closure from guidance commands (airspeed, course, altitude) to
-//! elevator, aileron, rudder and throttle (Beard & McLain chapter 6, design notes 7.2).
+//! elevator, aileron, rudder and throttle (Beard & McLain, "Small Unmanned Aircraft" (2012),
+//! chapter 6).
 //!
 //! ```text
 //! course chi_c --PI--> bank phi_c (+ roll feed-forward, +-30 deg) --PD, rate p--> aileron (+-45 deg)

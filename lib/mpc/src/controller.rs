@@ -27,6 +27,7 @@ use crate::problem::{
     AgentInput, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape, Tracking,
 };
 use nalgebra::{Vector2, Vector3};
+pub use shared::AltitudeLoopModel;
 use shared::formation::{Architecture, slot_to_ned};
 use shared::scenario::{MpcMode, Scenario};
 use shared::{GuidanceCommand, VehicleState};
@@ -106,35 +107,6 @@ pub struct MpcOutput {
     pub effective_time_s: f64,
     /// One record per QP solved this cycle (one centralized, or one per aircraft).
     pub solves: Vec<SolveRecord>,
-}
-
-/// How the autopilot's closed altitude loop answers an altitude command: the vertical channel of
-/// the guidance model. The launcher takes it from the autopilot's design.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AltitudeLoopModel {
-    /// Natural frequency (rad/s).
-    pub natural_frequency_rps: f64,
-    /// Damping ratio.
-    pub damping: f64,
-    /// Half-width of the autopilot's altitude band (m).
-    pub band_m: f64,
-}
-
-impl AltitudeLoopModel {
-    /// The altitude loop of the autopilot `design` gives for `params`: natural frequency
-    /// omega_theta / separation, its damping, and its band.
-    pub fn of_autopilot(
-        params: &shared::AircraftParams,
-        design: &autopilot_proc::DesignParams,
-    ) -> Result<Self, autopilot_proc::DesignError> {
-        let (gains, _) = autopilot_proc::design(params, design)?;
-        Ok(Self {
-            natural_frequency_rps: design.pitch_natural_frequency_rps
-                / design.altitude_bandwidth_separation,
-            damping: design.altitude_damping,
-            band_m: gains.altitude_band_m,
-        })
-    }
 }
 
 /// The formation MPC, for the whole formation or for one aircraft of it.

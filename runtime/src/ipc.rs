@@ -1,7 +1,7 @@
 //! The one place that opens iceoryx2 services: every process of a run calls [`RunIpc::open`] with
 //! the run's namespace and gets publishers and subscribers with identical QoS, so that no process
-//! can open a service with settings another refuses. This is the only module of `shared` that
-//! does IO.
+//! can open a service with settings another refuses. No other module of the workspace
+//! opens an iceoryx2 port.
 //!
 //! - Isolation: the namespace becomes iceoryx2's global prefix and its own root directory
 //!   (`/tmp/formation-<uid>/<namespace>/`, under a directory of mode 0700), so two runs (or two
@@ -21,16 +21,14 @@
 //! - Signals: nodes do not install iceoryx2's SIGINT/SIGTERM handler; the processes handle
 //!   signals themselves.
 
-use crate::samples::{
-    ActuatorSample, ControlSample, GuidanceSample, IpcCounts, LoopKind, LoopStatsSample,
-    MpcCycleSample, PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
-};
-use crate::scenario::MAX_VEHICLES;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use shared::samples::IpcCounts;
+use shared::scenario::MAX_VEHICLES;
+use shared::topic::{Sample, Topic};
 use std::fmt::Debug;
 use std::time::Duration;
 use thiserror::Error;
@@ -69,190 +67,28 @@ pub enum IpcError {
     },
 }
 
+/// A sample as iceoryx2 carries it: the same bytes (`repr(transparent)`), marked as safe to share
+/// between processes. Every [`Sample`] is `#[repr(C)]` of plain numbers and fixed-size arrays,
+/// which is what [`ZeroCopySend`] asks for, and keeps its wire name ([`Sample::TYPE_NAME`]), which
+/// iceoryx2 checks when a port opens a service.
+#[derive(Debug, Clone, Copy)]
+#[repr(transparent)]
+struct Shm<T>(T);
+
+// SAFETY: `T: Sample` is `#[repr(C)]`, holds only numbers and fixed-size arrays of them (no
+// pointer, reference or handle; `shared::samples` asserts each size at compile time), and
+// `Shm<T>` is transparent over it, so the bytes mean the same in every process of the run.
+unsafe impl<T: Sample> ZeroCopySend for Shm<T> {
+    unsafe fn type_name() -> &'static str {
+        T::TYPE_NAME
+    }
+}
+
 fn iox(what: impl Into<String>) -> impl FnOnce(&dyn Debug) -> IpcError {
     let what = what.into();
     move |e| IpcError::Iceoryx {
         what,
         detail: format!("{e:?}"),
-    }
-}
-
-/// Every stream of a run: what flows, and from which publisher. Every topic has one publishing
-/// process, so that sequence numbers per topic are meaningful.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Topic {
-    /// [`VehicleStateSample`]s of one aircraft, from the sim.
-    State(u32),
-    /// [`ActuatorSample`]s of one aircraft, from its autopilot.
-    Actuator(u32),
-    /// [`GuidanceSample`]s of one aircraft, from the MPC.
-    Guidance(u32),
-    /// [`PredictedPathSample`]s of one aircraft, from the MPC.
-    Path(u32),
-    /// [`LoopStatsSample`]s of one process's loop (kind, instance).
-    LoopStats(LoopKind, u32),
-    /// [`MpcCycleSample`]s of one MPC process (its instance).
-    MpcCycles(u32),
-    /// [`ControlSample`]s from the launcher to every process.
-    Control,
-    /// [`StatusSample`]s of one process (kind, instance).
-    Status(LoopKind, u32),
-}
-
-impl Topic {
-    /// The aircraft whose samples the topic carries, for one aircraft's topics.
-    pub fn vehicle(&self) -> Option<u32> {
-        match *self {
-            Topic::State(i) | Topic::Actuator(i) | Topic::Guidance(i) | Topic::Path(i) => Some(i),
-            _ => None,
-        }
-    }
-
-    /// The iceoryx2 service name.
-    pub fn service_name(&self) -> String {
-        match self {
-            Topic::State(i) => format!("formation/vehicle/{i}/state"),
-            Topic::Actuator(i) => format!("formation/vehicle/{i}/actuator"),
-            Topic::Guidance(i) => format!("formation/vehicle/{i}/guidance"),
-            Topic::Path(i) => format!("formation/vehicle/{i}/path"),
-            Topic::LoopStats(kind, i) => format!("formation/{}/{i}/loop_stats", kind.name()),
-            Topic::MpcCycles(i) => format!("formation/mpc/{i}/cycles"),
-            Topic::Control => "formation/control".to_string(),
-            Topic::Status(kind, i) => format!("formation/{}/{i}/status", kind.name()),
-        }
-    }
-}
-
-/// A sample type that crosses processes: its stamp and its validation.
-pub trait Sample: Debug + Copy + ZeroCopySend + 'static {
-    /// A short name for counters and messages.
-    const KIND: &'static str;
-    /// Its stamp.
-    fn stamp(&self) -> &Stamp;
-    /// Its stamp, for the outbox to set the epoch.
-    fn stamp_mut(&mut self) -> &mut Stamp;
-    /// The aircraft it is about, for samples of one aircraft's topic.
-    fn vehicle(&self) -> Option<u32> {
-        None
-    }
-    /// Checks a received sample for a run of `vehicle_count` aircraft.
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError>;
-}
-
-impl Sample for VehicleStateSample {
-    const KIND: &'static str = "vehicle_state";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        VehicleStateSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for ActuatorSample {
-    const KIND: &'static str = "actuator_command";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        ActuatorSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for GuidanceSample {
-    const KIND: &'static str = "guidance_command";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        GuidanceSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for PredictedPathSample {
-    const KIND: &'static str = "predicted_path";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        PredictedPathSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for LoopStatsSample {
-    const KIND: &'static str = "loop_stats";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        LoopStatsSample::validate(self)
-    }
-}
-
-impl Sample for MpcCycleSample {
-    const KIND: &'static str = "mpc_cycle";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        MpcCycleSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for ControlSample {
-    const KIND: &'static str = "control";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        self.code().map(|_| ())
-    }
-}
-
-impl Sample for StatusSample {
-    const KIND: &'static str = "status";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        LoopKind::from_code(self.kind)?;
-        self.state().map(|_| ())
     }
 }
 
@@ -291,8 +127,7 @@ pub fn run_config(namespace: &str) -> Result<Config, IpcError> {
 /// so that one user's runs (root's, say) never lock another out of `/tmp/iceoryx2`, and no other
 /// user can open a run's files.
 pub fn runs_dir() -> String {
-    // SAFETY: getuid cannot fail and touches no memory.
-    let uid = unsafe { libc::getuid() };
+    let uid = nix::unistd::getuid();
     format!("/tmp/formation-{uid}")
 }
 
@@ -311,8 +146,7 @@ fn ensure_private_dir(dir: &str) -> std::io::Result<()> {
         Err(e) => return Err(e),
     }
     let meta = std::fs::symlink_metadata(dir)?;
-    // SAFETY: getuid cannot fail and touches no memory.
-    let uid = unsafe { libc::getuid() };
+    let uid = nix::unistd::getuid().as_raw();
     if !meta.is_dir() || meta.uid() != uid {
         return Err(std::io::Error::other(format!(
             "{dir} is not a directory of this user's"
@@ -374,9 +208,9 @@ impl RunIpc {
 
     fn service<T: Sample>(
         &self,
-        topic: Topic,
+        topic: Topic<T>,
     ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Shm<T>, ()>,
         IpcError,
     > {
         let name = topic.service_name();
@@ -384,7 +218,7 @@ impl RunIpc {
             ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(&e))?;
         self.node
             .service_builder(&service_name)
-            .publish_subscribe::<T>()
+            .publish_subscribe::<Shm<T>>()
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
@@ -395,9 +229,9 @@ impl RunIpc {
             .map_err(|e| iox(format!("opening {name}"))(&e))
     }
 
-    fn event(
+    fn event<T>(
         &self,
-        topic: Topic,
+        topic: Topic<T>,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
         let name = format!("{}/ready", topic.service_name());
         let service_name =
@@ -414,9 +248,9 @@ impl RunIpc {
 
     /// A publisher of `topic`. With `wake`, every publish also notifies the topic's event, for
     /// subscribers that sleep until a sample arrives ([`Checked::wait`]).
-    pub fn publisher<T: Sample>(&self, topic: Topic, wake: bool) -> Result<Outbox<T>, IpcError> {
+    pub fn publisher<T: Sample>(&self, topic: Topic<T>, wake: bool) -> Result<Outbox<T>, IpcError> {
         let publisher = self
-            .service::<T>(topic)?
+            .service(topic)?
             .publisher_builder()
             .create()
             .map_err(|e| iox(format!("publisher of {}", topic.service_name()))(&e))?;
@@ -440,9 +274,13 @@ impl RunIpc {
     }
 
     /// A checked subscriber of `topic`. With `wake`, it can sleep until a sample arrives.
-    pub fn subscriber<T: Sample>(&self, topic: Topic, wake: bool) -> Result<Checked<T>, IpcError> {
+    pub fn subscriber<T: Sample>(
+        &self,
+        topic: Topic<T>,
+        wake: bool,
+    ) -> Result<Checked<T>, IpcError> {
         let subscriber = self
-            .service::<T>(topic)?
+            .service(topic)?
             .subscriber_builder()
             .create()
             .map_err(|e| iox(format!("subscriber of {}", topic.service_name()))(&e))?;
@@ -469,9 +307,9 @@ impl RunIpc {
 
 /// A publisher of one topic, counting what it sends.
 pub struct Outbox<T: Sample> {
-    publisher: Publisher<ipc::Service, T, ()>,
+    publisher: Publisher<ipc::Service, Shm<T>, ()>,
     notifier: Option<Notifier<ipc::Service>>,
-    topic: Topic,
+    topic: Topic<T>,
     published: u64,
     epoch_ns: u64,
 }
@@ -504,7 +342,7 @@ impl<T: Sample> Outbox<T> {
             .publisher
             .loan_uninit()
             .map_err(|e| iox(format!("loan on {}", self.topic.service_name()))(&e))?;
-        loan.write_payload(sample)
+        loan.write_payload(Shm(sample))
             .send()
             .map_err(|e| iox(format!("send on {}", self.topic.service_name()))(&e))?;
         self.published += 1;
@@ -521,7 +359,7 @@ impl<T: Sample> Outbox<T> {
     }
 
     /// The topic.
-    pub fn topic(&self) -> Topic {
+    pub fn topic(&self) -> Topic<T> {
         self.topic
     }
 }
@@ -562,9 +400,9 @@ pub struct Counts {
 
 /// A subscriber that checks every sample before handing it on.
 pub struct Checked<T: Sample> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
+    subscriber: Subscriber<ipc::Service, Shm<T>, ()>,
     listener: Option<Listener<ipc::Service>>,
-    topic: Topic,
+    topic: Topic<T>,
     vehicle_count: usize,
     /// The (epoch, sequence number) of the last accepted sample.
     last: Option<(u64, u64)>,
@@ -592,7 +430,7 @@ impl<T: Sample> Checked<T> {
             else {
                 return Ok(None);
             };
-            let value: T = *sample.payload();
+            let value: T = sample.payload().0;
             drop(sample);
             if let Some(v) = self.accept(value) {
                 return Ok(Some(v));
@@ -667,7 +505,7 @@ impl<T: Sample> Checked<T> {
     }
 
     /// The topic.
-    pub fn topic(&self) -> Topic {
+    pub fn topic(&self) -> Topic<T> {
         self.topic
     }
 }
@@ -733,8 +571,8 @@ pub fn run_files(namespace: &str) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ActuatorCommand;
-    use crate::samples::ActuatorSample;
+    use shared::ActuatorCommand;
+    use shared::samples::{ActuatorSample, Stamp};
 
     fn namespace(test: &str) -> String {
         format!("t{}_{test}", std::process::id())
@@ -762,12 +600,8 @@ mod tests {
         {
             let sender = RunIpc::open(&ns, "sender", 3).unwrap();
             let receiver = RunIpc::open(&ns, "receiver", 3).unwrap();
-            let mut inbox = receiver
-                .subscriber::<ActuatorSample>(Topic::Actuator(1), true)
-                .unwrap();
-            let mut outbox = sender
-                .publisher::<ActuatorSample>(Topic::Actuator(1), true)
-                .unwrap();
+            let mut inbox = receiver.subscriber(Topic::actuator(1), true).unwrap();
+            let mut outbox = sender.publisher(Topic::actuator(1), true).unwrap();
             outbox.publish(command(0, 0.5)).unwrap();
             outbox.publish(command(1, f64::NAN)).unwrap(); // invalid: dropped
             outbox.publish(command(3, 0.6)).unwrap(); // seq 2 lost
@@ -802,13 +636,9 @@ mod tests {
         let ns = namespace("epoch");
         {
             let receiver = RunIpc::open(&ns, "receiver", 3).unwrap();
-            let mut inbox = receiver
-                .subscriber::<ActuatorSample>(Topic::Actuator(1), false)
-                .unwrap();
+            let mut inbox = receiver.subscriber(Topic::actuator(1), false).unwrap();
             let old = RunIpc::open(&ns, "old", 3).unwrap();
-            let mut first = old
-                .publisher::<ActuatorSample>(Topic::Actuator(1), false)
-                .unwrap();
+            let mut first = old.publisher(Topic::actuator(1), false).unwrap();
             for seq in 0..5 {
                 first.publish(command(seq, 0.5)).unwrap();
             }
@@ -822,9 +652,7 @@ mod tests {
             // The restarted process joins later, so its epoch is later; it counts from 0 again.
             let new = RunIpc::open(&ns, "new", 3).unwrap();
             assert!(new.epoch_ns() > epoch);
-            let mut second = new
-                .publisher::<ActuatorSample>(Topic::Actuator(1), false)
-                .unwrap();
+            let mut second = new.publisher(Topic::actuator(1), false).unwrap();
             second.publish(command(0, 0.6)).unwrap();
             second.publish(command(1, 0.7)).unwrap();
             // A sample of the dead incarnation still on its way (its epoch, a later seq).
@@ -853,12 +681,8 @@ mod tests {
         let ns = namespace("perm");
         {
             let run = RunIpc::open(&ns, "owner", 3).unwrap();
-            let _outbox = run
-                .publisher::<ActuatorSample>(Topic::Actuator(0), true)
-                .unwrap();
-            let _inbox = run
-                .subscriber::<ActuatorSample>(Topic::Actuator(0), true)
-                .unwrap();
+            let _outbox = run.publisher(Topic::actuator(0), true).unwrap();
+            let _inbox = run.subscriber(Topic::actuator(0), true).unwrap();
             let mode = |p: &str| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
             assert_eq!(mode(&runs_dir()), 0o700, "{}", runs_dir());
             let shm: Vec<String> = run_files(&ns)
@@ -886,12 +710,8 @@ mod tests {
         {
             let run_a = RunIpc::open(&a, "a", 3).unwrap();
             let run_b = RunIpc::open(&b, "b", 3).unwrap();
-            let mut inbox_b = run_b
-                .subscriber::<ActuatorSample>(Topic::Actuator(1), false)
-                .unwrap();
-            let mut outbox_a = run_a
-                .publisher::<ActuatorSample>(Topic::Actuator(1), false)
-                .unwrap();
+            let mut inbox_b = run_b.subscriber(Topic::actuator(1), false).unwrap();
+            let mut outbox_a = run_a.publisher(Topic::actuator(1), false).unwrap();
             outbox_a.publish(command(0, 0.5)).unwrap();
             assert_eq!(inbox_b.take().unwrap(), None);
         }

@@ -430,7 +430,7 @@ mod tests {
         assert!(d.position_ned_mps.z.abs() < 1e-9);
     }
 
-    /// Issue 2 asks for convergence over Va in [18, 35] m/s, gamma in [-5, 5] deg, R none or at
+    /// Trim must converge over Va in [18, 35] m/s, gamma in [-5, 5] deg, R none or at
     /// least 150 m. Newton converges everywhere in that box; at the fast, climbing corner (Va = 35 m/s,
     /// gamma = 5 deg) the Aerosonde's motor cannot give the thrust (throttle 1.013 needed), and the
     /// request is refused with that reason. The test proves it is the motor, not the solver: with

@@ -2,11 +2,11 @@
 //! transfer functions at a design trim and a few design parameters (natural frequency, damping,
 //! bandwidth separation), each documented in [`DesignParams`].
 
+use aircraft_model::linear::{LinearModel, TransferFunctions, u as input, x as state};
+use aircraft_model::trim::{Trim, TrimError, TrimRequest, trim};
 use nalgebra::{Matrix4, Vector4};
 use serde::{Deserialize, Serialize};
-use shared::AircraftParams;
-use sim_proc::linear::{LinearModel, TransferFunctions, u as input, x as state};
-use sim_proc::trim::{Trim, TrimError, TrimRequest, trim};
+use shared::{AircraftParams, AltitudeLoopModel};
 use thiserror::Error;
 
 /// The choices a control engineer makes; the gains follow from them and the aircraft model.
@@ -385,6 +385,22 @@ pub fn design(
         },
         t,
     ))
+}
+
+/// The autopilot's closed altitude loop as the MPC's guidance model takes it: natural frequency
+/// omega_theta / separation, its damping, and the band of the design for `params`. The launcher
+/// computes it once and hands it to the MPC as data.
+pub fn altitude_loop_model(
+    params: &AircraftParams,
+    design_params: &DesignParams,
+) -> Result<AltitudeLoopModel, DesignError> {
+    let (gains, _) = design(params, design_params)?;
+    Ok(AltitudeLoopModel {
+        natural_frequency_rps: design_params.pitch_natural_frequency_rps
+            / design_params.altitude_bandwidth_separation,
+        damping: design_params.altitude_damping,
+        band_m: gains.altitude_band_m,
+    })
 }
 
 #[cfg(test)]

@@ -15,7 +15,7 @@
 //! it integrates over one step), so the gust's RMS equals sigma whatever the step. The filters use
 //! the nominal airspeed given at construction, as Beard & McLain do.
 
-use crate::air_data::WindSample;
+use aircraft_model::air_data::WindSample;
 use nalgebra::{Matrix2, Matrix4, RowVector2, SymmetricEigen, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -38,12 +38,12 @@ impl DrydenParams {
         sigma_mps: [0.0; 3],
         length_m: [200.0, 200.0, 50.0],
     };
-    /// Light turbulence at low altitude (design notes 7.3, MIL-F-8785C).
+    /// Light turbulence at low altitude (MIL-F-8785C).
     pub const LIGHT: Self = Self {
         sigma_mps: [1.06, 1.06, 0.7],
         length_m: [200.0, 200.0, 50.0],
     };
-    /// Moderate turbulence at low altitude (design notes 7.3).
+    /// Moderate turbulence at low altitude (MIL-F-8785C).
     pub const MODERATE: Self = Self {
         sigma_mps: [2.12, 2.12, 1.4],
         length_m: [200.0, 200.0, 50.0],
