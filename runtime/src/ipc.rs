@@ -189,7 +189,7 @@ impl RunIpc {
         Ok(Self {
             node,
             vehicle_count,
-            epoch_ns: crate::process::monotonic_ns(),
+            epoch_ns: crate::clock::monotonic_ns(),
         })
     }
 

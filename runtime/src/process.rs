@@ -2,10 +2,9 @@
 //! with the launcher's overrides, the ready/start/done handshake with the launcher, waiting for an
 //! input while watching for a stop, and reading CLOCK_MONOTONIC.
 
+pub use crate::clock::{monotonic_ns, sleep_until_ns};
 use crate::ipc::{Checked, IpcError, Outbox, RunIpc};
 use nix::sys::mman::{MlockAllFlags, mlockall};
-use nix::sys::time::TimeSpec;
-use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
 use shared::formation::Architecture;
 use shared::loop_stats::LoopAccount;
 use shared::samples::{
@@ -224,28 +223,6 @@ impl ProcessArgs {
             )))
         }
     }
-}
-
-/// CLOCK_MONOTONIC now (ns): the clock every process stamps with, so stamps compare across
-/// processes.
-pub fn monotonic_ns() -> u64 {
-    // CLOCK_MONOTONIC always exists on Linux, and clock_gettime cannot fail for it.
-    let ts = clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or(TimeSpec::new(0, 0));
-    ts.tv_sec() as u64 * 1_000_000_000 + ts.tv_nsec() as u64
-}
-
-/// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (an absolute release: no drift). An
-/// interruption by a signal returns early, which the caller's loop handles.
-pub fn sleep_until_ns(deadline_ns: u64) {
-    let deadline = TimeSpec::new(
-        (deadline_ns / 1_000_000_000) as libc::time_t,
-        (deadline_ns % 1_000_000_000) as libc::c_long,
-    );
-    let _ = clock_nanosleep(
-        ClockId::CLOCK_MONOTONIC,
-        ClockNanosleepFlags::TIMER_ABSTIME,
-        &deadline,
-    );
 }
 
 /// A process's link to the launcher: its status outbox and the control inbox.

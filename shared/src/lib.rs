@@ -13,6 +13,7 @@ pub mod altitude_loop;
 pub mod command;
 pub mod failsafe;
 pub mod formation;
+pub mod limits;
 pub mod loop_stats;
 pub mod route;
 pub mod samples;

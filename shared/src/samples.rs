@@ -11,7 +11,7 @@
 //! in-process run exactly. [`validate`](VehicleStateSample::validate) checks what a subscriber
 //! receives: finite values and an aircraft index in range.
 
-use crate::scenario::{MAX_HORIZON, MAX_VEHICLES};
+use crate::limits::{MAX_HORIZON, MAX_VEHICLES};
 use crate::{ActuatorCommand, GuidanceCommand, VehicleState};
 use nalgebra::Vector3;
 use thiserror::Error;

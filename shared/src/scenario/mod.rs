@@ -154,12 +154,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use thiserror::Error;
 
-/// The most aircraft a scenario may have.
-pub const MAX_VEHICLES: usize = 16;
-
-/// The longest prediction horizon (steps) a scenario may ask for; far beyond what a real-time QP
-/// at 10 Hz can carry, so it only stops absurd values from reaching the solver.
-pub const MAX_HORIZON: usize = 200;
+pub use crate::limits::{MAX_HORIZON, MAX_VEHICLES};
 
 /// The fastest physics rate a scenario may ask for (Hz): a 10 us step, a hundred times finer than
 /// the default 1 ms, which RK4 on this plant already resolves; faster only makes runs endless.

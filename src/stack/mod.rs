@@ -1,0 +1,487 @@
+//! The launcher of the multi-process stack: it starts sim_proc, one autopilot_proc per aircraft
+//! and the MPC (one mpc_proc, or one per aircraft decentralized) under a fresh iceoryx2
+//! namespace, waits until each reports ready, starts them, records every state and MPC cycle
+//! they publish, and at the end (the run's end, a failure, Ctrl-C or SIGTERM) stops them, reaps
+//! them and removes the run's iceoryx2 files. The recording goes through the same metrics and
+//! report code as the in-process run.
+//!
+//! The processes are this same executable started under another name (argv[0] `sim_proc`,
+//! `autopilot_proc`, `mpc_proc`; see `main.rs`), so `cargo run` needs to build nothing else and
+//! `ps` shows each by name; the workspace also builds them as their own binaries for running by
+//! hand.
+
+mod fault_book;
+mod procs;
+mod recording;
+mod supervise;
+mod tables;
+
+pub use tables::{faults_table, loops_table};
+
+use crate::faults::{FaultRecord, FaultSpec, RestartPolicy};
+use crate::formation_run::Recording;
+use crate::progress::RunProgress;
+use crate::runlog::Recorder;
+use crate::soak::ResourceReport;
+use fault_book::Restarter;
+use procs::{Exited, Proc, reap};
+use recording::Inboxes;
+use runtime::ipc::{IpcError, Outbox, RunIpc, remove_run_files};
+use runtime::process::{
+    ArchitectureArg, ClockArg, ModeArg, arg_name, monotonic_ns, untraced_stamp,
+};
+use shared::samples::{ControlCode, ControlSample, IpcCounts, LoopKind, LoopStatsSample};
+use shared::scenario::{MpcMode, PerProcess, Scenario};
+use shared::topic::Topic;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+use supervise::Supervisor;
+use thiserror::Error;
+
+/// Why a stack run failed.
+#[derive(Debug, Error)]
+pub enum StackError {
+    /// IPC failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A process could not be started.
+    #[error("cannot start {name}: {source}")]
+    Spawn {
+        /// The process.
+        name: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A process ended badly.
+    #[error("{name} failed: {detail}")]
+    Process {
+        /// The process.
+        name: String,
+        /// Its exit status or report.
+        detail: String,
+    },
+    /// The autopilot could not be designed for the scenario's aircraft (the MPC needs its
+    /// altitude loop).
+    #[error(transparent)]
+    Design(Box<crate::formation_run::RunError>),
+    /// Something did not happen in time.
+    #[error("timed out waiting for {0}")]
+    Timeout(String),
+    /// The run was interrupted (Ctrl-C or SIGTERM) before it started.
+    #[error("interrupted before the run started; the processes were stopped")]
+    Interrupted,
+    /// A recorded stream has a hole.
+    #[error("the recording lost {0}")]
+    Lost(String),
+}
+
+/// How the launcher names the run's settings to its processes.
+#[derive(Debug, Clone)]
+pub struct StackSpec {
+    /// The scenario as the user named it (a shipped name or a path).
+    pub scenario: String,
+    /// `--mode` given, if any.
+    pub mode: Option<ModeArg>,
+    /// `--architecture` given, if any.
+    pub architecture: Option<ArchitectureArg>,
+    /// Simulated seconds to fly.
+    pub duration_s: f64,
+    /// Seconds a process or the launcher waits for an expected sample before giving up.
+    pub timeout_s: f64,
+    /// How time advances.
+    pub clock: ClockArg,
+    /// Real-time setup in every process (SCHED_FIFO, mlockall, pre-faulted stack).
+    pub rt: bool,
+    /// SCHED_FIFO priorities with `rt`.
+    pub priorities: PerProcess<i32>,
+    /// CPUs to pin to.
+    pub pins: Option<PerProcess<usize>>,
+    /// Start no process: wait in this namespace for processes started by hand (the launcher
+    /// prints their command lines), then run and record them as usual.
+    pub attach: Option<String>,
+    /// Run in this namespace instead of a fresh one (for a test that injects samples into the
+    /// live run).
+    pub namespace: Option<String>,
+    /// Restart a process that dies or hangs under this policy (realtime only); without it a
+    /// death fails the run.
+    pub restart: Option<RestartPolicy>,
+    /// Inject faults (`formation soak --faults`).
+    pub faults: Option<FaultSpec>,
+    /// Wall seconds a process runs before its memory and descriptors are watched.
+    pub warmup_s: f64,
+}
+
+/// Runs the stack process this executable was started as, if its name (argv[0]) is one:
+/// `sim_proc`, `autopilot_proc` or `mpc_proc`. The launcher starts every process as its own
+/// executable under those names, so any binary that launches the stack calls this first.
+pub fn run_as_named_process() -> Option<std::process::ExitCode> {
+    let argv0 = std::env::args_os().next().and_then(|a| {
+        std::path::Path::new(&a)
+            .file_name()
+            .map(|f| f.to_string_lossy().into_owned())
+    });
+    match argv0.as_deref() {
+        Some("sim_proc") => Some(sim_proc::process_loop::process_main()),
+        Some("autopilot_proc") => Some(autopilot_proc::process_loop::process_main()),
+        Some("mpc_proc") => Some(mpc_proc::process_loop::process_main()),
+        _ => None,
+    }
+}
+
+/// The final loop statistics of every process of a stack run.
+#[derive(Debug, Clone)]
+pub struct StackStats {
+    /// One per process incarnation: its name and its last LoopStats sample (a restarted
+    /// process's earlier incarnations are named with their number and `died`).
+    pub loops: Vec<(String, LoopStatsSample)>,
+    /// Every fault: injected, or a death or hang the launcher noticed.
+    pub faults: Vec<FaultRecord>,
+    /// Restarts made.
+    pub restarts: usize,
+    /// Samples lost (every subscriber's count) outside and inside fault windows (a fault's
+    /// window runs from it to one second after its recovery).
+    pub lost_outside_faults: u64,
+    /// See `lost_outside_faults`.
+    pub lost_inside_faults: u64,
+    /// Memory and descriptors of every process incarnation, and the launcher's (`launcher`).
+    pub resources: Vec<ResourceReport>,
+    /// The run's files still present after the launcher's cleanup at exit.
+    pub files_left: Vec<String>,
+    /// The run was cut short by Ctrl-C or SIGTERM: the recording ends where it stopped.
+    pub interrupted: bool,
+    /// The launcher's own receiving, per sample kind ([`shared::samples::IPC_KINDS`] order).
+    pub launcher_ipc: [IpcCounts; 4],
+}
+
+/// Routes SIGINT and SIGTERM to the flag the launcher polls, so that it stops its processes and
+/// cleans up instead of dying with them running. Registered once per process; every run clears
+/// the flag when it starts.
+fn interrupted() -> &'static Arc<AtomicBool> {
+    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+    FLAG.get_or_init(|| {
+        let flag = Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&flag)) {
+                eprintln!("formation: warning: cannot catch signal {signal}: {e}");
+            }
+        }
+        flag
+    })
+}
+
+fn unique_namespace() -> String {
+    format!(
+        "formation_{}_{}",
+        std::process::id(),
+        monotonic_ns() % 1_000_000_000
+    )
+}
+
+impl StackSpec {
+    /// The command line every process gets.
+    fn args(&self, namespace: &str) -> Vec<String> {
+        let mut a = vec![
+            "--scenario".to_string(),
+            self.scenario.clone(),
+            "--namespace".into(),
+            namespace.into(),
+            "--clock".into(),
+            arg_name(self.clock),
+            "--duration".into(),
+            format!("{}", self.duration_s),
+            "--timeout".into(),
+            format!("{}", self.timeout_s),
+        ];
+        if let Some(m) = self.mode {
+            a.extend(["--mode".into(), arg_name(m)]);
+        }
+        if let Some(ar) = self.architecture {
+            a.extend(["--architecture".into(), arg_name(ar)]);
+        }
+        a
+    }
+
+    /// The real-time setup of a process of `kind`.
+    fn rt_args(&self, kind: LoopKind) -> Vec<String> {
+        let mut a = Vec::new();
+        if self.rt {
+            a.extend([
+                "--rt".into(),
+                "--priority".into(),
+                self.priorities.of(kind).to_string(),
+            ]);
+        } else if kind == LoopKind::Mpc && self.clock == ClockArg::Realtime {
+            // Without priorities, the MPC takes the CPU only when the 200 Hz loops leave it.
+            a.push("--sched-idle".into());
+        }
+        if let Some(pins) = self.pins {
+            a.extend(["--cpu".into(), pins.of(kind).to_string()]);
+        }
+        a
+    }
+}
+
+/// Flies `scenario` (named to the processes by `spec`) as separate processes on `spec.clock`.
+pub fn run(
+    scenario: &Scenario,
+    spec: &StackSpec,
+    on_progress: &mut dyn FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
+) -> Result<(Recording, StackStats), StackError> {
+    interrupted().store(false, Ordering::SeqCst);
+    let namespace = spec
+        .attach
+        .clone()
+        .or_else(|| spec.namespace.clone())
+        .unwrap_or_else(unique_namespace);
+    // --rt: CPUs kept out of deep idle for the run (released when the file closes).
+    let _awake = if spec.rt {
+        match runtime::process::hold_cpus_awake() {
+            Ok(f) => Some(f),
+            Err(e) => {
+                eprintln!(
+                    "formation: warning: cannot keep the CPUs out of deep idle \
+                     (/dev/cpu_dma_latency: {e}); wake-ups will be slower"
+                );
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let result = fly(scenario, spec, &namespace, on_progress, recorder);
+    // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
+    let cleaned = remove_run_files(&namespace);
+    let (recording, mut stats) = result?;
+    cleaned?;
+    stats.files_left = runtime::ipc::run_files(&namespace);
+    Ok((recording, stats))
+}
+
+/// One process the launcher starts: what it runs as and its own arguments.
+struct Planned {
+    /// argv[0]: `sim_proc`, `autopilot_proc` or `mpc_proc`.
+    argv0: &'static str,
+    kind: LoopKind,
+    instance: u32,
+    /// Its own arguments (`--vehicle i`), before the run's common ones.
+    own: Vec<String>,
+}
+
+impl Planned {
+    /// One process of its kind goes by its name, one of several adds its instance.
+    fn name(&self) -> String {
+        if self.own.is_empty() {
+            self.argv0.to_string()
+        } else {
+            format!("{} {}", self.argv0, self.instance)
+        }
+    }
+}
+
+/// Who runs: the sim, one autopilot per aircraft, and the MPC (one, or one per aircraft).
+fn plan_processes(scenario: &Scenario) -> Vec<Planned> {
+    let n = scenario.vehicles.len() as u32;
+    let vehicle = |i: u32| vec!["--vehicle".to_string(), i.to_string()];
+    let mut plan = vec![Planned {
+        argv0: "sim_proc",
+        kind: LoopKind::Sim,
+        instance: 0,
+        own: Vec::new(),
+    }];
+    plan.extend((0..n).map(|i| Planned {
+        argv0: "autopilot_proc",
+        kind: LoopKind::Autopilot,
+        instance: i,
+        own: vehicle(i),
+    }));
+    match scenario.mpc.mode {
+        MpcMode::Centralized => plan.push(Planned {
+            argv0: "mpc_proc",
+            kind: LoopKind::Mpc,
+            instance: 0,
+            own: Vec::new(),
+        }),
+        MpcMode::Decentralized => plan.extend((0..n).map(|i| Planned {
+            argv0: "mpc_proc",
+            kind: LoopKind::Mpc,
+            instance: i,
+            own: vehicle(i),
+        })),
+    }
+    plan
+}
+
+/// The launcher's subscriptions to what it records and counts.
+fn open_inboxes(
+    ipc: &RunIpc,
+    scenario: &Scenario,
+    clock: ClockArg,
+    plan: &[Planned],
+) -> Result<Inboxes, IpcError> {
+    let vehicles = || 0..scenario.vehicles.len() as u32;
+    Ok(Inboxes {
+        // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls
+        // in realtime: a listener costs the sim one notification per state it publishes.
+        states: vehicles()
+            .map(Topic::state)
+            .map(|t| ipc.subscriber(t, t == Topic::state(0) && clock == ClockArg::Lockstep))
+            .collect::<Result<_, _>>()?,
+        cycles: plan
+            .iter()
+            .filter(|p| p.kind == LoopKind::Mpc)
+            .map(|p| ipc.subscriber(Topic::mpc_cycles(p.instance), false))
+            .collect::<Result<_, _>>()?,
+        actuators: vehicles()
+            .map(|i| ipc.subscriber(Topic::actuator(i), false))
+            .collect::<Result<_, _>>()?,
+        guidance: vehicles()
+            .map(|i| ipc.subscriber(Topic::guidance(i), false))
+            .collect::<Result<_, _>>()?,
+        paths: vehicles()
+            .map(|i| ipc.subscriber(Topic::path(i), false))
+            .collect::<Result<_, _>>()?,
+    })
+}
+
+/// The MPC's own arguments: the autopilot's altitude loop, handed to it as data (it links no
+/// autopilot).
+fn mpc_args(scenario: &Scenario) -> Result<[String; 2], StackError> {
+    let altitude_loop = crate::formation_run::altitude_loop_model(scenario)
+        .map_err(|e| StackError::Design(Box::new(e)))?;
+    Ok([
+        "--altitude-loop".to_string(),
+        format!(
+            "{},{},{}",
+            altitude_loop.natural_frequency_rps, altitude_loop.damping, altitude_loop.band_m
+        ),
+    ])
+}
+
+/// Starts every planned process (or, attaching, prints the command lines to start them by
+/// hand). On a failed start the processes already started are returned with the error.
+fn start_processes(
+    ipc: &RunIpc,
+    scenario: &Scenario,
+    spec: &StackSpec,
+    namespace: &str,
+    exe: &std::path::Path,
+) -> Result<(Vec<Proc>, Option<StackError>), StackError> {
+    let plan = plan_processes(scenario);
+    let common = spec.args(namespace);
+    let mpc_args = mpc_args(scenario)?;
+    let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
+    if spec.attach.is_some() {
+        println!("Waiting for these processes, started by hand, to report ready:");
+    }
+    for planned in plan {
+        let kind = planned.kind;
+        let args: Vec<String> = planned
+            .own
+            .iter()
+            .chain(&common)
+            .cloned()
+            .chain(spec.rt_args(kind))
+            .chain(mpc_args.iter().filter(|_| kind == LoopKind::Mpc).cloned())
+            .collect();
+        let mut proc = Proc::new(
+            planned.name(),
+            (kind, planned.instance),
+            (planned.argv0.to_string(), args),
+            (
+                ipc.subscriber(Topic::status(kind, planned.instance), true)?,
+                ipc.subscriber(Topic::loop_stats(kind, planned.instance), false)?,
+            ),
+        );
+        if spec.attach.is_some() {
+            println!("  {} {}", planned.argv0, proc.args.join(" "));
+            procs.push(proc);
+            continue;
+        }
+        match proc.spawn(exe, &[]) {
+            Ok(()) => procs.push(proc),
+            Err(e) => return Ok((procs, Some(e))),
+        }
+    }
+    Ok((procs, None))
+}
+
+fn fly(
+    scenario: &Scenario,
+    spec: &StackSpec,
+    namespace: &str,
+    on_progress: &mut dyn FnMut(&RunProgress),
+    recorder: &mut dyn Recorder,
+) -> Result<(Recording, StackStats), StackError> {
+    let ipc = RunIpc::open(namespace, "launcher", scenario.vehicles.len())?;
+    let mut control: Outbox<ControlSample> = ipc.publisher(Topic::control(), true)?;
+    let mut inboxes = open_inboxes(&ipc, scenario, spec.clock, &plan_processes(scenario))?;
+    let exe = std::env::current_exe().map_err(|source| StackError::Spawn {
+        name: "formation".into(),
+        source,
+    })?;
+    let (mut procs, spawn_error) = start_processes(&ipc, scenario, spec, namespace, &exe)?;
+    // Restarts and faults are for the realtime stack the launcher started itself.
+    let restart = spec
+        .restart
+        .as_ref()
+        .filter(|_| spec.clock == ClockArg::Realtime && spec.attach.is_none());
+    let outcome = match spawn_error {
+        Some(e) => Err(e),
+        None => Supervisor {
+            scenario,
+            spec,
+            procs: &mut procs,
+            control: &mut control,
+            inboxes: &mut inboxes,
+            restarter: restart.map(|policy| Restarter {
+                policy,
+                ipc: &ipc,
+                exe: &exe,
+                hang_ns: (runtime::process::HANG_AFTER_S * 1e9) as u64,
+            }),
+            on_progress,
+            recorder,
+        }
+        .run(),
+    };
+    if outcome.is_err() {
+        let _ = send_control(&mut control, ControlCode::Stop, 0);
+    }
+    reap(&mut procs, Duration::from_secs(10));
+    let (recording, loops) = outcome?;
+    for p in &procs {
+        match p.exit {
+            Some(Exited::Status(s)) if s.success() => {}
+            Some(Exited::Gone) => {}
+            Some(Exited::Status(s)) => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: format!("exited with {s}"),
+                });
+            }
+            None => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: "did not exit and was killed".into(),
+                });
+            }
+        }
+    }
+    Ok((recording, loops))
+}
+
+/// Sends `code` with its `value` to every process.
+fn send_control(
+    control: &mut Outbox<ControlSample>,
+    code: ControlCode,
+    value: u64,
+) -> Result<(), IpcError> {
+    control.publish(ControlSample {
+        stamp: untraced_stamp(control.published(), 0),
+        code: code as u32,
+        reserved: 0,
+        value,
+    })
+}

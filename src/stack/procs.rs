@@ -1,0 +1,315 @@
+//! The process table: every process of a run with its current incarnation and what is left of
+//! the earlier ones; starting, signalling, killing and reaping them; reading their status and
+//! heartbeats.
+
+use super::StackError;
+use crate::faults::RestartHistory;
+use crate::runlog::Recorder;
+use crate::soak::{ResourceReport, ResourceTrack};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use runtime::ipc::Checked;
+use runtime::process::monotonic_ns;
+use shared::samples::{LoopKind, LoopStatsSample, ProcessState, StatusSample};
+use std::os::unix::process::CommandExt;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// A fail-safe spell as a process's heartbeats tell it: when it began and, once over, when it
+/// ended (CLOCK_MONOTONIC, ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct FailsafeSpell {
+    /// When the process entered its fail-safe.
+    pub(super) entered_ns: u64,
+    /// When it left it, if it has.
+    pub(super) left_ns: Option<u64>,
+}
+
+/// One process of the run (its current incarnation, and what is left of the earlier ones).
+pub(super) struct Proc {
+    pub(super) name: String,
+    pub(super) kind: LoopKind,
+    pub(super) instance: u32,
+    /// argv[0] and the arguments it was started with, to start it again.
+    pub(super) argv0: String,
+    pub(super) args: Vec<String>,
+    /// None for a process started by hand (`--attach`): its pid comes with its status.
+    pub(super) child: Option<Child>,
+    pub(super) pid: Option<u32>,
+    pub(super) status: Checked<StatusSample>,
+    pub(super) stats: Checked<LoopStatsSample>,
+    pub(super) ready: bool,
+    pub(super) done: bool,
+    pub(super) final_stats: Option<LoopStatsSample>,
+    pub(super) exit: Option<Exited>,
+    /// 1 for the process first started, 2 after its first restart, and so on.
+    pub(super) incarnation: u32,
+    /// When this incarnation was started (CLOCK_MONOTONIC, ns).
+    pub(super) started_ns: u64,
+    /// When it reported ready, and when its last heartbeat (LoopStats sample) came.
+    pub(super) ready_ns: Option<u64>,
+    pub(super) heartbeat_ns: Option<u64>,
+    /// Its newest statistics (a killed incarnation's last word).
+    pub(super) last_stats: Option<LoopStatsSample>,
+    /// Its latest fail-safe spell, while it is alive.
+    pub(super) failsafe: Option<FailsafeSpell>,
+    /// Dead, to be started again at this time (ns).
+    pub(super) restart_at_ns: Option<u64>,
+    pub(super) history: RestartHistory,
+    /// Earlier incarnations: their names and last statistics.
+    pub(super) retired: Vec<(String, LoopStatsSample)>,
+    pub(super) resources: ResourceTrack,
+    pub(super) retired_resources: Vec<ResourceReport>,
+}
+
+/// How a process ended.
+#[derive(Debug, Clone, Copy)]
+pub(super) enum Exited {
+    /// A child of the launcher, with its exit status.
+    Status(std::process::ExitStatus),
+    /// A process started by hand is gone (its exit status goes to whoever started it).
+    Gone,
+}
+
+impl std::fmt::Display for Exited {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Status(s) => write!(f, "exited with {s}"),
+            Self::Gone => write!(f, "ended"),
+        }
+    }
+}
+
+impl Proc {
+    /// A process not started yet, that will run `argv0` with `args`, listening on its status
+    /// and heartbeat inboxes.
+    pub(super) fn new(
+        name: String,
+        (kind, instance): (LoopKind, u32),
+        (argv0, args): (String, Vec<String>),
+        (status, stats): (Checked<StatusSample>, Checked<LoopStatsSample>),
+    ) -> Self {
+        Self {
+            name,
+            kind,
+            instance,
+            argv0,
+            args,
+            child: None,
+            pid: None,
+            status,
+            stats,
+            ready: false,
+            done: false,
+            final_stats: None,
+            exit: None,
+            incarnation: 1,
+            started_ns: monotonic_ns(),
+            ready_ns: None,
+            heartbeat_ns: None,
+            last_stats: None,
+            failsafe: None,
+            restart_at_ns: None,
+            history: RestartHistory::default(),
+            retired: Vec::new(),
+            resources: ResourceTrack::default(),
+            retired_resources: Vec::new(),
+        }
+    }
+
+    /// Notices the process's end, if it has ended.
+    pub(super) fn check_exit(&mut self) -> Option<Exited> {
+        if self.exit.is_none() {
+            self.exit = match (&mut self.child, self.pid) {
+                (Some(child), _) => child.try_wait().ok().flatten().map(Exited::Status),
+                (None, Some(pid)) if !alive(pid) => Some(Exited::Gone),
+                (None, _) => None,
+            };
+        }
+        self.exit
+    }
+
+    /// Sends `signal` to the process (if it is still running).
+    pub(super) fn signal(&self, signal: Signal) {
+        if let (Some(pid), None) = (self.pid, self.exit) {
+            // A process that is already gone has nothing left to signal.
+            let _ = kill(Pid::from_raw(pid as i32), signal);
+        }
+    }
+
+    /// Ends the process at once.
+    pub(super) fn kill(&mut self) {
+        match (&mut self.child, self.pid) {
+            (Some(child), _) => {
+                let _ = child.kill();
+                let _ = child.wait();
+            }
+            (None, Some(pid)) => {
+                let _ = kill(Pid::from_raw(pid as i32), Signal::SIGKILL);
+            }
+            (None, None) => {}
+        }
+    }
+
+    /// The name of this incarnation in the deadline table.
+    pub(super) fn incarnation_name(&self) -> String {
+        if self.incarnation == 1 {
+            self.name.clone()
+        } else {
+            format!("{} #{}", self.name, self.incarnation)
+        }
+    }
+
+    /// Starts the process (again): this executable under its argv[0], with `extra` arguments.
+    pub(super) fn spawn(
+        &mut self,
+        exe: &std::path::Path,
+        extra: &[String],
+    ) -> Result<(), StackError> {
+        let child = Command::new(exe)
+            .arg0(&self.argv0)
+            .args(&self.args)
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .spawn()
+            .map_err(|source| StackError::Spawn {
+                name: self.name.clone(),
+                source,
+            })?;
+        self.pid = Some(child.id());
+        self.child = Some(child);
+        self.started_ns = monotonic_ns();
+        Ok(())
+    }
+
+    /// Files this incarnation away after its death, and makes ready for the next.
+    pub(super) fn retire(&mut self) {
+        let name = format!("{} (died)", self.incarnation_name());
+        if let Some(s) = self.last_stats {
+            self.retired.push((name.clone(), s));
+        }
+        self.retired_resources.push(self.resources.report(&name));
+        self.resources = ResourceTrack::default();
+        self.incarnation += 1;
+        self.child = None;
+        self.pid = None;
+        self.ready = false;
+        self.done = false;
+        self.final_stats = None;
+        self.exit = None;
+        self.ready_ns = None;
+        self.heartbeat_ns = None;
+        self.last_stats = None;
+    }
+
+    /// Every incarnation's newest statistics: the dead ones' last and the living one's.
+    pub(super) fn all_stats(&self) -> impl Iterator<Item = &LoopStatsSample> {
+        self.retired
+            .iter()
+            .map(|(_, s)| s)
+            .chain(self.last_stats.iter())
+    }
+
+    /// Reads the status and heartbeats that have come, and notices an exit. True if the process
+    /// died (ended before finishing its loop, or ended badly) since the last call.
+    fn poll(&mut self, now: u64, recorder: &mut dyn Recorder) -> Result<bool, StackError> {
+        while let Some(s) = self.status.take()? {
+            match s.state() {
+                Ok(ProcessState::Ready) => {
+                    self.ready = true;
+                    self.ready_ns = Some(now);
+                    self.pid.get_or_insert(s.pid);
+                }
+                Ok(ProcessState::Done) => self.done = true,
+                Ok(ProcessState::Failed) => {
+                    return Err(StackError::Process {
+                        name: self.name.clone(),
+                        detail: "reported a failure (see its message above)".into(),
+                    });
+                }
+                Err(_) => {}
+            }
+        }
+        while let Some(s) = self.stats.take()? {
+            if s.kind == self.kind as u32 && s.instance == self.instance {
+                self.heartbeat_ns = Some(now);
+                self.last_stats = Some(s);
+                self.failsafe = (s.failsafe_entered_ns != 0).then_some(FailsafeSpell {
+                    entered_ns: s.failsafe_entered_ns,
+                    left_ns: (s.failsafe_left_ns != 0).then_some(s.failsafe_left_ns),
+                });
+                if s.is_final == 1 {
+                    self.final_stats = Some(s);
+                }
+                if recorder.enabled() {
+                    recorder.loop_stats(&self.incarnation_name(), &s);
+                }
+            }
+        }
+        let seen = self.exit.is_some();
+        let died_now = match self.check_exit() {
+            Some(Exited::Status(status)) => !self.done || !status.success(),
+            Some(Exited::Gone) => !self.done,
+            None => false,
+        };
+        if self.exit.is_some() {
+            self.failsafe = None;
+        }
+        Ok(died_now && !seen)
+    }
+}
+
+/// Reads every process's status and statistics, and notices exits; returns the processes that
+/// died (exited before finishing their loop) since the last call.
+pub(super) fn poll_processes(
+    procs: &mut [Proc],
+    recorder: &mut dyn Recorder,
+) -> Result<Vec<usize>, StackError> {
+    let now = monotonic_ns();
+    let mut died = Vec::new();
+    for (i, p) in procs.iter_mut().enumerate() {
+        if p.poll(now, recorder)? {
+            died.push(i);
+        }
+    }
+    Ok(died)
+}
+
+/// Whether a process with this pid exists and has not ended (a zombie, ended but not yet
+/// reaped by whoever started it, counts as ended).
+fn alive(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        // The state follows the parenthesised command name, which may itself hold spaces.
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().next())
+            .is_some_and(|state| state != "Z" && state != "X"),
+        Err(_) => false,
+    }
+}
+
+/// Waits for every child to exit, killing those still running after `grace`.
+pub(super) fn reap(procs: &mut [Proc], grace: Duration) {
+    let began = monotonic_ns();
+    loop {
+        let mut running = false;
+        for p in procs.iter_mut() {
+            // One started by hand that never reported is nothing to wait for.
+            let unknown = p.child.is_none() && p.pid.is_none();
+            if p.check_exit().is_none() && !unknown {
+                running = true;
+            }
+        }
+        if !running {
+            return;
+        }
+        if monotonic_ns() - began > grace.as_nanos() as u64 {
+            for p in procs.iter_mut().filter(|p| p.exit.is_none()) {
+                p.kill();
+            }
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}

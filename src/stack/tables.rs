@@ -1,0 +1,83 @@
+//! The tables a stack run prints after its summary: every loop's deadline accounting with the
+//! end-to-end latencies and the sample accounting, and the faults.
+
+use super::StackStats;
+use crate::faults::FaultRecord;
+
+/// The deadline table of a stack run: one row per process loop, then the end-to-end latencies
+/// and the sample accounting.
+pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String {
+    let us = |ns: u64| ns as f64 / 1e3;
+    let mut out = String::from(
+        "loop                        period   cycles  misses skipped    late  exec p50/p99/max (us)        jitter p99 (us) fail-safe\n",
+    );
+    for (name, s) in &stats.loops {
+        out.push_str(&format!(
+            "{:<26} {:>5.0} ms {:>8} {:>7} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1} {:>9}\n",
+            name,
+            s.period_ns as f64 / 1e6,
+            s.cycles,
+            s.deadline_misses,
+            s.skipped_releases,
+            s.late_inputs,
+            us(s.execution.p50),
+            us(s.execution.p99),
+            us(s.execution.max),
+            us(s.jitter.p99),
+            s.failsafe_entries,
+        ));
+    }
+    if let Some(l) = &report.latency_us {
+        for (name, p) in [
+            ("state -> actuator", &l.state_to_actuator),
+            ("state -> guidance", &l.state_to_guidance),
+        ] {
+            out.push_str(&format!(
+                "latency {name:<18} p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us\n",
+                p.p50, p.p99, p.p999, p.max
+            ));
+        }
+    }
+    if let Some(ipc) = &report.ipc {
+        for (kind, c) in ipc {
+            out.push_str(&format!(
+                "ipc {kind:<22} published {}, received {}, invalid {}, lost {}\n",
+                c.published, c.received, c.dropped_invalid, c.lost
+            ));
+        }
+    }
+    out
+}
+
+/// The faults of a stack run, one line each (empty without faults).
+pub fn faults_table(faults: &[FaultRecord]) -> String {
+    if faults.is_empty() {
+        return String::new();
+    }
+    let secs = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |s| format!("{s:.3}"));
+    let mut out = String::from(
+        "fault                    process                 at (s) detected rejoined recovered  fail-safe: process entered/for (s)\n",
+    );
+    for f in faults {
+        let spells: Vec<String> = f
+            .failsafe
+            .iter()
+            .map(|s| format!("{} {:.3}/{:.2}", s.process, s.entered_after_s, s.duration_s))
+            .collect();
+        out.push_str(&format!(
+            "{:<24} {:<22} {:>7.1} {:>8} {:>8} {:>9}  {}\n",
+            f.what,
+            f.process,
+            f.at_s,
+            secs(f.detected_after_s),
+            secs(f.rejoined_after_s),
+            secs(f.recovered_after_s),
+            if spells.is_empty() {
+                "none".to_string()
+            } else {
+                spells.join(", ")
+            }
+        ));
+    }
+    out
+}
