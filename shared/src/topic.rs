@@ -119,62 +119,6 @@ impl<T> Topic<T> {
     }
 }
 
-impl Topic<VehicleStateSample> {
-    /// One aircraft's states, from the sim.
-    pub const fn state(vehicle: u32) -> Self {
-        Self::of(Stream::State(vehicle))
-    }
-}
-
-impl Topic<ActuatorSample> {
-    /// One aircraft's actuator commands, from its autopilot.
-    pub const fn actuator(vehicle: u32) -> Self {
-        Self::of(Stream::Actuator(vehicle))
-    }
-}
-
-impl Topic<GuidanceSample> {
-    /// One aircraft's guidance commands, from the MPC.
-    pub const fn guidance(vehicle: u32) -> Self {
-        Self::of(Stream::Guidance(vehicle))
-    }
-}
-
-impl Topic<PredictedPathSample> {
-    /// One aircraft's predicted path, from the MPC.
-    pub const fn path(vehicle: u32) -> Self {
-        Self::of(Stream::Path(vehicle))
-    }
-}
-
-impl Topic<LoopStatsSample> {
-    /// The heartbeats of one process's loop.
-    pub const fn loop_stats(kind: LoopKind, instance: u32) -> Self {
-        Self::of(Stream::LoopStats(kind, instance))
-    }
-}
-
-impl Topic<MpcCycleSample> {
-    /// The cycle records of one MPC process.
-    pub const fn mpc_cycles(instance: u32) -> Self {
-        Self::of(Stream::MpcCycles(instance))
-    }
-}
-
-impl Topic<ControlSample> {
-    /// The launcher's control stream to every process.
-    pub const fn control() -> Self {
-        Self::of(Stream::Control)
-    }
-}
-
-impl Topic<StatusSample> {
-    /// The status stream of one process.
-    pub const fn status(kind: LoopKind, instance: u32) -> Self {
-        Self::of(Stream::Status(kind, instance))
-    }
-}
-
 /// A sample type that crosses processes: its names, its stamp and its validation. Every sample
 /// type is `#[repr(C)]` of plain numbers and fixed-size arrays (no pointer, no heap), so its bytes
 /// mean the same in every process; the transports rely on that.
@@ -196,127 +140,109 @@ pub trait Sample: Debug + Copy + Send + 'static {
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError>;
 }
 
-impl Sample for VehicleStateSample {
-    const TYPE_NAME: &'static str = "formation::VehicleStateSample";
-    const KIND: &'static str = "vehicle_state";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        VehicleStateSample::validate(self, vehicle_count)
-    }
+/// Each sample type's stream constructor and its [`Sample`] impl, from one line each: its
+/// counter name, whether it is about one aircraft, the topic constructor and the check on
+/// receipt. The wire name is `formation::` and the type's name.
+macro_rules! streams {
+    ($(
+        $(#[$doc:meta])*
+        $sample:ident: $kind:literal, $scope:ident,
+        fn $ctor:ident($($arg:ident: $ty:ty),*) = $stream:expr,
+        validate |$s:ident, $n:ident| $check:expr;
+    )*) => {$(
+        impl Topic<$sample> {
+            $(#[$doc])*
+            pub const fn $ctor($($arg: $ty),*) -> Self {
+                Self::of($stream)
+            }
+        }
+
+        impl Sample for $sample {
+            const KIND: &'static str = $kind;
+            const TYPE_NAME: &'static str = concat!("formation::", stringify!($sample));
+            fn stamp(&self) -> &Stamp {
+                &self.stamp
+            }
+            fn stamp_mut(&mut self) -> &mut Stamp {
+                &mut self.stamp
+            }
+            streams!(@vehicle $scope);
+            fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
+                let ($s, $n) = (self, vehicle_count);
+                $check
+            }
+        }
+    )*};
+    (@vehicle per_vehicle) => {
+        fn vehicle(&self) -> Option<u32> {
+            Some(self.vehicle)
+        }
+    };
+    (@vehicle run_wide) => {};
 }
 
-impl Sample for ActuatorSample {
-    const TYPE_NAME: &'static str = "formation::ActuatorSample";
-    const KIND: &'static str = "actuator_command";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        ActuatorSample::validate(self, vehicle_count)
-    }
+streams! {
+    /// One aircraft's states, from the sim.
+    VehicleStateSample: "vehicle_state", per_vehicle,
+    fn state(vehicle: u32) = Stream::State(vehicle),
+    validate |s, n| s.validate(n);
+
+    /// One aircraft's actuator commands, from its autopilot.
+    ActuatorSample: "actuator_command", per_vehicle,
+    fn actuator(vehicle: u32) = Stream::Actuator(vehicle),
+    validate |s, n| s.validate(n);
+
+    /// One aircraft's guidance commands, from the MPC.
+    GuidanceSample: "guidance_command", per_vehicle,
+    fn guidance(vehicle: u32) = Stream::Guidance(vehicle),
+    validate |s, n| s.validate(n);
+
+    /// One aircraft's predicted path, from the MPC.
+    PredictedPathSample: "predicted_path", per_vehicle,
+    fn path(vehicle: u32) = Stream::Path(vehicle),
+    validate |s, n| s.validate(n);
+
+    /// The heartbeats of one process's loop.
+    LoopStatsSample: "loop_stats", run_wide,
+    fn loop_stats(kind: LoopKind, instance: u32) = Stream::LoopStats(kind, instance),
+    validate |s, _n| s.validate();
+
+    /// The cycle records of one MPC process.
+    MpcCycleSample: "mpc_cycle", run_wide,
+    fn mpc_cycles(instance: u32) = Stream::MpcCycles(instance),
+    validate |s, n| s.validate(n);
+
+    /// The launcher's control stream to every process.
+    ControlSample: "control", run_wide,
+    fn control() = Stream::Control,
+    validate |s, _n| s.code().map(|_| ());
+
+    /// The status stream of one process.
+    StatusSample: "status", run_wide,
+    fn status(kind: LoopKind, instance: u32) = Stream::Status(kind, instance),
+    validate |s, _n| {
+        LoopKind::from_code(s.kind)?;
+        s.state().map(|_| ())
+    };
 }
 
-impl Sample for GuidanceSample {
-    const TYPE_NAME: &'static str = "formation::GuidanceSample";
-    const KIND: &'static str = "guidance_command";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        GuidanceSample::validate(self, vehicle_count)
-    }
-}
+#[cfg(test)]
+mod tests {
+    use super::*;
 
-impl Sample for PredictedPathSample {
-    const TYPE_NAME: &'static str = "formation::PredictedPathSample";
-    const KIND: &'static str = "predicted_path";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn vehicle(&self) -> Option<u32> {
-        Some(self.vehicle)
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        PredictedPathSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for LoopStatsSample {
-    const TYPE_NAME: &'static str = "formation::LoopStatsSample";
-    const KIND: &'static str = "loop_stats";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        LoopStatsSample::validate(self)
-    }
-}
-
-impl Sample for MpcCycleSample {
-    const TYPE_NAME: &'static str = "formation::MpcCycleSample";
-    const KIND: &'static str = "mpc_cycle";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, vehicle_count: usize) -> Result<(), SampleError> {
-        MpcCycleSample::validate(self, vehicle_count)
-    }
-}
-
-impl Sample for ControlSample {
-    const TYPE_NAME: &'static str = "formation::ControlSample";
-    const KIND: &'static str = "control";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        self.code().map(|_| ())
-    }
-}
-
-impl Sample for StatusSample {
-    const TYPE_NAME: &'static str = "formation::StatusSample";
-    const KIND: &'static str = "status";
-    fn stamp(&self) -> &Stamp {
-        &self.stamp
-    }
-    fn stamp_mut(&mut self) -> &mut Stamp {
-        &mut self.stamp
-    }
-    fn validate(&self, _vehicle_count: usize) -> Result<(), SampleError> {
-        LoopKind::from_code(self.kind)?;
-        self.state().map(|_| ())
+    #[test]
+    fn every_sample_keeps_its_wire_name_and_counter_name() {
+        assert_eq!(
+            VehicleStateSample::TYPE_NAME,
+            "formation::VehicleStateSample"
+        );
+        assert_eq!(StatusSample::TYPE_NAME, "formation::StatusSample");
+        assert_eq!(ActuatorSample::KIND, "actuator_command");
+        assert_eq!(
+            Topic::loop_stats(LoopKind::Mpc, 2).service_name(),
+            "formation/mpc/2/loop_stats"
+        );
+        assert_eq!(Topic::control().vehicle(), None);
+        assert_eq!(Topic::guidance(4).vehicle(), Some(4));
     }
 }
