@@ -8,7 +8,7 @@
 //!
 //! Realtime: released by the arrival of its state (an event wake-up), it takes the newest
 //! guidance that has arrived and answers at once; its deadline is the sim's actuator window.
-//! Guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`](shared::schedule::GUIDANCE_STALE_PERIODS) MPC periods is stale: the
+//! Guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`] MPC periods is stale: the
 //! autopilot then holds wings level at its altitude and airspeed (its fail-safe, counted) until
 //! fresh guidance comes.
 

@@ -139,9 +139,9 @@ impl LoopAccount {
         self.failsafe = (entries, cycles, entered, left);
     }
 
-    /// Notes the process's allocation counts (from [`crate::alloc_count::counts`]) after a
-    /// cycle: the counts when the loop reaches steady state are the baseline the sample reports
-    /// against.
+    /// Notes the process's allocation counts (from the process runtime's `alloc_count::counts`)
+    /// after a cycle: the counts when the loop reaches steady state are the baseline the sample
+    /// reports against.
     pub fn note_allocations(&mut self, allocations: AllocationCounts) {
         if self.allocations_at_steady_state.is_none()
             && self.cycles >= crate::samples::STEADY_STATE_AFTER

@@ -590,8 +590,9 @@ pub struct LoopStatsSample {
     /// Calls into the system heap the process made in its steady-state loop (after its first
     /// [`STEADY_STATE_AFTER`] cycles); `u64::MAX` if not counted.
     pub steady_state_allocations: u64,
-    /// Small blocks the steady-state loop took from the process's fixed pool instead
-    /// ([`crate::alloc_count`]; iceoryx2 takes one per sample sent); `u64::MAX` if not counted.
+    /// Small blocks the steady-state loop took from the process's fixed pool instead (the
+    /// process runtime's `alloc_count`; iceoryx2 takes one per sample sent); `u64::MAX` if not
+    /// counted.
     pub steady_state_pool_blocks: u64,
     /// The most pool blocks in use at once, over the whole run.
     pub pool_high_water_blocks: u64,

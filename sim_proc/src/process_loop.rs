@@ -1,4 +1,4 @@
-//! The sim process: the scenario's plants ([`crate::fleet`]) behind iceoryx2. This module is the
+//! The sim process: the scenario's plants ([`plant::fleet`]) behind iceoryx2. This module is the
 //! thin IO loop around the pure plant; the plant itself never sees IPC or a clock.
 //!
 //! Lockstep (the sim is the clock master): at tick k it publishes every aircraft's state (seq k),
@@ -9,7 +9,7 @@
 //! Realtime: tick k is released at t_0 + k T on CLOCK_MONOTONIC (absolute, no drift); the sim
 //! publishes the states, waits for each autopilot's command up to a window after the release
 //! (its deadline), holds the previous command for one that is late (counted), and steps. An
-//! aircraft without a fresh command for [`ACTUATOR_STALE_PERIODS`](shared::schedule::ACTUATOR_STALE_PERIODS) periods (its autopilot dead
+//! aircraft without a fresh command for [`ACTUATOR_STALE_PERIODS`] periods (its autopilot dead
 //! or hung) flies its trim controls until one comes (the fail-safe, counted).
 
 use plant::Aircraft;

@@ -5,7 +5,7 @@
 //! them and removes the run's iceoryx2 files. The recording goes through the same metrics and
 //! report code as the in-process run.
 //!
-//! The processes are this same executable started under another name (argv[0] `sim_proc`,
+//! The processes are this same executable started under another name (`argv[0]` `sim_proc`,
 //! `autopilot_proc`, `mpc_proc`; see `main.rs`), so `cargo run` needs to build nothing else and
 //! `ps` shows each by name; the workspace also builds them as their own binaries for running by
 //! hand.
@@ -112,7 +112,7 @@ pub struct StackSpec {
     pub warmup_s: f64,
 }
 
-/// Runs the stack process this executable was started as, if its name (argv[0]) is one:
+/// Runs the stack process this executable was started as, if its name (`argv[0]`) is one:
 /// `sim_proc`, `autopilot_proc` or `mpc_proc`. The launcher starts every process as its own
 /// executable under those names, so any binary that launches the stack calls this first.
 pub fn run_as_named_process() -> Option<std::process::ExitCode> {

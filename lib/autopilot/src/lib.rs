@@ -2,7 +2,7 @@
 //! guidance commands (airspeed, course, altitude, optional climb-rate and roll feed-forward) into
 //! elevator, aileron, rudder and throttle.
 //!
-//! Gains are not pasted constants: [`design`] derives them from the aircraft model's trim and
+//! Gains are not pasted constants: [`design()`] derives them from the aircraft model's trim and
 //! transfer functions (`aircraft_model`) and the design parameters in [`DesignParams`]; the
 //! altitude loop they give is what the MPC's guidance model is handed
 //! ([`altitude_loop_model`]). Pure: no IO, no clock, no IPC; [`Autopilot::step`] allocates

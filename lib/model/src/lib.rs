@@ -8,7 +8,7 @@
 //!
 //! Where to look: lift and drag in [`aero`], thrust in [`propulsion`], airspeed, alpha, beta and
 //! course in [`air_data`] (and only there), the equations of motion in [`rigid_body`], the sum of
-//! forces and moments in [`forces`], trim in [`trim`], A/B matrices and transfer functions in
+//! forces and moments in [`forces`], trim in [`mod@trim`], A/B matrices and transfer functions in
 //! [`linear`].
 //!
 //! ```
