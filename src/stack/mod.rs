@@ -362,13 +362,13 @@ fn mpc_args(scenario: &Scenario) -> Result<[String; 2], StackError> {
 /// Starts every planned process (or, attaching, prints the command lines to start them by
 /// hand). On a failed start the processes already started are returned with the error.
 fn start_processes(
+    plan: Vec<Planned>,
     ipc: &RunIpc,
     scenario: &Scenario,
     spec: &StackSpec,
     namespace: &str,
     exe: &std::path::Path,
 ) -> Result<(Vec<Proc>, Option<StackError>), StackError> {
-    let plan = plan_processes(scenario);
     let common = spec.args(namespace);
     let mpc_args = mpc_args(scenario)?;
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
@@ -416,12 +416,13 @@ fn fly(
 ) -> Result<(Recording, StackStats), StackError> {
     let ipc = RunIpc::open(namespace, "launcher", scenario.vehicles.len())?;
     let mut control: Outbox<ControlSample> = ipc.publisher(Topic::control(), true)?;
-    let mut inboxes = open_inboxes(&ipc, scenario, spec.clock, &plan_processes(scenario))?;
+    let plan = plan_processes(scenario);
+    let mut inboxes = open_inboxes(&ipc, scenario, spec.clock, &plan)?;
     let exe = std::env::current_exe().map_err(|source| StackError::Spawn {
         name: "formation".into(),
         source,
     })?;
-    let (mut procs, spawn_error) = start_processes(&ipc, scenario, spec, namespace, &exe)?;
+    let (mut procs, spawn_error) = start_processes(plan, &ipc, scenario, spec, namespace, &exe)?;
     // Restarts and faults are for the realtime stack the launcher started itself.
     let restart = spec
         .restart
