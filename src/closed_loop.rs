@@ -6,7 +6,9 @@
 //! in-process loop models an autopilot released by the state sample and answering at once).
 
 use aircraft_model::RigidBodyState;
-use autopilot::{Autopilot, AutopilotError, DesignParams, InnerTargets};
+use autopilot::{
+    Autopilot, AutopilotError, AutopilotNode, DesignParams, GuidanceInput, InnerTargets,
+};
 use plant::{Aircraft, PlantError, WindModel};
 use shared::{ActuatorCommand, AircraftParams, GuidanceCommand, VehicleState};
 use thiserror::Error;
@@ -70,7 +72,7 @@ pub struct LoopSample {
 #[derive(Debug, Clone)]
 pub struct ClosedLoop {
     plant: Aircraft,
-    autopilot: Autopilot,
+    autopilot: AutopilotNode,
     rates: LoopRates,
     refused_commands: u64,
 }
@@ -108,8 +110,12 @@ impl ClosedLoop {
         if rates.physics_steps_per_control == 0 {
             return Err(LoopError::NoPhysicsSteps);
         }
-        let mut autopilot = Autopilot::new(plant.params(), design, rates.control_period_s())?;
-        autopilot.reset(&plant.vehicle_state());
+        let mut autopilot = AutopilotNode::new(Autopilot::new(
+            plant.params(),
+            design,
+            rates.control_period_s(),
+        )?);
+        autopilot.start(&plant.vehicle_state());
         Ok(Self {
             plant,
             autopilot,
@@ -122,7 +128,7 @@ impl ClosedLoop {
     /// that diverges, ends the flight with the error.
     pub fn step(&mut self, guidance: &GuidanceCommand) -> Result<LoopSample, LoopError> {
         let state = self.plant.vehicle_state();
-        let actuators = self.autopilot.step(guidance, &state)?;
+        let actuators = self.autopilot.step(&state, GuidanceInput::new(*guidance))?;
         // A non-finite command is refused by the plant, which keeps its previous one; counted.
         if !self.plant.fly_period(
             Some(&actuators),
@@ -135,7 +141,7 @@ impl ClosedLoop {
             guidance: *guidance,
             actuators,
             applied: *self.plant.command(),
-            targets: *self.autopilot.targets(),
+            targets: *self.autopilot.law().targets(),
         })
     }
 
@@ -167,6 +173,6 @@ impl ClosedLoop {
 
     /// The autopilot.
     pub fn autopilot(&self) -> &Autopilot {
-        &self.autopilot
+        self.autopilot.law()
     }
 }

@@ -1,5 +1,6 @@
-//! The formation flown in one process on simulated time: one plant and autopilot per aircraft
-//! (the same [`ClosedLoop`] as the autopilot demo) and the formation MPC, stepped together.
+//! The in-process executor: the formation flown in one process on simulated time. It steps the
+//! same three nodes the process stack runs (the plant [`Fleet`], one [`AutopilotNode`] per
+//! aircraft, the [`FormationMpc`]) by the same [`Timeline`], on one thread.
 //! Deterministic: nothing here reads a clock except to measure compute time, which never feeds
 //! back into the flight.
 //!
@@ -11,14 +12,15 @@
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use crate::progress::RunProgress;
 use crate::runlog::{NoRecorder, Recorder};
-use autopilot::{DesignError, DesignParams};
+use autopilot::{AutopilotNode, DesignError, DesignParams, GuidanceInput};
 use hdrhistogram::Histogram;
 use mpc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
-use plant::{FleetError, start_plant};
+use plant::{Controls, Fleet, FleetError, start_plant};
 use runtime::process::untraced_stamp;
-use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample, sim_time_to_ns};
+use shared::SimTime;
+use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample};
 use shared::scenario::Scenario;
-use shared::schedule::effective_tick;
+use shared::schedule::Timeline;
 use shared::{GuidanceCommand, VehicleState};
 use std::time::Instant;
 use thiserror::Error;
@@ -153,46 +155,48 @@ fn fly(
     mut on_progress: impl FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
 ) -> Result<Recording, RunError> {
-    let mut loops = build_loops(scenario)?;
+    // The three nodes the process stack runs, here stepped on one thread by the timeline.
+    loop_rates(scenario)?;
+    let mut fleet = Fleet::start(scenario)?;
+    let timeline = Timeline::new(scenario, duration_s);
+    let period = timeline.period_s();
+    let mut autopilots: Vec<AutopilotNode> = (0..fleet.len())
+        .map(|i| {
+            AutopilotNode::design(&scenario.aircraft, period).map_err(|e| RunError::Loop {
+                vehicle: i,
+                source: e.into(),
+            })
+        })
+        .collect::<Result<_, _>>()?;
     let logging = recorder.enabled();
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
-    let rates = &scenario.rates;
-    let period = rates.autopilot_period_s;
-    let mpc_every = whole_ratio(rates.mpc_period_s, period).ok_or(RunError::Rates)?;
-    let cycles = (duration_s / period).round() as u64;
-    let n = loops.len();
-    let mut guidance: Vec<GuidanceCommand> = loops
-        .iter()
-        .map(|l| {
-            let s = l.plant().vehicle_state();
-            GuidanceCommand::hold(s.airspeed_mps, s.course_rad, s.altitude_m())
-        })
-        .collect();
-    // The latest MPC commands and the tick they take effect at.
+    let mpc_period_s = timeline.mpc_period_s();
+    let n = fleet.len();
+    // The latest MPC cycle's tick and its commands, until they take effect.
     let mut pending: Option<(u64, Vec<GuidanceCommand>)> = None;
     let mut recording = Recording {
         sample_period_s: period,
-        states: Vec::with_capacity(cycles as usize),
+        states: Vec::with_capacity(timeline.ticks() as usize),
         mpc_cycles: Vec::new(),
         vehicle_period_ns: vehicle_period_histogram(),
     };
     let period_ns = (period * 1e9).round() as u64;
     let mut overruns = 0u64;
-    for cycle in 0..cycles {
-        let t = cycle as f64 * period;
-        let states: Vec<VehicleState> = loops.iter().map(|l| l.plant().vehicle_state()).collect();
-        let stamp = untraced_stamp(cycle, sim_time_to_ns(t));
+    for cycle in 0..timeline.ticks() {
+        let t = timeline.time_s(cycle);
+        let states: Vec<VehicleState> = (0..n).map(|i| fleet.state(i)).collect();
+        let stamp = untraced_stamp(cycle, timeline.sim_time(cycle));
         if logging {
             for (i, s) in states.iter().enumerate() {
                 recorder.state(&VehicleStateSample::new(stamp, i as u32, s));
             }
         }
-        if cycle % mpc_every == 0 {
+        if timeline.mpc_runs_at(cycle) {
             let started = Instant::now();
             let out = mpc.step(t, &states)?;
             let compute_s = started.elapsed().as_secs_f64();
             after_mpc(&mpc);
-            overruns += u64::from(compute_s > rates.mpc_period_s);
+            overruns += u64::from(compute_s > mpc_period_s);
             on_progress(&RunProgress {
                 sim_time_s: t,
                 deadline_misses: overruns,
@@ -204,10 +208,10 @@ fn fly(
                 compute_s,
             });
             if logging {
-                let effective_ns = sim_time_to_ns(out.effective_time_s);
+                let effective = SimTime::from_secs(out.effective_time_s);
                 for (v, command) in mpc.owned().iter().zip(&out.commands) {
                     let v32 = *v as u32;
-                    recorder.guidance(&GuidanceSample::new(stamp, v32, effective_ns, command));
+                    recorder.guidance(&GuidanceSample::new(stamp, v32, effective, command));
                     if let Some(Some(plan)) = mpc.plans().get(*v)
                         && let Ok(path) = mpc::published::path_sample(stamp, v32, plan)
                     {
@@ -215,30 +219,37 @@ fn fly(
                     }
                 }
             }
-            pending = Some((effective_tick(scenario, cycle), out.commands));
+            pending = Some((cycle, out.commands));
         }
-        if let Some((effective_tick, _)) = &pending
-            && *effective_tick <= cycle
-        {
-            guidance = pending.take().map(|(_, c)| c).unwrap_or(guidance);
-        }
-        for (i, lp) in loops.iter_mut().enumerate() {
+        let due = match (&pending, timeline.guidance_due_at(cycle)) {
+            (Some((m, _)), Some(due)) if *m == due => pending.take().map(|(_, c)| c),
+            _ => None,
+        };
+        for (i, node) in autopilots.iter_mut().enumerate() {
             let started = Instant::now();
-            let sample = lp
-                .step(&guidance[i])
-                .map_err(|source| RunError::Loop { vehicle: i, source })?;
+            let guidance = GuidanceInput {
+                new: due.as_ref().map(|c| c[i]),
+                stale: false,
+            };
+            let actuators = node
+                .step(&states[i], guidance)
+                .map_err(|e| RunError::Loop {
+                    vehicle: i,
+                    source: e.into(),
+                })?;
+            fleet.fly_period(i, Controls::Command(actuators))?;
             let took_ns = started.elapsed().as_nanos().max(1) as u64;
             overruns += u64::from(took_ns > period_ns);
             let _ = recording.vehicle_period_ns.record(took_ns);
             if logging {
-                recorder.actuator(&ActuatorSample::new(stamp, i as u32, &sample.actuators));
+                recorder.actuator(&ActuatorSample::new(stamp, i as u32, &actuators));
             }
         }
         recording.states.push(states);
         debug_assert_eq!(recording.states.last().map(Vec::len), Some(n));
     }
     on_progress(&RunProgress {
-        sim_time_s: cycles as f64 * period,
+        sim_time_s: timeline.time_s(timeline.ticks()),
         deadline_misses: overruns,
         wall_s: None,
     });

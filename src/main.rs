@@ -9,7 +9,7 @@ use formation::runlog::{NoRecorder, Recorder, RunEnd, RunInfo, RunLog};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, plots, report, scenario_files, soak};
-use runtime::process::{ArchitectureArg, ClockArg, ModeArg};
+use runtime::process::{ArchitectureArg, ClockArg, ModeArg, error_line};
 use shared::AircraftParams;
 use shared::scenario::PerProcess;
 use std::process::ExitCode;
@@ -354,6 +354,36 @@ struct StackSetup {
     soak: bool,
 }
 
+/// Why `run` or `soak` stopped before its end: a user's mistake (one line, exit 2) or a failure
+/// (one line, exit 1).
+enum Stop {
+    Usage(String),
+    Failed(String),
+}
+
+impl Stop {
+    fn usage(message: impl std::fmt::Display) -> Self {
+        Self::Usage(message.to_string())
+    }
+
+    fn exit(self) -> ExitCode {
+        match self {
+            Self::Usage(message) => usage_error(message),
+            Self::Failed(message) => {
+                eprintln!("formation: {message}");
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// A flown run: what it recorded, the clock's name, and the process stack's accounting.
+struct Flown {
+    recording: formation_run::Recording,
+    clock_name: String,
+    loops: Option<stack::StackStats>,
+}
+
 fn run_scenario(
     name: &str,
     clock: Option<ClockArg>,
@@ -363,166 +393,236 @@ fn run_scenario(
     mode: Option<ModeArg>,
     architecture: Option<ArchitectureArg>,
 ) -> ExitCode {
-    let report_path = outputs.report.as_deref();
-    let mut scenario = match scenario_files::load(name) {
-        Ok(s) => s,
-        Err(e) => return usage_error(e),
-    };
-    runtime::process::apply_overrides(&mut scenario, mode, architecture);
+    let outcome = (|| -> Result<bool, Stop> {
+        let mut scenario = scenario_files::load(name).map_err(Stop::usage)?;
+        runtime::process::apply_overrides(&mut scenario, mode, architecture);
+        let duration_s = check_run(&scenario, &rt, duration, outputs)?;
+        let mut log = open_log(name, &scenario, clock, duration_s, outputs)?;
+        let mut no_recorder = NoRecorder;
+        let recorder: &mut dyn Recorder = match log.as_mut() {
+            Some(l) => l,
+            None => &mut no_recorder,
+        };
+        let flown = match clock {
+            None => fly_in_process(&scenario, duration_s, outputs.quiet, recorder)?,
+            Some(clock) => {
+                let spec = stack_spec(name, &scenario, clock, &rt, duration_s, mode, architecture)?;
+                fly_stack(&scenario, &spec, outputs.quiet, recorder)?
+            }
+        };
+        let metrics = metrics::compute(
+            &scenario,
+            &flown.recording.states,
+            flown.recording.sample_period_s,
+        );
+        let report = build_report(&scenario, &flown, &metrics, &rt);
+        print_outcome(&report, &flown, &metrics);
+        if let Some(log) = log {
+            finish_log(log, &flown, &metrics, rt.soak, outputs)?;
+        }
+        write_outputs(&scenario, &flown, &report, outputs)?;
+        Ok(report.soak.as_ref().is_none_or(|s| s.passed))
+    })();
+    match outcome {
+        Ok(true) => ExitCode::SUCCESS,
+        // A soak whose invariants did not hold.
+        Ok(false) => ExitCode::FAILURE,
+        Err(stop) => stop.exit(),
+    }
+}
+
+/// Checks what can be checked before anything flies; returns the duration (s).
+fn check_run(
+    scenario: &shared::Scenario,
+    rt: &StackSetup,
+    duration: Option<f64>,
+    outputs: &OutputArgs,
+) -> Result<f64, Stop> {
     if rt.soak && !scenario.route.is_closed() {
-        return usage_error(format!(
+        return Err(Stop::usage(format!(
             "soak: scenario {} has an open route; a soak loops its route, so it needs a closed \
              one (a racetrack, a figure eight or closed waypoints; the shipped `circuit` is one)",
             scenario.name
-        ));
+        )));
     }
     let duration_s = duration.unwrap_or(scenario.duration_s);
     if !duration_s.is_finite() || duration_s <= 0.0 {
-        return usage_error(format!(
+        return Err(Stop::usage(format!(
             "--duration must be a positive number of seconds, got {duration_s}"
-        ));
+        )));
     }
     // A directory that cannot be made is the user's mistake, told before anything flies.
-    if let Some(dir) = &outputs.plot
-        && let Err(e) = std::fs::create_dir_all(dir)
-    {
-        return usage_error(format!("--plot: cannot create {}: {e}", dir.display()));
+    if let Some(dir) = &outputs.plot {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Stop::usage(format!("--plot: cannot create {}: {e}", dir.display())))?;
     }
-    let mode_name = scenario.mpc.mode;
-    let mut log = match &outputs.log {
-        None => None,
-        Some(path) => {
-            let (scenario_text, scenario_file) = match scenario_files::load_text(name) {
-                Ok(t) => t,
-                Err(e) => return usage_error(e),
-            };
-            let info = RunInfo {
-                scenario_text,
-                scenario_file,
-                mode: scenario.mpc.mode,
-                architecture: scenario.formation.architecture,
-                clock: clock.map_or_else(|| "inprocess".to_string(), runtime::process::arg_name),
-                duration_s,
-            };
-            match RunLog::create(path, &scenario, &info) {
-                Ok(l) => Some(l),
-                Err(e) => return usage_error(format!("--log: {e}")),
-            }
+    Ok(duration_s)
+}
+
+/// The run's MCAP log, if `--log` asked for one.
+fn open_log(
+    name: &str,
+    scenario: &shared::Scenario,
+    clock: Option<ClockArg>,
+    duration_s: f64,
+    outputs: &OutputArgs,
+) -> Result<Option<RunLog>, Stop> {
+    let Some(path) = &outputs.log else {
+        return Ok(None);
+    };
+    let (scenario_text, scenario_file) = scenario_files::load_text(name).map_err(Stop::usage)?;
+    let info = RunInfo {
+        scenario_text,
+        scenario_file,
+        mode: scenario.mpc.mode,
+        architecture: scenario.formation.architecture,
+        clock: clock.map_or_else(|| "inprocess".to_string(), runtime::process::arg_name),
+        duration_s,
+    };
+    RunLog::create(path, scenario, &info)
+        .map(Some)
+        .map_err(|e| Stop::usage(format!("--log: {e}")))
+}
+
+/// The launcher's settings for flying `scenario` as processes on `clock`, every argument checked.
+fn stack_spec(
+    name: &str,
+    scenario: &shared::Scenario,
+    clock: ClockArg,
+    rt: &StackSetup,
+    duration_s: f64,
+    mode: Option<ModeArg>,
+    architecture: Option<ArchitectureArg>,
+) -> Result<StackSpec, Stop> {
+    let priorities = match rt.priorities.as_deref().map(per_process) {
+        None => scenario.realtime.priorities,
+        Some(Some(p))
+            if [p.sim, p.autopilot, p.mpc]
+                .iter()
+                .all(|v| (1..=99).contains(v)) =>
+        {
+            p
+        }
+        Some(_) => {
+            return Err(Stop::usage(
+                "--priorities takes three SCHED_FIFO priorities 1..=99: sim,autopilot,mpc",
+            ));
         }
     };
-    let mut no_recorder = NoRecorder;
-    let recorder: &mut dyn Recorder = match log.as_mut() {
-        Some(l) => l,
-        None => &mut no_recorder,
-    };
-    let (recording, clock_name, loops) = match clock {
-        None => {
-            println!(
-                "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
-                 time, in process...",
-                scenario.name,
-                scenario.vehicles.len(),
-            );
-            let mut display = ProgressDisplay::new(ProgressMode::detect(outputs.quiet), duration_s);
-            let flown =
-                formation_run::run_recorded(&scenario, duration_s, |p| display.update(p), recorder);
-            display.finish();
-            match flown {
-                Ok(r) => (r, "inprocess".to_string(), None),
-                Err(e) => {
-                    eprintln!("formation: run failed: {e}");
-                    return ExitCode::FAILURE;
-                }
-            }
-        }
-        Some(clock) => {
-            let clock_name = runtime::process::arg_name(clock);
-            let spec = StackSpec {
-                scenario: name.to_string(),
-                mode,
-                architecture,
-                duration_s,
-                timeout_s: 60.0,
-                clock,
-                rt: rt.rt,
-                priorities: match rt.priorities.as_deref().map(per_process) {
-                    None => scenario.realtime.priorities,
-                    Some(Some(p))
-                        if [p.sim, p.autopilot, p.mpc]
-                            .iter()
-                            .all(|v| (1..=99).contains(v)) =>
-                    {
-                        p
-                    }
-                    Some(_) => {
-                        return usage_error(
-                            "--priorities takes three SCHED_FIFO priorities 1..=99: sim,autopilot,mpc",
-                        );
-                    }
-                },
-                pins: match rt.pin.as_deref().map(per_process) {
-                    None => scenario.realtime.pin,
-                    Some(Some(p)) => Some(p),
-                    Some(None) => {
-                        return usage_error("--pin takes three CPU numbers: sim,autopilot,mpc");
-                    }
-                },
-                attach: rt.attach,
-                namespace: rt.namespace,
-                restart: Some(RestartPolicy::default()),
-                faults: rt.faults,
-                warmup_s: rt.warmup_s.unwrap_or(20.0),
-            };
-            for ns in spec.attach.iter().chain(&spec.namespace) {
-                if let Err(e) = runtime::ipc::run_config(ns) {
-                    return usage_error(format!("--attach/--namespace: {e}"));
-                }
-            }
-            if let Some(ns) = &spec.namespace
-                && !runtime::ipc::run_files(ns).is_empty()
-            {
-                return usage_error(format!("--namespace {ns}: a run is already using it"));
-            }
-            if let Some(ns) = &spec.attach
-                && let Err(e) = runtime::ipc::run_config(ns)
-            {
-                return usage_error(format!("--attach: {e}"));
-            }
-            if let Some(pins) = spec.pins {
-                let cpus = runtime::process::pinnable_cpus();
-                if let Some(bad) = [pins.sim, pins.autopilot, pins.mpc]
-                    .into_iter()
-                    .find(|&c| c >= cpus)
-                {
-                    return usage_error(format!(
-                        "cannot pin to CPU {bad}: this machine has CPUs 0..={} \
-                         (from --pin or the scenario's [realtime] pin)",
-                        cpus.saturating_sub(1)
-                    ));
-                }
-            }
-            // Only now that every argument has been checked.
-            println!(
-                "Flying scenario {} ({} aircraft, {mode_name} MPC) for {duration_s} s of simulated \
-                 time, as separate processes, clock {clock_name}...",
-                scenario.name,
-                scenario.vehicles.len(),
-            );
-            let mut display = ProgressDisplay::new(ProgressMode::detect(outputs.quiet), duration_s);
-            let flown = stack::run(&scenario, &spec, &mut |p| display.update(p), recorder);
-            display.finish();
-            match flown {
-                Ok((r, loops)) => (r, clock_name, Some(loops)),
-                Err(e) => {
-                    eprintln!("formation: run failed: {e}");
-                    return ExitCode::FAILURE;
-                }
-            }
+    let pins = match rt.pin.as_deref().map(per_process) {
+        None => scenario.realtime.pin,
+        Some(Some(p)) => Some(p),
+        Some(None) => {
+            return Err(Stop::usage(
+                "--pin takes three CPU numbers: sim,autopilot,mpc",
+            ));
         }
     };
-    let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
-    let mut report = report::build(&scenario, &recording, &metrics, &clock_name);
-    if let Some(loops) = &loops {
+    for ns in rt.attach.iter().chain(&rt.namespace) {
+        runtime::ipc::run_config(ns)
+            .map_err(|e| Stop::usage(format!("--attach/--namespace: {}", error_line(&e))))?;
+    }
+    if let Some(ns) = &rt.namespace
+        && !runtime::ipc::run_files(ns).is_empty()
+    {
+        return Err(Stop::usage(format!(
+            "--namespace {ns}: a run is already using it"
+        )));
+    }
+    if let Some(pins) = pins {
+        let cpus = runtime::process::pinnable_cpus();
+        if let Some(bad) = [pins.sim, pins.autopilot, pins.mpc]
+            .into_iter()
+            .find(|&c| c >= cpus)
+        {
+            return Err(Stop::usage(format!(
+                "cannot pin to CPU {bad}: this machine has CPUs 0..={} \
+                 (from --pin or the scenario's [realtime] pin)",
+                cpus.saturating_sub(1)
+            )));
+        }
+    }
+    Ok(StackSpec {
+        scenario: name.to_string(),
+        mode,
+        architecture,
+        duration_s,
+        timeout_s: 60.0,
+        clock,
+        rt: rt.rt,
+        priorities,
+        pins,
+        attach: rt.attach.clone(),
+        namespace: rt.namespace.clone(),
+        restart: Some(RestartPolicy::default()),
+        faults: rt.faults.clone(),
+        warmup_s: rt.warmup_s.unwrap_or(20.0),
+    })
+}
+
+/// Flies `scenario` in this process.
+fn fly_in_process(
+    scenario: &shared::Scenario,
+    duration_s: f64,
+    quiet: bool,
+    recorder: &mut dyn Recorder,
+) -> Result<Flown, Stop> {
+    println!(
+        "Flying scenario {} ({} aircraft, {} MPC) for {duration_s} s of simulated time, in \
+         process...",
+        scenario.name,
+        scenario.vehicles.len(),
+        scenario.mpc.mode,
+    );
+    let mut display = ProgressDisplay::new(ProgressMode::detect(quiet), duration_s);
+    let flown = formation_run::run_recorded(scenario, duration_s, |p| display.update(p), recorder);
+    display.finish();
+    let recording = flown.map_err(|e| Stop::Failed(format!("run failed: {}", error_line(&e))))?;
+    Ok(Flown {
+        recording,
+        clock_name: "inprocess".to_string(),
+        loops: None,
+    })
+}
+
+/// Flies `scenario` as separate processes under the launcher.
+fn fly_stack(
+    scenario: &shared::Scenario,
+    spec: &StackSpec,
+    quiet: bool,
+    recorder: &mut dyn Recorder,
+) -> Result<Flown, Stop> {
+    let clock_name = runtime::process::arg_name(spec.clock);
+    // Only now that every argument has been checked.
+    println!(
+        "Flying scenario {} ({} aircraft, {} MPC) for {} s of simulated time, as separate \
+         processes, clock {clock_name}...",
+        scenario.name,
+        scenario.vehicles.len(),
+        scenario.mpc.mode,
+        spec.duration_s,
+    );
+    let mut display = ProgressDisplay::new(ProgressMode::detect(quiet), spec.duration_s);
+    let flown = stack::run(scenario, spec, &mut |p| display.update(p), recorder);
+    display.finish();
+    let (recording, loops) =
+        flown.map_err(|e| Stop::Failed(format!("run failed: {}", error_line(&e))))?;
+    Ok(Flown {
+        recording,
+        clock_name,
+        loops: Some(loops),
+    })
+}
+
+/// The run's report, with the stack's accounting and the soak's verdict where they apply.
+fn build_report(
+    scenario: &shared::Scenario,
+    flown: &Flown,
+    metrics: &metrics::Metrics,
+    rt: &StackSetup,
+) -> report::Report {
+    let mut report = report::build(scenario, &flown.recording, metrics, &flown.clock_name);
+    if let Some(loops) = &flown.loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
         report::add_faults(&mut report, &loops.faults, rt.soak);
         if rt.soak {
@@ -541,9 +641,14 @@ fn run_scenario(
             }));
         }
     }
-    print!("{}", report::summary(&report));
-    if let Some(loops) = &loops {
-        print!("{}", stack::loops_table(loops, &report));
+    report
+}
+
+/// Prints the summary, and for the process stack its tables.
+fn print_outcome(report: &report::Report, flown: &Flown, metrics: &metrics::Metrics) {
+    print!("{}", report::summary(report));
+    if let Some(loops) = &flown.loops {
+        print!("{}", stack::loops_table(loops, report));
         print!("{}", stack::faults_table(&loops.faults));
         if let Some(s) = &report.soak {
             print!("{}", soak::summary(s));
@@ -555,67 +660,74 @@ fn run_scenario(
             );
         }
     }
-    if let Some(mut log) = log {
-        log.mpc_cycles(&recording.mpc_cycles);
-        let end = RunEnd {
-            sim_time_s: metrics.sim_time_s,
-            interrupted: loops.as_ref().is_some_and(|l| l.interrupted),
-            launcher_ipc: loops.as_ref().map(|l| l.launcher_ipc),
-            vehicle_period_ns: formation::runlog::histogram_pairs(&recording.vehicle_period_ns),
-            faults: loops.as_ref().map(|l| l.faults.clone()),
-            soak: rt.soak,
-        };
-        let path = outputs
-            .log
-            .as_ref()
-            .map(|p| p.display().to_string())
-            .unwrap_or_default();
-        match log.finish(&end) {
-            Ok(messages) => {
-                let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
-                println!(
-                    "log: {path} ({messages} messages, {:.1} MB; open it in Foxglove, or \
-                     `formation report {path}`)",
-                    bytes as f64 / 1e6
-                );
-            }
-            Err(e) => {
-                eprintln!("formation: the log is incomplete: {e}");
-                return ExitCode::FAILURE;
-            }
-        }
-    }
+}
+
+/// Writes the log's last records and closes it.
+fn finish_log(
+    mut log: RunLog,
+    flown: &Flown,
+    metrics: &metrics::Metrics,
+    soak: bool,
+    outputs: &OutputArgs,
+) -> Result<(), Stop> {
+    log.mpc_cycles(&flown.recording.mpc_cycles);
+    let loops = flown.loops.as_ref();
+    let end = RunEnd {
+        sim_time_s: metrics.sim_time_s,
+        interrupted: loops.is_some_and(|l| l.interrupted),
+        launcher_ipc: loops.map(|l| l.launcher_ipc),
+        vehicle_period_ns: formation::runlog::histogram_pairs(&flown.recording.vehicle_period_ns),
+        faults: loops.map(|l| l.faults.clone()),
+        soak,
+    };
+    let path = outputs
+        .log
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
+    let messages = log
+        .finish(&end)
+        .map_err(|e| Stop::Failed(format!("the log is incomplete: {}", error_line(&e))))?;
+    let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
+    println!(
+        "log: {path} ({messages} messages, {:.1} MB; open it in Foxglove, or \
+         `formation report {path}`)",
+        bytes as f64 / 1e6
+    );
+    Ok(())
+}
+
+/// Writes the figures and the JSON report, where asked.
+fn write_outputs(
+    scenario: &shared::Scenario,
+    flown: &Flown,
+    report: &report::Report,
+    outputs: &OutputArgs,
+) -> Result<(), Stop> {
     if let Some(dir) = &outputs.plot {
-        let stack_loops = loops.as_ref().map(|l| l.loops.as_slice());
-        match plots::write_run(dir, &scenario, &recording, stack_loops, &clock_name) {
-            Ok(files) => println!(
-                "figures: {} files in {} ({})",
-                files.len(),
-                dir.display(),
-                plots::FIGURES.join(", ")
-            ),
-            Err(e) => {
-                eprintln!("formation: {e}");
-                return ExitCode::FAILURE;
-            }
-        }
+        let stack_loops = flown.loops.as_ref().map(|l| l.loops.as_slice());
+        let files = plots::write_run(
+            dir,
+            scenario,
+            &flown.recording,
+            stack_loops,
+            &flown.clock_name,
+        )
+        .map_err(|e| Stop::Failed(error_line(&e)))?;
+        println!(
+            "figures: {} files in {} ({})",
+            files.len(),
+            dir.display(),
+            plots::FIGURES.join(", ")
+        );
     }
-    if let Some(path) = report_path {
-        let json = match serde_json::to_string_pretty(&report) {
-            Ok(j) => j,
-            Err(e) => {
-                eprintln!("formation: cannot encode the report: {e}");
-                return ExitCode::FAILURE;
-            }
-        };
-        if let Err(e) = std::fs::write(path, json + "\n") {
-            return usage_error(format!("cannot write report {}: {e}", path.display()));
-        }
+    if let Some(path) = &outputs.report {
+        let json = serde_json::to_string_pretty(report)
+            .map_err(|e| Stop::Failed(format!("cannot encode the report: {e}")))?;
+        std::fs::write(path, json + "\n")
+            .map_err(|e| Stop::usage(format!("cannot write report {}: {e}", path.display())))?;
     }
-    if report.soak.as_ref().is_some_and(|s| !s.passed) {
-        return ExitCode::FAILURE;
-    }
-    ExitCode::SUCCESS
+    Ok(())
 }
 
 fn report_from_log(
@@ -683,7 +795,10 @@ fn run_check(name: &str) -> ExitCode {
             println!("valid");
             ExitCode::SUCCESS
         }
-        Err(e) => usage_error(format!("{name}: the MPC cannot be built for it: {e}")),
+        Err(e) => usage_error(format!(
+            "{name}: the MPC cannot be built for it: {}",
+            error_line(&e)
+        )),
     }
 }
 

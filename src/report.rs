@@ -262,7 +262,7 @@ pub fn add_stack(
             input_age_us: Distribution::of(&s.input_age),
             worst_cycle: (
                 s.worst_cycle,
-                s.worst_cycle_sim_time_ns as f64 * 1e-9,
+                s.worst_cycle_sim_time.secs(),
                 s.worst_cycle_ns as f64 / 1e3,
             ),
             realtime_ratio: if s.period_ns > 0 {

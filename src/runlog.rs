@@ -612,7 +612,7 @@ impl LogWriter {
             };
             self.write(
                 channel,
-                shared::samples::sim_time_to_ns(c.time_s),
+                shared::SimTime::from_secs(c.time_s).nanos(),
                 &json!(m),
             );
         }
@@ -620,7 +620,7 @@ impl LogWriter {
 
     /// Writes `/run/end` and closes the file; returns the messages written, or the first error.
     fn finish(mut self, end: &RunEnd) -> Result<u64, LogError> {
-        let ns = shared::samples::sim_time_to_ns(end.sim_time_s);
+        let ns = shared::SimTime::from_secs(end.sim_time_s).nanos();
         let channel = self.channels.end;
         self.write(channel, ns, &json!(end));
         let name = self.path.display().to_string();
@@ -644,7 +644,7 @@ impl LogWriter {
             return;
         };
         let state = sample.state();
-        let ns = sample.stamp.sim_time_ns;
+        let ns = sample.stamp.sim_time.nanos();
         let message = StateMessage {
             stamp: sample.stamp,
             vehicle: sample.vehicle,
@@ -679,7 +679,7 @@ impl LogWriter {
             "elevator_rad": c.elevator_rad, "aileron_rad": c.aileron_rad,
             "rudder_rad": c.rudder_rad, "throttle": c.throttle
         });
-        self.write(channel, sample.stamp.sim_time_ns, &value);
+        self.write(channel, sample.stamp.sim_time.nanos(), &value);
     }
 
     fn guidance(&mut self, sample: &GuidanceSample) {
@@ -689,12 +689,12 @@ impl LogWriter {
         let c = sample.command();
         let value = json!({
             "stamp": sample.stamp, "vehicle": sample.vehicle,
-            "effective_s": sample.effective_ns as f64 * 1e-9,
+            "effective_s": sample.effective.secs(),
             "airspeed_mps": c.airspeed_mps, "course_rad": c.course_rad,
             "altitude_m": c.altitude_m, "climb_rate_mps": c.climb_rate_mps,
             "roll_feedforward_rad": c.roll_feedforward_rad
         });
-        self.write(channel, sample.stamp.sim_time_ns, &value);
+        self.write(channel, sample.stamp.sim_time.nanos(), &value);
     }
 
     fn path(&mut self, sample: &PredictedPathSample) {
@@ -716,7 +716,7 @@ impl LogWriter {
             "start_time_s": sample.start_time_s, "step_s": sample.step_s,
             "positions_ned_m": points
         });
-        self.write(channel, sample.stamp.sim_time_ns, &value);
+        self.write(channel, sample.stamp.sim_time.nanos(), &value);
     }
 
     fn loop_stats(&mut self, process: &str, sample: &LoopStatsSample) {
@@ -725,7 +725,7 @@ impl LogWriter {
             process: process.to_string(),
             stats: *sample,
         };
-        self.write(channel, sample.stamp.sim_time_ns, &json!(message));
+        self.write(channel, sample.stamp.sim_time.nanos(), &json!(message));
     }
 }
 

@@ -9,6 +9,7 @@
 //! judges them and exits 1 if one fails, and CI runs it).
 
 use runtime::ipc::RunIpc;
+use runtime::transport::Receive;
 use shared::GuidanceCommand;
 use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample};
 use shared::topic::Topic;
@@ -243,7 +244,7 @@ fn bad_samples_injected_into_a_live_run_are_dropped_and_counted_and_the_flight_g
             };
             let dead = |mut st: shared::samples::Stamp| {
                 st.seq += 1_000_000;
-                st.epoch_ns -= 1;
+                st.epoch = shared::MonoTime::from_nanos(st.epoch.nanos() - 1);
                 st
             };
             for bad in [
@@ -260,7 +261,7 @@ fn bad_samples_injected_into_a_live_run_are_dropped_and_counted_and_the_flight_g
                 altitude_m: f64::NAN,
                 ..cmd
             };
-            let eff = g.effective_ns;
+            let eff = g.effective;
             for bad in [
                 GuidanceSample::new(ahead(g.stamp), 1, eff, &nan_cmd),
                 GuidanceSample::new(ahead(g.stamp), 9, eff, &cmd),

@@ -1,222 +1,185 @@
-//! The autopilot process of one aircraft: [`Autopilot`] behind iceoryx2. The thin IO loop around
-//! the pure autopilot, which never sees IPC or a clock.
+//! The autopilot process of one aircraft: the autopilot node ([`AutopilotNode`]) behind the
+//! transport, run by the process executor ([`runtime::executor`]). This module only connects
+//! the node to its ports; the autopilot never sees a port or a clock.
 //!
-//! Lockstep: at tick k it waits for its aircraft's state of tick k; if an MPC command takes
-//! effect at tick k (the MPC cycle of tick m, effective one compute delay later, as in the
-//! in-process run) it waits for the guidance computed from tick m; then it steps the autopilot and
-//! publishes the actuator command, stamped with the state it answers.
-//!
-//! Realtime: released by the arrival of its state (an event wake-up), it takes the newest
-//! guidance that has arrived and answers at once; its deadline is the sim's actuator window.
-//! Guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`] MPC periods is stale: the
-//! autopilot then holds wings level at its altitude and airspeed (its fail-safe, counted) until
-//! fresh guidance comes.
+//! Released by its aircraft's state of tick k, it takes the guidance the schedule names and
+//! answers with the actuator command, stamped with the state it answers. Lockstep waits for the
+//! state of tick k and, at the tick an MPC cycle's command takes effect
+//! ([`Timeline::guidance_due_at`]), for that cycle's guidance. Realtime answers the newest
+//! state and takes the newest guidance that has come; its deadline is the sim's actuator
+//! window, and guidance planned from a state older than [`GUIDANCE_STALE_PERIODS`] MPC periods
+//! is stale: the node then holds wings level at its altitude and airspeed (its fail-safe,
+//! counted) until fresh guidance comes.
 
-use autopilot::Autopilot;
-use autopilot::DesignParams;
-use runtime::ipc::{Checked, Outbox, RunIpc, traffic};
-use runtime::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
-    publish_stats, wait_for,
+use autopilot::{AutopilotNode, GuidanceInput};
+use runtime::executor::{
+    self, Clock, Cycle, CycleContext, NodeSpec, ProcessNode, Release, traced_stamp,
 };
-use shared::GuidanceCommand;
+use runtime::process::{ProcessArgs, ProcessError, now};
+use runtime::transport::{Publish, Transport, received, sent};
 use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::samples::{
-    ActuatorSample, GuidanceSample, LoopKind, Stamp, VehicleStateSample, sim_time_to_ns,
-};
-use shared::schedule::{ACTUATOR_WINDOW_DIVISOR, GUIDANCE_STALE_PERIODS, effective_tick};
+use shared::samples::{ActuatorSample, GuidanceSample, LoopKind, VehicleStateSample};
+use shared::schedule::{ACTUATOR_WINDOW_DIVISOR, GUIDANCE_STALE_PERIODS, Timeline};
+use shared::time::{MonoTime, SimTime};
 use shared::topic::Topic;
+
+/// One aircraft's autopilot node behind its ports.
+pub struct AutopilotProcess<X: Transport> {
+    node: AutopilotNode,
+    vehicle: u32,
+    timeline: Timeline,
+    state_in: X::Subscriber<VehicleStateSample>,
+    guidance_in: X::Subscriber<GuidanceSample>,
+    actuator_out: X::Publisher<ActuatorSample>,
+    /// Realtime: fresh while the guidance was planned from a recent state.
+    guidance_watch: Option<StalenessWatch>,
+}
+
+impl<X: Transport> AutopilotProcess<X> {
+    /// Opens aircraft `vehicle`'s ports on `transport`; its guidance subscriber sleeps until
+    /// guidance comes when `waits` (lockstep), and polls for the newest otherwise.
+    pub fn open(
+        transport: &X,
+        node: AutopilotNode,
+        vehicle: u32,
+        timeline: Timeline,
+        waits: bool,
+    ) -> Result<Self, ProcessError> {
+        Ok(Self {
+            state_in: transport.subscriber(Topic::state(vehicle), true)?,
+            guidance_in: transport.subscriber(Topic::guidance(vehicle), waits)?,
+            actuator_out: transport.publisher(Topic::actuator(vehicle), true)?,
+            guidance_watch: None,
+            node,
+            vehicle,
+            timeline,
+        })
+    }
+}
+
+impl<X: Transport> ProcessNode for AutopilotProcess<X> {
+    fn spec(&self) -> NodeSpec {
+        let period_s = self.timeline.period_s();
+        NodeSpec {
+            process: "autopilot_proc",
+            kind: LoopKind::Autopilot,
+            instance: self.vehicle,
+            period_s,
+            // Released by its state's publication, it must answer within the sim's window.
+            realtime_deadline_ns: SimTime::from_secs(period_s).nanos() / ACTUATOR_WINDOW_DIVISOR,
+            release: Release::OnInput,
+            cycles: self.timeline.ticks(),
+        }
+    }
+
+    fn started<C: Clock>(&mut self, clock: &C, start: MonoTime) {
+        // Its grace runs from the first release (the start comes a little ahead of it), or
+        // from now for a restart joining a run already flying.
+        let bound_ns =
+            GUIDANCE_STALE_PERIODS * SimTime::from_secs(self.timeline.mpc_period_s()).nanos();
+        self.guidance_watch = clock.staleness_watch(bound_ns, start.max(now()));
+    }
+
+    fn cycle<C: Clock>(&mut self, cx: CycleContext<'_, C>) -> Result<Cycle, ProcessError> {
+        let CycleContext {
+            clock,
+            link,
+            account,
+            cycle: next,
+            ..
+        } = cx;
+        let vehicle = self.vehicle;
+        let sample = clock.next_input(
+            &mut self.state_in,
+            link,
+            || format!("vehicle {vehicle}'s state of tick {next}"),
+            |s| s.stamp.seq >= next,
+        )?;
+        let k = sample.stamp.seq;
+        let state = sample.state();
+        let due = self.timeline.guidance_due_at(k);
+        let guidance = clock.scheduled_input(
+            &mut self.guidance_in,
+            link,
+            due.is_some(),
+            || {
+                format!(
+                    "vehicle {vehicle}'s guidance of the MPC cycle at tick {}",
+                    due.unwrap_or_default()
+                )
+            },
+            |g| Some(g.stamp.source_seq) == due,
+        )?;
+        if let Some(g) = &guidance {
+            account.record_latency(now().since(g.stamp.source_published));
+            if let Some(w) = self.guidance_watch.as_mut() {
+                w.fresh(g.stamp.source_published);
+            }
+        }
+        // In lockstep a cycle is released when its inputs are there.
+        let started = now();
+        let stale = match self.guidance_watch.as_mut() {
+            Some(w) => {
+                let stale = w.assess(started) != Freshness::Fresh;
+                account.note_failsafe([&*w]);
+                stale
+            }
+            None => false,
+        };
+        let input = GuidanceInput {
+            new: guidance.map(|g| g.command()),
+            stale,
+        };
+        let actuators = self
+            .node
+            .step(&state, input)
+            .map_err(|e| ProcessError::failed(format!("tick {k}"))(e))?;
+        // Its own sequence counts its commands (gaps are losses); the state it answers is the
+        // source.
+        let stamp = traced_stamp(
+            self.actuator_out.published(),
+            sample.stamp.sim_time,
+            k,
+            sample.stamp.published,
+        );
+        self.actuator_out
+            .publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
+        Ok(Cycle::Ran {
+            cycle: k,
+            times: CycleTimes {
+                release: clock.reported_release(sample.stamp.published, started),
+                start: started,
+                finish: now(),
+                sim_time: sample.stamp.sim_time,
+                input_age_ns: Some(started.since(sample.stamp.published)),
+            },
+        })
+    }
+
+    fn note_traffic(&self, account: &mut LoopAccount) {
+        account.set_ipc(0, received([&self.state_in]));
+        account.set_ipc(1, sent([&self.actuator_out]));
+        account.set_ipc(2, received([&self.guidance_in]));
+    }
+}
 
 /// Runs the autopilot of aircraft `vehicle` to the end of the run.
 pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let scenario = args.load_scenario()?;
-    let duration_s = args.duration_s(&scenario)?;
-    let timeout = args.timeout()?;
-    let realtime = args.clock == ClockArg::Realtime;
+    let timeline = Timeline::new(&scenario, args.duration_s(&scenario)?);
     let n = scenario.vehicles.len();
     if vehicle as usize >= n {
         return Err(ProcessError::Argument(format!(
             "--vehicle {vehicle}: the scenario has {n} aircraft"
         )));
     }
-    let period_s = scenario.rates.autopilot_period_s;
-    let period_ns = sim_time_to_ns(period_s);
-    let mpc_every = scenario.rates.autopilot_periods_per_mpc_period();
-    let mut autopilot = Autopilot::new(&scenario.aircraft, &DesignParams::default(), period_s)
+    let node = AutopilotNode::design(&scenario.aircraft, timeline.period_s())
         .map_err(ProcessError::failed("designing the autopilot"))?;
-
-    let ipc = RunIpc::open(&args.namespace, &format!("autopilot_proc_{vehicle}"), n)?;
-    let mut state_in = ipc.subscriber::<VehicleStateSample>(Topic::state(vehicle), true)?;
-    // Realtime takes the newest guidance when its state comes, so it needs no listener (and the
-    // MPC no notification); lockstep sleeps until the guidance due arrives.
-    let mut guidance_in = ipc.subscriber::<GuidanceSample>(Topic::guidance(vehicle), !realtime)?;
-    let mut actuator_out = ipc.publisher::<ActuatorSample>(Topic::actuator(vehicle), true)?;
-    let mut stats = ipc.publisher(Topic::loop_stats(LoopKind::Autopilot, vehicle), false)?;
-    let mut link = LauncherLink::open(&ipc, LoopKind::Autopilot, vehicle)?;
-    runtime::process::apply_realtime_setup(
-        args,
-        "autopilot_proc",
-        LoopKind::Autopilot,
-        &scenario.realtime,
-    );
-    let start_ns = link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
-    // From here on iceoryx2's per-sample control block (and any other small block) comes from
-    // the fixed pool, not the system heap.
-    runtime::alloc_count::serve_small_blocks_from_pool();
-
-    let ticks = (duration_s / period_s).round() as u64;
-    // Realtime: released by its state's publication, it must answer within the sim's window.
-    let deadline_ns = if realtime {
-        period_ns / ACTUATOR_WINDOW_DIVISOR
-    } else {
-        period_ns
-    };
-    let mut account = LoopAccount::new(LoopKind::Autopilot, vehicle, period_ns, deadline_ns);
-    let stats_every = heartbeat_every(period_s);
-    let mut guidance: Option<GuidanceCommand> = None;
-    // Realtime: guidance computed from a state older than two MPC periods is stale, and the
-    // autopilot holds wings level at the altitude and airspeed it had when it went stale
-    // (lockstep waits for every guidance, so nothing goes stale there).
-    let mpc_period_ns = sim_time_to_ns(scenario.rates.mpc_period_s);
-    // Its grace runs from the first release (the start comes a little ahead of it), or from
-    // now for a restart joining a run already flying.
-    let mut guidance_watch = realtime.then(|| {
-        StalenessWatch::new(
-            GUIDANCE_STALE_PERIODS * mpc_period_ns,
-            start_ns.max(monotonic_ns()),
-        )
-    });
-    let mut failsafe_command: Option<GuidanceCommand> = None;
-    // A stop from the launcher ends the loop early; either way the final statistics go out.
-    let outcome = (|| -> Result<(), ProcessError> {
-        let mut next = 0u64;
-        while next < ticks {
-            let mut sample = wait_for(
-                &mut state_in,
-                &mut link,
-                timeout,
-                || format!("vehicle {vehicle}'s state of tick {next}"),
-                |s| {
-                    if realtime {
-                        s.stamp.seq >= next
-                    } else {
-                        s.stamp.seq == next
-                    }
-                },
-            )?;
-            if realtime {
-                // Behind: answer the newest state (the older ones are taken and dropped).
-                if let Some(newer) = state_in.latest()? {
-                    sample = newer;
-                }
-            }
-            let k = sample.stamp.seq;
-            next = k + 1;
-            let state = sample.state();
-            let command = match guidance {
-                Some(g) => g,
-                None => {
-                    // The first state: start as the in-process loop does, reset to it and holding it.
-                    autopilot.reset(&state);
-                    GuidanceCommand::hold(state.airspeed_mps, state.course_rad, state.altitude_m())
-                }
-            };
-            guidance = Some(command);
-            // Only the latest MPC cycle's command can take effect (in process a newer cycle
-            // replaces a command still pending).
-            let mpc_tick = k - k % mpc_every;
-            if realtime {
-                // The newest guidance, applied as soon as it arrives.
-                if let Some(g) = guidance_in.latest()? {
-                    account
-                        .record_latency(monotonic_ns().saturating_sub(g.stamp.source_publish_ns));
-                    guidance = Some(g.command());
-                    if let Some(w) = guidance_watch.as_mut() {
-                        w.fresh(g.stamp.source_publish_ns);
-                    }
-                }
-            } else if effective_tick(&scenario, mpc_tick) == k {
-                let g = wait_for(
-                    &mut guidance_in,
-                    &mut link,
-                    timeout,
-                    || format!("vehicle {vehicle}'s guidance of the MPC cycle at tick {mpc_tick}"),
-                    |g| g.stamp.source_seq == mpc_tick,
-                )?;
-                account.record_latency(monotonic_ns().saturating_sub(g.stamp.source_publish_ns));
-                guidance = Some(g.command());
-            }
-            // In lockstep a cycle is released when its inputs are there.
-            let started = monotonic_ns();
-            let mut in_force = guidance.unwrap_or(command);
-            if let Some(w) = guidance_watch.as_mut() {
-                match w.assess(started) {
-                    Freshness::Fresh => failsafe_command = None,
-                    Freshness::Stale { .. } => {
-                        in_force = *failsafe_command.get_or_insert_with(|| {
-                            GuidanceCommand::hold(
-                                state.airspeed_mps,
-                                state.course_rad,
-                                state.altitude_m(),
-                            )
-                        });
-                    }
-                }
-                account.note_failsafe([&*w]);
-            }
-            let actuators = autopilot
-                .step(&in_force, &state)
-                .map_err(|e| ProcessError::failed(format!("tick {k}"))(e))?;
-            // Its own sequence counts its commands (gaps are losses); the state it answers is
-            // the source.
-            let stamp = Stamp {
-                seq: actuator_out.published(),
-                sim_time_ns: sample.stamp.sim_time_ns,
-                publish_ns: monotonic_ns(),
-                source_seq: k,
-                source_publish_ns: sample.stamp.publish_ns,
-                // Set by the outbox.
-                epoch_ns: 0,
-            };
-            actuator_out.publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
-            let finished = monotonic_ns();
-            account.record(&CycleTimes {
-                release_ns: if realtime {
-                    sample.stamp.publish_ns
-                } else {
-                    started
-                },
-                start_ns: started,
-                finish_ns: finished,
-                sim_time_ns: sample.stamp.sim_time_ns,
-                input_age_ns: Some(started.saturating_sub(sample.stamp.publish_ns)),
-            });
-            account.note_allocations(runtime::alloc_count::counts());
-            if (k + 1).is_multiple_of(stats_every) {
-                note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
-                publish_stats(&mut stats, &mut account, stamp.sim_time_ns, false)?;
-            }
-        }
-        Ok(())
-    })();
-    let end_ns = sim_time_to_ns(account.cycles() as f64 * period_s);
-    finish(outcome, &mut link, || {
-        note_traffic(&mut account, &state_in, &actuator_out, &guidance_in);
-        publish_stats(&mut stats, &mut account, end_ns, true)
+    let ipc = runtime::ipc::RunIpc::open(&args.namespace, &format!("autopilot_proc_{vehicle}"), n)?;
+    executor::launch(args, &scenario, &ipc, |ipc, waits| {
+        AutopilotProcess::open(ipc, node, vehicle, timeline, waits)
     })
-}
-
-/// The autopilot's traffic so far, into its account.
-fn note_traffic(
-    account: &mut LoopAccount,
-    state_in: &Checked<VehicleStateSample>,
-    actuator_out: &Outbox<ActuatorSample>,
-    guidance_in: &Checked<GuidanceSample>,
-) {
-    account.set_ipc(0, traffic(None, [state_in]));
-    account.set_ipc(1, traffic([actuator_out], None));
-    account.set_ipc(2, traffic(None, [guidance_in]));
 }
 
 /// The command line of `autopilot_proc`.

@@ -71,7 +71,7 @@ pub enum IpcBenchError {
     },
     /// iceoryx2 refused a port.
     #[error("{0}")]
-    Iceoryx(#[from] runtime::ipc::IpcError),
+    Iceoryx(#[from] runtime::transport::TransportError),
     /// The peer did not answer in time.
     #[error("{transport}: the peer did not answer within {seconds} s")]
     Timeout {
@@ -127,7 +127,11 @@ fn from_bytes(bytes: &[u8; SAMPLE_BYTES]) -> VehicleStateSample {
 
 /// The sample bounced: a real aircraft state, vehicle `vehicle`, sequence `seq`.
 fn sample(state: &VehicleState, vehicle: u32, seq: u64) -> VehicleStateSample {
-    VehicleStateSample::new(runtime::process::untraced_stamp(seq, seq), vehicle, state)
+    VehicleStateSample::new(
+        runtime::process::untraced_stamp(seq, shared::SimTime::from_nanos(seq)),
+        vehicle,
+        state,
+    )
 }
 
 /// Pins the calling thread to CPU `cpu` (by its number, whatever the current mask is).

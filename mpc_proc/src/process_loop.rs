@@ -1,35 +1,290 @@
-//! The MPC process: [`FormationMpc`] behind iceoryx2, for the whole formation (centralized) or for
-//! one aircraft (decentralized, one process per aircraft). The thin IO loop around the pure
-//! controller, which never sees IPC or a clock.
+//! The MPC process: the formation MPC node ([`FormationMpc`]) behind the transport, for the
+//! whole formation (centralized) or for one aircraft (decentralized, one process per aircraft),
+//! run by the process executor ([`runtime::executor`]). This module only connects the node to
+//! its ports; the controller never sees a port or a clock.
 //!
-//! Lockstep: at every MPC tick m it waits for every aircraft's state of tick m and, when
-//! decentralized, for every other aircraft's plan of the previous cycle; it plans, then publishes
-//! each owned aircraft's guidance (in force one compute delay later), its plan, and the cycle's
-//! solve records.
-//!
-//! Realtime: cycle c is released at t_0 + c T_mpc on CLOCK_MONOTONIC; it plans from every
-//! aircraft's newest state (and, decentralized, the others' newest plans), and a cycle that
-//! overruns skips to the next release still ahead, counting what it skipped. A cycle whose newest
-//! states are older than half a period (the sim dead or hung) does not plan (its fail-safe,
-//! counted). A restarted MPC (`--join-at-ns`) joins at the first release still ahead.
+//! Cycle c runs at tick m = c T_mpc / T_ap. It plans from every aircraft's state of one tick
+//! and, when it plans for one aircraft, the others' plans of the previous cycle; then it
+//! publishes each owned aircraft's guidance (in force one compute delay later), its plan, and
+//! the cycle's solve records. Lockstep waits for the states of tick m and the plans of the
+//! cycle before. Realtime releases cycle c at t_0 + c T_mpc, plans from the newest states and
+//! plans, and a cycle that overruns skips to the next release still ahead, counting what it
+//! skipped. A cycle whose newest states are older than half a period (the sim dead or hung)
+//! does not plan (its fail-safe, counted). A restarted MPC (`--join-at-ns`) joins at the first
+//! release still ahead.
 
 use mpc::published::{path_sample, plan_from_sample};
 use mpc::{AltitudeLoopModel, FormationMpc};
-use runtime::ipc::{Checked, Outbox, RunIpc, traffic};
-use runtime::process::{
-    ClockArg, LauncherLink, ProcessArgs, ProcessError, finish, heartbeat_every, monotonic_ns,
-    publish_stats, sleep_until_ns, wait_for, wait_until,
+use runtime::executor::{
+    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release, traced_stamp,
 };
+use runtime::process::{ProcessArgs, ProcessError, now};
+use runtime::transport::{Publish, Transport, received, sent};
 use shared::VehicleState;
 use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{
     GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, Stamp,
-    VehicleStateSample, sim_time_to_ns,
+    VehicleStateSample,
 };
 use shared::scenario::MpcMode;
-use shared::schedule::Schedule;
+use shared::schedule::{Schedule, Timeline};
+use shared::time::{MonoTime, SimTime};
 use shared::topic::Topic;
+
+/// The MPC node behind its ports.
+pub struct MpcProcess<X: Transport> {
+    mpc: FormationMpc,
+    owned: Vec<u32>,
+    instance: u32,
+    timeline: Timeline,
+    states_in: Vec<X::Subscriber<VehicleStateSample>>,
+    /// The others' plans, when this process plans for one aircraft only.
+    paths_in: Vec<(usize, X::Subscriber<PredictedPathSample>)>,
+    guidance_out: Vec<X::Publisher<GuidanceSample>>,
+    path_out: Vec<X::Publisher<PredictedPathSample>>,
+    cycles_out: X::Publisher<MpcCycleSample>,
+    /// Realtime: fresh while the newest states are recent.
+    state_watch: Option<StalenessWatch>,
+    newest: Vec<Option<VehicleStateSample>>,
+    states: Vec<VehicleState>,
+    stamps: Vec<Stamp>,
+}
+
+impl<X: Transport> MpcProcess<X> {
+    /// Opens the ports of `mpc` (planning for every aircraft, or, `vehicle`, for one) on
+    /// `transport`; its subscribers of states and plans sleep until those come when `waits`
+    /// (lockstep), and poll for the newest otherwise (realtime, released by its clock).
+    pub fn open(
+        transport: &X,
+        mpc: FormationMpc,
+        vehicle: Option<u32>,
+        timeline: Timeline,
+        waits: bool,
+    ) -> Result<Self, ProcessError> {
+        let n = mpc.plans().len() as u32;
+        let owned: Vec<u32> = mpc.owned().iter().map(|&i| i as u32).collect();
+        Ok(Self {
+            states_in: (0..n)
+                .map(|j| transport.subscriber(Topic::state(j), waits))
+                .collect::<Result<_, _>>()?,
+            paths_in: match vehicle {
+                Some(v) => (0..n)
+                    .filter(|&j| j != v)
+                    .map(|j| Ok((j as usize, transport.subscriber(Topic::path(j), waits)?)))
+                    .collect::<Result<_, ProcessError>>()?,
+                None => Vec::new(),
+            },
+            guidance_out: owned
+                .iter()
+                .map(|&i| transport.publisher(Topic::guidance(i), true))
+                .collect::<Result<_, _>>()?,
+            path_out: owned
+                .iter()
+                .map(|&i| transport.publisher(Topic::path(i), true))
+                .collect::<Result<_, _>>()?,
+            cycles_out: transport.publisher(Topic::mpc_cycles(vehicle.unwrap_or(0)), false)?,
+            state_watch: None,
+            newest: vec![None; n as usize],
+            states: Vec::with_capacity(n as usize),
+            stamps: Vec::with_capacity(n as usize),
+            instance: vehicle.unwrap_or(0),
+            owned,
+            mpc,
+            timeline,
+        })
+    }
+
+    fn mpc_period_ns(&self) -> u64 {
+        SimTime::from_secs(self.timeline.mpc_period_s()).nanos()
+    }
+
+    /// Publishes cycle `cycle`'s guidance, plans and solve records, planned at tick `m`.
+    fn publish(
+        &mut self,
+        cycle: u64,
+        m: u64,
+        out: &mpc::MpcOutput,
+        compute_ns: u64,
+    ) -> Result<(u64, u64), ProcessError> {
+        let sim_time = self.stamps[0].sim_time;
+        let effective = SimTime::from_secs(out.effective_time_s);
+        for (idx, &v) in self.owned.iter().enumerate() {
+            // Each command's own sequence counts this outbox's samples (a skipped release is
+            // not a loss); the state tick it was planned from is the source.
+            let stamp = traced_stamp(
+                self.guidance_out[idx].published(),
+                sim_time,
+                m,
+                self.stamps[v as usize].published,
+            );
+            self.guidance_out[idx].publish(GuidanceSample::new(
+                stamp,
+                v,
+                effective,
+                &out.commands[idx],
+            ))?;
+            let path = match &self.mpc.plans()[v as usize] {
+                Some(plan) => path_sample(stamp, v, plan)
+                    .map_err(|e| ProcessError::failed(format!("vehicle {v}'s path"))(e))?,
+                None => PredictedPathSample::empty(stamp, v),
+            };
+            self.path_out[idx].publish(path)?;
+        }
+        let mut record = MpcCycleSample {
+            stamp: traced_stamp(cycle, sim_time, m, self.stamps[0].published),
+            instance: self.instance,
+            solves: out.solves.len().min(MAX_SOLVES) as u32,
+            compute_ns,
+            ..MpcCycleSample::default()
+        };
+        let (mut failures, mut iterations_max) = (0, 0);
+        for (s, r) in out.solves.iter().take(MAX_SOLVES).enumerate() {
+            record.solved[s] = u32::from(r.solved);
+            record.iterations[s] = r.iterations;
+            record.max_slack_m[s] = r.max_slack_m;
+            record.solver_time_s[s] = r.solver_time_s;
+            failures += u64::from(!r.solved);
+            iterations_max = iterations_max.max(u64::from(r.iterations));
+        }
+        self.cycles_out.publish(record)?;
+        Ok((failures, iterations_max))
+    }
+}
+
+impl<X: Transport> ProcessNode for MpcProcess<X> {
+    fn spec(&self) -> NodeSpec {
+        NodeSpec {
+            process: "mpc_proc",
+            kind: LoopKind::Mpc,
+            instance: self.instance,
+            period_s: self.timeline.mpc_period_s(),
+            realtime_deadline_ns: self.mpc_period_ns(),
+            release: Release::Clocked {
+                overrun: Overrun::Skip,
+                paces_recording: false,
+            },
+            cycles: self.timeline.mpc_cycles(),
+        }
+    }
+
+    fn started<C: Clock>(&mut self, clock: &C, start: MonoTime) {
+        // A cycle whose newest states are older than half an MPC period (the sim dead or hung)
+        // does not plan; the autopilots then fall back on their fail-safe.
+        self.state_watch = clock.staleness_watch(self.mpc_period_ns() / 2, start.max(now()));
+    }
+
+    fn join_cycle(&self, schedule: &Schedule, now: MonoTime) -> u64 {
+        // A restarted MPC joins at the first release still ahead.
+        schedule.first_at_or_after(now)
+    }
+
+    fn cycle<C: Clock>(&mut self, cx: CycleContext<'_, C>) -> Result<Cycle, ProcessError> {
+        let CycleContext {
+            clock,
+            link,
+            account,
+            cycle,
+            release,
+        } = cx;
+        let scheduled = self.timeline.mpc_tick(cycle);
+        let half_period_ns = self.mpc_period_ns() / 2;
+        // Realtime: every aircraft's newest state, all of one tick (the sim publishes them
+        // together; a cycle released between two of them waits, at most half a period, for
+        // the rest).
+        let gathered = clock.gather(
+            &mut self.states_in,
+            &mut self.newest,
+            link,
+            scheduled,
+            release.plus(half_period_ns),
+            |j| format!("vehicle {j}'s state of tick {scheduled}"),
+        )?;
+        if let Some(watch) = self.state_watch.as_mut() {
+            if let Some(oldest) = self
+                .newest
+                .iter()
+                .flatten()
+                .map(|s| s.stamp.published)
+                .min()
+                && gathered.is_some()
+            {
+                watch.fresh(oldest);
+            }
+            let fresh = watch.assess(now()) == Freshness::Fresh;
+            account.note_failsafe([&*watch]);
+            if !fresh {
+                return Ok(Cycle::Skipped);
+            }
+        }
+        // Nothing to plan from: the cycle is skipped.
+        let Some(m) = gathered else {
+            return Ok(Cycle::Skipped);
+        };
+        self.states.clear();
+        self.stamps.clear();
+        for s in self.newest.iter().flatten() {
+            self.states.push(s.state());
+            self.stamps.push(s.stamp);
+        }
+        // The others' plans of the cycle before (lockstep), or their newest (realtime).
+        let previous = m.checked_sub(self.timeline.ticks_per_mpc_cycle());
+        for (j, inbox) in self.paths_in.iter_mut() {
+            let j = *j;
+            let plan = clock.scheduled_input(
+                inbox,
+                link,
+                previous.is_some(),
+                || {
+                    format!(
+                        "vehicle {j}'s plan of the MPC cycle at tick {}",
+                        previous.unwrap_or_default()
+                    )
+                },
+                |p| Some(p.stamp.source_seq) == previous,
+            )?;
+            if let Some(p) = plan
+                && p.steps > 0
+            {
+                self.mpc
+                    .set_published_plan(j, plan_from_sample(&p))
+                    .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
+            }
+        }
+        let started = now();
+        let out = self
+            .mpc
+            .step(self.timeline.time_s(m), &self.states)
+            .map_err(|e| ProcessError::failed(format!("MPC cycle at tick {m}"))(e))?;
+        let computed = now();
+        let (failures, iterations_max) = self.publish(cycle, m, &out, computed.since(started))?;
+        account.record_solves(out.solves.len() as u64, failures, iterations_max);
+        let oldest = self
+            .stamps
+            .iter()
+            .map(|s| s.published)
+            .min()
+            .unwrap_or(started);
+        Ok(Cycle::Ran {
+            cycle,
+            times: CycleTimes {
+                release: clock.reported_release(release, started),
+                start: started,
+                finish: now(),
+                sim_time: self.stamps[0].sim_time,
+                input_age_ns: Some(started.since(oldest)),
+            },
+        })
+    }
+
+    fn note_traffic(&self, account: &mut LoopAccount) {
+        account.set_ipc(0, received(&self.states_in));
+        account.set_ipc(2, sent(&self.guidance_out));
+        let mut paths = received(self.paths_in.iter().map(|(_, p)| p));
+        paths.published = sent(&self.path_out).published;
+        account.set_ipc(3, paths);
+    }
+}
 
 /// Runs the MPC to the end of the run: for every aircraft (`vehicle` None, centralized or
 /// decentralized in one process) or for aircraft `vehicle` alone (decentralized).
@@ -39,16 +294,14 @@ pub fn run(
     altitude_loop: AltitudeLoopModel,
 ) -> Result<(), ProcessError> {
     let scenario = args.load_scenario()?;
-    let duration_s = args.duration_s(&scenario)?;
-    let timeout = args.timeout()?;
-    let realtime = args.clock == ClockArg::Realtime;
+    let timeline = Timeline::new(&scenario, args.duration_s(&scenario)?);
     let n = scenario.vehicles.len();
     if !altitude_loop.is_valid() {
         return Err(ProcessError::Argument(format!(
             "--altitude-loop: every number must be finite and > 0, got {altitude_loop:?}"
         )));
     }
-    let mut mpc = match vehicle {
+    let mpc = match vehicle {
         None => FormationMpc::new(&scenario, altitude_loop),
         Some(v) if scenario.mpc.mode == MpcMode::Decentralized && (v as usize) < n => {
             FormationMpc::for_aircraft(&scenario, altitude_loop, v as usize)
@@ -60,307 +313,14 @@ pub fn run(
         }
     }
     .map_err(ProcessError::failed("building the MPC"))?;
-    let owned: Vec<u32> = mpc.owned().iter().map(|&i| i as u32).collect();
-    let instance = vehicle.unwrap_or(0);
-    let period_s = scenario.rates.autopilot_period_s;
-    let mpc_every = scenario.rates.autopilot_periods_per_mpc_period();
-    let mpc_period_ns = sim_time_to_ns(scenario.rates.mpc_period_s);
-
-    let node = match vehicle {
+    let name = match vehicle {
         Some(v) => format!("mpc_proc_{v}"),
         None => "mpc_proc".to_string(),
     };
-    let ipc = RunIpc::open(&args.namespace, &node, n)?;
-    // Realtime: released by its clock, it takes the newest states and polls for a missing one, so
-    // the sim pays no wake-up notification to it per state; lockstep waits for each.
-    let mut states_in: Vec<Checked<VehicleStateSample>> = (0..n as u32)
-        .map(|j| ipc.subscriber(Topic::state(j), !realtime))
-        .collect::<Result<_, _>>()?;
-    // The others' plans, when this process plans for one aircraft only (realtime takes the
-    // newest, so it needs no listener; lockstep sleeps until each arrives).
-    let mut paths_in: Vec<(usize, Checked<PredictedPathSample>)> = match vehicle {
-        Some(v) => (0..n as u32)
-            .filter(|&j| j != v)
-            .map(|j| Ok((j as usize, ipc.subscriber(Topic::path(j), !realtime)?)))
-            .collect::<Result<_, ProcessError>>()?,
-        None => Vec::new(),
-    };
-    let mut guidance_out: Vec<Outbox<GuidanceSample>> = owned
-        .iter()
-        .map(|&i| ipc.publisher(Topic::guidance(i), true))
-        .collect::<Result<_, _>>()?;
-    let mut path_out: Vec<Outbox<PredictedPathSample>> = owned
-        .iter()
-        .map(|&i| ipc.publisher(Topic::path(i), true))
-        .collect::<Result<_, _>>()?;
-    let mut cycles_out = ipc.publisher::<MpcCycleSample>(Topic::mpc_cycles(instance), false)?;
-    let mut stats = ipc.publisher(Topic::loop_stats(LoopKind::Mpc, instance), false)?;
-    let mut link = LauncherLink::open(&ipc, LoopKind::Mpc, instance)?;
-    runtime::process::apply_realtime_setup(args, "mpc_proc", LoopKind::Mpc, &scenario.realtime);
-    let start_ns = link.ready_and_wait_for_start(timeout, args.join_at_ns)?;
-    // From here on iceoryx2's per-sample control block (and any other small block) comes from
-    // the fixed pool, not the system heap.
-    runtime::alloc_count::serve_small_blocks_from_pool();
-    let schedule = Schedule {
-        start_ns,
-        period_ns: mpc_period_ns,
-    };
-
-    let ticks = (duration_s / period_s).round() as u64;
-    let mut account = LoopAccount::new(LoopKind::Mpc, instance, mpc_period_ns, mpc_period_ns);
-    let stats_every = heartbeat_every(scenario.rates.mpc_period_s);
-    // Realtime: a cycle whose newest states are older than half an MPC period (the sim dead or
-    // hung) does not plan: the MPC's fail-safe, counted; the autopilots then fall back on theirs.
-    let mut state_watch =
-        realtime.then(|| StalenessWatch::new(mpc_period_ns / 2, start_ns.max(monotonic_ns())));
-    let mut states: Vec<VehicleState> = Vec::with_capacity(n);
-    let mut stamps: Vec<Stamp> = Vec::with_capacity(n);
-    // A stop from the launcher ends the loop early; either way the final statistics go out.
-    let outcome = (|| -> Result<(), ProcessError> {
-        // A restarted MPC joins at the first release still ahead.
-        let mut cycle = match args.join_at_ns {
-            Some(_) => monotonic_ns()
-                .saturating_sub(start_ns)
-                .div_ceil(mpc_period_ns),
-            None => 0,
-        };
-        let mut newest: Vec<Option<VehicleStateSample>> = vec![None; n];
-        while cycle * mpc_every < ticks {
-            let release = if realtime {
-                let r = schedule.release_ns(cycle);
-                sleep_until_ns(r);
-                r
-            } else {
-                monotonic_ns()
-            };
-            states.clear();
-            stamps.clear();
-            let m = if realtime {
-                let m = newest_states(
-                    &mut states_in,
-                    &mut newest,
-                    &mut link,
-                    release,
-                    mpc_period_ns,
-                )?;
-                let watch = state_watch.as_mut().expect("realtime has a state watch");
-                if let Some(oldest) = newest.iter().flatten().map(|s| s.stamp.publish_ns).min()
-                    && m.is_some()
-                {
-                    watch.fresh(oldest);
-                }
-                let fresh = watch.assess(monotonic_ns()) == Freshness::Fresh;
-                account.note_failsafe([&*watch]);
-                match m {
-                    Some(m) if fresh => m,
-                    // Nothing fresh to plan from: skip to the next release, unless the
-                    // launcher has stopped the run (the sim stops first, so states go stale
-                    // then; nothing else on this path looks at the launcher).
-                    _ => {
-                        if link.stop_requested()? {
-                            return Err(ProcessError::Stopped);
-                        }
-                        if (cycle + 1).is_multiple_of(stats_every) {
-                            publish_stats(&mut stats, &mut account, 0, false)?;
-                        }
-                        let (next, skipped) = schedule.next_after(cycle, monotonic_ns());
-                        account.skipped(skipped);
-                        cycle = next;
-                        continue;
-                    }
-                }
-            } else {
-                let m = cycle * mpc_every;
-                for (j, inbox) in states_in.iter_mut().enumerate() {
-                    newest[j] = Some(wait_for(
-                        inbox,
-                        &mut link,
-                        timeout,
-                        || format!("vehicle {j}'s state of tick {m}"),
-                        |s| s.stamp.seq == m,
-                    )?);
-                }
-                m
-            };
-            for s in newest.iter().flatten() {
-                states.push(s.state());
-                stamps.push(s.stamp);
-            }
-            if realtime {
-                // The others' newest plans, as they are.
-                for (j, inbox) in paths_in.iter_mut() {
-                    if let Some(p) = inbox.latest()?
-                        && p.steps > 0
-                    {
-                        mpc.set_published_plan(*j, plan_from_sample(&p))
-                            .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
-                    }
-                }
-            } else if m > 0 {
-                let previous = m - mpc_every;
-                for (j, inbox) in paths_in.iter_mut() {
-                    let p = wait_for(
-                        inbox,
-                        &mut link,
-                        timeout,
-                        || format!("vehicle {j}'s plan of the MPC cycle at tick {previous}"),
-                        |p| p.stamp.source_seq == previous,
-                    )?;
-                    if p.steps > 0 {
-                        mpc.set_published_plan(*j, plan_from_sample(&p))
-                            .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
-                    }
-                }
-            }
-            let started = monotonic_ns();
-            let out = mpc
-                .step(m as f64 * period_s, &states)
-                .map_err(|e| ProcessError::failed(format!("MPC cycle at tick {m}"))(e))?;
-            let computed = monotonic_ns();
-            let sim_ns = stamps[0].sim_time_ns;
-            let effective_ns = sim_time_to_ns(out.effective_time_s);
-            for (idx, &v) in owned.iter().enumerate() {
-                // Each command's own sequence counts this outbox's samples (a skipped release
-                // is not a loss); the state tick it was planned from is the source.
-                let stamp = Stamp {
-                    seq: guidance_out[idx].published(),
-                    sim_time_ns: sim_ns,
-                    publish_ns: monotonic_ns(),
-                    source_seq: m,
-                    source_publish_ns: stamps[v as usize].publish_ns,
-                    // Set by the outbox.
-                    epoch_ns: 0,
-                };
-                guidance_out[idx].publish(GuidanceSample::new(
-                    stamp,
-                    v,
-                    effective_ns,
-                    &out.commands[idx],
-                ))?;
-                let path = match &mpc.plans()[v as usize] {
-                    Some(plan) => path_sample(stamp, v, plan)
-                        .map_err(|e| ProcessError::failed(format!("vehicle {v}'s path"))(e))?,
-                    None => PredictedPathSample::empty(stamp, v),
-                };
-                path_out[idx].publish(path)?;
-            }
-            let mut record = MpcCycleSample {
-                stamp: Stamp {
-                    seq: cycle,
-                    sim_time_ns: sim_ns,
-                    publish_ns: monotonic_ns(),
-                    source_seq: m,
-                    source_publish_ns: stamps[0].publish_ns,
-                    // Set by the outbox.
-                    epoch_ns: 0,
-                },
-                instance,
-                solves: out.solves.len().min(MAX_SOLVES) as u32,
-                compute_ns: computed - started,
-                ..MpcCycleSample::default()
-            };
-            let mut failures = 0;
-            let mut iterations_max = 0;
-            for (s, r) in out.solves.iter().take(MAX_SOLVES).enumerate() {
-                record.solved[s] = u32::from(r.solved);
-                record.iterations[s] = r.iterations;
-                record.max_slack_m[s] = r.max_slack_m;
-                record.solver_time_s[s] = r.solver_time_s;
-                failures += u64::from(!r.solved);
-                iterations_max = iterations_max.max(u64::from(r.iterations));
-            }
-            cycles_out.publish(record)?;
-            let finished = monotonic_ns();
-            let oldest = stamps.iter().map(|s| s.publish_ns).min().unwrap_or(started);
-            account.record(&CycleTimes {
-                release_ns: if realtime { release } else { started },
-                start_ns: started,
-                finish_ns: finished,
-                sim_time_ns: sim_ns,
-                input_age_ns: Some(started.saturating_sub(oldest)),
-            });
-            account.note_allocations(runtime::alloc_count::counts());
-            account.record_solves(out.solves.len() as u64, failures, iterations_max);
-            if (cycle + 1).is_multiple_of(stats_every) {
-                note_traffic(
-                    &mut account,
-                    &states_in,
-                    &guidance_out,
-                    &path_out,
-                    &paths_in,
-                );
-                publish_stats(&mut stats, &mut account, sim_ns, false)?;
-            }
-            if realtime {
-                // An overrun skips to the next release still ahead, counting the ones it missed.
-                let (next, skipped) = schedule.next_after(cycle, monotonic_ns());
-                account.skipped(skipped);
-                cycle = next;
-            } else {
-                cycle += 1;
-            }
-        }
-        Ok(())
-    })();
-    let end_ns = sim_time_to_ns(account.cycles() as f64 * scenario.rates.mpc_period_s);
-    finish(outcome, &mut link, || {
-        note_traffic(
-            &mut account,
-            &states_in,
-            &guidance_out,
-            &path_out,
-            &paths_in,
-        );
-        publish_stats(&mut stats, &mut account, end_ns, true)
+    let ipc = runtime::ipc::RunIpc::open(&args.namespace, &name, n)?;
+    executor::launch(args, &scenario, &ipc, |ipc, waits| {
+        MpcProcess::open(ipc, mpc, vehicle, timeline, waits)
     })
-}
-
-/// The MPC's traffic so far, into its account.
-fn note_traffic(
-    account: &mut LoopAccount,
-    states_in: &[Checked<VehicleStateSample>],
-    guidance_out: &[Outbox<GuidanceSample>],
-    path_out: &[Outbox<PredictedPathSample>],
-    paths_in: &[(usize, Checked<PredictedPathSample>)],
-) {
-    account.set_ipc(0, traffic(None, states_in));
-    account.set_ipc(2, traffic(guidance_out, None));
-    account.set_ipc(3, traffic(path_out, paths_in.iter().map(|(_, p)| p)));
-}
-
-/// Realtime: every aircraft's newest state, all of one tick (the sim publishes them together; a
-/// cycle released between two of them waits, at most half a period, for the rest). Returns the
-/// tick, or `None` when some aircraft has no state at all (the caller skips the cycle).
-fn newest_states(
-    inboxes: &mut [Checked<VehicleStateSample>],
-    newest: &mut [Option<VehicleStateSample>],
-    link: &mut LauncherLink,
-    release_ns: u64,
-    period_ns: u64,
-) -> Result<Option<u64>, ProcessError> {
-    let deadline = release_ns + period_ns / 2;
-    for (inbox, slot) in inboxes.iter_mut().zip(newest.iter_mut()) {
-        if let Some(s) = inbox.latest()? {
-            *slot = Some(s);
-        }
-        if slot.is_none() {
-            *slot = wait_until(inbox, link, deadline, |_| true)?;
-        }
-    }
-    let Some(target) = newest.iter().flatten().map(|s| s.stamp.seq).max() else {
-        return Ok(None);
-    };
-    for (inbox, slot) in inboxes.iter_mut().zip(newest.iter_mut()) {
-        if slot.is_none_or(|s| s.stamp.seq < target)
-            && let Some(s) = wait_until(inbox, link, deadline, |s| s.stamp.seq >= target)?
-        {
-            *slot = Some(s);
-        }
-    }
-    if newest.iter().any(Option::is_none) {
-        return Ok(None);
-    }
-    Ok(Some(target))
 }
 
 /// The command line of `mpc_proc`.

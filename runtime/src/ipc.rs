@@ -21,17 +21,17 @@
 //! - Signals: nodes do not install iceoryx2's SIGINT/SIGTERM handler; the processes handle
 //!   signals themselves.
 
+use crate::transport::{Counts, Publish, Receipts, Receive, Transport, TransportError};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shared::samples::IpcCounts;
 use shared::scenario::MAX_VEHICLES;
+use shared::time::MonoTime;
 use shared::topic::{Sample, Topic};
 use std::fmt::Debug;
 use std::time::Duration;
-use thiserror::Error;
 
 /// Publishers per service: one, plus one for a restarted process while the dead one's port is
 /// being cleaned up.
@@ -48,24 +48,6 @@ pub const SUBSCRIBER_BUFFER: usize = 256;
 /// How long [`Checked::wait`] sleeps on a subscriber that has no listener (one that polls
 /// because waking it would cost its publisher a notification per sample).
 pub const POLL_INTERVAL: Duration = Duration::from_micros(200);
-
-/// Why an IPC operation failed.
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-pub enum IpcError {
-    /// The namespace cannot name iceoryx2 files.
-    #[error(
-        "namespace '{0}' is not usable: 1 to 64 characters of letters, digits, '-' and '_' only"
-    )]
-    BadNamespace(String),
-    /// iceoryx2 refused the node, a service or a port.
-    #[error("iceoryx2: {what}: {detail}")]
-    Iceoryx {
-        /// What was being done.
-        what: String,
-        /// iceoryx2's error.
-        detail: String,
-    },
-}
 
 /// A sample as iceoryx2 carries it: the same bytes (`repr(transparent)`), marked as safe to share
 /// between processes. Every [`Sample`] is `#[repr(C)]` of plain numbers and fixed-size arrays,
@@ -84,34 +66,36 @@ unsafe impl<T: Sample> ZeroCopySend for Shm<T> {
     }
 }
 
-fn iox(what: impl Into<String>) -> impl FnOnce(&dyn Debug) -> IpcError {
-    let what = what.into();
-    move |e| IpcError::Iceoryx {
+fn iox<E: std::error::Error + Send + Sync + 'static>(
+    what: impl Into<String>,
+) -> impl FnOnce(E) -> TransportError {
+    let what = format!("iceoryx2: {}", what.into());
+    move |e| TransportError::Port {
         what,
-        detail: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
 /// The iceoryx2 configuration of a run: its prefix and root directory.
-pub fn run_config(namespace: &str) -> Result<Config, IpcError> {
+pub fn run_config(namespace: &str) -> Result<Config, TransportError> {
     let usable = !namespace.is_empty()
         && namespace.len() <= 64
         && namespace
             .chars()
             .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
     if !usable {
-        return Err(IpcError::BadNamespace(namespace.to_string()));
+        return Err(TransportError::BadNamespace(namespace.to_string()));
     }
-    let bad = |_: &dyn Debug| IpcError::BadNamespace(namespace.to_string());
+    let bad = |_: &dyn Debug| TransportError::BadNamespace(namespace.to_string());
     // Not Config::global_config(): that one reads config files from the working directory and
     // the user's home, which would make a run depend on where it was started.
     let mut config = Config::default();
     config.global.prefix =
         FileName::new(format!("{namespace}_").as_bytes()).map_err(|e| bad(&e))?;
     let root = run_root(namespace);
-    ensure_private_dir(&runs_dir()).map_err(|e| IpcError::Iceoryx {
+    ensure_private_dir(&runs_dir()).map_err(|e| TransportError::Port {
         what: format!("creating {}", runs_dir()),
-        detail: e.to_string(),
+        source: Box::new(e),
     })?;
     config
         .global
@@ -162,7 +146,7 @@ fn ensure_private_dir(dir: &str) -> std::io::Result<()> {
 pub struct RunIpc {
     node: Node<ipc::Service>,
     vehicle_count: usize,
-    epoch_ns: u64,
+    epoch: MonoTime,
 }
 
 impl Debug for RunIpc {
@@ -177,19 +161,23 @@ impl Debug for RunIpc {
 impl RunIpc {
     /// Joins the run `namespace` as node `node_name`, for a run of `vehicle_count` aircraft
     /// (received samples naming another aircraft are refused).
-    pub fn open(namespace: &str, node_name: &str, vehicle_count: usize) -> Result<Self, IpcError> {
+    pub fn open(
+        namespace: &str,
+        node_name: &str,
+        vehicle_count: usize,
+    ) -> Result<Self, TransportError> {
         let config = run_config(namespace)?;
-        let name = NodeName::new(node_name).map_err(|e| iox("node name")(&e))?;
+        let name = NodeName::new(node_name).map_err(|e| iox("node name")(e))?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(|e| iox("creating the node")(&e))?;
+            .map_err(|e| iox("creating the node")(e))?;
         Ok(Self {
             node,
             vehicle_count,
-            epoch_ns: crate::clock::monotonic_ns(),
+            epoch: crate::clock::now(),
         })
     }
 
@@ -201,9 +189,9 @@ impl RunIpc {
         (state.cleanups, state.failed_cleanups)
     }
 
-    /// When this process joined the run (CLOCK_MONOTONIC, ns): the epoch of its samples.
-    pub fn epoch_ns(&self) -> u64 {
-        self.epoch_ns
+    /// When this process joined the run: the epoch of its samples.
+    pub fn epoch(&self) -> MonoTime {
+        self.epoch
     }
 
     fn service<T: Sample>(
@@ -211,11 +199,11 @@ impl RunIpc {
         topic: Topic<T>,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, Shm<T>, ()>,
-        IpcError,
+        TransportError,
     > {
         let name = topic.service_name();
         let service_name =
-            ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(&e))?;
+            ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(e))?;
         self.node
             .service_builder(&service_name)
             .publish_subscribe::<Shm<T>>()
@@ -226,16 +214,17 @@ impl RunIpc {
             .history_size(0)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|e| iox(format!("opening {name}"))(&e))
+            .map_err(|e| iox(format!("opening {name}"))(e))
     }
 
     fn event<T>(
         &self,
         topic: Topic<T>,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
+    {
         let name = format!("{}/ready", topic.service_name());
         let service_name =
-            ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(&e))?;
+            ServiceName::new(&name).map_err(|e| iox(format!("service name {name}"))(e))?;
         self.node
             .service_builder(&service_name)
             .event()
@@ -243,23 +232,27 @@ impl RunIpc {
             .max_listeners(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| iox(format!("opening {name}"))(&e))
+            .map_err(|e| iox(format!("opening {name}"))(e))
     }
 
     /// A publisher of `topic`. With `wake`, every publish also notifies the topic's event, for
     /// subscribers that sleep until a sample arrives ([`Checked::wait`]).
-    pub fn publisher<T: Sample>(&self, topic: Topic<T>, wake: bool) -> Result<Outbox<T>, IpcError> {
+    pub fn publisher<T: Sample>(
+        &self,
+        topic: Topic<T>,
+        wake: bool,
+    ) -> Result<Outbox<T>, TransportError> {
         let publisher = self
             .service(topic)?
             .publisher_builder()
             .create()
-            .map_err(|e| iox(format!("publisher of {}", topic.service_name()))(&e))?;
+            .map_err(|e| iox(format!("publisher of {}", topic.service_name()))(e))?;
         let notifier = if wake {
             Some(
                 self.event(topic)?
                     .notifier_builder()
                     .create()
-                    .map_err(|e| iox(format!("notifier of {}", topic.service_name()))(&e))?,
+                    .map_err(|e| iox(format!("notifier of {}", topic.service_name()))(e))?,
             )
         } else {
             None
@@ -269,7 +262,7 @@ impl RunIpc {
             notifier,
             topic,
             published: 0,
-            epoch_ns: self.epoch_ns,
+            epoch: self.epoch,
         })
     }
 
@@ -278,18 +271,18 @@ impl RunIpc {
         &self,
         topic: Topic<T>,
         wake: bool,
-    ) -> Result<Checked<T>, IpcError> {
+    ) -> Result<Checked<T>, TransportError> {
         let subscriber = self
             .service(topic)?
             .subscriber_builder()
             .create()
-            .map_err(|e| iox(format!("subscriber of {}", topic.service_name()))(&e))?;
+            .map_err(|e| iox(format!("subscriber of {}", topic.service_name()))(e))?;
         let listener = if wake {
             Some(
                 self.event(topic)?
                     .listener_builder()
                     .create()
-                    .map_err(|e| iox(format!("listener of {}", topic.service_name()))(&e))?,
+                    .map_err(|e| iox(format!("listener of {}", topic.service_name()))(e))?,
             )
         } else {
             None
@@ -298,9 +291,7 @@ impl RunIpc {
             subscriber,
             listener,
             topic,
-            vehicle_count: self.vehicle_count,
-            last: None,
-            counts: Counts::default(),
+            receipts: Receipts::new(topic, self.vehicle_count),
         })
     }
 }
@@ -311,7 +302,7 @@ pub struct Outbox<T: Sample> {
     notifier: Option<Notifier<ipc::Service>>,
     topic: Topic<T>,
     published: u64,
-    epoch_ns: u64,
+    epoch: MonoTime,
 }
 
 impl<T: Sample> Debug for Outbox<T> {
@@ -326,29 +317,29 @@ impl<T: Sample> Debug for Outbox<T> {
 impl<T: Sample> Outbox<T> {
     /// Publishes `sample` (copied into shared memory; nothing is allocated) and wakes the
     /// sleeping subscribers if this outbox was opened with `wake`.
-    pub fn publish(&mut self, mut sample: T) -> Result<(), IpcError> {
-        sample.stamp_mut().epoch_ns = self.epoch_ns;
+    pub fn publish(&mut self, mut sample: T) -> Result<(), TransportError> {
+        sample.stamp_mut().epoch = self.epoch;
         self.send(sample)
     }
 
     /// Publishes `sample` with its stamp exactly as given, epoch included: how the
     /// fault-injection tests impersonate another publisher. The processes use [`Self::publish`].
-    pub fn publish_as_given(&mut self, sample: T) -> Result<(), IpcError> {
+    pub fn publish_as_given(&mut self, sample: T) -> Result<(), TransportError> {
         self.send(sample)
     }
 
-    fn send(&mut self, sample: T) -> Result<(), IpcError> {
+    fn send(&mut self, sample: T) -> Result<(), TransportError> {
         let loan = self
             .publisher
             .loan_uninit()
-            .map_err(|e| iox(format!("loan on {}", self.topic.service_name()))(&e))?;
+            .map_err(|e| iox(format!("loan on {}", self.topic.service_name()))(e))?;
         loan.write_payload(Shm(sample))
             .send()
-            .map_err(|e| iox(format!("send on {}", self.topic.service_name()))(&e))?;
+            .map_err(|e| iox(format!("send on {}", self.topic.service_name()))(e))?;
         self.published += 1;
         if let Some(n) = &self.notifier {
             n.notify()
-                .map_err(|e| iox(format!("notify on {}", self.topic.service_name()))(&e))?;
+                .map_err(|e| iox(format!("notify on {}", self.topic.service_name()))(e))?;
         }
         Ok(())
     }
@@ -364,56 +355,19 @@ impl<T: Sample> Outbox<T> {
     }
 }
 
-/// The traffic of a set of outboxes and inboxes of one sample kind.
-pub fn traffic<'a, T: Sample>(
-    outboxes: impl IntoIterator<Item = &'a Outbox<T>>,
-    inboxes: impl IntoIterator<Item = &'a Checked<T>>,
-) -> IpcCounts {
-    let mut c = IpcCounts {
-        published: outboxes.into_iter().map(|o| o.published()).sum(),
-        ..IpcCounts::default()
-    };
-    for i in inboxes {
-        let k = i.counts();
-        c.received += k.received;
-        c.dropped_invalid += k.dropped_invalid;
-        c.lost += k.lost;
-    }
-    c
-}
-
-/// What a subscriber saw.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Counts {
-    /// Samples that passed the checks.
-    pub received: u64,
-    /// Samples dropped: not finite, another aircraft than the topic's or the run's, from a dead
-    /// incarnation of the publisher, or with a sequence number not after the
-    /// previous one.
-    pub dropped_invalid: u64,
-    /// Sequence numbers skipped between two accepted samples: samples lost on the way (overwritten
-    /// in a full queue, or never sent).
-    pub lost: u64,
-    /// Times the publisher came back with a new epoch (a restarted process).
-    pub publisher_restarts: u64,
-}
-
 /// A subscriber that checks every sample before handing it on.
 pub struct Checked<T: Sample> {
     subscriber: Subscriber<ipc::Service, Shm<T>, ()>,
     listener: Option<Listener<ipc::Service>>,
     topic: Topic<T>,
-    vehicle_count: usize,
-    /// The (epoch, sequence number) of the last accepted sample.
-    last: Option<(u64, u64)>,
-    counts: Counts,
+    receipts: Receipts,
 }
 
 impl<T: Sample> Debug for Checked<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Checked")
             .field("topic", &self.topic)
-            .field("counts", &self.counts)
+            .field("counts", &self.receipts.counts())
             .finish()
     }
 }
@@ -421,69 +375,27 @@ impl<T: Sample> Debug for Checked<T> {
 impl<T: Sample> Checked<T> {
     /// The next valid sample in arrival order, or `None` when the queue is empty. Invalid ones
     /// on the way are dropped and counted.
-    pub fn take(&mut self) -> Result<Option<T>, IpcError> {
+    pub fn take(&mut self) -> Result<Option<T>, TransportError> {
         loop {
             let Some(sample) = self
                 .subscriber
                 .receive()
-                .map_err(|e| iox(format!("receive on {}", self.topic.service_name()))(&e))?
+                .map_err(|e| iox(format!("receive on {}", self.topic.service_name()))(e))?
             else {
                 return Ok(None);
             };
             let value: T = sample.payload().0;
             drop(sample);
-            if let Some(v) = self.accept(value) {
+            if let Some(v) = self.receipts.accept(value) {
                 return Ok(Some(v));
             }
         }
     }
 
-    /// The newest valid sample, dropping (and counting as received) the older ones queued before
-    /// it; `None` when nothing new has arrived.
-    pub fn latest(&mut self) -> Result<Option<T>, IpcError> {
-        let mut newest = None;
-        while let Some(v) = self.take()? {
-            newest = Some(v);
-        }
-        Ok(newest)
-    }
-
-    fn accept(&mut self, value: T) -> Option<T> {
-        // Checked, and about this topic's aircraft (a sample of another one on it is refused).
-        let wrong_aircraft = matches!(
-            (self.topic.vehicle(), value.vehicle()),
-            (Some(t), Some(v)) if t != v
-        );
-        if wrong_aircraft || value.validate(self.vehicle_count).is_err() {
-            self.counts.dropped_invalid += 1;
-            return None;
-        }
-        let (epoch, seq) = (value.stamp().epoch_ns, value.stamp().seq);
-        match self.last {
-            // A dead incarnation's sample, or a sequence number not moving forward.
-            Some((last_epoch, last_seq))
-                if epoch < last_epoch || (epoch == last_epoch && seq <= last_seq) =>
-            {
-                self.counts.dropped_invalid += 1;
-                return None;
-            }
-            Some((last_epoch, last_seq)) if epoch == last_epoch => {
-                self.counts.lost += seq - last_seq - 1;
-            }
-            // A restarted publisher: its sequence starts afresh (what it did not send while it
-            // was down is not counted as lost here; the launcher accounts for its outage).
-            Some(_) => self.counts.publisher_restarts += 1,
-            None => {}
-        }
-        self.last = Some((epoch, seq));
-        self.counts.received += 1;
-        Some(value)
-    }
-
     /// Sleeps until the topic's publisher signals a new sample or `timeout` passes (needs `wake`
     /// on both ends). True if woken by a sample. A subscriber made without `wake` polls: it
     /// sleeps at most [`POLL_INTERVAL`] and returns false, for the caller to look again.
-    pub fn wait(&mut self, timeout: Duration) -> Result<bool, IpcError> {
+    pub fn wait(&mut self, timeout: Duration) -> Result<bool, TransportError> {
         let Some(listener) = &self.listener else {
             std::thread::sleep(timeout.min(POLL_INTERVAL));
             return Ok(false);
@@ -495,13 +407,13 @@ impl<T: Sample> Checked<T> {
             // A signal (the launcher's Ctrl-C handler, say) cut the wait short: not an error; the
             // caller looks at its inputs and its stop flag again.
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(iox(format!("wait on {}", self.topic.service_name()))(&e)),
+            Err(e) => Err(iox(format!("wait on {}", self.topic.service_name()))(e)),
         }
     }
 
     /// What this subscriber has seen.
     pub fn counts(&self) -> Counts {
-        self.counts
+        self.receipts.counts()
     }
 
     /// The topic.
@@ -510,14 +422,67 @@ impl<T: Sample> Checked<T> {
     }
 }
 
+impl Transport for RunIpc {
+    type Publisher<T: Sample> = Outbox<T>;
+    type Subscriber<T: Sample> = Checked<T>;
+
+    fn publisher<T: Sample>(
+        &self,
+        topic: Topic<T>,
+        wake: bool,
+    ) -> Result<Outbox<T>, TransportError> {
+        RunIpc::publisher(self, topic, wake)
+    }
+
+    fn subscriber<T: Sample>(
+        &self,
+        topic: Topic<T>,
+        wake: bool,
+    ) -> Result<Checked<T>, TransportError> {
+        RunIpc::subscriber(self, topic, wake)
+    }
+}
+
+impl<T: Sample> Publish<T> for Outbox<T> {
+    fn publish(&mut self, sample: T) -> Result<(), TransportError> {
+        Outbox::publish(self, sample)
+    }
+
+    fn published(&self) -> u64 {
+        self.published
+    }
+
+    fn topic(&self) -> Topic<T> {
+        self.topic
+    }
+}
+
+impl<T: Sample> Receive<T> for Checked<T> {
+    fn take(&mut self) -> Result<Option<T>, TransportError> {
+        Checked::take(self)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<bool, TransportError> {
+        Checked::wait(self, timeout)
+    }
+
+    fn counts(&self) -> Counts {
+        Checked::counts(self)
+    }
+
+    fn topic(&self) -> Topic<T> {
+        self.topic
+    }
+}
+
 /// Removes what a run may leave behind once none of its processes is alive: the shared-memory
 /// objects of its prefix (iceoryx2 keeps one per prefix on purpose, and a killed process leaves
 /// its own) and its root directory. Returns how many entries were removed.
-pub fn remove_run_files(namespace: &str) -> Result<usize, IpcError> {
+pub fn remove_run_files(namespace: &str) -> Result<usize, TransportError> {
     run_config(namespace)?;
-    let io = |what: &str, e: std::io::Error| IpcError::Iceoryx {
+    let io = |what: &str, e: std::io::Error| TransportError::Port {
         what: what.to_string(),
-        detail: e.to_string(),
+        source: Box::new(e),
     };
     let prefix = format!("{namespace}_");
     let mut removed = 0;
@@ -646,18 +611,18 @@ mod tests {
             let mut got: Vec<f64> = std::iter::from_fn(|| inbox.take().unwrap())
                 .map(|s| s.command().throttle)
                 .collect();
-            let epoch = old.epoch_ns();
+            let epoch = old.epoch();
             drop(first);
             drop(old);
             // The restarted process joins later, so its epoch is later; it counts from 0 again.
             let new = RunIpc::open(&ns, "new", 3).unwrap();
-            assert!(new.epoch_ns() > epoch);
+            assert!(new.epoch() > epoch);
             let mut second = new.publisher(Topic::actuator(1), false).unwrap();
             second.publish(command(0, 0.6)).unwrap();
             second.publish(command(1, 0.7)).unwrap();
             // A sample of the dead incarnation still on its way (its epoch, a later seq).
             let mut stale = command(9, 0.9);
-            stale.stamp.epoch_ns = epoch;
+            stale.stamp.epoch = epoch;
             second.publish_as_given(stale).unwrap();
             second.publish(command(2, 0.8)).unwrap();
             got.extend(std::iter::from_fn(|| inbox.take().unwrap()).map(|s| s.command().throttle));
@@ -726,7 +691,7 @@ mod tests {
         for bad in ["", "has/slash", "space here", &"x".repeat(65)] {
             assert!(matches!(
                 RunIpc::open(bad, "n", 3),
-                Err(IpcError::BadNamespace(_))
+                Err(TransportError::BadNamespace(_))
             ));
         }
     }

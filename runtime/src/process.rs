@@ -2,8 +2,9 @@
 //! with the launcher's overrides, the ready/start/done handshake with the launcher, waiting for an
 //! input while watching for a stop, and reading CLOCK_MONOTONIC.
 
-pub use crate::clock::{monotonic_ns, sleep_until_ns};
-use crate::ipc::{Checked, IpcError, Outbox, RunIpc};
+pub use crate::clock::{now, sleep_until};
+use crate::ipc::{Checked, Outbox, RunIpc};
+use crate::transport::{Receive, TransportError};
 use nix::sys::mman::{MlockAllFlags, mlockall};
 use shared::formation::Architecture;
 use shared::loop_stats::LoopAccount;
@@ -12,6 +13,7 @@ use shared::samples::{
 };
 use shared::scenario::{MpcMode, RealtimeSpec, Scenario};
 use shared::shipped::{self, LoadError};
+use shared::time::{MonoTime, SimTime};
 use shared::topic::{Sample, Topic};
 use std::time::Duration;
 use thiserror::Error;
@@ -155,9 +157,9 @@ pub enum ProcessError {
     /// A bad argument.
     #[error("{0}")]
     Argument(String),
-    /// IPC failed.
+    /// The transport failed.
     #[error(transparent)]
-    Ipc(#[from] IpcError),
+    Ipc(#[from] TransportError),
     /// The launcher or an input did not come in time.
     #[error("timed out after {seconds} s waiting for {what}")]
     Timeout {
@@ -193,6 +195,11 @@ impl ProcessError {
 }
 
 impl ProcessArgs {
+    /// The first release of the run this process rejoins (`--join-at-ns`), if it does.
+    pub fn join_at(&self) -> Option<MonoTime> {
+        self.join_at_ns.map(MonoTime::from_nanos)
+    }
+
     /// The scenario with the overrides applied.
     pub fn load_scenario(&self) -> Result<Scenario, ProcessError> {
         let mut scenario = shipped::load(&self.scenario)?;
@@ -262,7 +269,7 @@ impl LauncherLink {
     /// Tells the launcher `state`.
     pub fn announce(&mut self, state: ProcessState) -> Result<(), ProcessError> {
         let sample = StatusSample {
-            stamp: untraced_stamp(self.status.published(), 0),
+            stamp: untraced_stamp(self.status.published(), SimTime::ZERO),
             kind: self.kind as u32,
             instance: self.instance,
             state: state as u32,
@@ -289,26 +296,26 @@ impl LauncherLink {
     }
 
     /// Announces Ready, then waits for the launcher's Start; returns its first release time.
-    /// With `join_at_ns` (a restart into a run already flying) it returns that at once.
+    /// With `join_at` (a restart into a run already flying) it returns that at once.
     pub fn ready_and_wait_for_start(
         &mut self,
         timeout: Duration,
-        join_at_ns: Option<u64>,
-    ) -> Result<u64, ProcessError> {
+        join_at: Option<MonoTime>,
+    ) -> Result<MonoTime, ProcessError> {
         self.timeout = timeout;
         self.announce(ProcessState::Ready)?;
-        if let Some(start) = join_at_ns {
+        if let Some(start) = join_at {
             return Ok(start);
         }
-        let began = monotonic_ns();
+        let began = now();
         loop {
             if let Some(start) = self.poll()? {
-                return Ok(start);
+                return Ok(MonoTime::from_nanos(start));
             }
             if self.stop {
                 return Err(ProcessError::Stopped);
             }
-            if monotonic_ns() - began > timeout.as_nanos() as u64 {
+            if now().since(began) > timeout.as_nanos() as u64 {
                 return Err(ProcessError::Timeout {
                     what: "the launcher's start (for processes started by hand, run \
                            `formation run SCENARIO --attach NAMESPACE` with this namespace)"
@@ -325,8 +332,8 @@ impl LauncherLink {
     /// port makes its peers' iceoryx2 ports reconnect, which allocates). Gives up after the
     /// process's timeout, when the launcher is gone.
     fn wait_for_release(&mut self) -> Result<(), ProcessError> {
-        let began = monotonic_ns();
-        while !self.stop_requested()? && monotonic_ns() - began < self.timeout.as_nanos() as u64 {
+        let began = now();
+        while !self.stop_requested()? && now().since(began) < self.timeout.as_nanos() as u64 {
             self.control.wait(Duration::from_millis(20))?;
         }
         Ok(())
@@ -354,17 +361,42 @@ impl LauncherLink {
 /// Waits until `inbox` yields a sample that `wanted` accepts, taking (and dropping) the samples
 /// before it; gives up on a stop from the launcher or after `timeout`.
 pub fn wait_for<T: Sample>(
-    inbox: &mut Checked<T>,
+    inbox: &mut impl Receive<T>,
     link: &mut LauncherLink,
     timeout: Duration,
     what: impl Fn() -> String,
     wanted: impl FnMut(&T) -> bool,
 ) -> Result<T, ProcessError> {
-    let deadline = monotonic_ns() + timeout.as_nanos() as u64;
+    let deadline = now().plus(timeout.as_nanos() as u64);
     wait_until(inbox, link, deadline, wanted)?.ok_or_else(|| ProcessError::Timeout {
         what: what(),
         seconds: timeout.as_secs_f64(),
     })
+}
+
+/// `error` and its sources in one line, each told once: `error: its source: that one's source`.
+/// A source whose text the line already holds (an error whose message prints its source) is not
+/// repeated.
+///
+/// ```
+/// #[derive(Debug, thiserror::Error)]
+/// #[error("reading the scenario")]
+/// struct Outer(#[source] std::io::Error);
+/// let e = Outer(std::io::Error::other("disk on fire"));
+/// assert_eq!(runtime::process::error_line(&e), "reading the scenario: disk on fire");
+/// ```
+pub fn error_line(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut line = error.to_string();
+    let mut source = error.source();
+    while let Some(s) = source {
+        let text = s.to_string();
+        if !line.contains(&text) {
+            line.push_str(": ");
+            line.push_str(&text);
+        }
+        source = s.source();
+    }
+    line
 }
 
 /// The exit status of a process that ended with `result`, printing one line for an error:
@@ -374,11 +406,11 @@ pub fn exit_code(process: &str, result: Result<(), ProcessError>) -> std::proces
     match result {
         Ok(()) | Err(ProcessError::Stopped) => std::process::ExitCode::SUCCESS,
         Err(e @ (ProcessError::Argument(_) | ProcessError::Scenario(_))) => {
-            eprintln!("{process}: {e}");
+            eprintln!("{process}: {}", error_line(&e));
             std::process::ExitCode::from(2)
         }
         Err(e) => {
-            eprintln!("{process}: {e}");
+            eprintln!("{process}: {}", error_line(&e));
             std::process::ExitCode::FAILURE
         }
     }
@@ -394,12 +426,12 @@ pub fn set_process_name(name: &str) {
 }
 
 /// Waits until `inbox` yields a sample that `wanted` accepts or CLOCK_MONOTONIC reaches
-/// `deadline_ns`; `None` at the deadline. A stop from the launcher ends the wait with
+/// `deadline`; `None` at the deadline. A stop from the launcher ends the wait with
 /// [`ProcessError::Stopped`].
 pub fn wait_until<T: Sample>(
-    inbox: &mut Checked<T>,
+    inbox: &mut impl Receive<T>,
     link: &mut LauncherLink,
-    deadline_ns: u64,
+    deadline: MonoTime,
     mut wanted: impl FnMut(&T) -> bool,
 ) -> Result<Option<T>, ProcessError> {
     loop {
@@ -411,11 +443,11 @@ pub fn wait_until<T: Sample>(
         if link.stop_requested()? {
             return Err(ProcessError::Stopped);
         }
-        let now = monotonic_ns();
-        if now >= deadline_ns {
+        let now = now();
+        if now >= deadline {
             return Ok(None);
         }
-        inbox.wait(Duration::from_nanos((deadline_ns - now).min(10_000_000)))?;
+        inbox.wait(Duration::from_nanos(deadline.since(now).min(10_000_000)))?;
     }
 }
 
@@ -518,29 +550,29 @@ pub fn hold_cpus_awake() -> std::io::Result<std::fs::File> {
     Ok(f)
 }
 
-/// Publishes `account`'s statistics, about simulated time `sim_time_ns` (`is_final` at exit).
+/// Publishes `account`'s statistics, about simulated time `sim_time` (`is_final` at exit).
 pub fn publish_stats(
     stats: &mut Outbox<LoopStatsSample>,
     account: &mut LoopAccount,
-    sim_time_ns: u64,
+    sim_time: SimTime,
     is_final: bool,
 ) -> Result<(), ProcessError> {
-    let stamp = untraced_stamp(stats.published(), sim_time_ns);
+    let stamp = untraced_stamp(stats.published(), sim_time);
     stats.publish(account.sample(stamp, is_final))?;
     Ok(())
 }
 
-/// A stamp published now, about `sim_time_ns`, computed from no input (control, status and
+/// A stamp published now, about `sim_time`, computed from no input (control, status and
 /// statistics samples).
-pub fn untraced_stamp(seq: u64, sim_time_ns: u64) -> Stamp {
+pub fn untraced_stamp(seq: u64, sim_time: SimTime) -> Stamp {
     Stamp {
         seq,
-        sim_time_ns,
-        publish_ns: monotonic_ns(),
+        sim_time,
+        published: now(),
         source_seq: Stamp::NO_SOURCE,
-        source_publish_ns: 0,
-        // Set by the outbox.
-        epoch_ns: 0,
+        source_published: MonoTime::ZERO,
+        // Set by the transport.
+        epoch: MonoTime::ZERO,
     }
 }
 

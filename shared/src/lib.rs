@@ -20,6 +20,7 @@ pub mod samples;
 pub mod scenario;
 pub mod schedule;
 pub mod shipped;
+pub mod time;
 pub mod topic;
 pub mod vehicle;
 
@@ -29,4 +30,5 @@ pub use command::{ActuatorCommand, GuidanceCommand};
 pub use formation::{Architecture, FormationShape};
 pub use route::{Route, RoutePoint, Waypoint};
 pub use scenario::{Scenario, ScenarioError};
+pub use time::{MonoTime, SimTime};
 pub use vehicle::VehicleState;

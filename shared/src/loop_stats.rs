@@ -11,6 +11,7 @@ use crate::failsafe::StalenessWatch;
 use crate::samples::{
     ExecutionBuckets, IpcCounts, LoopKind, LoopStatsSample, PercentilesNs, Stamp,
 };
+use crate::time::{MonoTime, SimTime};
 use hdrhistogram::Histogram;
 
 /// What a process's allocator has done so far (the counting allocator of the process runtime
@@ -47,14 +48,14 @@ fn percentiles(h: &Histogram<u64>) -> PercentilesNs {
 /// One cycle as the loop measured it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct CycleTimes {
-    /// Its release (ns).
-    pub release_ns: u64,
-    /// When it started (ns).
-    pub start_ns: u64,
-    /// When it finished (ns).
-    pub finish_ns: u64,
-    /// The simulated time it worked on (ns).
-    pub sim_time_ns: u64,
+    /// Its release.
+    pub release: MonoTime,
+    /// When it started.
+    pub start: MonoTime,
+    /// When it finished.
+    pub finish: MonoTime,
+    /// The simulated time it worked on.
+    pub sim_time: SimTime,
     /// How old its newest input was when it started (ns), if it had one.
     pub input_age_ns: Option<u64>,
 }
@@ -73,7 +74,7 @@ pub struct LoopAccount {
     execution: Histogram<u64>,
     execution_buckets: ExecutionBuckets,
     input_age: Histogram<u64>,
-    worst: (u64, u64, u64),
+    worst: (u64, SimTime, u64),
     solves: u64,
     solve_failures: u64,
     iterations_max: u64,
@@ -82,7 +83,7 @@ pub struct LoopAccount {
     allocations_at_steady_state: Option<AllocationCounts>,
     allocations_now: AllocationCounts,
     late_inputs: u64,
-    failsafe: (u64, u64, u64, u64),
+    failsafe: (u64, u64, MonoTime, MonoTime),
     /// The percentiles of jitter, execution, input age and latency, and the cycle count they
     /// were computed at: reading them out walks every bucket of four histograms, work the 10 Hz
     /// heartbeat of a 200 Hz loop need not do each time, so they are refreshed once a second
@@ -105,7 +106,7 @@ impl LoopAccount {
             execution: histogram(),
             execution_buckets: ExecutionBuckets::default(),
             input_age: histogram(),
-            worst: (0, 0, 0),
+            worst: (0, SimTime::ZERO, 0),
             solves: 0,
             solve_failures: 0,
             iterations_max: 0,
@@ -114,7 +115,7 @@ impl LoopAccount {
             allocations_at_steady_state: None,
             allocations_now: AllocationCounts::default(),
             late_inputs: 0,
-            failsafe: (0, 0, 0, 0),
+            failsafe: (0, 0, MonoTime::ZERO, MonoTime::ZERO),
             summaries: None,
         }
     }
@@ -123,19 +124,21 @@ impl LoopAccount {
     /// aircraft): entries and cycles summed, and the latest spell of any.
     pub fn note_failsafe<'a>(&mut self, watches: impl IntoIterator<Item = &'a StalenessWatch>) {
         let (mut entries, mut cycles) = (0, 0);
-        let mut latest: Option<(u64, Option<u64>)> = None;
+        let mut latest: Option<(MonoTime, Option<MonoTime>)> = None;
         for w in watches {
             entries += w.entries();
             cycles += w.cycles();
             if let Some(spell) = w.last_spell() {
                 // A spell in force outranks ended ones; among equals the later start wins.
-                let key = |s: &(u64, Option<u64>)| (s.1.is_none(), s.0);
+                let key = |s: &(MonoTime, Option<MonoTime>)| (s.1.is_none(), s.0);
                 if latest.is_none_or(|l| key(&spell) > key(&l)) {
                     latest = Some(spell);
                 }
             }
         }
-        let (entered, left) = latest.map_or((0, 0), |(e, l)| (e, l.unwrap_or(0)));
+        let (entered, left) = latest.map_or((MonoTime::ZERO, MonoTime::ZERO), |(e, l)| {
+            (e, l.unwrap_or(MonoTime::ZERO))
+        });
         self.failsafe = (entries, cycles, entered, left);
     }
 
@@ -170,8 +173,8 @@ impl LoopAccount {
 
     /// Counts one cycle.
     pub fn record(&mut self, t: &CycleTimes) {
-        let jitter = t.start_ns.saturating_sub(t.release_ns);
-        let execution = t.finish_ns.saturating_sub(t.start_ns);
+        let jitter = t.start.since(t.release);
+        let execution = t.finish.since(t.start);
         // Zero cannot be recorded with a lower bound of 1 ns: count it as 1 ns.
         let _ = self.jitter.record(jitter.max(1));
         let _ = self.execution.record(execution.max(1));
@@ -179,11 +182,11 @@ impl LoopAccount {
         if let Some(age) = t.input_age_ns {
             let _ = self.input_age.record(age.max(1));
         }
-        if t.finish_ns > t.release_ns + self.deadline_ns {
+        if t.finish > t.release.plus(self.deadline_ns) {
             self.misses += 1;
         }
         if execution > self.worst.2 || self.cycles == 0 {
-            self.worst = (self.cycles, t.sim_time_ns, execution);
+            self.worst = (self.cycles, t.sim_time, execution);
         }
         self.cycles += 1;
     }
@@ -248,7 +251,7 @@ impl LoopAccount {
             execution,
             input_age,
             worst_cycle: self.worst.0,
-            worst_cycle_sim_time_ns: self.worst.1,
+            worst_cycle_sim_time: self.worst.1,
             worst_cycle_ns: self.worst.2,
             solves: self.solves,
             solve_failures: self.solve_failures,
@@ -265,8 +268,8 @@ impl LoopAccount {
             late_inputs: self.late_inputs,
             failsafe_entries: self.failsafe.0,
             failsafe_cycles: self.failsafe.1,
-            failsafe_entered_ns: self.failsafe.2,
-            failsafe_left_ns: self.failsafe.3,
+            failsafe_entered: self.failsafe.2,
+            failsafe_left: self.failsafe.3,
             execution_buckets: self.execution_buckets,
         }
     }
@@ -282,14 +285,14 @@ mod tests {
     fn misses_jitter_execution_and_the_worst_cycle_are_counted() {
         let mut a = LoopAccount::new(LoopKind::Autopilot, 2, 5 * MS, 5 * MS);
         for k in 0..100u64 {
-            let release = k * 5 * MS;
+            let release = MonoTime::from_nanos(k * 5 * MS);
             // Every cycle starts 10 us late and runs 1 ms, but cycle 42 runs 6 ms (a miss).
             let exec = if k == 42 { 6 * MS } else { MS };
             a.record(&CycleTimes {
-                release_ns: release,
-                start_ns: release + 10_000,
-                finish_ns: release + 10_000 + exec,
-                sim_time_ns: k * 5 * MS,
+                release,
+                start: release.plus(10_000),
+                finish: release.plus(10_000 + exec),
+                sim_time: SimTime::from_nanos(k * 5 * MS),
                 input_age_ns: Some(20_000),
             });
         }
@@ -307,8 +310,8 @@ mod tests {
         assert!(near(s.execution.p50, MS) && near(s.execution.max, 6 * MS));
         assert!(near(s.input_age.p99, 20_000));
         assert_eq!(
-            (s.worst_cycle, s.worst_cycle_sim_time_ns, s.worst_cycle_ns),
-            (42, 210 * MS, 6 * MS)
+            (s.worst_cycle, s.worst_cycle_sim_time, s.worst_cycle_ns),
+            (42, SimTime::from_nanos(210 * MS), 6 * MS)
         );
         assert_eq!((s.solves, s.solve_failures, s.iterations_max), (3, 1, 17));
         assert_eq!(s.validate(), Ok(()));
@@ -318,11 +321,12 @@ mod tests {
     fn heartbeats_carry_current_counters_and_percentiles_at_most_a_second_old() {
         let mut a = LoopAccount::new(LoopKind::Sim, 0, 5 * MS, 5 * MS);
         let cycle = |a: &mut LoopAccount, k: u64, exec: u64| {
+            let release = MonoTime::from_nanos(k * 5 * MS);
             a.record(&CycleTimes {
-                release_ns: k * 5 * MS,
-                start_ns: k * 5 * MS,
-                finish_ns: k * 5 * MS + exec,
-                sim_time_ns: k * 5 * MS,
+                release,
+                start: release,
+                finish: release.plus(exec),
+                sim_time: SimTime::from_nanos(k * 5 * MS),
                 input_age_ns: None,
             })
         };

@@ -3,7 +3,7 @@
 //! `#[type_name]` so that every binary names it the same, and a compile-time check of its size.
 //!
 //! Every sample starts with a [`Stamp`]: its sequence number, the simulated time it refers to,
-//! when it was published (CLOCK_MONOTONIC, ns), and the sequence number and publish time of the
+//! when it was published (CLOCK_MONOTONIC), and the sequence number and publish time of the
 //! input it was computed from, so that latency along a chain of samples is measured, not guessed.
 //!
 //! Conversions to and from the library types ([`VehicleState`], [`ActuatorCommand`],
@@ -12,6 +12,7 @@
 //! receives: finite values and an aircraft index in range.
 
 use crate::limits::{MAX_HORIZON, MAX_VEHICLES};
+use crate::time::{MonoTime, SimTime};
 use crate::{ActuatorCommand, GuidanceCommand, VehicleState};
 use nalgebra::Vector3;
 use thiserror::Error;
@@ -49,29 +50,28 @@ pub enum SampleError {
 pub struct Stamp {
     /// Sequence number of this sample in its stream, from 0.
     pub seq: u64,
-    /// Simulated time the sample refers to (ns since the run's start).
-    pub sim_time_ns: u64,
-    /// When it was published (CLOCK_MONOTONIC, ns).
-    pub publish_ns: u64,
-    /// Sequence number of the input it was computed from (`u64::MAX`: none).
+    /// Simulated time the sample refers to.
+    #[serde(rename = "sim_time_ns")]
+    pub sim_time: SimTime,
+    /// When it was published.
+    #[serde(rename = "publish_ns")]
+    pub published: MonoTime,
+    /// Sequence number of the input it was computed from ([`Stamp::NO_SOURCE`]: none).
     pub source_seq: u64,
-    /// When that input was published (CLOCK_MONOTONIC, ns; 0: none).
-    pub source_publish_ns: u64,
-    /// When the publishing process joined the run (CLOCK_MONOTONIC, ns), set by the outbox
-    /// that sends the sample: a restarted publisher has a later epoch, so its sequence numbers
-    /// start afresh without being taken for old ones, and a sample from a dead incarnation
-    /// (an older epoch) is refused.
-    pub epoch_ns: u64,
+    /// When that input was published ([`MonoTime::ZERO`]: none).
+    #[serde(rename = "source_publish_ns")]
+    pub source_published: MonoTime,
+    /// When the publishing process joined the run, set by the transport that sends the sample:
+    /// a restarted publisher has a later epoch, so its sequence numbers start afresh without
+    /// being taken for old ones, and a sample from a dead incarnation (an older epoch) is
+    /// refused.
+    #[serde(rename = "epoch_ns")]
+    pub epoch: MonoTime,
 }
 
 impl Stamp {
     /// No input: the value of `source_seq` for a sample computed from nothing.
     pub const NO_SOURCE: u64 = u64::MAX;
-}
-
-/// Simulated seconds as the integer nanoseconds the stamps carry (rounded).
-pub fn sim_time_to_ns(time_s: f64) -> u64 {
-    (time_s * 1e9).round().max(0.0) as u64
 }
 
 fn finite(values: &[f64]) -> Result<(), SampleError> {
@@ -235,8 +235,8 @@ pub struct GuidanceSample {
     pub vehicle: u32,
     /// Which optional fields are present: bit 0 climb rate, bit 1 roll feed-forward.
     pub present: u32,
-    /// Simulated time at which the command takes effect (ns since the run's start).
-    pub effective_ns: u64,
+    /// Simulated time at which the command takes effect.
+    pub effective: SimTime,
     /// Airspeed (m/s), course (rad), altitude (m), climb rate (m/s), roll feed-forward (rad).
     pub command: [f64; 5],
 }
@@ -245,15 +245,15 @@ impl GuidanceSample {
     const CLIMB: u32 = 1;
     const ROLL: u32 = 2;
 
-    /// The sample of `command` for aircraft `vehicle`, in force from `effective_ns`.
-    pub fn new(stamp: Stamp, vehicle: u32, effective_ns: u64, command: &GuidanceCommand) -> Self {
+    /// The sample of `command` for aircraft `vehicle`, in force from `effective`.
+    pub fn new(stamp: Stamp, vehicle: u32, effective: SimTime, command: &GuidanceCommand) -> Self {
         let present = command.climb_rate_mps.map_or(0, |_| Self::CLIMB)
             | command.roll_feedforward_rad.map_or(0, |_| Self::ROLL);
         Self {
             stamp,
             vehicle,
             present,
-            effective_ns,
+            effective,
             command: [
                 command.airspeed_mps,
                 command.course_rad,
@@ -571,8 +571,9 @@ pub struct LoopStatsSample {
     pub input_age: PercentilesNs,
     /// Index of the cycle with the longest execution time.
     pub worst_cycle: u64,
-    /// Its simulated time (ns).
-    pub worst_cycle_sim_time_ns: u64,
+    /// Its simulated time.
+    #[serde(rename = "worst_cycle_sim_time_ns")]
+    pub worst_cycle_sim_time: SimTime,
     /// Its execution time (ns).
     pub worst_cycle_ns: u64,
     /// MPC only: QP solves, failed solves, and the most interior-point iterations of one solve.
@@ -606,11 +607,13 @@ pub struct LoopStatsSample {
     pub failsafe_entries: u64,
     /// Cycles run in the fail-safe.
     pub failsafe_cycles: u64,
-    /// When the latest fail-safe spell began (CLOCK_MONOTONIC, ns); 0 before any. With
-    /// `failsafe_left_ns` it tells the launcher of a spell shorter than a heartbeat too.
-    pub failsafe_entered_ns: u64,
-    /// When that spell ended (ns); 0 while it lasts (or before any).
-    pub failsafe_left_ns: u64,
+    /// When the latest fail-safe spell began; [`MonoTime::ZERO`] before any. With
+    /// `failsafe_left` it tells the launcher of a spell shorter than a heartbeat too.
+    #[serde(rename = "failsafe_entered_ns")]
+    pub failsafe_entered: MonoTime,
+    /// When that spell ended; [`MonoTime::ZERO`] while it lasts (or before any).
+    #[serde(rename = "failsafe_left_ns")]
+    pub failsafe_left: MonoTime,
     /// Execution times (the same cycles as `execution`) as a histogram.
     pub execution_buckets: ExecutionBuckets,
 }
@@ -851,7 +854,8 @@ mod tests {
                 climb_rate_mps: climb,
                 roll_feedforward_rad: roll,
             };
-            let sample = GuidanceSample::new(Stamp::default(), 1, 5_000_000, &g);
+            let sample =
+                GuidanceSample::new(Stamp::default(), 1, SimTime::from_nanos(5_000_000), &g);
             assert_eq!(sample.command(), g);
             assert_eq!(sample.validate(3), Ok(()));
         }
@@ -873,7 +877,7 @@ mod tests {
         let mut g = GuidanceSample::new(
             Stamp::default(),
             0,
-            0,
+            SimTime::ZERO,
             &GuidanceCommand::hold(25.0, 0.0, 100.0),
         );
         g.present = 4;
@@ -903,12 +907,5 @@ mod tests {
         assert_eq!(stats.validate(), Ok(()));
         stats.kind = 7;
         assert_eq!(stats.validate(), Err(SampleError::UnknownCode("loop kind")));
-    }
-
-    #[test]
-    fn sim_time_rounds_to_whole_nanoseconds() {
-        assert_eq!(sim_time_to_ns(0.005), 5_000_000);
-        assert_eq!(sim_time_to_ns(240.0), 240_000_000_000);
-        assert_eq!(sim_time_to_ns(-1.0), 0);
     }
 }

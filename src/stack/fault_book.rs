@@ -10,26 +10,48 @@ use crate::faults::{
 };
 use nix::sys::signal::Signal;
 use runtime::ipc::RunIpc;
-use shared::VehicleState;
 use shared::scenario::Scenario;
+use shared::{MonoTime, VehicleState};
 
 /// Seconds after a fault's recovery during which lost samples still count as the fault's
 /// (a heartbeat carries its process's counts at most 0.1 s late).
 const FAULT_WINDOW_TAIL_S: f64 = 1.0;
 
-/// The run's time line on CLOCK_MONOTONIC: its first release and its end (ns).
+/// The run's time line on CLOCK_MONOTONIC: its first release and its end.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct RunClock {
     /// The first release.
-    pub(super) t0_ns: u64,
+    pub(super) t0: MonoTime,
     /// The end of the run.
-    pub(super) end_ns: u64,
+    pub(super) end: MonoTime,
 }
 
 impl RunClock {
-    /// Seconds of the run at `t_ns`.
-    pub(super) fn run_s(&self, t_ns: u64) -> f64 {
-        t_ns.saturating_sub(self.t0_ns) as f64 * 1e-9
+    /// Seconds of the run at `t`.
+    pub(super) fn run_s(&self, t: MonoTime) -> f64 {
+        t.secs_since(self.t0)
+    }
+}
+
+/// Where the fault windows stand: samples lost inside one are the fault's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FaultWindow {
+    /// No fault yet.
+    None,
+    /// A fault is in progress.
+    Open,
+    /// The last one closes (closed) at this time.
+    ClosesAt(MonoTime),
+}
+
+impl FaultWindow {
+    /// Whether `now` is inside a fault window.
+    fn holds(self, now: MonoTime) -> bool {
+        match self {
+            Self::None => false,
+            Self::Open => true,
+            Self::ClosesAt(end) => now <= end,
+        }
     }
 }
 
@@ -56,17 +78,16 @@ pub(super) struct FaultBook {
     next: Option<PlannedFault>,
     active: Option<Active>,
     pub(super) records: Vec<FaultRecord>,
-    /// The end of the last fault window (ns): samples lost before it are inside one
-    /// (`u64::MAX` while a fault is in progress).
-    window_end_ns: u64,
+    /// The fault windows so far.
+    window: FaultWindow,
     lost_seen: u64,
     pub(super) lost_inside: u64,
     pub(super) lost_outside: u64,
     pub(super) restarts: usize,
     /// The processes the plan may hit (indices into the run's processes).
     candidates: Vec<usize>,
-    /// When each record's fault happened (ns), beside `records` (which carry it in seconds).
-    at_ns: Vec<u64>,
+    /// When each record's fault happened, beside `records` (which carry it in seconds).
+    at: Vec<MonoTime>,
 }
 
 impl FaultBook {
@@ -84,13 +105,13 @@ impl FaultBook {
             next: None,
             active: None,
             records: Vec::new(),
-            window_end_ns: 0,
+            window: FaultWindow::None,
             lost_seen: 0,
             lost_inside: 0,
             lost_outside: 0,
             restarts: 0,
             candidates,
-            at_ns: Vec::new(),
+            at: Vec::new(),
         }
     }
 
@@ -104,16 +125,16 @@ impl FaultBook {
     /// Whether `now` is outside every fault window (memory and descriptors are sampled only
     /// then: while a process is dead and coming back, its peers' connections to it close and
     /// reopen).
-    pub(super) fn outside_windows(&self, now: u64) -> bool {
-        now > self.window_end_ns
+    pub(super) fn outside_windows(&self, now: MonoTime) -> bool {
+        !self.window.holds(now)
     }
 
     /// Counts the samples lost since the last call (`lost` is the run's total so far) as inside
     /// or outside a fault window.
-    pub(super) fn note_lost(&mut self, lost: u64, now: u64) {
+    pub(super) fn note_lost(&mut self, lost: u64, now: MonoTime) {
         let fresh = lost.saturating_sub(self.lost_seen);
         self.lost_seen = lost;
-        if now <= self.window_end_ns {
+        if self.window.holds(now) {
             self.lost_inside += fresh;
         } else {
             self.lost_outside += fresh;
@@ -128,7 +149,7 @@ impl FaultBook {
         restarter: &Restarter<'_>,
         clock: RunClock,
         died: &[usize],
-        (now, stopping): (u64, bool),
+        (now, stopping): (MonoTime, bool),
     ) -> Result<(), StackError> {
         if stopping {
             return Ok(());
@@ -141,11 +162,11 @@ impl FaultBook {
         }
         // Restarts due: the process joins the run already flying.
         for p in procs.iter_mut() {
-            if p.restart_at_ns.is_some_and(|t| now >= t) {
-                p.restart_at_ns = None;
+            if p.restart_at.is_some_and(|t| now >= t) {
+                p.restart_at = None;
                 p.spawn(
                     restarter.exe,
-                    &["--join-at-ns".to_string(), clock.t0_ns.to_string()],
+                    &["--join-at-ns".to_string(), clock.t0.nanos().to_string()],
                 )?;
                 self.restarts += 1;
             }
@@ -153,13 +174,20 @@ impl FaultBook {
         Ok(())
     }
 
-    /// Opens the record of a fault hitting process `index` at `at_ns`; it becomes the one in
+    /// Opens the record of a fault hitting process `index` at `at`; it becomes the one in
     /// progress if none is.
-    fn open(&mut self, what: String, proc: &Proc, index: usize, at_ns: u64, t0: u64) -> usize {
+    fn open(
+        &mut self,
+        what: String,
+        proc: &Proc,
+        index: usize,
+        at: MonoTime,
+        t0: MonoTime,
+    ) -> usize {
         self.records.push(FaultRecord {
             what,
             process: proc.incarnation_name(),
-            at_s: at_ns.saturating_sub(t0) as f64 * 1e-9,
+            at_s: at.secs_since(t0),
             detection: None,
             detected_after_s: None,
             rejoined_after_s: None,
@@ -173,14 +201,21 @@ impl FaultBook {
                 process: index,
             });
         }
-        self.at_ns.push(at_ns);
-        self.window_end_ns = u64::MAX;
+        self.at.push(at);
+        self.window = FaultWindow::Open;
         record
     }
 
     /// The record of the fault in progress on process `index`, opening one for a fault the
     /// launcher did not inject.
-    fn record_of(&mut self, what: &str, proc: &Proc, index: usize, now: u64, t0: u64) -> usize {
+    fn record_of(
+        &mut self,
+        what: &str,
+        proc: &Proc,
+        index: usize,
+        now: MonoTime,
+        t0: MonoTime,
+    ) -> usize {
         match self.active {
             Some(a) if a.process == index => a.record,
             _ => {
@@ -194,18 +229,20 @@ impl FaultBook {
     }
 
     /// Notes how a fault was detected, unless it already was.
-    fn detected(&mut self, record: usize, how: Detection, now: u64) {
+    fn detected(&mut self, record: usize, how: Detection, now: MonoTime) {
         if self.records[record].detection.is_none() {
-            let at = self.at_ns[record];
+            let at = self.at[record];
             self.records[record].detection = Some(how);
-            self.records[record].detected_after_s = Some(now.saturating_sub(at) as f64 * 1e-9);
+            self.records[record].detected_after_s = Some(now.secs_since(at));
         }
     }
 
     /// Injects the next planned fault when its time has come and no fault is in progress.
-    fn inject_due(&mut self, procs: &mut [Proc], clock: RunClock, now: u64) {
+    fn inject_due(&mut self, procs: &mut [Proc], clock: RunClock, now: MonoTime) {
         let Some(f) = self.next else { return };
-        if self.active.is_some() || clock.run_s(now) < f.at_s || now + 2_000_000_000 >= clock.end_ns
+        if self.active.is_some()
+            || clock.run_s(now) < f.at_s
+            || now.plus(2_000_000_000) >= clock.end
         {
             return;
         }
@@ -217,7 +254,7 @@ impl FaultBook {
             FaultKind::Kill => ("injected kill (SIGKILL)", Signal::SIGKILL),
             FaultKind::Hang => ("injected hang (SIGSTOP)", Signal::SIGSTOP),
         };
-        let record = self.open(what.into(), &procs[i], i, now, clock.t0_ns);
+        let record = self.open(what.into(), &procs[i], i, now, clock.t0);
         self.active = Some(Active { record, process: i });
         procs[i].signal(signal);
         self.next = None;
@@ -229,17 +266,17 @@ impl FaultBook {
         procs: &mut [Proc],
         hang_ns: u64,
         clock: RunClock,
-        now: u64,
+        now: MonoTime,
         died: &mut Vec<usize>,
     ) {
         for (i, p) in procs.iter_mut().enumerate() {
-            let Some(ready) = p.ready_ns else { continue };
-            let last = p.heartbeat_ns.unwrap_or(ready).max(ready);
-            if p.exit.is_none() && !p.done && now.saturating_sub(last) > hang_ns {
-                let r = self.record_of("hung (heartbeat stopped)", p, i, now, clock.t0_ns);
-                let at = self.at_ns[r];
+            let Some(ready) = p.ready_at else { continue };
+            let last = p.heartbeat_at.unwrap_or(ready).max(ready);
+            if p.exit.is_none() && !p.done && now.since(last) > hang_ns {
+                let r = self.record_of("hung (heartbeat stopped)", p, i, now, clock.t0);
+                let at = self.at[r];
                 self.records[r].detection = Some(Detection::Heartbeat);
-                self.records[r].detected_after_s = Some(now.saturating_sub(at) as f64 * 1e-9);
+                self.records[r].detected_after_s = Some(now.secs_since(at));
                 // A stopped process is killed as it is (SIGKILL needs no SIGCONT).
                 p.kill();
                 p.check_exit();
@@ -256,7 +293,7 @@ impl FaultBook {
         i: usize,
         restarter: &Restarter<'_>,
         clock: RunClock,
-        now: u64,
+        now: MonoTime,
     ) -> Result<(), StackError> {
         let p = &mut procs[i];
         if p.done {
@@ -266,19 +303,19 @@ impl FaultBook {
             "died ({})",
             p.exit.map_or_else(|| "gone".to_string(), |e| e.to_string())
         );
-        let r = self.record_of(&what, p, i, now, clock.t0_ns);
+        let r = self.record_of(&what, p, i, now, clock.t0);
         self.detected(r, Detection::Exit, now);
         let _ = restarter.ipc.cleanup_dead_nodes();
-        let lived_s = now.saturating_sub(p.started_ns) as f64 * 1e-9;
+        let lived_s = now.secs_since(p.started);
         match restarter
             .policy
             .on_death(&mut p.history, clock.run_s(now), lived_s)
         {
             RestartDecision::After(backoff_s) => {
-                let at = now + (backoff_s * 1e9) as u64;
+                let at = now.plus((backoff_s * 1e9) as u64);
                 p.retire();
-                if at + 1_000_000_000 < clock.end_ns {
-                    p.restart_at_ns = Some(at);
+                if at.plus(1_000_000_000) < clock.end {
+                    p.restart_at = Some(at);
                 } else {
                     // Too close to the end to come back: the run ends without it.
                     p.done = true;
@@ -306,7 +343,7 @@ impl FaultBook {
         procs: &[Proc],
         states: &[Vec<VehicleState>],
         clock: RunClock,
-        now: u64,
+        now: MonoTime,
     ) {
         let Some(Active {
             record: r,
@@ -315,26 +352,26 @@ impl FaultBook {
         else {
             return;
         };
-        let at_ns = self.at_ns[r];
-        let since = |t: u64| t.saturating_sub(at_ns) as f64 * 1e-9;
+        let at = self.at[r];
+        let since = |t: MonoTime| t.secs_since(at);
         let p = &procs[target];
         if self.records[r].rejoined_after_s.is_none()
             && p.ready
             && p.exit.is_none()
-            && p.started_ns > at_ns
+            && p.started > at
         {
-            self.records[r].rejoined_after_s = Some(since(p.ready_ns.unwrap_or(now)));
+            self.records[r].rejoined_after_s = Some(since(p.ready_at.unwrap_or(now)));
         }
         for q in procs {
             // A spell that began after the fault (or just before it: the same outage) is the
             // fault's.
             let Some(spell) = q.failsafe else { continue };
-            if spell.entered_ns + 50_000_000 < at_ns {
+            if spell.entered.plus(50_000_000) < at {
                 continue;
             }
             let name = q.incarnation_name();
-            let entered_after_s = since(spell.entered_ns.max(at_ns));
-            let duration_s = since(spell.left_ns.unwrap_or(now)) - entered_after_s;
+            let entered_after_s = since(spell.entered.max(at));
+            let duration_s = since(spell.left.unwrap_or(now)) - entered_after_s;
             let spells = &mut self.records[r].failsafe;
             match spells
                 .iter_mut()
@@ -351,7 +388,7 @@ impl FaultBook {
         let back = self.records[r].rejoined_after_s.is_some();
         let calm = procs
             .iter()
-            .all(|q| q.failsafe.is_none_or(|s| s.left_ns.is_some()));
+            .all(|q| q.failsafe.is_none_or(|s| s.left.is_some()));
         let reformed = states.last().is_some_and(|row| {
             let t = (states.len() - 1) as f64 * scenario.rates.autopilot_period_s;
             crate::metrics::formation_error_max_m(scenario, row, t) <= REFORMED_ERROR_M
@@ -361,7 +398,7 @@ impl FaultBook {
         }
         if back && calm && reformed || since(now) > RECOVERY_LIMIT_S {
             self.active = None;
-            self.window_end_ns = now + (FAULT_WINDOW_TAIL_S * 1e9) as u64;
+            self.window = FaultWindow::ClosesAt(now.plus((FAULT_WINDOW_TAIL_S * 1e9) as u64));
             let end_s = clock.run_s(now);
             if let Some(planner) = self.planner.as_mut() {
                 self.next = planner.next(Some(end_s), self.candidates.len());

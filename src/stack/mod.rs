@@ -26,10 +26,9 @@ use crate::soak::ResourceReport;
 use fault_book::Restarter;
 use procs::{Exited, Proc, reap};
 use recording::Inboxes;
-use runtime::ipc::{IpcError, Outbox, RunIpc, remove_run_files};
-use runtime::process::{
-    ArchitectureArg, ClockArg, ModeArg, arg_name, monotonic_ns, untraced_stamp,
-};
+use runtime::ipc::{Outbox, RunIpc, remove_run_files};
+use runtime::process::{ArchitectureArg, ClockArg, ModeArg, arg_name, now, untraced_stamp};
+use runtime::transport::TransportError;
 use shared::samples::{ControlCode, ControlSample, IpcCounts, LoopKind, LoopStatsSample};
 use shared::scenario::{MpcMode, PerProcess, Scenario};
 use shared::topic::Topic;
@@ -44,7 +43,7 @@ use thiserror::Error;
 pub enum StackError {
     /// IPC failed.
     #[error(transparent)]
-    Ipc(#[from] IpcError),
+    Ipc(#[from] TransportError),
     /// A process could not be started.
     #[error("cannot start {name}: {source}")]
     Spawn {
@@ -174,7 +173,7 @@ fn unique_namespace() -> String {
     format!(
         "formation_{}_{}",
         std::process::id(),
-        monotonic_ns() % 1_000_000_000
+        now().nanos() % 1_000_000_000
     )
 }
 
@@ -319,7 +318,7 @@ fn open_inboxes(
     scenario: &Scenario,
     clock: ClockArg,
     plan: &[Planned],
-) -> Result<Inboxes, IpcError> {
+) -> Result<Inboxes, TransportError> {
     let vehicles = || 0..scenario.vehicles.len() as u32;
     Ok(Inboxes {
         // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls
@@ -478,9 +477,9 @@ fn send_control(
     control: &mut Outbox<ControlSample>,
     code: ControlCode,
     value: u64,
-) -> Result<(), IpcError> {
+) -> Result<(), TransportError> {
     control.publish(ControlSample {
-        stamp: untraced_stamp(control.published(), 0),
+        stamp: untraced_stamp(control.published(), shared::SimTime::ZERO),
         code: code as u32,
         reserved: 0,
         value,

@@ -9,20 +9,21 @@ use crate::soak::{ResourceReport, ResourceTrack};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use runtime::ipc::Checked;
-use runtime::process::monotonic_ns;
+use runtime::process::now;
+use shared::MonoTime;
 use shared::samples::{LoopKind, LoopStatsSample, ProcessState, StatusSample};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 /// A fail-safe spell as a process's heartbeats tell it: when it began and, once over, when it
-/// ended (CLOCK_MONOTONIC, ns).
+/// ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) struct FailsafeSpell {
     /// When the process entered its fail-safe.
-    pub(super) entered_ns: u64,
+    pub(super) entered: MonoTime,
     /// When it left it, if it has.
-    pub(super) left_ns: Option<u64>,
+    pub(super) left: Option<MonoTime>,
 }
 
 /// One process of the run (its current incarnation, and what is left of the earlier ones).
@@ -44,17 +45,17 @@ pub(super) struct Proc {
     pub(super) exit: Option<Exited>,
     /// 1 for the process first started, 2 after its first restart, and so on.
     pub(super) incarnation: u32,
-    /// When this incarnation was started (CLOCK_MONOTONIC, ns).
-    pub(super) started_ns: u64,
+    /// When this incarnation was started.
+    pub(super) started: MonoTime,
     /// When it reported ready, and when its last heartbeat (LoopStats sample) came.
-    pub(super) ready_ns: Option<u64>,
-    pub(super) heartbeat_ns: Option<u64>,
+    pub(super) ready_at: Option<MonoTime>,
+    pub(super) heartbeat_at: Option<MonoTime>,
     /// Its newest statistics (a killed incarnation's last word).
     pub(super) last_stats: Option<LoopStatsSample>,
     /// Its latest fail-safe spell, while it is alive.
     pub(super) failsafe: Option<FailsafeSpell>,
-    /// Dead, to be started again at this time (ns).
-    pub(super) restart_at_ns: Option<u64>,
+    /// Dead, to be started again at this time.
+    pub(super) restart_at: Option<MonoTime>,
     pub(super) history: RestartHistory,
     /// Earlier incarnations: their names and last statistics.
     pub(super) retired: Vec<(String, LoopStatsSample)>,
@@ -104,12 +105,12 @@ impl Proc {
             final_stats: None,
             exit: None,
             incarnation: 1,
-            started_ns: monotonic_ns(),
-            ready_ns: None,
-            heartbeat_ns: None,
+            started: now(),
+            ready_at: None,
+            heartbeat_at: None,
             last_stats: None,
             failsafe: None,
-            restart_at_ns: None,
+            restart_at: None,
             history: RestartHistory::default(),
             retired: Vec::new(),
             resources: ResourceTrack::default(),
@@ -179,7 +180,7 @@ impl Proc {
             })?;
         self.pid = Some(child.id());
         self.child = Some(child);
-        self.started_ns = monotonic_ns();
+        self.started = now();
         Ok(())
     }
 
@@ -198,8 +199,8 @@ impl Proc {
         self.done = false;
         self.final_stats = None;
         self.exit = None;
-        self.ready_ns = None;
-        self.heartbeat_ns = None;
+        self.ready_at = None;
+        self.heartbeat_at = None;
         self.last_stats = None;
     }
 
@@ -213,12 +214,12 @@ impl Proc {
 
     /// Reads the status and heartbeats that have come, and notices an exit. True if the process
     /// died (ended before finishing its loop, or ended badly) since the last call.
-    fn poll(&mut self, now: u64, recorder: &mut dyn Recorder) -> Result<bool, StackError> {
+    fn poll(&mut self, now: MonoTime, recorder: &mut dyn Recorder) -> Result<bool, StackError> {
         while let Some(s) = self.status.take()? {
             match s.state() {
                 Ok(ProcessState::Ready) => {
                     self.ready = true;
-                    self.ready_ns = Some(now);
+                    self.ready_at = Some(now);
                     self.pid.get_or_insert(s.pid);
                 }
                 Ok(ProcessState::Done) => self.done = true,
@@ -233,11 +234,11 @@ impl Proc {
         }
         while let Some(s) = self.stats.take()? {
             if s.kind == self.kind as u32 && s.instance == self.instance {
-                self.heartbeat_ns = Some(now);
+                self.heartbeat_at = Some(now);
                 self.last_stats = Some(s);
-                self.failsafe = (s.failsafe_entered_ns != 0).then_some(FailsafeSpell {
-                    entered_ns: s.failsafe_entered_ns,
-                    left_ns: (s.failsafe_left_ns != 0).then_some(s.failsafe_left_ns),
+                self.failsafe = (s.failsafe_entered != MonoTime::ZERO).then_some(FailsafeSpell {
+                    entered: s.failsafe_entered,
+                    left: (s.failsafe_left != MonoTime::ZERO).then_some(s.failsafe_left),
                 });
                 if s.is_final == 1 {
                     self.final_stats = Some(s);
@@ -266,7 +267,7 @@ pub(super) fn poll_processes(
     procs: &mut [Proc],
     recorder: &mut dyn Recorder,
 ) -> Result<Vec<usize>, StackError> {
-    let now = monotonic_ns();
+    let now = now();
     let mut died = Vec::new();
     for (i, p) in procs.iter_mut().enumerate() {
         if p.poll(now, recorder)? {
@@ -291,7 +292,7 @@ fn alive(pid: u32) -> bool {
 
 /// Waits for every child to exit, killing those still running after `grace`.
 pub(super) fn reap(procs: &mut [Proc], grace: Duration) {
-    let began = monotonic_ns();
+    let began = now();
     loop {
         let mut running = false;
         for p in procs.iter_mut() {
@@ -304,7 +305,7 @@ pub(super) fn reap(procs: &mut [Proc], grace: Duration) {
         if !running {
             return;
         }
-        if monotonic_ns() - began > grace.as_nanos() as u64 {
+        if now().since(began) > grace.as_nanos() as u64 {
             for p in procs.iter_mut().filter(|p| p.exit.is_none()) {
                 p.kill();
             }

@@ -5,7 +5,9 @@
 use crate::formation_run::{MpcCycle, Recording, vehicle_period_histogram};
 use crate::runlog::Recorder;
 use mpc::SolveRecord;
-use runtime::ipc::{Checked, IpcError, traffic};
+use runtime::ipc::Checked;
+use runtime::transport::TransportError;
+use runtime::transport::received;
 use shared::VehicleState;
 use shared::samples::{
     ActuatorSample, GuidanceSample, IpcCounts, MpcCycleSample, PredictedPathSample,
@@ -26,7 +28,7 @@ pub(super) struct Inboxes {
 impl Inboxes {
     /// Takes every queued command and plan (counted by their subscribers) and hands it to
     /// `recorder`; true if any came.
-    fn drain_commands(&mut self, recorder: &mut dyn Recorder) -> Result<bool, IpcError> {
+    fn drain_commands(&mut self, recorder: &mut dyn Recorder) -> Result<bool, TransportError> {
         let mut any = false;
         for inbox in &mut self.actuators {
             while let Some(s) = inbox.take()? {
@@ -52,10 +54,10 @@ impl Inboxes {
     /// The launcher's own receiving, per sample kind ([`shared::samples::IPC_KINDS`] order).
     pub(super) fn traffic(&self) -> [IpcCounts; 4] {
         [
-            traffic(None, self.states.iter()),
-            traffic(None, self.actuators.iter()),
-            traffic(None, self.guidance.iter()),
-            traffic(None, self.paths.iter()),
+            received(self.states.iter()),
+            received(self.actuators.iter()),
+            received(self.guidance.iter()),
+            received(self.paths.iter()),
         ]
     }
 }
@@ -88,7 +90,7 @@ impl Collector {
         inboxes: &mut Inboxes,
         recorder: &mut dyn Recorder,
         mut on_tick: impl FnMut(usize),
-    ) -> Result<bool, IpcError> {
+    ) -> Result<bool, TransportError> {
         let mut progressed = false;
         for (i, inbox) in inboxes.states.iter_mut().enumerate() {
             while let Some(s) = inbox.take()? {

@@ -12,7 +12,8 @@ use crate::progress::RunProgress;
 use crate::runlog::Recorder;
 use crate::soak::ResourceTrack;
 use runtime::ipc::Outbox;
-use runtime::process::{ClockArg, monotonic_ns};
+use runtime::process::{ClockArg, now};
+use shared::MonoTime;
 use shared::samples::{ControlCode, ControlSample};
 use shared::scenario::Scenario;
 use std::sync::atomic::Ordering;
@@ -47,8 +48,8 @@ struct Flight {
     collector: Collector,
     clock: RunClock,
     launcher_resources: ResourceTrack,
-    last_sample_ns: u64,
-    last_progress_ns: u64,
+    last_sample: MonoTime,
+    last_progress: MonoTime,
     recorded_sent: Option<u64>,
     stop_sent: bool,
     /// The stop after every process was done is a release, not an interruption.
@@ -73,8 +74,8 @@ impl Supervisor<'_> {
             collector: Collector::new(self.scenario.vehicles.len(), ticks),
             clock,
             launcher_resources: ResourceTrack::default(),
-            last_sample_ns: 0,
-            last_progress_ns: monotonic_ns(),
+            last_sample: MonoTime::ZERO,
+            last_progress: now(),
             recorded_sent: None,
             stop_sent: false,
             released: false,
@@ -98,7 +99,7 @@ impl Supervisor<'_> {
             Some(_) => (ATTACH_READY_TIMEOUT_S * 1e9) as u64,
             None => self.timeout_ns(),
         };
-        let began = monotonic_ns();
+        let began = now();
         while self.procs.iter().any(|p| !p.ready) {
             if let Some(i) = poll_processes(self.procs, self.recorder)?.first() {
                 let p = &self.procs[*i];
@@ -113,7 +114,7 @@ impl Supervisor<'_> {
             if super::interrupted().load(Ordering::SeqCst) {
                 return Err(StackError::Interrupted);
             }
-            if monotonic_ns() - began > ready_timeout_ns {
+            if now().since(began) > ready_timeout_ns {
                 let waiting: Vec<&str> = self
                     .procs
                     .iter()
@@ -133,16 +134,15 @@ impl Supervisor<'_> {
     /// Releases every process. Realtime: the first release a little ahead, so that every
     /// process is asleep waiting for it rather than still reading the start.
     fn start(&mut self) -> Result<RunClock, StackError> {
-        let t0_ns = monotonic_ns()
-            + match self.spec.clock {
-                ClockArg::Realtime => START_MARGIN_NS,
-                ClockArg::Lockstep => 0,
-            };
+        let t0 = now().plus(match self.spec.clock {
+            ClockArg::Realtime => START_MARGIN_NS,
+            ClockArg::Lockstep => 0,
+        });
         let clock = RunClock {
-            t0_ns,
-            end_ns: t0_ns + (self.spec.duration_s * 1e9) as u64,
+            t0,
+            end: t0.plus((self.spec.duration_s * 1e9) as u64),
         };
-        send_control(self.control, ControlCode::Start, t0_ns)?;
+        send_control(self.control, ControlCode::Start, t0.nanos())?;
         use std::io::Write;
         let names: Vec<&str> = self.procs.iter().map(|p| p.name.as_str()).collect();
         let mut out = std::io::stdout().lock();
@@ -158,7 +158,7 @@ impl Supervisor<'_> {
         let finishing = self
             .procs
             .iter()
-            .all(|p| p.exit.is_some() && p.restart_at_ns.is_none());
+            .all(|p| p.exit.is_some() && p.restart_at.is_none());
         // Ctrl-C or SIGTERM: ask every process to stop, and go on recording until they have.
         if super::interrupted().load(Ordering::SeqCst) && !flight.stop_sent {
             send_control(self.control, ControlCode::Stop, 0)?;
@@ -166,7 +166,7 @@ impl Supervisor<'_> {
         }
         let progressed = self.collect(flight)?;
         let died = poll_processes(self.procs, self.recorder)?;
-        let now = monotonic_ns();
+        let now = now();
         match &self.restarter {
             None => {
                 if let Some(&i) = died.first() {
@@ -203,8 +203,8 @@ impl Supervisor<'_> {
             flight.released = true;
         }
         if progressed {
-            flight.last_progress_ns = monotonic_ns();
-        } else if monotonic_ns() - flight.last_progress_ns > self.timeout_ns() {
+            flight.last_progress = runtime::clock::now();
+        } else if runtime::clock::now().since(flight.last_progress) > self.timeout_ns() {
             return Err(StackError::Timeout("the processes to make progress".into()));
         } else {
             match self.spec.clock {
@@ -223,7 +223,7 @@ impl Supervisor<'_> {
     /// sim how far the recording has got; true if anything came.
     fn collect(&mut self, flight: &mut Flight) -> Result<bool, StackError> {
         let period_s = self.scenario.rates.autopilot_period_s;
-        let wall_s = flight.clock.run_s(monotonic_ns());
+        let wall_s = flight.clock.run_s(now());
         let procs: &[Proc] = self.procs;
         let on_progress = &mut *self.on_progress;
         let progressed = flight
@@ -266,15 +266,15 @@ impl Supervisor<'_> {
     }
 
     /// Memory and descriptors, once a second, outside fault windows only.
-    fn sample_resources(&mut self, flight: &mut Flight, now: u64) {
-        if !flight.book.outside_windows(now) || now - flight.last_sample_ns < 1_000_000_000 {
+    fn sample_resources(&mut self, flight: &mut Flight, now: MonoTime) {
+        if !flight.book.outside_windows(now) || now.since(flight.last_sample) < 1_000_000_000 {
             return;
         }
-        flight.last_sample_ns = now;
+        flight.last_sample = now;
         let warmup_s = self.spec.warmup_s;
         for p in self.procs.iter_mut().filter(|p| p.exit.is_none()) {
             if let Some((rss, fds)) = p.pid.and_then(crate::soak::sample_process) {
-                let age = (now - p.started_ns) as f64 * 1e-9;
+                let age = now.secs_since(p.started);
                 p.resources.note(age, warmup_s, rss, fds);
             }
         }

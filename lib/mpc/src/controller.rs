@@ -50,7 +50,7 @@ pub enum MpcError {
     Config(#[from] ConfigError),
     /// A QP could not be built.
     #[error("building the QP: {0}")]
-    Build(ProblemError),
+    Build(#[source] ProblemError),
     /// The step got a different number of states than the scenario has aircraft.
     #[error("expected {expected} vehicle states, got {got}")]
     VehicleCount {

@@ -22,5 +22,6 @@ pub use controller::{
 pub use guidance::{TimedPlan, command_from_plan};
 pub use problem::{
     AgentInput, AgentPlan, FormationQp, LINEAR_SOLVERS, LinearSolver, ObstacleInput, ProblemError,
-    ProblemInput, ProblemShape, QpData, Solution, Tracking, clarabel_method, solver_settings,
+    ProblemInput, ProblemShape, QpData, Solution, SolverFault, Tracking, clarabel_method,
+    solver_settings,
 };

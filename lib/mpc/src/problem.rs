@@ -165,15 +165,56 @@ pub enum ProblemError {
         /// Its leader index.
         leader: usize,
     },
-    /// Clarabel refused the problem data.
-    #[error("clarabel: {0}")]
-    Solver(String),
+    /// Clarabel refused the problem data, or an in-place update of it.
+    #[error("clarabel refused {what}")]
+    Solver {
+        /// What was given to it.
+        what: &'static str,
+        /// Clarabel's error.
+        #[source]
+        source: SolverFault,
+    },
     /// The solver ended without a usable solution.
     #[error("QP not solved: {0:?}")]
     NotSolved(SolverStatus),
     /// An input number is NaN or infinite.
     #[error("problem input holds a non-finite number")]
     NotFinite,
+}
+
+/// Clarabel's own error, kept as the source of [`ProblemError::Solver`]. Shared, so that the
+/// errors stay cloneable; two are equal when they are the same error.
+#[derive(Debug, Clone)]
+pub struct SolverFault(std::sync::Arc<dyn std::error::Error + Send + Sync>);
+
+impl SolverFault {
+    fn of(
+        what: &'static str,
+        error: impl std::error::Error + Send + Sync + 'static,
+    ) -> ProblemError {
+        ProblemError::Solver {
+            what,
+            source: Self(std::sync::Arc::new(error)),
+        }
+    }
+}
+
+impl PartialEq for SolverFault {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl std::fmt::Display for SolverFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for SolverFault {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
 }
 
 const STATE: usize = 6;
@@ -396,7 +437,7 @@ impl FormationQp {
             &cones,
             solver_settings(qp.config.linear_solver),
         )
-        .map_err(|e| ProblemError::Solver(e.to_string()))?;
+        .map_err(|e| SolverFault::of("the problem data", e))?;
         Ok(qp)
     }
 
@@ -924,7 +965,7 @@ impl FormationQp {
         self.a_pattern
             .values_into(&self.a_triplets, &mut self.a_values);
         let update = |r: Result<(), clarabel::solver::DataUpdateError>| {
-            r.map_err(|e| ProblemError::Solver(format!("{e:?}")))
+            r.map_err(|e| SolverFault::of("an update of the problem data", e))
         };
         update(self.solver.update_q(&self.q))?;
         update(self.solver.update_A(&self.a_values))?;
@@ -1039,7 +1080,7 @@ fn placeholder_solver() -> Result<DefaultSolver<f64>, ProblemError> {
         &[SupportedConeT::NonnegativeConeT(1)],
         solver_settings(LinearSolver::Qdldl),
     )
-    .map_err(|e| ProblemError::Solver(e.to_string()))
+    .map_err(|e| SolverFault::of("the placeholder problem", e))
 }
 
 #[cfg(test)]

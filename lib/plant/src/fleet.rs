@@ -7,8 +7,8 @@ use crate::aircraft::{Aircraft, PlantError};
 use crate::wind::{DrydenGust, DrydenParams, WindError, WindModel};
 use aircraft_model::state::EulerAngles;
 use aircraft_model::trim::{TrimError, TrimRequest, trim};
-use shared::ActuatorCommand;
 use shared::scenario::{GustLevel, Scenario};
+use shared::{ActuatorCommand, VehicleState};
 use thiserror::Error;
 
 /// Why an aircraft of the scenario could not be built.
@@ -30,7 +30,7 @@ pub enum FleetError {
         /// Why.
         source: WindError,
     },
-    /// The plant refused its start.
+    /// The plant refused its start, or diverged in flight.
     #[error("vehicle {vehicle}: plant: {source}")]
     Plant {
         /// The aircraft.
@@ -93,4 +93,95 @@ pub fn start_plant(
     )
     .map_err(|source| FleetError::Plant { vehicle, source })?;
     Ok((plant, t.command))
+}
+
+/// What an aircraft flies over one autopilot period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Controls {
+    /// Its autopilot's command (refused and counted if not finite; the previous one is held).
+    Command(ActuatorCommand),
+    /// No command came in time: the previous one is held.
+    Hold,
+    /// No fresh command for too long: its start trim (the sim's fail-safe).
+    Trim,
+}
+
+/// The plant node: every aircraft of a scenario, advanced one autopilot period at a time. Given
+/// each aircraft's controls for the period, it returns nothing but its new states; it reads no
+/// clock and opens no port. The sim process and the in-process run both fly this.
+///
+/// ```
+/// use plant::fleet::{Controls, Fleet};
+/// let scenario = shared::shipped::load("triangle").unwrap();
+/// let mut fleet = Fleet::start(&scenario).unwrap();
+/// let before = fleet.state(0);
+/// fleet.fly_period(0, Controls::Trim).unwrap();
+/// assert!(fleet.state(0).position_ned_m != before.position_ned_m);
+/// ```
+#[derive(Debug, Clone)]
+pub struct Fleet {
+    aircraft: Vec<Aircraft>,
+    trims: Vec<ActuatorCommand>,
+    steps_per_period: u64,
+    refused: u64,
+}
+
+impl Fleet {
+    /// Every aircraft of `scenario` at its start ([`start_plant`]).
+    pub fn start(scenario: &Scenario) -> Result<Self, FleetError> {
+        let (aircraft, trims) = (0..scenario.vehicles.len())
+            .map(|i| start_plant(scenario, i))
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .unzip();
+        Ok(Self {
+            aircraft,
+            trims,
+            steps_per_period: scenario.rates.physics_steps_per_autopilot_period(),
+            refused: 0,
+        })
+    }
+
+    /// The number of aircraft.
+    pub fn len(&self) -> usize {
+        self.aircraft.len()
+    }
+
+    /// Whether the fleet has no aircraft (a validated scenario has at least one).
+    pub fn is_empty(&self) -> bool {
+        self.aircraft.is_empty()
+    }
+
+    /// Aircraft `i`'s state as its autopilot and the MPC see it.
+    pub fn state(&self, i: usize) -> VehicleState {
+        self.aircraft[i].vehicle_state()
+    }
+
+    /// The aircraft.
+    pub fn aircraft(&self) -> &[Aircraft] {
+        &self.aircraft
+    }
+
+    /// Flies aircraft `i` one autopilot period under `controls`.
+    pub fn fly_period(&mut self, i: usize, controls: Controls) -> Result<(), FleetError> {
+        let command = match controls {
+            Controls::Command(c) => Some(c),
+            Controls::Hold => None,
+            Controls::Trim => Some(self.trims[i]),
+        };
+        let applied = self.aircraft[i]
+            .fly_period(command.as_ref(), self.steps_per_period)
+            .map_err(|source| FleetError::Plant { vehicle: i, source })?;
+        // A non-finite command cannot pass a sample's validation; one the plant still refuses
+        // is counted and the previous one held.
+        if command.is_some() && !applied {
+            self.refused += 1;
+        }
+        Ok(())
+    }
+
+    /// Commands the plant refused so far.
+    pub fn refused_commands(&self) -> u64 {
+        self.refused
+    }
 }

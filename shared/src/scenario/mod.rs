@@ -332,17 +332,6 @@ impl Rates {
         (self.autopilot_period_s / self.physics_step_s).round() as u64
     }
 
-    /// The first autopilot tick, from `from_tick` on, whose time reaches `time_s` (to 1e-9 s):
-    /// the tick at which a command meant for `time_s` takes effect. The in-process loop and the
-    /// autopilot process both apply MPC commands by this rule, which keeps them bit-identical.
-    pub fn first_tick_reaching(&self, time_s: f64, from_tick: u64) -> u64 {
-        let mut k = from_tick;
-        while time_s > k as f64 * self.autopilot_period_s + 1e-9 {
-            k += 1;
-        }
-        k
-    }
-
     /// Autopilot periods per MPC period (the whole number the validation checked).
     pub fn autopilot_periods_per_mpc_period(&self) -> u64 {
         (self.mpc_period_s / self.autopilot_period_s).round() as u64

@@ -1,0 +1,127 @@
+//! The autopilot node: one aircraft's [`Autopilot`] with the rules of what guidance it flies.
+//! Given the aircraft's state and, when one came, new guidance, it returns the actuator command;
+//! it reads no clock and opens no port. The autopilot process and the in-process run both step
+//! this.
+
+use crate::autopilot::{Autopilot, AutopilotError};
+use crate::design::DesignParams;
+use shared::{ActuatorCommand, AircraftParams, GuidanceCommand, VehicleState};
+
+/// What an autopilot is given each period besides its aircraft's state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuidanceInput {
+    /// Guidance that came since the last period (it replaces the one in force).
+    pub new: Option<GuidanceCommand>,
+    /// Whether the guidance in force is stale (the executor's staleness watch says so): the
+    /// autopilot then holds wings level at the altitude and airspeed it had when it went stale.
+    pub stale: bool,
+}
+
+impl GuidanceInput {
+    /// Nothing new, nothing stale: fly on.
+    pub const NONE: Self = Self {
+        new: None,
+        stale: false,
+    };
+
+    /// New guidance.
+    pub fn new(command: GuidanceCommand) -> Self {
+        Self {
+            new: Some(command),
+            stale: false,
+        }
+    }
+}
+
+/// One aircraft's autopilot node.
+///
+/// The first state it is given starts it: the loops are reset to that state and it holds the
+/// state's airspeed, course and altitude until guidance comes.
+///
+/// ```
+/// use autopilot::{AutopilotNode, GuidanceInput};
+/// let scenario = shared::shipped::load("triangle").unwrap();
+/// let mut node = AutopilotNode::design(&scenario.aircraft, 0.005).unwrap();
+/// // Its aircraft trimmed straight and level at 25 m/s, at rest in still air.
+/// let trim = aircraft_model::trim::trim(
+///     &scenario.aircraft,
+///     &aircraft_model::trim::TrimRequest::level(25.0),
+/// )
+/// .unwrap();
+/// let still = aircraft_model::air_data::WindSample::default();
+/// let state = aircraft_model::air_data::vehicle_state(0.0, &trim.state, &still);
+/// let command = node.step(&state, GuidanceInput::NONE).unwrap();
+/// // At its own trim point the autopilot commands the trim's throttle.
+/// assert!((command.throttle - trim.command.throttle).abs() < 1e-6);
+/// ```
+#[derive(Debug, Clone)]
+pub struct AutopilotNode {
+    law: Autopilot,
+    in_force: Option<GuidanceCommand>,
+    failsafe: Option<GuidanceCommand>,
+}
+
+impl AutopilotNode {
+    /// A node around a designed autopilot, started by the first state it is given.
+    pub fn new(law: Autopilot) -> Self {
+        Self {
+            law,
+            in_force: None,
+            failsafe: None,
+        }
+    }
+
+    /// The node of an aircraft with `params` at autopilot period `period_s`, its gains designed
+    /// with the default [`DesignParams`]: what both executors fly.
+    pub fn design(params: &AircraftParams, period_s: f64) -> Result<Self, AutopilotError> {
+        Ok(Self::new(Autopilot::new(
+            params,
+            &DesignParams::default(),
+            period_s,
+        )?))
+    }
+
+    /// Starts the node at `state` (what its first step does): resets the loops and holds the
+    /// state's airspeed, course and altitude.
+    pub fn start(&mut self, state: &VehicleState) {
+        self.law.reset(state);
+        self.in_force = Some(hold(state));
+    }
+
+    /// One autopilot period: the actuator command for `state` under `guidance`. A state or
+    /// command the law refuses is an error (nothing in the loops moved).
+    pub fn step(
+        &mut self,
+        state: &VehicleState,
+        guidance: GuidanceInput,
+    ) -> Result<ActuatorCommand, AutopilotError> {
+        if self.in_force.is_none() {
+            self.start(state);
+        }
+        if let Some(g) = guidance.new {
+            self.in_force = Some(g);
+        }
+        let in_force = if guidance.stale {
+            *self.failsafe.get_or_insert_with(|| hold(state))
+        } else {
+            self.failsafe = None;
+            self.in_force.unwrap_or_else(|| hold(state))
+        };
+        self.law.step(&in_force, state)
+    }
+
+    /// The guidance in force (before any fail-safe), once started.
+    pub fn guidance(&self) -> Option<&GuidanceCommand> {
+        self.in_force.as_ref()
+    }
+
+    /// The autopilot law.
+    pub fn law(&self) -> &Autopilot {
+        &self.law
+    }
+}
+
+/// Holding `state`'s airspeed, course and altitude.
+fn hold(state: &VehicleState) -> GuidanceCommand {
+    GuidanceCommand::hold(state.airspeed_mps, state.course_rad, state.altitude_m())
+}
