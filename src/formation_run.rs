@@ -11,7 +11,7 @@
 
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use crate::progress::RunProgress;
-use crate::runlog::{NoRecorder, Recorder};
+use crate::recorder::{NoRecorder, Recorder};
 use autopilot::{AutopilotNode, DesignError, DesignParams, GuidanceInput};
 use hdrhistogram::Histogram;
 use mpc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};

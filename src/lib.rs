@@ -2,8 +2,9 @@
 //! stack's launcher, the metrics and report, step-response metrics and the flight demo that
 //! `formation` (the binary) runs.
 //!
-//! This crate composes the physics (`sim_proc`), the inner loop (`autopilot_proc`) and the MPC
-//! (`mpc_proc`); it owns no physics or control law of its own.
+//! This crate composes the plant, the autopilot and the MPC (the `lib/` crates) and the process
+//! crates (`sim_proc`, `autopilot_proc`, `mpc_proc`); it owns no physics or control law of its
+//! own.
 
 pub mod closed_loop;
 pub mod demo;
@@ -13,6 +14,7 @@ pub mod inspect;
 pub mod metrics;
 pub mod plots;
 pub mod progress;
+pub mod recorder;
 pub mod report;
 pub mod runlog;
 pub mod scenario_files;

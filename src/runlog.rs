@@ -24,6 +24,7 @@
 
 use crate::faults::FaultRecord;
 use crate::formation_run::{MpcCycle, Recording};
+pub use crate::recorder::{NoRecorder, Recorder};
 use hdrhistogram::Histogram;
 use mpc::SolveRecord;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -39,34 +40,6 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
-
-/// Whatever takes a run's samples as they happen: the log, or nothing.
-pub trait Recorder {
-    /// False for a recorder that keeps nothing: the run need not build samples for it.
-    fn enabled(&self) -> bool {
-        true
-    }
-    /// A state the sim published.
-    fn state(&mut self, _sample: &shared::samples::VehicleStateSample) {}
-    /// An autopilot's command.
-    fn actuator(&mut self, _sample: &ActuatorSample) {}
-    /// An MPC command.
-    fn guidance(&mut self, _sample: &GuidanceSample) {}
-    /// An MPC plan.
-    fn path(&mut self, _sample: &PredictedPathSample) {}
-    /// A loop's heartbeat, from process `process` (its name in the deadline table).
-    fn loop_stats(&mut self, _process: &str, _sample: &LoopStatsSample) {}
-}
-
-/// The recorder that keeps nothing.
-#[derive(Debug, Default)]
-pub struct NoRecorder;
-
-impl Recorder for NoRecorder {
-    fn enabled(&self) -> bool {
-        false
-    }
-}
 
 /// Why a log could not be written or read.
 #[derive(Debug, Error)]

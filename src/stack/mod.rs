@@ -21,7 +21,7 @@ pub use tables::{faults_table, loops_table};
 use crate::faults::{FaultRecord, FaultSpec, RestartPolicy};
 use crate::formation_run::Recording;
 use crate::progress::RunProgress;
-use crate::runlog::Recorder;
+use crate::recorder::Recorder;
 use crate::soak::ResourceReport;
 use fault_book::Restarter;
 use procs::{Exited, Proc, reap};

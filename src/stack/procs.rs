@@ -4,7 +4,7 @@
 
 use super::StackError;
 use crate::faults::RestartHistory;
-use crate::runlog::Recorder;
+use crate::recorder::Recorder;
 use crate::soak::{ResourceReport, ResourceTrack};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;

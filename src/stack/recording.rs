@@ -3,7 +3,7 @@
 //! end makes the same [`Recording`] the in-process run makes.
 
 use crate::formation_run::{MpcCycle, Recording, vehicle_period_histogram};
-use crate::runlog::Recorder;
+use crate::recorder::Recorder;
 use mpc::SolveRecord;
 use runtime::ipc::Checked;
 use runtime::transport::TransportError;

@@ -9,7 +9,7 @@ use super::recording::{Collector, Inboxes};
 use super::{StackError, StackSpec, StackStats, send_control};
 use crate::formation_run::Recording;
 use crate::progress::RunProgress;
-use crate::runlog::Recorder;
+use crate::recorder::Recorder;
 use crate::soak::ResourceTrack;
 use runtime::ipc::Outbox;
 use runtime::process::{ClockArg, now};
