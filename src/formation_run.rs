@@ -180,7 +180,7 @@ fn fly(
         mpc_cycles: Vec::new(),
         vehicle_period_ns: vehicle_period_histogram(),
     };
-    let period_ns = (period * 1e9).round() as u64;
+    let period_ns = timeline.period_ns();
     let mut overruns = 0u64;
     for cycle in 0..timeline.ticks() {
         let t = timeline.time_s(cycle);

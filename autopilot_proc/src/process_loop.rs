@@ -12,16 +12,14 @@
 //! counted) until fresh guidance comes.
 
 use autopilot::{AutopilotNode, GuidanceInput};
-use runtime::executor::{
-    self, Clock, Cycle, CycleContext, NodeSpec, ProcessNode, Release, traced_stamp,
-};
-use runtime::process::{ProcessArgs, ProcessError, now};
+use runtime::executor::{self, Clock, Cycle, CycleContext, NodeSpec, ProcessNode, Release};
+use runtime::process::{ProcessArgs, ProcessError, now, traced_stamp};
 use runtime::transport::{Publish, Transport, received, sent};
 use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{ActuatorSample, GuidanceSample, LoopKind, VehicleStateSample};
 use shared::schedule::{ACTUATOR_WINDOW_DIVISOR, GUIDANCE_STALE_PERIODS, Timeline};
-use shared::time::{MonoTime, SimTime};
+use shared::time::MonoTime;
 use shared::topic::Topic;
 
 /// One aircraft's autopilot node behind its ports.
@@ -67,7 +65,7 @@ impl<X: Transport> ProcessNode for AutopilotProcess<X> {
             instance: self.vehicle,
             period_s,
             // Released by its state's publication, it must answer within the sim's window.
-            realtime_deadline_ns: SimTime::from_secs(period_s).nanos() / ACTUATOR_WINDOW_DIVISOR,
+            realtime_deadline_ns: self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR,
             release: Release::OnInput,
             cycles: self.timeline.ticks(),
         }
@@ -76,8 +74,7 @@ impl<X: Transport> ProcessNode for AutopilotProcess<X> {
     fn started<C: Clock>(&mut self, clock: &C, start: MonoTime) {
         // Its grace runs from the first release (the start comes a little ahead of it), or
         // from now for a restart joining a run already flying.
-        let bound_ns =
-            GUIDANCE_STALE_PERIODS * SimTime::from_secs(self.timeline.mpc_period_s()).nanos();
+        let bound_ns = GUIDANCE_STALE_PERIODS * self.timeline.mpc_period_ns();
         self.guidance_watch = clock.staleness_watch(bound_ns, start.max(now()));
     }
 

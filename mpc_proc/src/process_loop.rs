@@ -16,9 +16,9 @@
 use mpc::published::{path_sample, plan_from_sample};
 use mpc::{AltitudeLoopModel, FormationMpc};
 use runtime::executor::{
-    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release, traced_stamp,
+    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release,
 };
-use runtime::process::{ProcessArgs, ProcessError, now};
+use runtime::process::{ProcessArgs, ProcessError, now, traced_stamp};
 use runtime::transport::{Publish, Transport, received, sent};
 use shared::VehicleState;
 use shared::failsafe::{Freshness, StalenessWatch};
@@ -95,10 +95,6 @@ impl<X: Transport> MpcProcess<X> {
         })
     }
 
-    fn mpc_period_ns(&self) -> u64 {
-        SimTime::from_secs(self.timeline.mpc_period_s()).nanos()
-    }
-
     /// Publishes cycle `cycle`'s guidance, plans and solve records, planned at tick `m`.
     fn publish(
         &mut self,
@@ -159,7 +155,7 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
             kind: LoopKind::Mpc,
             instance: self.instance,
             period_s: self.timeline.mpc_period_s(),
-            realtime_deadline_ns: self.mpc_period_ns(),
+            realtime_deadline_ns: self.timeline.mpc_period_ns(),
             release: Release::Clocked {
                 overrun: Overrun::Skip,
                 paces_recording: false,
@@ -171,7 +167,8 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
     fn started<C: Clock>(&mut self, clock: &C, start: MonoTime) {
         // A cycle whose newest states are older than half an MPC period (the sim dead or hung)
         // does not plan; the autopilots then fall back on their fail-safe.
-        self.state_watch = clock.staleness_watch(self.mpc_period_ns() / 2, start.max(now()));
+        self.state_watch =
+            clock.staleness_watch(self.timeline.mpc_period_ns() / 2, start.max(now()));
     }
 
     fn join_cycle(&self, schedule: &Schedule, now: MonoTime) -> u64 {
@@ -188,7 +185,7 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
             release,
         } = cx;
         let scheduled = self.timeline.mpc_tick(cycle);
-        let half_period_ns = self.mpc_period_ns() / 2;
+        let half_period_ns = self.timeline.mpc_period_ns() / 2;
         // Realtime: every aircraft's newest state, all of one tick (the sim publishes them
         // together; a cycle released between two of them waits, at most half a period, for
         // the rest).

@@ -19,7 +19,7 @@ use crate::process::{
 use crate::transport::Receive;
 use shared::failsafe::StalenessWatch;
 use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::samples::{LoopKind, Stamp};
+use shared::samples::LoopKind;
 use shared::scenario::Scenario;
 use shared::schedule::{RECORD_WINDOW, Schedule};
 use shared::time::{MonoTime, SimTime};
@@ -577,23 +577,4 @@ pub fn run<N: ProcessNode, C: Clock>(
         node.finished();
         Ok(())
     })
-}
-
-/// A stamp for a sample published now about `sim_time`, numbered `seq`, computed from the
-/// input numbered `source_seq` that was published at `source_published`.
-pub fn traced_stamp(
-    seq: u64,
-    sim_time: SimTime,
-    source_seq: u64,
-    source_published: MonoTime,
-) -> Stamp {
-    Stamp {
-        seq,
-        sim_time,
-        published: now(),
-        source_seq,
-        source_published,
-        // Set by the transport.
-        epoch: MonoTime::ZERO,
-    }
 }

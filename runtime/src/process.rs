@@ -565,12 +565,23 @@ pub fn publish_stats(
 /// A stamp published now, about `sim_time`, computed from no input (control, status and
 /// statistics samples).
 pub fn untraced_stamp(seq: u64, sim_time: SimTime) -> Stamp {
+    traced_stamp(seq, sim_time, Stamp::NO_SOURCE, MonoTime::ZERO)
+}
+
+/// A stamp for a sample published now about `sim_time`, numbered `seq`, computed from the
+/// input numbered `source_seq` that was published at `source_published`.
+pub fn traced_stamp(
+    seq: u64,
+    sim_time: SimTime,
+    source_seq: u64,
+    source_published: MonoTime,
+) -> Stamp {
     Stamp {
         seq,
         sim_time,
         published: now(),
-        source_seq: Stamp::NO_SOURCE,
-        source_published: MonoTime::ZERO,
+        source_seq,
+        source_published,
         // Set by the transport.
         epoch: MonoTime::ZERO,
     }

@@ -79,6 +79,16 @@ impl Timeline {
         self.mpc_period_s
     }
 
+    /// The autopilot period (ns): one tick on either clock.
+    pub fn period_ns(&self) -> u64 {
+        SimTime::from_secs(self.period_s).nanos()
+    }
+
+    /// The MPC period (ns).
+    pub fn mpc_period_ns(&self) -> u64 {
+        SimTime::from_secs(self.mpc_period_s).nanos()
+    }
+
     /// Ticks per MPC period.
     pub fn ticks_per_mpc_cycle(&self) -> u64 {
         self.mpc_every
@@ -175,6 +185,24 @@ impl Schedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_the_latest_cycle_takes_effect_and_never_one_whose_delay_reaches_the_next() {
+        let mut scenario = crate::shipped::load("triangle").unwrap();
+        // 5 ms ticks, MPC every 20; a 5 ms delay puts cycle m in force at m + 1 only.
+        let t = Timeline::new(&scenario, 1.0);
+        let due: Vec<(u64, u64)> = (0..t.ticks())
+            .filter_map(|k| t.guidance_due_at(k).map(|m| (k, m)))
+            .collect();
+        assert_eq!(due.len() as u64, t.mpc_cycles());
+        assert!(due.iter().all(|&(k, m)| k == m + 1 && t.mpc_runs_at(m)));
+        // A delay that rounds up to the next cycle's tick: the next cycle replaces it first,
+        // so no command is ever due (the in-process run and the autopilot agree on this).
+        scenario.mpc.compute_delay_s = 0.099;
+        let t = Timeline::new(&scenario, 1.0);
+        assert_eq!(t.effective_tick(20), 40);
+        assert!((0..t.ticks()).all(|k| t.guidance_due_at(k).is_none()));
+    }
 
     const MS: u64 = 1_000_000;
 

@@ -21,7 +21,7 @@ use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{ActuatorSample, LoopKind, VehicleStateSample};
 use shared::schedule::{ACTUATOR_STALE_PERIODS, ACTUATOR_WINDOW_DIVISOR, Timeline};
-use shared::time::{MonoTime, SimTime};
+use shared::time::MonoTime;
 use shared::topic::Topic;
 
 /// The plant node behind its ports.
@@ -32,7 +32,6 @@ pub struct SimNode<X: Transport> {
     actuators: Vec<X::Subscriber<ActuatorSample>>,
     /// Realtime: one per aircraft, fresh while its commands answer recent states.
     watches: Vec<StalenessWatch>,
-    period_ns: u64,
 }
 
 impl<X: Transport> SimNode<X> {
@@ -48,7 +47,6 @@ impl<X: Transport> SimNode<X> {
                 .map(|i| transport.subscriber(Topic::actuator(i), true))
                 .collect::<Result<_, _>>()?,
             watches: Vec::new(),
-            period_ns: SimTime::from_secs(timeline.period_s()).nanos(),
             fleet,
             timeline,
         })
@@ -62,7 +60,7 @@ impl<X: Transport> ProcessNode for SimNode<X> {
             kind: LoopKind::Sim,
             instance: 0,
             period_s: self.timeline.period_s(),
-            realtime_deadline_ns: self.period_ns,
+            realtime_deadline_ns: self.timeline.period_ns(),
             release: Release::Clocked {
                 overrun: Overrun::RunLate,
                 paces_recording: true,
@@ -72,7 +70,7 @@ impl<X: Transport> ProcessNode for SimNode<X> {
     }
 
     fn started<C: Clock>(&mut self, clock: &C, start: MonoTime) {
-        let bound_ns = ACTUATOR_STALE_PERIODS * self.period_ns;
+        let bound_ns = ACTUATOR_STALE_PERIODS * self.timeline.period_ns();
         self.watches = (0..self.fleet.len())
             .filter_map(|_| clock.staleness_watch(bound_ns, start))
             .collect();
@@ -100,7 +98,7 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         // autopilots are the other processes' time and are left out.
         let mut own_ns = now().since(started);
         let mut oldest_input: Option<MonoTime> = None;
-        let window = release.plus(self.period_ns / ACTUATOR_WINDOW_DIVISOR);
+        let window = release.plus(self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR);
         for (i, inbox) in self.actuators.iter_mut().enumerate() {
             // Every command is counted in the latency when the sim takes it, also one that
             // comes too late for its tick (taken, and dropped, in the next).

@@ -37,7 +37,7 @@ impl RunClock {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum FaultWindow {
     /// No fault yet.
-    None,
+    NoneYet,
     /// A fault is in progress.
     Open,
     /// The last one closes (closed) at this time.
@@ -48,7 +48,7 @@ impl FaultWindow {
     /// Whether `now` is inside a fault window.
     fn holds(self, now: MonoTime) -> bool {
         match self {
-            Self::None => false,
+            Self::NoneYet => false,
             Self::Open => true,
             Self::ClosesAt(end) => now <= end,
         }
@@ -105,7 +105,7 @@ impl FaultBook {
             next: None,
             active: None,
             records: Vec::new(),
-            window: FaultWindow::None,
+            window: FaultWindow::NoneYet,
             lost_seen: 0,
             lost_inside: 0,
             lost_outside: 0,

@@ -85,7 +85,7 @@ impl Supervisor<'_> {
     }
 
     fn ticks(&self) -> usize {
-        (self.spec.duration_s / self.scenario.rates.autopilot_period_s).round() as usize
+        shared::schedule::Timeline::new(self.scenario, self.spec.duration_s).ticks() as usize
     }
 
     fn timeout_ns(&self) -> u64 {

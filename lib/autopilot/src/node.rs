@@ -110,11 +110,6 @@ impl AutopilotNode {
         self.law.step(&in_force, state)
     }
 
-    /// The guidance in force (before any fail-safe), once started.
-    pub fn guidance(&self) -> Option<&GuidanceCommand> {
-        self.in_force.as_ref()
-    }
-
     /// The autopilot law.
     pub fn law(&self) -> &Autopilot {
         &self.law
@@ -124,4 +119,51 @@ impl AutopilotNode {
 /// Holding `state`'s airspeed, course and altitude.
 fn hold(state: &VehicleState) -> GuidanceCommand {
     GuidanceCommand::hold(state.airspeed_mps, state.course_rad, state.altitude_m())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aircraft_model::air_data::{WindSample, vehicle_state};
+    use aircraft_model::trim::{TrimRequest, trim};
+
+    /// The trim state of the default aircraft at 25 m/s, moved `dh` metres up and `dchi` rad
+    /// round in course.
+    fn state(params: &AircraftParams, dh: f64, dchi: f64) -> VehicleState {
+        let t = trim(params, &TrimRequest::level(25.0)).unwrap();
+        let mut s = vehicle_state(0.0, &t.state, &WindSample::default());
+        s.position_ned_m.z -= dh;
+        s.course_rad += dchi;
+        s
+    }
+
+    #[test]
+    fn the_node_flies_the_guidance_its_rules_name_and_holds_the_state_it_went_stale_at() {
+        let params = shared::shipped::load("triangle").unwrap().aircraft;
+        let mut node = AutopilotNode::design(&params, 0.005).unwrap();
+        // The bare law, fed by hand what the node's rules say is in force.
+        let mut law = Autopilot::new(&params, &DesignParams::default(), 0.005).unwrap();
+        let s: Vec<VehicleState> = (0..6)
+            .map(|i| state(&params, i as f64, 0.01 * i as f64))
+            .collect();
+        let g = GuidanceCommand::hold(27.0, 0.3, 150.0);
+        let stale = GuidanceInput {
+            new: None,
+            stale: true,
+        };
+        law.reset(&s[0]);
+        // The first state starts it, holding that state.
+        assert_eq!(
+            node.step(&s[0], GuidanceInput::NONE),
+            law.step(&hold(&s[0]), &s[0])
+        );
+        // New guidance is in force from the period it comes in, and stays.
+        assert_eq!(node.step(&s[1], GuidanceInput::new(g)), law.step(&g, &s[1]));
+        assert_eq!(node.step(&s[2], GuidanceInput::NONE), law.step(&g, &s[2]));
+        // Stale: the hold of the state it went stale at, not of each later one.
+        assert_eq!(node.step(&s[3], stale), law.step(&hold(&s[3]), &s[3]));
+        assert_eq!(node.step(&s[4], stale), law.step(&hold(&s[3]), &s[4]));
+        // Fresh again: back to the guidance in force.
+        assert_eq!(node.step(&s[5], GuidanceInput::NONE), law.step(&g, &s[5]));
+    }
 }

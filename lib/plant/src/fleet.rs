@@ -157,11 +157,6 @@ impl Fleet {
         self.aircraft[i].vehicle_state()
     }
 
-    /// The aircraft.
-    pub fn aircraft(&self) -> &[Aircraft] {
-        &self.aircraft
-    }
-
     /// Flies aircraft `i` one autopilot period under `controls`.
     pub fn fly_period(&mut self, i: usize, controls: Controls) -> Result<(), FleetError> {
         let command = match controls {
