@@ -9,6 +9,7 @@ use formation::runlog::{NoRecorder, Recorder, RunEnd, RunInfo, RunLog};
 use formation::stack::{self, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, plots, report, scenario_files, soak};
+use runtime::executor::WakeBy;
 use runtime::process::{ArchitectureArg, ClockArg, ModeArg, error_line};
 use shared::AircraftParams;
 use shared::scenario::PerProcess;
@@ -49,8 +50,19 @@ enum Command {
         /// pre-faulted stack. Without the privilege each process warns once and goes on.
         #[arg(long, conflicts_with = "inprocess")]
         rt: bool,
+        /// What wakes a realtime loop on the 200 Hz path: `poll`, a timed sleep until just before
+        /// its release or input is due, then a poll (the sim and the autopilots); `sim-polls`,
+        /// the sim so and the autopilots on their state's event; `event`, both on events.
+        #[arg(
+            long,
+            value_enum,
+            default_value = "event",
+            conflicts_with = "inprocess"
+        )]
+        wake: WakeBy,
         /// SCHED_FIFO priorities with --rt: sim,autopilot,mpc (default: the scenario's
-        /// [realtime] priorities, 70,80,60 unless it says otherwise).
+        /// [realtime] priorities, 70,80,60 unless it says otherwise; a polling --wake needs the
+        /// sim above the autopilots).
         #[arg(long, value_delimiter = ',')]
         priorities: Option<Vec<i32>>,
         /// Pin the processes to CPUs: sim,autopilot,mpc, e.g. 0,1,1 (default: the scenario's
@@ -209,6 +221,7 @@ fn main() -> ExitCode {
         inprocess: false,
         clock: None,
         rt: false,
+        wake: WakeBy::Event,
         priorities: None,
         pin: None,
         attach: None,
@@ -224,6 +237,7 @@ fn main() -> ExitCode {
             inprocess,
             clock,
             rt,
+            wake,
             priorities,
             pin,
             attach,
@@ -238,6 +252,7 @@ fn main() -> ExitCode {
             (!inprocess).then(|| clock.unwrap_or(ClockArg::Realtime)),
             StackSetup {
                 rt,
+                wake,
                 priorities,
                 pin,
                 attach,
@@ -285,6 +300,7 @@ fn main() -> ExitCode {
                 Some(ClockArg::Realtime),
                 StackSetup {
                     rt,
+                    wake: WakeBy::Event,
                     priorities: None,
                     pin: None,
                     attach: None,
@@ -344,6 +360,7 @@ fn per_process<T: Copy>(values: &[T]) -> Option<PerProcess<T>> {
 /// `--rt`, `--priorities`, `--pin`, `--attach`, `--namespace`, and what a soak adds.
 struct StackSetup {
     rt: bool,
+    wake: WakeBy,
     priorities: Option<Vec<i32>>,
     pin: Option<Vec<usize>>,
     attach: Option<String>,
@@ -509,6 +526,17 @@ fn stack_spec(
             ));
         }
     };
+    if rt.rt && rt.wake != WakeBy::Event && priorities.sim <= priorities.autopilot {
+        return Err(Stop::usage(format!(
+            "--wake {} with --rt needs the sim above the autopilots (it polls for their \
+             commands, and they must not spin where it cannot run): --priorities {},{},{} \
+             puts the sim at or below them; try --priorities 80,70,60",
+            runtime::process::arg_name(rt.wake),
+            priorities.sim,
+            priorities.autopilot,
+            priorities.mpc
+        )));
+    }
     let pins = match rt.pin.as_deref().map(per_process) {
         None => scenario.realtime.pin,
         Some(Some(p)) => Some(p),
@@ -550,6 +578,7 @@ fn stack_spec(
         timeout_s: 60.0,
         clock,
         rt: rt.rt,
+        wake: rt.wake,
         priorities,
         pins,
         attach: rt.attach.clone(),

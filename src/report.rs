@@ -176,6 +176,12 @@ pub struct LoopReport {
     pub failsafe_entries: u64,
     /// Cycles it ran in its fail-safe.
     pub failsafe_cycles: u64,
+    /// How late its timed wake-ups came after the time they asked for (us; realtime).
+    pub wake_us: Distribution,
+    /// How long a cycle that polled spent polling, for its release or its inputs (us).
+    pub poll_us: Distribution,
+    /// All its polling over the time its cycles spanned: the share of a core it spent polling.
+    pub poll_core_share: f64,
 }
 
 /// The loops of a stack run, by kind.
@@ -210,6 +216,16 @@ pub struct LatencyReport {
     /// State published -> the guidance computed from it received by the autopilot (the worst
     /// autopilot's figure at each percentile).
     pub state_to_guidance: LatencyPercentiles,
+}
+
+/// A loop's polling over the time its cycles spanned (cycles times period).
+pub fn poll_core_share(s: &LoopStatsSample) -> f64 {
+    let spanned_ns = s.cycles as f64 * s.period_ns as f64;
+    if spanned_ns > 0.0 {
+        s.polling_ns as f64 / spanned_ns
+    } else {
+        0.0
+    }
 }
 
 fn latency(p: &PercentilesNs) -> LatencyPercentiles {
@@ -278,6 +294,9 @@ pub fn add_stack(
             late_inputs: s.late_inputs,
             failsafe_entries: s.failsafe_entries,
             failsafe_cycles: s.failsafe_cycles,
+            wake_us: Distribution::of(&s.wake),
+            poll_us: Distribution::of(&s.poll),
+            poll_core_share: poll_core_share(s),
         };
         for (total, c) in ipc.iter_mut().zip(&s.ipc) {
             *total = total.plus(c);

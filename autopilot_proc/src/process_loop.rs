@@ -12,9 +12,12 @@
 //! counted) until fresh guidance comes.
 
 use autopilot::{AutopilotNode, GuidanceInput};
-use runtime::executor::{self, Clock, Cycle, CycleContext, NodeSpec, ProcessNode, Release};
+use runtime::executor::{
+    self, Clock, Cycle, CycleContext, NodeSpec, ProcessNode, Release, Wake, Waking,
+};
 use runtime::process::{ProcessArgs, ProcessError, now, traced_stamp};
-use runtime::transport::{Publish, Transport, received, sent};
+use runtime::transport::{Publish, Receive, Transport, received, sent};
+use shared::VehicleState;
 use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{ActuatorSample, GuidanceSample, LoopKind, VehicleStateSample};
@@ -32,23 +35,28 @@ pub struct AutopilotProcess<X: Transport> {
     actuator_out: X::Publisher<ActuatorSample>,
     /// Realtime: fresh while the guidance was planned from a recent state.
     guidance_watch: Option<StalenessWatch>,
+    /// The state of the last cycle: what a warming dry run of the law flies.
+    last_state: Option<VehicleState>,
 }
 
 impl<X: Transport> AutopilotProcess<X> {
-    /// Opens aircraft `vehicle`'s ports on `transport`; its guidance subscriber sleeps until
-    /// guidance comes when `waits` (lockstep), and polls for the newest otherwise.
+    /// Opens aircraft `vehicle`'s ports on `transport`: its state subscriber sleeps on an event
+    /// when `waking.states`, its command publisher wakes the sim when `waking.commands`, its
+    /// guidance subscriber sleeps until
+    /// guidance comes when `waking.scheduled` (lockstep) and polls for the newest otherwise.
     pub fn open(
         transport: &X,
         node: AutopilotNode,
         vehicle: u32,
         timeline: Timeline,
-        waits: bool,
+        waking: Waking,
     ) -> Result<Self, ProcessError> {
         Ok(Self {
-            state_in: transport.subscriber(Topic::state(vehicle), true)?,
-            guidance_in: transport.subscriber(Topic::guidance(vehicle), waits)?,
-            actuator_out: transport.publisher(Topic::actuator(vehicle), true)?,
+            state_in: transport.subscriber(Topic::state(vehicle), waking.states)?,
+            guidance_in: transport.subscriber(Topic::guidance(vehicle), waking.scheduled)?,
+            actuator_out: transport.publisher(Topic::actuator(vehicle), waking.commands)?,
             guidance_watch: None,
+            last_state: None,
             node,
             vehicle,
             timeline,
@@ -67,6 +75,8 @@ impl<X: Transport> ProcessNode for AutopilotProcess<X> {
             // Released by its state's publication, it must answer within the sim's window.
             realtime_deadline_ns: self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR,
             release: Release::OnInput,
+            // Its state is due at the sim's release of its tick.
+            wake: Wake::SleepThenPoll,
             cycles: self.timeline.ticks(),
         }
     }
@@ -78,23 +88,45 @@ impl<X: Transport> ProcessNode for AutopilotProcess<X> {
         self.guidance_watch = clock.staleness_watch(bound_ns, start.max(now()));
     }
 
+    fn input_queued(&self) -> Result<bool, ProcessError> {
+        Ok(self.state_in.queued()?)
+    }
+
+    fn warm(&mut self) {
+        if let Some(state) = &self.last_state {
+            // On a copy: the node itself is not touched.
+            let mut dry = self.node.clone();
+            let no_news = GuidanceInput {
+                new: None,
+                stale: false,
+            };
+            let _ = std::hint::black_box(dry.step(state, no_news));
+        }
+        let _ = self.guidance_in.queued();
+        self.actuator_out.warm();
+    }
+
     fn cycle<C: Clock>(&mut self, cx: CycleContext<'_, C>) -> Result<Cycle, ProcessError> {
         let CycleContext {
             clock,
             link,
             account,
             cycle: next,
-            ..
+            release: due,
         } = cx;
         let vehicle = self.vehicle;
+        // Polled for until the sim's actuator window closes: past it the answer is late anyway.
+        let window = due.plus(self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR);
         let sample = clock.next_input(
             &mut self.state_in,
             link,
+            window,
             || format!("vehicle {vehicle}'s state of tick {next}"),
             |s| s.stamp.seq >= next,
         )?;
         let k = sample.stamp.seq;
         let state = sample.state();
+        self.last_state = Some(state);
         let due = self.timeline.guidance_due_at(k);
         let guidance = clock.scheduled_input(
             &mut self.guidance_in,
@@ -174,8 +206,8 @@ pub fn run(args: &ProcessArgs, vehicle: u32) -> Result<(), ProcessError> {
     let node = AutopilotNode::design(&scenario.aircraft, timeline.period_s())
         .map_err(ProcessError::failed("designing the autopilot"))?;
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, &format!("autopilot_proc_{vehicle}"), n)?;
-    executor::launch(args, &scenario, &ipc, |ipc, waits| {
-        AutopilotProcess::open(ipc, node, vehicle, timeline, waits)
+    executor::launch(args, &scenario, &ipc, |ipc, waking| {
+        AutopilotProcess::open(ipc, node, vehicle, timeline, waking)
     })
 }
 

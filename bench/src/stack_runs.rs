@@ -56,6 +56,7 @@ pub fn fly(
         timeout_s: 60.0,
         clock,
         rt,
+        wake: Default::default(),
         priorities: scenario.realtime.priorities,
         pins: scenario.realtime.pin,
         attach: None,

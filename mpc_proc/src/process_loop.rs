@@ -16,7 +16,7 @@
 use mpc::published::{path_sample, plan_from_sample};
 use mpc::{AltitudeLoopModel, FormationMpc};
 use runtime::executor::{
-    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release,
+    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release, Wake, Waking,
 };
 use runtime::process::{ProcessArgs, ProcessError, now, traced_stamp};
 use runtime::transport::{Publish, Transport, received, sent};
@@ -53,15 +53,17 @@ pub struct MpcProcess<X: Transport> {
 
 impl<X: Transport> MpcProcess<X> {
     /// Opens the ports of `mpc` (planning for every aircraft, or, `vehicle`, for one) on
-    /// `transport`; its subscribers of states and plans sleep until those come when `waits`
-    /// (lockstep), and poll for the newest otherwise (realtime, released by its clock).
+    /// `transport`; its subscribers of states and plans sleep until those come when
+    /// `waking.scheduled` (lockstep), and poll for the newest otherwise (realtime, released by
+    /// its clock). Its guidance and plans wake their subscribers then too.
     pub fn open(
         transport: &X,
         mpc: FormationMpc,
         vehicle: Option<u32>,
         timeline: Timeline,
-        waits: bool,
+        waking: Waking,
     ) -> Result<Self, ProcessError> {
+        let waits = waking.scheduled;
         let n = mpc.plans().len() as u32;
         let owned: Vec<u32> = mpc.owned().iter().map(|&i| i as u32).collect();
         Ok(Self {
@@ -77,11 +79,11 @@ impl<X: Transport> MpcProcess<X> {
             },
             guidance_out: owned
                 .iter()
-                .map(|&i| transport.publisher(Topic::guidance(i), true))
+                .map(|&i| transport.publisher(Topic::guidance(i), waits))
                 .collect::<Result<_, _>>()?,
             path_out: owned
                 .iter()
-                .map(|&i| transport.publisher(Topic::path(i), true))
+                .map(|&i| transport.publisher(Topic::path(i), waits))
                 .collect::<Result<_, _>>()?,
             cycles_out: transport.publisher(Topic::mpc_cycles(vehicle.unwrap_or(0)), false)?,
             state_watch: None,
@@ -160,6 +162,8 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
                 overrun: Overrun::Skip,
                 paces_recording: false,
             },
+            // Its lateness is microseconds on a 100 ms period: no core is spent polling for it.
+            wake: Wake::Sleep,
             cycles: self.timeline.mpc_cycles(),
         }
     }
@@ -315,8 +319,8 @@ pub fn run(
         None => "mpc_proc".to_string(),
     };
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, &name, n)?;
-    executor::launch(args, &scenario, &ipc, |ipc, waits| {
-        MpcProcess::open(ipc, mpc, vehicle, timeline, waits)
+    executor::launch(args, &scenario, &ipc, |ipc, waking| {
+        MpcProcess::open(ipc, mpc, vehicle, timeline, waking)
     })
 }
 

@@ -9,9 +9,16 @@
 //! takes the newest input that has come by its deadline, and fail-safes watch for stale ones).
 //! Where the two differ, they differ inside a [`Clock`] method, which is where a node's adapter
 //! asks for its inputs.
+//!
+//! In realtime the release policy is the executor's too. A loop whose release or input is due
+//! at a known time ([`Wake::SleepThenPoll`]: the sim's releases, an autopilot's state) and that
+//! polls under the run's [`WakeBy`] sleeps until a learnt lead before it ([`WakeLead`]) and polls
+//! from there ([`crate::poll`]); a loop that does not poll sleeps until its release, or until its
+//! input's event wakes it. Lockstep always waits on events.
 
 use crate::clock::{now, sleep_until};
 use crate::ipc::RunIpc;
+use crate::poll::{poll_until, poll_until_ready, polling_ns, spin_until};
 use crate::process::{
     ClockArg, LauncherLink, ProcessArgs, ProcessError, apply_realtime_setup, finish,
     heartbeat_every, publish_stats, wait_for, wait_until,
@@ -19,6 +26,7 @@ use crate::process::{
 use crate::transport::Receive;
 use shared::failsafe::StalenessWatch;
 use shared::loop_stats::{CycleTimes, LoopAccount};
+use shared::release::{LeadBounds, WakeLead};
 use shared::samples::LoopKind;
 use shared::scenario::Scenario;
 use shared::schedule::{RECORD_WINDOW, Schedule};
@@ -52,6 +60,79 @@ pub enum Overrun {
     Skip,
 }
 
+/// How a realtime loop waits for its release, or for the input that releases it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// A timed sleep until the release, whatever its lateness (the MPC: tens of microseconds on
+    /// a 100 ms period); an input-released node sleeps on its input.
+    Sleep,
+    /// When the node polls ([`WakeBy::polls`]): a timed sleep until a learnt lead before the
+    /// release, then a poll: a clocked node spins to its release, an input-released node polls
+    /// for its input, due at its cycle's release (the sim's release of that tick).
+    SleepThenPoll,
+}
+
+/// What wakes the realtime loops of a run: the process argument `--wake`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum WakeBy {
+    /// Every loop that knows when its release or input is due (the sim, the autopilots)
+    /// sleeps until just before it, then polls: the 200 Hz path carries no event.
+    Poll,
+    /// The sim sleeps until just before its release and polls for the commands after
+    /// publishing; each autopilot sleeps until its state's event wakes it (one event wake-up
+    /// per tick, and one poller).
+    SimPolls,
+    /// The publisher's event wakes each subscriber on the 200 Hz path (states to the
+    /// autopilots, commands to the sim): two event wake-ups per tick. The default: on 2 cores
+    /// shared by the sim, three autopilot processes and the MPC it loses the fewest commands
+    /// (docs/ARCHITECTURE.md, "The release policy").
+    #[default]
+    Event,
+}
+
+impl WakeBy {
+    /// Whether a node of `spec` polls under this choice.
+    pub fn polls(self, spec: &NodeSpec) -> bool {
+        spec.wake == Wake::SleepThenPoll
+            && match self {
+                Self::Poll => true,
+                Self::SimPolls => matches!(spec.release, Release::Clocked { .. }),
+                Self::Event => false,
+            }
+    }
+
+    /// Which subscribers on the 200 Hz path sleep on an event under this choice.
+    pub fn waking(self) -> Waking {
+        Waking {
+            scheduled: Realtime::WAITS_FOR_SCHEDULED_INPUTS,
+            states: self != Self::Poll,
+            commands: self == Self::Event,
+        }
+    }
+}
+
+/// Which of a node's subscribers can sleep until a sample comes: what its ports are opened
+/// with (and what their publishers then notify).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Waking {
+    /// Subscribers of inputs the schedule names (guidance, the MPC's states): in lockstep.
+    pub scheduled: bool,
+    /// The autopilots' state subscribers: in lockstep, and in realtime unless they poll.
+    pub states: bool,
+    /// The sim's command subscribers: in lockstep, and in realtime with [`WakeBy::Event`].
+    pub commands: bool,
+}
+
+/// A released cycle: when, and how its timed wake-up went.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Released {
+    /// The release: the clock's for a clocked node in realtime, the due time of its input for
+    /// a polling input-released one, else when the executor handed the cycle over.
+    pub at: MonoTime,
+    /// How late the timed wake-up came after the time it asked for; `None` if it did not sleep.
+    pub woke_late_ns: Option<u64>,
+}
+
 /// A node's place in the schedule, fixed for the run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NodeSpec {
@@ -67,6 +148,8 @@ pub struct NodeSpec {
     pub realtime_deadline_ns: u64,
     /// What releases it.
     pub release: Release,
+    /// How it waits for that in realtime.
+    pub wake: Wake,
     /// How many cycles the run has.
     pub cycles: u64,
 }
@@ -96,8 +179,7 @@ pub struct CycleContext<'a, C: Clock> {
     pub account: &'a mut LoopAccount,
     /// The cycle to run.
     pub cycle: u64,
-    /// Its release on CLOCK_MONOTONIC (ns): the clock's for a clocked node in realtime, else
-    /// when the executor handed it over.
+    /// Its release on CLOCK_MONOTONIC ([`Released::at`]).
     pub release: MonoTime,
 }
 
@@ -115,6 +197,19 @@ pub trait ProcessNode {
         let _ = (schedule, now);
         0
     }
+
+    /// Whether the input that releases its next cycle has come, without taking it: an
+    /// input-released node that polls ([`Wake::SleepThenPoll`]) is polled here by the executor
+    /// from its wake-up until the input comes (or its deadline passes), warming it between looks.
+    fn input_queued(&self) -> Result<bool, ProcessError> {
+        Ok(true)
+    }
+
+    /// Touches what the next cycle will touch, with no effect (a dry run of its law on a copy,
+    /// a loan given back unsent), while the executor polls before a release or an input. On a
+    /// virtual machine memory untouched for a few milliseconds costs microseconds a page to come
+    /// back to; a cycle that starts warm does not pay it on its critical path.
+    fn warm(&mut self) {}
 
     /// Runs one cycle: takes its inputs through the clock, steps the node, publishes.
     fn cycle<C: Clock>(&mut self, cx: CycleContext<'_, C>) -> Result<Cycle, ProcessError>;
@@ -136,14 +231,20 @@ pub trait Clock {
     /// How long a wait for the launcher or a peer may take before it is an error.
     fn timeout(&self) -> Duration;
 
-    /// Releases clocked cycle `k` of `schedule`; returns its release.
+    /// Whether a node that waits by `wake` polls for its release or its input on this clock.
+    fn polls(&self, wake: Wake) -> bool;
+
+    /// Releases cycle `k` of `schedule` for a node released by `release` that waits by `wake`,
+    /// `lead` learning how early its timed wake-ups must come.
     fn release(
         &self,
         schedule: &Schedule,
         k: u64,
-        paces_recording: bool,
+        release: Release,
+        wake: Wake,
+        lead: &mut WakeLead,
         link: &mut LauncherLink,
-    ) -> Result<MonoTime, ProcessError>;
+    ) -> Result<Released, ProcessError>;
 
     /// The cycle after `k`, which finished at `now`, and how many releases were skipped.
     fn next_cycle(
@@ -184,10 +285,13 @@ pub trait Clock {
 
     /// The next input `wanted` accepts, waited for in both (up to the timeout); realtime then
     /// answers the newest that has come, dropping the older ones (a node behind catches up).
+    /// A polling realtime clock polls for it until `by` (when it should have come), and sleeps
+    /// between looks from there.
     fn next_input<T: Sample>(
         &self,
         inbox: &mut impl Receive<T>,
         link: &mut LauncherLink,
+        by: MonoTime,
         what: impl Fn() -> String,
         wanted: impl FnMut(&T) -> bool,
     ) -> Result<T, ProcessError>;
@@ -233,6 +337,9 @@ pub struct Lockstep {
 pub struct Realtime {
     /// How long a wait for the launcher or a peer may take.
     pub timeout: Duration,
+    /// Whether this process's node polls ([`WakeBy::polls`]) for its release and its inputs on
+    /// the 200 Hz path, rather than sleeping on them.
+    pub polls: bool,
 }
 
 impl Clock for Lockstep {
@@ -242,17 +349,30 @@ impl Clock for Lockstep {
         self.timeout
     }
 
+    fn polls(&self, _: Wake) -> bool {
+        false
+    }
+
     fn release(
         &self,
-        _schedule: &Schedule,
+        _: &Schedule,
         k: u64,
-        paces_recording: bool,
+        release: Release,
+        _: Wake,
+        _: &mut WakeLead,
         link: &mut LauncherLink,
-    ) -> Result<MonoTime, ProcessError> {
-        if paces_recording {
+    ) -> Result<Released, ProcessError> {
+        if let Release::Clocked {
+            paces_recording: true,
+            ..
+        } = release
+        {
             wait_for_recorder(link, k, self.timeout)?;
         }
-        Ok(now())
+        Ok(Released {
+            at: now(),
+            woke_late_ns: None,
+        })
     }
 
     fn next_cycle(&self, _: &Schedule, k: u64, _: MonoTime, _: Overrun) -> (u64, u64) {
@@ -290,6 +410,7 @@ impl Clock for Lockstep {
         &self,
         inbox: &mut impl Receive<T>,
         link: &mut LauncherLink,
+        _: MonoTime,
         what: impl Fn() -> String,
         wanted: impl FnMut(&T) -> bool,
     ) -> Result<T, ProcessError> {
@@ -339,16 +460,42 @@ impl Clock for Realtime {
         self.timeout
     }
 
+    fn polls(&self, wake: Wake) -> bool {
+        self.polls && wake == Wake::SleepThenPoll
+    }
+
     fn release(
         &self,
         schedule: &Schedule,
         k: u64,
-        _: bool,
+        release: Release,
+        wake: Wake,
+        lead: &mut WakeLead,
         _: &mut LauncherLink,
-    ) -> Result<MonoTime, ProcessError> {
-        let release = schedule.release(k);
-        sleep_until(release);
-        Ok(release)
+    ) -> Result<Released, ProcessError> {
+        let due = schedule.release(k);
+        let polls = self.polls(wake);
+        if release == Release::OnInput && !polls {
+            // It sleeps on its input's event instead.
+            return Ok(Released {
+                at: now(),
+                woke_late_ns: None,
+            });
+        }
+        let asked = if polls { lead.wake_at(due) } else { due };
+        let mut woke_late_ns = None;
+        if now() < asked {
+            sleep_until(asked);
+            let woke = now();
+            woke_late_ns = Some(woke.since(asked));
+            if polls {
+                lead.woke(asked, woke);
+            }
+        }
+        Ok(Released {
+            at: due,
+            woke_late_ns,
+        })
     }
 
     fn next_cycle(
@@ -390,17 +537,30 @@ impl Clock for Realtime {
         _: impl Fn() -> String,
         wanted: impl FnMut(&T) -> bool,
     ) -> Result<Option<T>, ProcessError> {
-        wait_until(inbox, link, deadline, wanted)
+        if self.polls {
+            poll_until(inbox, link, deadline, wanted)
+        } else {
+            wait_until(inbox, link, deadline, wanted)
+        }
     }
 
     fn next_input<T: Sample>(
         &self,
         inbox: &mut impl Receive<T>,
         link: &mut LauncherLink,
+        by: MonoTime,
         what: impl Fn() -> String,
-        wanted: impl FnMut(&T) -> bool,
+        mut wanted: impl FnMut(&T) -> bool,
     ) -> Result<T, ProcessError> {
-        let first = wait_for(inbox, link, self.timeout, what, wanted)?;
+        let polled = match self.polls {
+            true => poll_until(inbox, link, by, &mut wanted)?,
+            false => None,
+        };
+        let first = match polled {
+            Some(s) => s,
+            // Not there by the time it was due: a wait, looking every poll interval.
+            None => wait_for(inbox, link, self.timeout, what, wanted)?,
+        };
         // Behind: answer the newest (the older ones are taken and dropped).
         Ok(inbox.latest()?.unwrap_or(first))
     }
@@ -478,23 +638,34 @@ fn wait_for_recorder(
 }
 
 /// Builds a node with `open` and runs it on the clock `args` name: the one place a process
-/// turns `--clock` into a [`Clock`]. `open` is told whether subscribers of scheduled inputs
-/// should sleep until they come ([`Clock::WAITS_FOR_SCHEDULED_INPUTS`]).
+/// turns `--clock` and `--wake` into a [`Clock`]. `open` is told which subscribers can sleep
+/// until a sample comes ([`Waking`]).
 pub fn launch<N: ProcessNode>(
     args: &ProcessArgs,
     scenario: &Scenario,
     ipc: &RunIpc,
-    open: impl FnOnce(&RunIpc, bool) -> Result<N, ProcessError>,
+    open: impl FnOnce(&RunIpc, Waking) -> Result<N, ProcessError>,
 ) -> Result<(), ProcessError> {
     let timeout = args.timeout()?;
     match args.clock {
         ClockArg::Lockstep => {
-            let mut node = open(ipc, Lockstep::WAITS_FOR_SCHEDULED_INPUTS)?;
+            let mut node = open(
+                ipc,
+                Waking {
+                    scheduled: Lockstep::WAITS_FOR_SCHEDULED_INPUTS,
+                    states: true,
+                    commands: true,
+                },
+            )?;
             run(args, scenario, ipc, &mut node, Lockstep { timeout })
         }
         ClockArg::Realtime => {
-            let mut node = open(ipc, Realtime::WAITS_FOR_SCHEDULED_INPUTS)?;
-            run(args, scenario, ipc, &mut node, Realtime { timeout })
+            let mut node = open(ipc, args.wake.waking())?;
+            let clock = Realtime {
+                timeout,
+                polls: args.wake.polls(&node.spec()),
+            };
+            run(args, scenario, ipc, &mut node, clock)
         }
     }
 }
@@ -523,6 +694,7 @@ pub fn run<N: ProcessNode, C: Clock>(
     node.started(&clock, start);
     let deadline_ns = clock.deadline_ns(period_ns, spec.realtime_deadline_ns);
     let mut account = LoopAccount::new(spec.kind, spec.instance, period_ns, deadline_ns);
+    let mut lead = WakeLead::new(LeadBounds::for_period(period_ns));
     let stats_every = heartbeat_every(spec.period_s);
     let outcome = (|| -> Result<(), ProcessError> {
         let mut k = match args.join_at_ns {
@@ -531,22 +703,37 @@ pub fn run<N: ProcessNode, C: Clock>(
         };
         let mut sim_time = SimTime::ZERO;
         while k < spec.cycles {
-            let release = match spec.release {
-                Release::Clocked {
-                    paces_recording, ..
-                } => clock.release(&schedule, k, paces_recording, &mut link)?,
-                Release::OnInput => now(),
-            };
+            let polled_before = polling_ns();
+            let released =
+                clock.release(&schedule, k, spec.release, spec.wake, &mut lead, &mut link)?;
+            if clock.polls(spec.wake) {
+                match spec.release {
+                    // A clocked node meets its release to the microsecond.
+                    Release::Clocked { .. } => spin_until(released.at, || node.warm()),
+                    // An input-released one is handed its cycle once its input is there, or
+                    // at its deadline, when the cycle's own wait takes over.
+                    Release::OnInput => {
+                        poll_until_ready(&mut link, released.at.plus(deadline_ns), || {
+                            let there = node.input_queued()?;
+                            if !there {
+                                node.warm();
+                            }
+                            Ok(there)
+                        })?
+                    }
+                }
+            }
             let cycle = node.cycle(CycleContext {
                 clock: &clock,
                 link: &mut link,
                 account: &mut account,
                 cycle: k,
-                release,
+                release: released.at,
             })?;
             let ran = match cycle {
                 Cycle::Ran { cycle, times } => {
                     account.record(&times);
+                    account.record_wait(released.woke_late_ns, polling_ns() - polled_before);
                     account.note_allocations(crate::alloc_count::counts());
                     sim_time = times.sim_time;
                     cycle

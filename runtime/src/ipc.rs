@@ -328,6 +328,13 @@ impl<T: Sample> Outbox<T> {
         self.send(sample)
     }
 
+    /// Takes a loan of a sample and gives it back unsent: the send path's memory touched.
+    pub fn warm(&mut self) {
+        // A loan refused (every chunk in use) warms nothing and is no error: the next publish
+        // reports it if it lasts.
+        let _ = self.publisher.loan_uninit();
+    }
+
     fn send(&mut self, sample: T) -> Result<(), TransportError> {
         let loan = self
             .publisher
@@ -455,6 +462,10 @@ impl<T: Sample> Publish<T> for Outbox<T> {
     fn topic(&self) -> Topic<T> {
         self.topic
     }
+
+    fn warm(&mut self) {
+        Outbox::warm(self)
+    }
 }
 
 impl<T: Sample> Receive<T> for Checked<T> {
@@ -464,6 +475,12 @@ impl<T: Sample> Receive<T> for Checked<T> {
 
     fn wait(&mut self, timeout: Duration) -> Result<bool, TransportError> {
         Checked::wait(self, timeout)
+    }
+
+    fn queued(&self) -> Result<bool, TransportError> {
+        self.subscriber
+            .has_samples()
+            .map_err(|e| iox(format!("look at {}", self.topic.service_name()))(e))
     }
 
     fn counts(&self) -> Counts {

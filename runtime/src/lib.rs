@@ -2,7 +2,7 @@
 //! pure node. It owns the process executor ([`executor`]: the one loop of every process, generic
 //! over the node, the clock and the transport), the transport boundary ([`transport`]) and its
 //! iceoryx2 implementation ([`ipc`]: one QoS for every service, every received sample checked),
-//! the monotonic clock ([`clock`]), the handshake with the launcher, the command line and
+//! the monotonic clock ([`clock`]) and polling on it ([`poll`]), the handshake with the launcher, the command line and
 //! real-time setup ([`process`]), and the counting global allocator with its small-block pool
 //! ([`alloc_count`]).
 //!
@@ -12,5 +12,6 @@ pub mod alloc_count;
 pub mod clock;
 pub mod executor;
 pub mod ipc;
+pub mod poll;
 pub mod process;
 pub mod transport;

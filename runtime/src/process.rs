@@ -42,6 +42,12 @@ pub struct ProcessArgs {
     /// Seconds to wait for the launcher or an input before giving up.
     #[arg(long, default_value_t = 30.0)]
     pub timeout: f64,
+    /// What wakes a realtime loop on the 200 Hz path: `poll`, a timed sleep until just before
+    /// its release or input is due and a poll from there (the sim and the autopilots);
+    /// `sim-polls`, the sim so and the autopilots on their state's event; `event`, both on
+    /// events.
+    #[arg(long, value_enum, default_value = "event")]
+    pub wake: crate::executor::WakeBy,
     /// Real-time setup: SCHED_FIFO at `--priority`, mlockall, a pre-faulted stack. Without the
     /// privilege the process warns once and goes on.
     #[arg(long)]

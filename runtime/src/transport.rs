@@ -58,6 +58,9 @@ pub trait Publish<T: Sample> {
     fn published(&self) -> u64;
     /// The topic.
     fn topic(&self) -> Topic<T>;
+    /// Touches the send path without sending anything (for shared memory: a loan given back
+    /// unsent), so that the next publish does not start cold; see [`crate::poll`].
+    fn warm(&mut self);
 }
 
 /// The receiving end of a channel of one topic: every sample handed on has passed
@@ -67,6 +70,9 @@ pub trait Receive<T: Sample> {
     fn take(&mut self) -> Result<Option<T>, TransportError>;
     /// Sleeps until a sample may have arrived or `timeout` passes; true if woken by one.
     fn wait(&mut self, timeout: Duration) -> Result<bool, TransportError>;
+    /// Whether a sample is queued, without taking it (nor checking it: [`Self::take`] may still
+    /// drop it as invalid).
+    fn queued(&self) -> Result<bool, TransportError>;
     /// What this end has seen.
     fn counts(&self) -> Counts;
     /// The topic.

@@ -15,6 +15,7 @@ pub mod failsafe;
 pub mod formation;
 pub mod limits;
 pub mod loop_stats;
+pub mod release;
 pub mod route;
 pub mod samples;
 pub mod scenario;

@@ -6,6 +6,10 @@
 //! loop goes on at the next release still ahead, never with a burst of catch-up cycles) and each
 //! skipped release is counted. Release jitter s_k - r_k, execution time f_k - s_k and the age of
 //! the newest input are kept as histograms.
+//!
+//! A realtime loop that sleeps until just before its release or its input and then polls
+//! ([`crate::release`]) also reports the two costs of that: how late each timed wake-up came,
+//! and how long each cycle polled, with the polling's total as a share of a core.
 
 use crate::failsafe::StalenessWatch;
 use crate::samples::{
@@ -84,11 +88,14 @@ pub struct LoopAccount {
     allocations_now: AllocationCounts,
     late_inputs: u64,
     failsafe: (u64, u64, MonoTime, MonoTime),
-    /// The percentiles of jitter, execution, input age and latency, and the cycle count they
-    /// were computed at: reading them out walks every bucket of four histograms, work the 10 Hz
-    /// heartbeat of a 200 Hz loop need not do each time, so they are refreshed once a second
-    /// and at the end.
-    summaries: Option<(u64, [PercentilesNs; 4])>,
+    wake: Histogram<u64>,
+    poll: Histogram<u64>,
+    polling_ns: u64,
+    /// The percentiles of jitter, execution, input age, latency, wake-up lateness and polling,
+    /// and the cycle count they were computed at: reading them out walks every bucket of six
+    /// histograms, work the 10 Hz heartbeat of a 200 Hz loop need not do each time, so they are
+    /// refreshed once a second and at the end.
+    summaries: Option<(u64, [PercentilesNs; 6])>,
 }
 
 impl LoopAccount {
@@ -116,6 +123,9 @@ impl LoopAccount {
             allocations_now: AllocationCounts::default(),
             late_inputs: 0,
             failsafe: (0, 0, MonoTime::ZERO, MonoTime::ZERO),
+            wake: histogram(),
+            poll: histogram(),
+            polling_ns: 0,
             summaries: None,
         }
     }
@@ -191,6 +201,19 @@ impl LoopAccount {
         self.cycles += 1;
     }
 
+    /// Counts how a cycle was woken and waited: `woke_late_ns`, how late its timed wake-up came
+    /// after the time it asked for (`None`: it did not sleep), and `polled_ns`, how long it spent
+    /// polling (for its release, or its inputs).
+    pub fn record_wait(&mut self, woke_late_ns: Option<u64>, polled_ns: u64) {
+        if let Some(late) = woke_late_ns {
+            let _ = self.wake.record(late.max(1));
+        }
+        if polled_ns > 0 {
+            let _ = self.poll.record(polled_ns);
+        }
+        self.polling_ns += polled_ns;
+    }
+
     /// Counts releases skipped because a cycle overran them.
     pub fn skipped(&mut self, releases: u64) {
         self.skipped += releases;
@@ -215,7 +238,7 @@ impl LoopAccount {
 
     /// The percentiles, refreshed if a second of cycles has passed since they were computed (or
     /// `fresh` asks for it).
-    fn summaries(&mut self, fresh: bool) -> [PercentilesNs; 4] {
+    fn summaries(&mut self, fresh: bool) -> [PercentilesNs; 6] {
         let every = (1_000_000_000 / self.period_ns.max(1)).max(1);
         match self.summaries {
             Some((at, s)) if !fresh && self.cycles < at + every => s,
@@ -225,6 +248,8 @@ impl LoopAccount {
                     percentiles(&self.execution),
                     percentiles(&self.input_age),
                     percentiles(&self.latency),
+                    percentiles(&self.wake),
+                    percentiles(&self.poll),
                 ];
                 self.summaries = Some((self.cycles, s));
                 s
@@ -235,7 +260,7 @@ impl LoopAccount {
     /// The account as a sample, stamped `stamp`; `is_final` marks the loop's last one. The
     /// counters are always current; the percentiles at most a second old (current in the last).
     pub fn sample(&mut self, stamp: Stamp, is_final: bool) -> LoopStatsSample {
-        let [jitter, execution, input_age, latency] = self.summaries(is_final);
+        let [jitter, execution, input_age, latency, wake, poll] = self.summaries(is_final);
         LoopStatsSample {
             stamp,
             kind: self.kind as u32,
@@ -271,6 +296,9 @@ impl LoopAccount {
             failsafe_entered: self.failsafe.2,
             failsafe_left: self.failsafe.3,
             execution_buckets: self.execution_buckets,
+            wake,
+            poll,
+            polling_ns: self.polling_ns,
         }
     }
 }
@@ -315,6 +343,31 @@ mod tests {
         );
         assert_eq!((s.solves, s.solve_failures, s.iterations_max), (3, 1, 17));
         assert_eq!(s.validate(), Ok(()));
+    }
+
+    #[test]
+    fn wake_ups_and_polling_are_counted_with_their_total() {
+        let mut a = LoopAccount::new(LoopKind::Autopilot, 0, 5 * MS, MS);
+        // 99 wake-ups 60 us late polling 40 us each, one 700 us late that did not poll, and a
+        // cycle that did not sleep but polled 2 us.
+        for _ in 0..99 {
+            a.record_wait(Some(60_000), 40_000);
+        }
+        a.record_wait(Some(700_000), 0);
+        a.record_wait(None, 2_000);
+        let s = a.sample(Stamp::default(), true);
+        let near = |v: u64, want: u64| (v as f64 - want as f64).abs() <= want as f64 * 1e-3;
+        assert!(
+            near(s.wake.p50, 60_000) && near(s.wake.max, 700_000),
+            "{:?}",
+            s.wake
+        );
+        assert!(
+            near(s.poll.min, 2_000) && near(s.poll.p50, 40_000),
+            "{:?}",
+            s.poll
+        );
+        assert_eq!(s.polling_ns, 99 * 40_000 + 2_000);
     }
 
     #[test]

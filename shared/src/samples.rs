@@ -616,6 +616,16 @@ pub struct LoopStatsSample {
     pub failsafe_left: MonoTime,
     /// Execution times (the same cycles as `execution`) as a histogram.
     pub execution_buckets: ExecutionBuckets,
+    /// How late each timed wake-up came after the time it asked for (a realtime loop that
+    /// sleeps; empty in lockstep and for a loop that never slept).
+    #[serde(default)]
+    pub wake: PercentilesNs,
+    /// How long each cycle that polled spent polling, for its release or its inputs.
+    #[serde(default)]
+    pub poll: PercentilesNs,
+    /// All the loop's polling so far (ns): over the cycles' periods, its share of a core.
+    #[serde(default)]
+    pub polling_ns: u64,
 }
 
 /// Cycles a loop runs before its allocations are counted as steady state (start-up fills
@@ -777,7 +787,17 @@ const _: () = assert!(size_of::<PercentilesNs>() == 48);
 const _: () = assert!(size_of::<IpcCounts>() == 32);
 const _: () = assert!(
     size_of::<LoopStatsSample>()
-        == 48 + 16 + 5 * 8 + 3 * 48 + 6 * 8 + 48 + 4 * 32 + 8 * 8 + EXECUTION_BUCKETS * 8
+        == 48
+            + 16
+            + 5 * 8
+            + 3 * 48
+            + 6 * 8
+            + 48
+            + 4 * 32
+            + 8 * 8
+            + EXECUTION_BUCKETS * 8
+            + 2 * 48
+            + 8
 );
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ use crate::scenario::Scenario;
 use crate::time::{MonoTime, SimTime};
 
 /// In realtime an autopilot's command must reach the sim within 1/this of the period after the
-/// state's release (1 ms at 200 Hz) to be applied over that period: the autopilot's deadline.
+/// state's publication (1 ms at 200 Hz) to be applied over that period: the autopilot's deadline.
 pub const ACTUATOR_WINDOW_DIVISOR: u64 = 5;
 
 /// In realtime an aircraft whose newest command answered a state older than this many periods

@@ -7,16 +7,16 @@
 //! period under its command. Lockstep waits for every command, and keeps within
 //! [`shared::schedule::RECORD_WINDOW`] ticks of the launcher's recording so the recording loses
 //! nothing. Realtime releases tick k at t_0 + k T, waits for each command up to
-//! `T / ACTUATOR_WINDOW_DIVISOR` after the release (the autopilot's deadline), holds the
+//! `T / ACTUATOR_WINDOW_DIVISOR` after it published the states (the autopilot's deadline), holds the
 //! previous command for one that is late (counted), and flies the trim controls of an aircraft
 //! without a fresh command for [`ACTUATOR_STALE_PERIODS`] periods (its fail-safe, counted).
 
 use plant::{Controls, Fleet};
 use runtime::executor::{
-    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release,
+    self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release, Wake, Waking,
 };
 use runtime::process::{ProcessArgs, ProcessError, now, untraced_stamp};
-use runtime::transport::{Publish, Transport, received, sent};
+use runtime::transport::{Publish, Receive, Transport, received, sent};
 use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{ActuatorSample, LoopKind, VehicleStateSample};
@@ -32,21 +32,30 @@ pub struct SimNode<X: Transport> {
     actuators: Vec<X::Subscriber<ActuatorSample>>,
     /// Realtime: one per aircraft, fresh while its commands answer recent states.
     watches: Vec<StalenessWatch>,
+    /// This tick's controls, one per aircraft.
+    controls: Vec<Controls>,
 }
 
 impl<X: Transport> SimNode<X> {
     /// Opens the node's ports on `transport`: a state publisher and an actuator subscriber
-    /// per aircraft, both waking the other side.
-    pub fn open(transport: &X, fleet: Fleet, timeline: Timeline) -> Result<Self, ProcessError> {
+    /// per aircraft, waking the autopilots when `waking.states` and woken by their commands when
+    /// `waking.commands`.
+    pub fn open(
+        transport: &X,
+        fleet: Fleet,
+        timeline: Timeline,
+        waking: Waking,
+    ) -> Result<Self, ProcessError> {
         let n = fleet.len() as u32;
         Ok(Self {
             states: (0..n)
-                .map(|i| transport.publisher(Topic::state(i), true))
+                .map(|i| transport.publisher(Topic::state(i), waking.states))
                 .collect::<Result<_, _>>()?,
             actuators: (0..n)
-                .map(|i| transport.subscriber(Topic::actuator(i), true))
+                .map(|i| transport.subscriber(Topic::actuator(i), waking.commands))
                 .collect::<Result<_, _>>()?,
             watches: Vec::new(),
+            controls: vec![Controls::Hold; fleet.len()],
             fleet,
             timeline,
         })
@@ -65,6 +74,8 @@ impl<X: Transport> ProcessNode for SimNode<X> {
                 overrun: Overrun::RunLate,
                 paces_recording: true,
             },
+            // Its states go out on the microsecond of their release.
+            wake: Wake::SleepThenPoll,
             cycles: self.timeline.ticks(),
         }
     }
@@ -74,6 +85,15 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         self.watches = (0..self.fleet.len())
             .filter_map(|_| clock.staleness_watch(bound_ns, start))
             .collect();
+    }
+
+    fn warm(&mut self) {
+        for out in &mut self.states {
+            out.warm();
+        }
+        for inbox in &self.actuators {
+            let _ = inbox.queued();
+        }
     }
 
     fn cycle<C: Clock>(&mut self, cx: CycleContext<'_, C>) -> Result<Cycle, ProcessError> {
@@ -98,7 +118,13 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         // autopilots are the other processes' time and are left out.
         let mut own_ns = now().since(started);
         let mut oldest_input: Option<MonoTime> = None;
-        let window = release.plus(self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR);
+        // The autopilots get their window from the states' publication: a sim that woke late
+        // (or catches up after a stall) does not take its own lateness out of their time.
+        let window = started
+            .max(release)
+            .plus(self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR);
+        // Every command is taken before any aircraft is flown, so that no command waits on
+        // another aircraft's physics.
         for (i, inbox) in self.actuators.iter_mut().enumerate() {
             // Every command is counted in the latency when the sim takes it, also one that
             // comes too late for its tick (taken, and dropped, in the next).
@@ -114,10 +140,9 @@ impl<X: Transport> ProcessNode for SimNode<X> {
                     s.stamp.source_seq == k
                 },
             )?;
-            let stepping = now();
-            let mut controls = match command {
+            self.controls[i] = match command {
                 Some(c) => {
-                    account.record_latency(stepping.since(c.stamp.source_published));
+                    account.record_latency(now().since(c.stamp.source_published));
                     oldest_input =
                         Some(oldest_input.map_or(c.stamp.published, |o| o.min(c.stamp.published)));
                     if let Some(w) = self.watches.get_mut(i) {
@@ -131,17 +156,20 @@ impl<X: Transport> ProcessNode for SimNode<X> {
                     Controls::Hold
                 }
             };
+        }
+        let stepping = now();
+        for (i, &controls) in self.controls.iter().enumerate() {
             // No fresh command for several periods: the aircraft flies its trim.
-            if let Some(w) = self.watches.get_mut(i)
-                && w.assess(release) != Freshness::Fresh
-            {
-                controls = Controls::Trim;
-            }
+            let stale = self
+                .watches
+                .get_mut(i)
+                .is_some_and(|w| w.assess(release) != Freshness::Fresh);
+            let controls = if stale { Controls::Trim } else { controls };
             self.fleet
                 .fly_period(i, controls)
                 .map_err(|e| ProcessError::failed(format!("tick {k}"))(e))?;
-            own_ns += now().since(stepping);
         }
+        own_ns += now().since(stepping);
         account.note_failsafe(&self.watches);
         Ok(Cycle::Ran {
             cycle: k,
@@ -182,8 +210,8 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
     }
     let fleet = Fleet::start(&scenario).map_err(ProcessError::failed("building the plants"))?;
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, "sim_proc", fleet.len())?;
-    executor::launch(args, &scenario, &ipc, |ipc, _| {
-        SimNode::open(ipc, fleet, timeline)
+    executor::launch(args, &scenario, &ipc, |ipc, waking| {
+        SimNode::open(ipc, fleet, timeline, waking)
     })
 }
 

@@ -26,6 +26,7 @@ use crate::soak::ResourceReport;
 use fault_book::Restarter;
 use procs::{Exited, Proc, reap};
 use recording::Inboxes;
+use runtime::executor::WakeBy;
 use runtime::ipc::{Outbox, RunIpc, remove_run_files};
 use runtime::process::{ArchitectureArg, ClockArg, ModeArg, arg_name, now, untraced_stamp};
 use runtime::transport::TransportError;
@@ -92,6 +93,8 @@ pub struct StackSpec {
     pub clock: ClockArg,
     /// Real-time setup in every process (SCHED_FIFO, mlockall, pre-faulted stack).
     pub rt: bool,
+    /// What wakes the realtime loops (`--wake`).
+    pub wake: WakeBy,
     /// SCHED_FIFO priorities with `rt`.
     pub priorities: PerProcess<i32>,
     /// CPUs to pin to.
@@ -192,6 +195,9 @@ impl StackSpec {
             "--timeout".into(),
             format!("{}", self.timeout_s),
         ];
+        if self.clock == ClockArg::Realtime {
+            a.extend(["--wake".into(), arg_name(self.wake)]);
+        }
         if let Some(m) = self.mode {
             a.extend(["--mode".into(), arg_name(m)]);
         }
