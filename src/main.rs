@@ -6,7 +6,7 @@ use formation::demo::{self, Experiment};
 use formation::faults::{FaultKind, FaultSpec, RestartPolicy, Target};
 use formation::progress::{ProgressDisplay, ProgressMode};
 use formation::runlog::{NoRecorder, Recorder, RunEnd, RunInfo, RunLog};
-use formation::stack::{self, StackSpec};
+use formation::stack::{self, Autopilots, StackSpec};
 use formation::trim_report::TrimReport;
 use formation::{formation_run, metrics, plots, report, scenario_files, soak};
 use runtime::executor::WakeBy;
@@ -60,6 +60,15 @@ enum Command {
             conflicts_with = "inprocess"
         )]
         wake: WakeBy,
+        /// How the autopilots run: `per-aircraft`, a process each; `one-process`, one process
+        /// serving every aircraft in turn (one poller where cores are few).
+        #[arg(
+            long,
+            value_enum,
+            default_value = "per-aircraft",
+            conflicts_with = "inprocess"
+        )]
+        autopilots: Autopilots,
         /// SCHED_FIFO priorities with --rt: sim,autopilot,mpc (default: the scenario's
         /// [realtime] priorities, 70,80,60 unless it says otherwise; a polling --wake needs the
         /// sim above the autopilots).
@@ -222,6 +231,7 @@ fn main() -> ExitCode {
         clock: None,
         rt: false,
         wake: WakeBy::Event,
+        autopilots: Autopilots::PerAircraft,
         priorities: None,
         pin: None,
         attach: None,
@@ -238,6 +248,7 @@ fn main() -> ExitCode {
             clock,
             rt,
             wake,
+            autopilots,
             priorities,
             pin,
             attach,
@@ -253,6 +264,7 @@ fn main() -> ExitCode {
             StackSetup {
                 rt,
                 wake,
+                autopilots,
                 priorities,
                 pin,
                 attach,
@@ -301,6 +313,7 @@ fn main() -> ExitCode {
                 StackSetup {
                     rt,
                     wake: WakeBy::Event,
+                    autopilots: Autopilots::PerAircraft,
                     priorities: None,
                     pin: None,
                     attach: None,
@@ -361,6 +374,7 @@ fn per_process<T: Copy>(values: &[T]) -> Option<PerProcess<T>> {
 struct StackSetup {
     rt: bool,
     wake: WakeBy,
+    autopilots: Autopilots,
     priorities: Option<Vec<i32>>,
     pin: Option<Vec<usize>>,
     attach: Option<String>,
@@ -579,6 +593,7 @@ fn stack_spec(
         clock,
         rt: rt.rt,
         wake: rt.wake,
+        autopilots: rt.autopilots,
         priorities,
         pins,
         attach: rt.attach.clone(),

@@ -122,6 +122,27 @@ fn bad_real_time_options_exit_2_before_any_process_starts() {
             "--priorities",
         ),
         (&["run", "triangle", "--inprocess", "--rt"][..], "--rt"),
+        // A polling sim below its polling autopilots would never get the CPU to publish.
+        (
+            &["run", "triangle", "--rt", "--wake", "poll"][..],
+            "try --priorities 80,70,60",
+        ),
+        (
+            &[
+                "run",
+                "triangle",
+                "--rt",
+                "--wake",
+                "sim-polls",
+                "--priorities",
+                "70,70,60",
+            ][..],
+            "needs the sim above the autopilots",
+        ),
+        (
+            &["run", "triangle", "--autopilots", "two"][..],
+            "--autopilots",
+        ),
     ] {
         let out = formation(args);
         let err = String::from_utf8_lossy(&out.stderr);

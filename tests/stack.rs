@@ -328,6 +328,83 @@ fn sigterm_stops(clock: &str) {
 }
 
 #[test]
+fn one_autopilot_process_for_every_aircraft_flies_the_same_lockstep_trajectory() {
+    let (_, out, reference) = fly_for("20", &["--inprocess"], &scratch("one-ref.json"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let (pid, out, stack) = fly_for(
+        "20",
+        &["--clock", "lockstep", "--autopilots", "one-process"],
+        &scratch("one-process.json"),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary = String::from_utf8_lossy(&out.stdout);
+    assert!(summary.contains("autopilot_proc 0,1,2"), "{summary}");
+    assert_eq!(
+        stack["trajectory_digest"], reference["trajectory_digest"],
+        "one autopilot process: lockstep digest differs"
+    );
+    // One loop answers all three aircraft: 4000 cycles, 12000 commands, none lost.
+    let autopilots = stack["loops"]["autopilot"].as_array().unwrap();
+    assert_eq!(autopilots.len(), 1);
+    assert_eq!(autopilots[0]["cycles"], 4_000);
+    assert_eq!(stack["ipc"]["actuator_command"]["published"], 12_000);
+    assert_eq!(stack["ipc"]["actuator_command"]["lost"], 0);
+    assert_allocation_free(&stack, "one process");
+    assert_eq!(leftovers(pid), Vec::<String>::new());
+    assert_eq!(orphans(pid), Vec::<String>::new());
+}
+
+#[test]
+fn a_polled_realtime_run_records_every_tick_and_reports_its_polling() {
+    // What must hold on any machine: the run completes with every tick recorded, nothing lost,
+    // no heap call in the 200 Hz loops, and the polling loops account for their polling (the
+    // sim spins to each release, the autopilots' process polls for its states); the MPC never
+    // polls.
+    let report = scratch("polled.json");
+    let (pid, out, r) = fly_for(
+        "3",
+        &[
+            "--clock",
+            "realtime",
+            "--wake",
+            "poll",
+            "--autopilots",
+            "one-process",
+        ],
+        &report,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!((r["sim_time_s"].as_f64().unwrap() - 3.0).abs() < 1e-9);
+    assert_eq!(r["loops"]["sim"][0]["cycles"], 600);
+    assert_allocation_free(&r, "polled");
+    for kind in ["sim", "autopilot"] {
+        let l = &r["loops"][kind][0];
+        let share = l["poll_core_share"].as_f64().unwrap();
+        assert!(share > 0.0 && share < 1.0, "{kind}: {l}");
+        assert!(l["poll_us"]["p50"].as_f64().unwrap() > 0.0, "{kind}: {l}");
+        assert!(l["wake_us"]["max"].as_f64().unwrap() > 0.0, "{kind}: {l}");
+    }
+    assert_eq!(r["loops"]["mpc"][0]["poll_core_share"], 0.0);
+    for kind in ["vehicle_state", "actuator_command", "guidance_command"] {
+        assert_eq!(r["ipc"][kind]["lost"], 0, "{kind}: {}", r["ipc"][kind]);
+    }
+    assert_eq!(leftovers(pid), Vec::<String>::new());
+    assert_eq!(orphans(pid), Vec::<String>::new());
+}
+
+#[test]
 fn a_short_realtime_run_records_every_tick_and_leaves_nothing() {
     // Realtime figures depend on the machine; this asserts only what must hold on any: the run
     // completes, every tick is recorded, every loop reports, nothing is left behind.

@@ -57,6 +57,7 @@ pub fn fly(
         clock,
         rt,
         wake: Default::default(),
+        autopilots: Default::default(),
         priorities: scenario.realtime.priorities,
         pins: scenario.realtime.pin,
         attach: None,

@@ -711,9 +711,12 @@ pub fn run<N: ProcessNode, C: Clock>(
                     // A clocked node meets its release to the microsecond.
                     Release::Clocked { .. } => spin_until(released.at, || node.warm()),
                     // An input-released one is handed its cycle once its input is there, or
-                    // at its deadline, when the cycle's own wait takes over.
+                    // at its deadline, when the cycle's own wait takes over. An input already
+                    // overdue (its producer is catching up after a stall) is polled for a
+                    // deadline from now: it is coming within microseconds.
                     Release::OnInput => {
-                        poll_until_ready(&mut link, released.at.plus(deadline_ns), || {
+                        let until = released.at.max(now()).plus(deadline_ns);
+                        poll_until_ready(&mut link, until, || {
                             let there = node.input_queued()?;
                             if !there {
                                 node.warm();

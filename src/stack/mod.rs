@@ -95,6 +95,8 @@ pub struct StackSpec {
     pub rt: bool,
     /// What wakes the realtime loops (`--wake`).
     pub wake: WakeBy,
+    /// How the autopilots run as processes (`--autopilots`).
+    pub autopilots: Autopilots,
     /// SCHED_FIFO priorities with `rt`.
     pub priorities: PerProcess<i32>,
     /// CPUs to pin to.
@@ -112,6 +114,17 @@ pub struct StackSpec {
     pub faults: Option<FaultSpec>,
     /// Wall seconds a process runs before its memory and descriptors are watched.
     pub warmup_s: f64,
+}
+
+/// How the autopilots run as processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Autopilots {
+    /// One `autopilot_proc` per aircraft (as on the aircraft's own computer).
+    #[default]
+    PerAircraft,
+    /// One `autopilot_proc` serving every aircraft in turn: one poller instead of one per
+    /// aircraft, for a machine with fewer cores than loops.
+    OneProcess,
 }
 
 /// Runs the stack process this executable was started as, if its name (`argv[0]`) is one:
@@ -275,18 +288,19 @@ struct Planned {
 }
 
 impl Planned {
-    /// One process of its kind goes by its name, one of several adds its instance.
+    /// One process of its kind goes by its name, one of several adds its aircraft
+    /// (`autopilot_proc 1`, `autopilot_proc 0,1,2`).
     fn name(&self) -> String {
-        if self.own.is_empty() {
-            self.argv0.to_string()
-        } else {
-            format!("{} {}", self.argv0, self.instance)
+        match self.own.get(1) {
+            None => self.argv0.to_string(),
+            Some(vehicles) => format!("{} {vehicles}", self.argv0),
         }
     }
 }
 
-/// Who runs: the sim, one autopilot per aircraft, and the MPC (one, or one per aircraft).
-fn plan_processes(scenario: &Scenario) -> Vec<Planned> {
+/// Who runs: the sim, the autopilots (one process per aircraft, or one for all), and the MPC
+/// (one, or one per aircraft).
+fn plan_processes(scenario: &Scenario, autopilots: Autopilots) -> Vec<Planned> {
     let n = scenario.vehicles.len() as u32;
     let vehicle = |i: u32| vec!["--vehicle".to_string(), i.to_string()];
     let mut plan = vec![Planned {
@@ -295,12 +309,23 @@ fn plan_processes(scenario: &Scenario) -> Vec<Planned> {
         instance: 0,
         own: Vec::new(),
     }];
-    plan.extend((0..n).map(|i| Planned {
-        argv0: "autopilot_proc",
-        kind: LoopKind::Autopilot,
-        instance: i,
-        own: vehicle(i),
-    }));
+    match autopilots {
+        Autopilots::PerAircraft => plan.extend((0..n).map(|i| Planned {
+            argv0: "autopilot_proc",
+            kind: LoopKind::Autopilot,
+            instance: i,
+            own: vehicle(i),
+        })),
+        Autopilots::OneProcess => {
+            let all: Vec<String> = (0..n).map(|i| i.to_string()).collect();
+            plan.push(Planned {
+                argv0: "autopilot_proc",
+                kind: LoopKind::Autopilot,
+                instance: 0,
+                own: vec!["--vehicle".to_string(), all.join(",")],
+            });
+        }
+    }
     match scenario.mpc.mode {
         MpcMode::Centralized => plan.push(Planned {
             argv0: "mpc_proc",
@@ -421,7 +446,7 @@ fn fly(
 ) -> Result<(Recording, StackStats), StackError> {
     let ipc = RunIpc::open(namespace, "launcher", scenario.vehicles.len())?;
     let mut control: Outbox<ControlSample> = ipc.publisher(Topic::control(), true)?;
-    let plan = plan_processes(scenario);
+    let plan = plan_processes(scenario, spec.autopilots);
     let mut inboxes = open_inboxes(&ipc, scenario, spec.clock, &plan)?;
     let exe = std::env::current_exe().map_err(|source| StackError::Spawn {
         name: "formation".into(),
