@@ -78,10 +78,8 @@ pub fn poll_until<T: Sample>(
     let outcome = (|| {
         let mut looks = 0u32;
         loop {
-            while let Some(s) = inbox.take()? {
-                if wanted(&s) {
-                    return Ok(Some(s));
-                }
+            if let Some(s) = inbox.take_wanted(&mut wanted)? {
+                return Ok(Some(s));
             }
             if now() >= deadline {
                 return Ok(None);

@@ -441,10 +441,8 @@ pub fn wait_until<T: Sample>(
     mut wanted: impl FnMut(&T) -> bool,
 ) -> Result<Option<T>, ProcessError> {
     loop {
-        while let Some(s) = inbox.take()? {
-            if wanted(&s) {
-                return Ok(Some(s));
-            }
+        if let Some(s) = inbox.take_wanted(&mut wanted)? {
+            return Ok(Some(s));
         }
         if link.stop_requested()? {
             return Err(ProcessError::Stopped);

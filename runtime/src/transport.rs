@@ -78,6 +78,20 @@ pub trait Receive<T: Sample> {
     /// The topic.
     fn topic(&self) -> Topic<T>;
 
+    /// The first queued valid sample `wanted` accepts, taking (and dropping) the ones before
+    /// it; `None` when the queue ran out first.
+    fn take_wanted(
+        &mut self,
+        wanted: &mut impl FnMut(&T) -> bool,
+    ) -> Result<Option<T>, TransportError> {
+        while let Some(s) = self.take()? {
+            if wanted(&s) {
+                return Ok(Some(s));
+            }
+        }
+        Ok(None)
+    }
+
     /// The newest valid sample, dropping (and counting as received) the older ones queued
     /// before it; `None` when nothing new has arrived.
     fn latest(&mut self) -> Result<Option<T>, TransportError> {
