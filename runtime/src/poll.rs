@@ -2,9 +2,10 @@
 //! tens of microseconds late on average, and up to a millisecond in its tail; a look at a
 //! shared-memory queue costs well under a microsecond. So a loop sleeps until a learnt lead
 //! before its release or its input ([`shared::release::WakeLead`]) and polls from there, here.
-//! It spins in user space: on these virtual machines every system call (a `sched_yield`
-//! between looks, say) costs the next microseconds of work their warm caches and TLB.
-//! Between looks it warms the node (`ProcessNode::warm`).
+//! It spins in user space, without a `sched_yield` between looks: a yield hands the CPU to any
+//! other ready thread for as long as the scheduler likes, and made the path no faster here.
+//! Between looks it warms the node (`ProcessNode::warm`): on these virtual machines memory
+//! left untouched for a few milliseconds comes back cold.
 //!
 //! Every nanosecond spent here is counted ([`polling_ns`]), for the loop statistics' share of
 //! a core.
