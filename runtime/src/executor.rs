@@ -231,17 +231,16 @@ pub trait Clock {
     /// How long a wait for the launcher or a peer may take before it is an error.
     fn timeout(&self) -> Duration;
 
-    /// Whether a node that waits by `wake` polls for its release or its input on this clock.
-    fn polls(&self, wake: Wake) -> bool;
+    /// Whether this process's node polls for its release or its input on this clock.
+    fn polls(&self) -> bool;
 
-    /// Releases cycle `k` of `schedule` for a node released by `release` that waits by `wake`,
-    /// `lead` learning how early its timed wake-ups must come.
+    /// Releases cycle `k` of `schedule` for a node released by `release`, `lead` learning how
+    /// early its timed wake-ups must come when it polls.
     fn release(
         &self,
         schedule: &Schedule,
         k: u64,
         release: Release,
-        wake: Wake,
         lead: &mut WakeLead,
         link: &mut LauncherLink,
     ) -> Result<Released, ProcessError>;
@@ -349,7 +348,7 @@ impl Clock for Lockstep {
         self.timeout
     }
 
-    fn polls(&self, _: Wake) -> bool {
+    fn polls(&self) -> bool {
         false
     }
 
@@ -358,7 +357,6 @@ impl Clock for Lockstep {
         _: &Schedule,
         k: u64,
         release: Release,
-        _: Wake,
         _: &mut WakeLead,
         link: &mut LauncherLink,
     ) -> Result<Released, ProcessError> {
@@ -460,8 +458,8 @@ impl Clock for Realtime {
         self.timeout
     }
 
-    fn polls(&self, wake: Wake) -> bool {
-        self.polls && wake == Wake::SleepThenPoll
+    fn polls(&self) -> bool {
+        self.polls
     }
 
     fn release(
@@ -469,12 +467,11 @@ impl Clock for Realtime {
         schedule: &Schedule,
         k: u64,
         release: Release,
-        wake: Wake,
         lead: &mut WakeLead,
         _: &mut LauncherLink,
     ) -> Result<Released, ProcessError> {
         let due = schedule.release(k);
-        let polls = self.polls(wake);
+        let polls = self.polls;
         if release == Release::OnInput && !polls {
             // It sleeps on its input's event instead.
             return Ok(Released {
@@ -552,9 +549,10 @@ impl Clock for Realtime {
         what: impl Fn() -> String,
         mut wanted: impl FnMut(&T) -> bool,
     ) -> Result<T, ProcessError> {
-        let polled = match self.polls {
-            true => poll_until(inbox, link, by, &mut wanted)?,
-            false => None,
+        let polled = if self.polls {
+            poll_until(inbox, link, by, &mut wanted)?
+        } else {
+            None
         };
         let first = match polled {
             Some(s) => s,
@@ -704,9 +702,8 @@ pub fn run<N: ProcessNode, C: Clock>(
         let mut sim_time = SimTime::ZERO;
         while k < spec.cycles {
             let polled_before = polling_ns();
-            let released =
-                clock.release(&schedule, k, spec.release, spec.wake, &mut lead, &mut link)?;
-            if clock.polls(spec.wake) {
+            let released = clock.release(&schedule, k, spec.release, &mut lead, &mut link)?;
+            if clock.polls() {
                 match spec.release {
                     // A clocked node meets its release to the microsecond.
                     Release::Clocked { .. } => spin_until(released.at, || node.warm()),
