@@ -335,8 +335,8 @@ impl FaultBook {
 
     /// Follows the fault in progress: when its process is back, notes the rejoin; tracks every
     /// process's fail-safe; and closes the fault once the formation has re-formed (every
-    /// wingman within [`REFORMED_ERROR_M`] of its slot, no process in its fail-safe) or the
-    /// recovery limit has passed.
+    /// wingman within [`REFORMED_ERROR_M`] of its slot, no process in its fail-safe by a
+    /// heartbeat sent after the rejoin) or the recovery limit has passed.
     pub(super) fn note_recovery(
         &mut self,
         scenario: &Scenario,
@@ -386,9 +386,16 @@ impl FaultBook {
             }
         }
         let back = self.records[r].rejoined_after_s.is_some();
+        // Calm only by statistics that every live process sent after the rejoin: a heartbeat
+        // from before it may predate a fail-safe spell the fault caused (the sim's comes 20 ms
+        // after an autopilot dies, its heartbeat every 100 ms).
+        let rejoined_at = p.ready_at.filter(|_| back);
+        let heard_since = |q: &Proc| {
+            q.exit.is_some() || rejoined_at.is_some_and(|t| q.heartbeat_at.is_some_and(|h| h > t))
+        };
         let calm = procs
             .iter()
-            .all(|q| q.failsafe.is_none_or(|s| s.left.is_some()));
+            .all(|q| heard_since(q) && q.failsafe.is_none_or(|s| s.left.is_some()));
         let reformed = states.last().is_some_and(|row| {
             let t = (states.len() - 1) as f64 * scenario.rates.autopilot_period_s;
             crate::metrics::formation_error_max_m(scenario, row, t) <= REFORMED_ERROR_M
