@@ -103,7 +103,14 @@ fn assert_links_none(graph: &Graph, package: &str, forbidden: &[&str]) {
 }
 
 /// The pure libraries: math and data, no IO layer.
-const LAWS: [&str; 5] = ["shared", "aircraft_model", "plant", "autopilot", "mpc"];
+const LAWS: [&str; 6] = [
+    "shared",
+    "aircraft_model",
+    "plant",
+    "autopilot",
+    "stage_qp",
+    "mpc",
+];
 
 #[test]
 fn the_laws_link_no_ipc_no_command_line_and_no_libc_of_their_own() {

@@ -33,6 +33,9 @@ use clarabel::solver::{
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 use thiserror::Error;
 
+mod stage_form;
+pub use stage_form::StageForm;
+
 /// How an aircraft's position is scored.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Tracking {
@@ -360,6 +363,19 @@ impl FormationQp {
             .expect("the iteration limit may change between solves");
     }
 
+    /// Tightens clarabel's tolerances to `tol` (tests compare other solvers with its answers).
+    #[cfg(test)]
+    pub(crate) fn set_tolerances(&mut self, tol: f64) {
+        let mut settings = self.solver.settings().clone();
+        settings.tol_gap_abs = tol;
+        settings.tol_gap_rel = tol;
+        settings.tol_feas = tol;
+        settings.tol_ktratio = tol;
+        self.solver
+            .update_settings(settings)
+            .expect("tolerances may change between solves");
+    }
+
     /// Takes the slacks out of the separation and obstacle rows (`false`) or puts them back
     /// (`true`, as built). Without them each row reads -n.(p - p_other) <= -d_min exactly: the
     /// hard-constrained problem, which tests solve to show what the slack is for. The slack's
@@ -591,22 +607,7 @@ impl FormationQp {
     /// k. Component 5 is the altitude loop's integral state, which is not scored: the vertical is
     /// tracked by position.
     fn state_weight(&self, k: usize, c: usize) -> f64 {
-        let cfg = &self.config;
-        if c == 5 {
-            return 0.0;
-        }
-        let terminal = k == cfg.horizon;
-        let w = match (c < 3, terminal) {
-            (true, false) => cfg.weight_position,
-            (true, true) => cfg.weight_terminal_position,
-            (false, false) => cfg.weight_velocity,
-            (false, true) => cfg.weight_terminal_velocity,
-        };
-        if c % 3 == 2 {
-            w * cfg.vertical_weight_scale
-        } else {
-            w
-        }
+        state_weight(&self.config, k, c)
     }
 
     /// The constant cost matrix P (upper triangle): 2 x the quadratic weights.
@@ -1055,6 +1056,26 @@ impl FormationQp {
     }
 }
 
+/// Diagonal weight of state component `c` (0..3 position, 3..5 horizontal velocity, 5 the
+/// altitude loop's integral state, not scored) at step k.
+fn state_weight(cfg: &MpcConfig, k: usize, c: usize) -> f64 {
+    if c == 5 {
+        return 0.0;
+    }
+    let terminal = k == cfg.horizon;
+    let w = match (c < 3, terminal) {
+        (true, false) => cfg.weight_position,
+        (true, true) => cfg.weight_terminal_position,
+        (false, false) => cfg.weight_velocity,
+        (false, true) => cfg.weight_terminal_velocity,
+    };
+    if c % 3 == 2 {
+        w * cfg.vertical_weight_scale
+    } else {
+        w
+    }
+}
+
 /// The unit normal of a separation row between two linearisation points `diff = p - p_other`
 /// apart, or `None` when they are too far apart for the row to be needed this cycle.
 fn separation_normal(diff: &Vector3<f64>, activation_m: f64) -> Option<Vector3<f64>> {
@@ -1129,6 +1150,96 @@ mod tests {
             leader_of: vec![None; agents],
             neighbours: 0,
             obstacles,
+        }
+    }
+
+    /// Three aircraft, the wingmen on relative tracking, one started too close to the leader
+    /// (its separation row binds) and off its slot, all below their reference altitude (the
+    /// climb limits bind), an obstacle ahead and a crosswind: the stage form and the sparse form
+    /// reach the same optimum.
+    fn busy_formation(cfg: &MpcConfig) -> (ProblemShape, ProblemInput) {
+        let np = cfg.horizon;
+        let leader = northbound(Vector3::new(0.0, 0.0, -80.0), 0.0, cfg);
+        let mut left = northbound(Vector3::new(-6.0, -4.0, -85.0), 0.0, cfg);
+        left.tracking = Tracking::Relative {
+            leader: 0,
+            offsets: vec![Vector3::new(-30.0, -30.0, 0.0); np],
+            offset_rates: vec![Vector3::zeros(); np],
+        };
+        let mut right = northbound(Vector3::new(-20.0, 45.0, -70.0), 0.0, cfg);
+        right.velocity_ned_mps = Vector3::new(23.0, -2.0, -1.5);
+        right.tracking = Tracking::Relative {
+            leader: 0,
+            offsets: vec![Vector3::new(-30.0, 30.0, 0.0); np],
+            offset_rates: vec![Vector3::zeros(); np],
+        };
+        let mut inp = input(vec![leader, left, right]);
+        inp.obstacles.push(ObstacleInput {
+            centers_ne_m: vec![Vector2::new(150.0, 20.0); np],
+            radius_m: 25.0,
+            top_altitude_m: Some(300.0),
+        });
+        inp.wind_ned_mps = Vector3::new(1.0, 4.0, 0.0);
+        let shape = ProblemShape {
+            agents: 3,
+            leader_of: vec![None, Some(0), Some(0)],
+            neighbours: 0,
+            obstacles: 1,
+        };
+        (shape, inp)
+    }
+
+    #[test]
+    fn the_stage_form_reaches_the_sparse_forms_optimum() {
+        for (nu, nc) in [(10, 20), (20, 20), (1, 8)] {
+            let cfg = MpcConfig {
+                control_horizon: nu,
+                constraint_horizon: nc,
+                ..test_config()
+            };
+            let (shape, inp) = busy_formation(&cfg);
+            let mut qp = FormationQp::new(cfg.clone(), shape.clone(), &inp).unwrap();
+            qp.set_tolerances(1e-11);
+            let sol = qp.solve(&inp).unwrap();
+            let form = StageForm::new(cfg.clone(), shape);
+            let sqp = form.build(&inp);
+            let settings = stage_qp::Settings {
+                tolerance: 1e-11,
+                ..stage_qp::Settings::default()
+            };
+            let mut solver = stage_qp::Solver::new(&sqp, settings).unwrap();
+            let summary = solver.solve(&sqp).unwrap();
+            let rel = (summary.objective - sol.objective).abs() / (1.0 + sol.objective.abs());
+            eprintln!(
+                "Nu {nu}: objective {} vs {} ({rel:.1e}), its {} vs {}, slack {} {}",
+                summary.objective,
+                sol.objective,
+                summary.iterations,
+                sol.iterations,
+                sol.max_slack_m,
+                sol.max_state_slack
+            );
+            assert!(
+                rel < 1e-6,
+                "Nu {nu}: objective {} vs {}",
+                summary.objective,
+                sol.objective
+            );
+            for (a, plan) in sol.plans.iter().enumerate() {
+                let u = form.first_input(solver.stage_variables(0), a);
+                let want = plan.accelerations_ned_mps2[0];
+                assert!(
+                    (u.x - want.x).abs() < 1e-5 && (u.y - want.y).abs() < 1e-5,
+                    "Nu {nu}, aircraft {a}: {u} vs {want}"
+                );
+            }
+            let positions = form.positions(|k| solver.stage_variables(k));
+            for (a, plan) in sol.plans.iter().enumerate() {
+                for k in 1..=cfg.horizon {
+                    let d = (positions[a][k - 1] - plan.positions_ned_m[k]).norm();
+                    assert!(d < 1e-4, "Nu {nu}, aircraft {a}, step {k}: {d} m apart");
+                }
+            }
         }
     }
 

@@ -552,9 +552,12 @@ impl Solver {
                     }
                 }
                 let n = nu + nx;
-                for e in &s.dynamics {
-                    for c2 in 0..n {
-                        w.m[(e.col, c2)] += e.value * w.pf[(e.row, c2)];
+                let (m, pf) = (w.m.as_mut_slice(), w.pf.as_slice());
+                for c2 in 0..n {
+                    let mcol = &mut m[c2 * n..(c2 + 1) * n];
+                    let pcol = &pf[c2 * nxn..(c2 + 1) * nxn];
+                    for e in &s.dynamics {
+                        mcol[e.col] += e.value * pcol[e.row];
                     }
                 }
             }
