@@ -170,6 +170,7 @@ fn fly(
         .collect::<Result<_, _>>()?;
     let logging = recorder.enabled();
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
+    mpc.set_stopwatch(runtime::clock::now_s);
     let mpc_period_s = timeline.mpc_period_s();
     let n = fleet.len();
     // The latest MPC cycle's tick and its commands, until they take effect.

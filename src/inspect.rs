@@ -164,7 +164,11 @@ pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
         m.control_horizon,
         m.constraint_horizon,
         m.d_min_m,
-        serde_name(&m.linear_solver)
+        match m.qp_solver {
+            shared::scenario::QpSolver::Clarabel =>
+                format!("clarabel ({})", serde_name(&m.linear_solver)),
+            shared::scenario::QpSolver::Riccati => serde_name(&m.qp_solver),
+        }
     );
     match qps {
         [one] => {

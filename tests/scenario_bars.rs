@@ -4,11 +4,21 @@
 use formation::report::Report;
 use formation::{formation_run, metrics, report, scenario_files};
 use shared::formation::Architecture;
-use shared::scenario::{MpcMode, Scenario};
+use shared::scenario::{MpcMode, QpSolver, Scenario};
 
 fn fly(name: &str, mode: MpcMode, architecture: Option<Architecture>) -> (Scenario, Report) {
+    fly_with(name, mode, architecture, QpSolver::Clarabel)
+}
+
+fn fly_with(
+    name: &str,
+    mode: MpcMode,
+    architecture: Option<Architecture>,
+    solver: QpSolver,
+) -> (Scenario, Report) {
     let mut scenario = scenario_files::load(name).expect("shipped scenario");
     scenario.mpc.mode = mode;
+    scenario.mpc.qp_solver = solver;
     if let Some(a) = architecture {
         scenario.formation.architecture = a;
     }
@@ -32,8 +42,8 @@ fn assert_accounted(scenario: &Scenario, r: &Report) {
     assert!(r.mpc.failures <= r.mpc.solves);
 }
 
-fn triangle_bars(mode: MpcMode, architecture: Option<Architecture>) {
-    let (s, r) = fly("triangle", mode, architecture);
+fn triangle_bars(mode: MpcMode, architecture: Option<Architecture>, solver: QpSolver) {
+    let (s, r) = fly_with("triangle", mode, architecture, solver);
     assert_eq!(r.metrics.collisions, 0);
     assert!(
         r.metrics.formation_error_rms_m <= 3.0,
@@ -77,17 +87,27 @@ in_both_modes!(
     triangle_centralized,
     triangle_decentralized,
     triangle_bars,
-    None
+    None,
+    QpSolver::Clarabel
 );
 in_both_modes!(
     triangle_virtual_structure_centralized,
     triangle_virtual_structure_decentralized,
     triangle_bars,
-    Some(Architecture::VirtualStructure)
+    Some(Architecture::VirtualStructure),
+    QpSolver::Clarabel
+);
+// The same bars with the stage-structured Riccati interior point solving the QPs.
+in_both_modes!(
+    triangle_centralized_riccati,
+    triangle_decentralized_riccati,
+    triangle_bars,
+    None,
+    QpSolver::Riccati
 );
 
-fn obstacles_bars(mode: MpcMode) {
-    let (s, r) = fly("obstacles", mode, None);
+fn obstacles_bars(mode: MpcMode, solver: QpSolver) {
+    let (s, r) = fly_with("obstacles", mode, None, solver);
     assert_eq!(r.metrics.collisions, 0);
     let clearance = r
         .metrics
@@ -102,8 +122,8 @@ fn obstacles_bars(mode: MpcMode) {
     assert_accounted(&s, &r);
 }
 
-fn crossing_bars(mode: MpcMode) {
-    let (s, r) = fly("crossing", mode, None);
+fn crossing_bars(mode: MpcMode, solver: QpSolver) {
+    let (s, r) = fly_with("crossing", mode, None, solver);
     assert_eq!(r.metrics.collisions, 0);
     assert!(
         r.metrics.min_separation_m >= s.mpc.d_min_m - 0.5,
@@ -122,9 +142,27 @@ fn safe_and_accounted(mode: MpcMode, name: &str) {
 in_both_modes!(
     obstacles_centralized,
     obstacles_decentralized,
-    obstacles_bars
+    obstacles_bars,
+    QpSolver::Clarabel
 );
-in_both_modes!(crossing_centralized, crossing_decentralized, crossing_bars);
+in_both_modes!(
+    obstacles_centralized_riccati,
+    obstacles_decentralized_riccati,
+    obstacles_bars,
+    QpSolver::Riccati
+);
+in_both_modes!(
+    crossing_centralized,
+    crossing_decentralized,
+    crossing_bars,
+    QpSolver::Clarabel
+);
+in_both_modes!(
+    crossing_centralized_riccati,
+    crossing_decentralized_riccati,
+    crossing_bars,
+    QpSolver::Riccati
+);
 in_both_modes!(
     gusts_centralized,
     gusts_decentralized,

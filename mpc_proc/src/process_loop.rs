@@ -314,6 +314,8 @@ pub fn run(
         }
     }
     .map_err(ProcessError::failed("building the MPC"))?;
+    let mut mpc = mpc;
+    mpc.set_stopwatch(runtime::clock::now_s);
     let name = match vehicle {
         Some(v) => format!("mpc_proc_{v}"),
         None => "mpc_proc".to_string(),

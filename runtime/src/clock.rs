@@ -13,6 +13,12 @@ pub fn now() -> MonoTime {
     MonoTime::from_nanos(ts.tv_sec() as u64 * 1_000_000_000 + ts.tv_nsec() as u64)
 }
 
+/// CLOCK_MONOTONIC now, in seconds: the stopwatch handed to a library that times its work
+/// without reading a clock itself (`mpc::FormationMpc::set_stopwatch`).
+pub fn now_s() -> f64 {
+    now().nanos() as f64 * 1e-9
+}
+
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline` (an absolute release: no drift). An
 /// interruption by a signal returns early, which the caller's loop handles.
 pub fn sleep_until(deadline: MonoTime) {

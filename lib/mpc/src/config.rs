@@ -61,6 +61,8 @@ pub struct MpcConfig {
     pub activation_distance_m: f64,
     /// Clarabel's KKT solver.
     pub linear_solver: shared::scenario::LinearSolver,
+    /// The QP's solver: clarabel, or the stage-structured Riccati interior point.
+    pub qp_solver: shared::scenario::QpSolver,
 }
 
 /// A configuration the MPC cannot run with.
@@ -164,5 +166,6 @@ pub(crate) fn test_config() -> MpcConfig {
         slack_penalty: 1e4,
         activation_distance_m: 80.0,
         linear_solver: shared::scenario::LinearSolver::Qdldl,
+        qp_solver: shared::scenario::QpSolver::Clarabel,
     }
 }

@@ -129,6 +129,8 @@ pub struct FormationMpc {
     plans: Vec<Option<TimedPlan>>,
     /// The last command sent to each aircraft: what its autopilot holds when the next plan starts.
     last_commands: Vec<Option<GuidanceCommand>>,
+    /// The monotonic clock (s) handed to every QP, for solvers that do not time themselves.
+    stopwatch: Option<fn() -> f64>,
 }
 
 impl std::fmt::Debug for FormationMpc {
@@ -180,6 +182,7 @@ impl FormationMpc {
             slack_penalty: s.slack_penalty,
             activation_distance_m: 60.0 + 2.0 * s.d_min_m,
             linear_solver: s.linear_solver,
+            qp_solver: s.qp_solver,
         };
         config.validate()?;
         let n = scenario.vehicles.len();
@@ -195,7 +198,17 @@ impl FormationMpc {
             qps: (0..qp_count).map(|_| None).collect(),
             plans: vec![None; n],
             last_commands: vec![None; n],
+            stopwatch: None,
         })
+    }
+
+    /// Hands over a monotonic clock (seconds) to time the QP solves with, for a solver that
+    /// does not time itself (`qp_solver = "riccati"`). The controller never reads it otherwise.
+    pub fn set_stopwatch(&mut self, now_s: fn() -> f64) {
+        self.stopwatch = Some(now_s);
+        for qp in self.qps.iter_mut().flatten() {
+            qp.set_stopwatch(now_s);
+        }
     }
 
     /// The MPC of aircraft `vehicle` alone (decentralized mode only).
@@ -347,8 +360,11 @@ impl FormationMpc {
         vehicles: &[usize],
     ) -> Result<SolveRecord, MpcError> {
         if self.qps[qp_index].is_none() {
-            let qp =
+            let mut qp =
                 FormationQp::new(self.config.clone(), shape, input).map_err(MpcError::Build)?;
+            if let Some(now_s) = self.stopwatch {
+                qp.set_stopwatch(now_s);
+            }
             self.qps[qp_index] = Some(qp);
         }
         let qp = self.qps[qp_index].as_mut().expect("built above");

@@ -31,6 +31,7 @@ use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use shared::scenario::QpSolver;
 use thiserror::Error;
 
 mod stage_form;
@@ -183,6 +184,13 @@ pub enum ProblemError {
     /// An input number is NaN or infinite.
     #[error("problem input holds a non-finite number")]
     NotFinite,
+    /// The stage solver refused the problem in stage form.
+    #[error("the stage solver refused the problem")]
+    Stage {
+        /// Its error.
+        #[source]
+        source: stage_qp::SolveError,
+    },
 }
 
 /// Clarabel's own error, kept as the source of [`ProblemError::Solver`]. Shared, so that the
@@ -300,6 +308,11 @@ pub struct FormationQp {
     /// The coefficient of each separation and obstacle slack in its own row: -1, the soft
     /// constraint, always outside tests; 0 makes the rows hard (`set_keep_out_slack`, test only).
     keep_out_slack_coefficient: f64,
+    /// The stage form and its solver, when the QP's solver is `riccati` (clarabel then holds a
+    /// placeholder).
+    stage: Option<(StageForm, stage_qp::Solver)>,
+    /// The monotonic clock the stage solver's time is read from (s), if one was handed over.
+    stopwatch: Option<fn() -> f64>,
     // Scratch, reused every cycle.
     a_triplets: Triplets,
     a_values: Vec<f64>,
@@ -427,6 +440,8 @@ impl FormationQp {
             a_pattern: Pattern::new(&Triplets::default(), 0, 0),
             p_matrix: CscMatrix::zeros((0, 0)),
             solver: placeholder_solver()?,
+            stage: None,
+            stopwatch: None,
             a_triplets: Triplets::default(),
             a_values: Vec::new(),
             q: vec![0.0; n_vars],
@@ -440,6 +455,13 @@ impl FormationQp {
         qp.p_matrix = p_pattern.matrix(&p_triplets);
         qp.assemble(input);
         qp.a_pattern = Pattern::new(&qp.a_triplets, qp.n_rows, n_vars);
+        if qp.config.qp_solver == QpSolver::Riccati {
+            let form = StageForm::new(qp.config.clone(), qp.shape.clone());
+            let solver = stage_qp::Solver::new(&form.build(input), stage_qp::Settings::default())
+                .map_err(|source| ProblemError::Stage { source })?;
+            qp.stage = Some((form, solver));
+            return Ok(qp);
+        }
         let a = qp.a_pattern.matrix(&qp.a_triplets);
         let cones = [
             SupportedConeT::ZeroConeT(qp.n_eq),
@@ -959,10 +981,48 @@ impl FormationQp {
         self.b = b;
     }
 
+    /// Hands over the monotonic clock (seconds) the stage solver's time is read from; without
+    /// one, a `riccati` solve reports 0 s. Clarabel times itself.
+    pub fn set_stopwatch(&mut self, now_s: fn() -> f64) {
+        self.stopwatch = Some(now_s);
+    }
+
     /// Updates the data in place for `input` and solves.
     pub fn solve(&mut self, input: &ProblemInput) -> Result<Solution, ProblemError> {
         self.check_input(input)?;
         self.assemble(input);
+        if let Some((form, solver)) = self.stage.as_mut() {
+            let started = self.stopwatch.map(|now| now());
+            let sqp = form.build(input);
+            let summary = solver.solve(&sqp).map_err(|e| match e {
+                stage_qp::SolveError::MaxIterations { .. } => {
+                    ProblemError::NotSolved(SolverStatus::MaxIterations)
+                }
+                stage_qp::SolveError::NotFinite(_)
+                | stage_qp::SolveError::NotPositiveDefinite(_) => {
+                    ProblemError::NotSolved(SolverStatus::NumericalError)
+                }
+                source => ProblemError::Stage { source },
+            })?;
+            let (plans, max_slack_m, max_state_slack) = form.plans(
+                input,
+                |k| solver.stage_variables(k),
+                |k| solver.stage_slacks(k),
+            );
+            let solver_time_s = match (started, self.stopwatch) {
+                (Some(t0), Some(now)) => now() - t0,
+                _ => 0.0,
+            };
+            return Ok(Solution {
+                plans,
+                status: SolverStatus::Solved,
+                iterations: summary.iterations,
+                max_slack_m,
+                max_state_slack,
+                objective: summary.objective,
+                solver_time_s,
+            });
+        }
         self.a_pattern
             .values_into(&self.a_triplets, &mut self.a_values);
         let update = |r: Result<(), clarabel::solver::DataUpdateError>| {

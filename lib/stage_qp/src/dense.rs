@@ -6,43 +6,54 @@ use nalgebra::{DMatrix, DVector};
 /// Factors the leading `n x n` block of `m` as `L L'` in place (L in its lower triangle).
 /// Returns `false` if the block is not positive definite.
 pub(crate) fn cholesky_leading(m: &mut DMatrix<f64>, n: usize) -> bool {
+    // Left-looking, by columns: column j is updated by the columns before it, then scaled.
+    let ld = m.nrows();
+    let a = m.as_mut_slice();
     for j in 0..n {
-        let mut d = m[(j, j)];
+        let (done, rest) = a.split_at_mut(j * ld);
+        let cj = &mut rest[..n];
         for k in 0..j {
-            d -= m[(j, k)] * m[(j, k)];
+            let ck = &done[k * ld..k * ld + n];
+            let ljk = ck[j];
+            for (x, l) in cj[j..].iter_mut().zip(&ck[j..]) {
+                *x -= l * ljk;
+            }
         }
+        let d = cj[j];
         if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
-        m[(j, j)] = d;
-        for i in (j + 1)..n {
-            let mut s = m[(i, j)];
-            for k in 0..j {
-                s -= m[(i, k)] * m[(j, k)];
-            }
-            m[(i, j)] = s / d;
+        cj[j] = d;
+        for x in &mut cj[j + 1..] {
+            *x /= d;
         }
     }
     true
 }
 
 /// Solves `L L' x = b` in place, `L` the leading `n x n` lower triangle of `l`; `b` is a
-/// contiguous slice of length `n`.
+/// contiguous slice of length `n`. Column-oriented: every inner loop runs down a column.
 pub(crate) fn cholesky_solve(l: &DMatrix<f64>, n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
+    let ld = l.nrows();
+    let l = l.as_slice();
+    let b = &mut b[..n];
+    for k in 0..n {
+        let col = &l[k * ld..k * ld + n];
+        let bk = b[k] / col[k];
+        b[k] = bk;
+        for (bi, lik) in b[k + 1..].iter_mut().zip(&col[k + 1..]) {
+            *bi -= lik * bk;
         }
-        b[i] = s / l[(i, i)];
     }
     for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= l[(k, i)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
+        let col = &l[i * ld..i * ld + n];
+        let dot: f64 = col[i + 1..]
+            .iter()
+            .zip(&b[i + 1..])
+            .map(|(a, x)| a * x)
+            .sum();
+        b[i] = (b[i] - dot) / col[i];
     }
 }
 

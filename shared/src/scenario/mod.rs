@@ -90,6 +90,7 @@
 //! slack_penalty = 1e4          # exact L1 penalty per metre of softened constraint
 //! mode = "centralized"         # centralized | decentralized
 //! linear_solver = "qdldl"      # qdldl | faer: clarabel's KKT solver (see bench/)
+//! qp_solver = "clarabel"       # clarabel | riccati: the stage-structured interior point
 //! # compute_delay_s = 0.005    # default one autopilot period; less than one MPC period
 //!
 //! [mpc.weights]                # all >= 0, acceleration > 0
@@ -354,6 +355,21 @@ pub enum LinearSolver {
     Faer,
 }
 
+/// The solver of the MPC's QP.
+///
+/// Clarabel is the default: it solves the QP as one sparse problem. `riccati` solves the same
+/// QP in stage form by a Riccati-recursion interior point (`lib/stage_qp`), whose cost grows
+/// linearly with the horizon; it ignores `linear_solver`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum QpSolver {
+    /// Clarabel, with its KKT solver `linear_solver`.
+    #[default]
+    Clarabel,
+    /// The stage-structured Riccati interior point.
+    Riccati,
+}
+
 /// One QP for the formation, or one per aircraft.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -443,6 +459,8 @@ pub struct MpcSettings {
     pub mode: MpcMode,
     /// Clarabel's KKT solver.
     pub linear_solver: LinearSolver,
+    /// The QP's solver.
+    pub qp_solver: QpSolver,
     /// The MPC plans from the state predicted this far ahead, when its command takes effect (s).
     pub compute_delay_s: f64,
 }
@@ -1191,6 +1209,7 @@ fn mpc(cx: &Ctx<'_>, raw: &RawMpc, raw_rates: &RawRates, rates: &Rates) -> Resul
         slack_penalty,
         mode: raw.mode,
         linear_solver: raw.linear_solver,
+        qp_solver: raw.qp_solver,
         compute_delay_s,
     })
 }

@@ -2,7 +2,7 @@
 //! unknown keys and fill in defaults. [`super::Scenario::from_toml_str`] validates them into the
 //! typed [`super::Scenario`]. Defaults live here, next to the keys they belong to.
 
-use super::{GustLevel, LinearSolver, MpcMode, MpcWeights};
+use super::{GustLevel, LinearSolver, MpcMode, MpcWeights, QpSolver};
 use crate::AircraftParams;
 use crate::formation::{Architecture, FormationShape};
 use crate::route::Waypoint;
@@ -308,6 +308,8 @@ pub(super) struct RawMpc {
     pub mode: MpcMode,
     #[serde(default)]
     pub linear_solver: LinearSolver,
+    #[serde(default)]
+    pub qp_solver: QpSolver,
     /// `None`: one autopilot period.
     pub compute_delay_s: Option<f64>,
 }
@@ -326,6 +328,7 @@ impl Default for RawMpc {
             slack_penalty: default_slack_penalty(),
             mode: default_mode(),
             linear_solver: LinearSolver::default(),
+            qp_solver: QpSolver::default(),
             compute_delay_s: None,
         }
     }

@@ -1759,6 +1759,7 @@ const SCHEMA: &[(&str, &str, Kind)] = {
         ("mpc", "slack_penalty", Number),
         ("mpc", "mode", Text),
         ("mpc", "linear_solver", Text),
+        ("mpc", "qp_solver", Text),
         ("mpc", "compute_delay_s", Number),
         ("mpc.weights", "position", Number),
         ("mpc.weights", "velocity", Number),
@@ -2370,6 +2371,22 @@ fn realtime_priorities_and_pins_are_read_and_checked() {
     assert_parse_error(&bad, lines + 3, Some("realtime.pin"), "mpc");
     let bad = format!("{BASE}\n[realtime]\nnice = 5\n");
     assert_parse_error(&bad, lines + 3, Some("realtime.nice"), "unknown field");
+}
+
+#[test]
+fn the_qp_solver_defaults_to_clarabel_and_takes_riccati() {
+    assert_eq!(load(BASE).unwrap().mpc.qp_solver, QpSolver::Clarabel);
+    let text = edit(
+        "mode = \"centralized\"",
+        "mode = \"centralized\"\nqp_solver = \"riccati\"",
+    );
+    assert_eq!(load(&text).unwrap().mpc.qp_solver, QpSolver::Riccati);
+    let text = edit(
+        "mode = \"centralized\"",
+        "mode = \"centralized\"\nqp_solver = \"osqp\"",
+    );
+    let line = base_line("mode = \"centralized\"") + 1;
+    assert_parse_error(&text, line, Some("mpc.qp_solver"), "unknown variant");
 }
 
 #[test]
