@@ -122,7 +122,14 @@ pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, Run
 
 /// Flies `scenario` for `duration_s` of simulated time.
 pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, |_| {}, |_| {}, &mut NoRecorder)
+    fly(
+        scenario,
+        duration_s,
+        |_| {},
+        |_| {},
+        |_| {},
+        &mut NoRecorder,
+    )
 }
 
 /// [`run`], telling `on_progress` after every MPC cycle how far it has got, and `recorder`
@@ -135,7 +142,7 @@ pub fn run_recorded(
     on_progress: impl FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
 ) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, |_| {}, on_progress, recorder)
+    fly(scenario, duration_s, |_| {}, |_| {}, on_progress, recorder)
 }
 
 /// [`run`], calling `after_mpc` after every MPC cycle with the MPC, whose QPs then hold the data
@@ -145,12 +152,31 @@ pub fn run_observed(
     duration_s: f64,
     after_mpc: impl FnMut(&FormationMpc),
 ) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, after_mpc, |_| {}, &mut NoRecorder)
+    run_prepared(scenario, duration_s, |_| {}, after_mpc)
+}
+
+/// [`run_observed`], with `prepare` called on the MPC before the first cycle (a benchmark asks
+/// it to keep every QP's stage form).
+pub fn run_prepared(
+    scenario: &Scenario,
+    duration_s: f64,
+    prepare: impl FnOnce(&mut FormationMpc),
+    after_mpc: impl FnMut(&FormationMpc),
+) -> Result<Recording, RunError> {
+    fly(
+        scenario,
+        duration_s,
+        prepare,
+        after_mpc,
+        |_| {},
+        &mut NoRecorder,
+    )
 }
 
 fn fly(
     scenario: &Scenario,
     duration_s: f64,
+    prepare: impl FnOnce(&mut FormationMpc),
     mut after_mpc: impl FnMut(&FormationMpc),
     mut on_progress: impl FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
@@ -171,6 +197,7 @@ fn fly(
     let logging = recorder.enabled();
     let mut mpc = FormationMpc::new(scenario, altitude_loop_model(scenario)?)?;
     mpc.set_stopwatch(runtime::clock::now_s);
+    prepare(&mut mpc);
     let mpc_period_s = timeline.mpc_period_s();
     let n = fleet.len();
     // The latest MPC cycle's tick and its commands, until they take effect.

@@ -69,6 +69,8 @@ pub struct RecordedQps {
     pub case: QpCase,
     /// Every QP solved, one per cycle (centralized) or one per aircraft per cycle.
     pub qps: Vec<QpData>,
+    /// The same QPs in stage form, in the same order.
+    pub stages: Vec<stage_qp::StageQp>,
 }
 
 impl RecordedQps {
@@ -139,15 +141,30 @@ pub fn record_scenario(
     cycles: usize,
 ) -> Result<RecordedQps, QpBenchError> {
     let duration_s = scenario.rates.mpc_period_s * cycles as f64;
-    let mut qps = Vec::new();
-    formation_run::run_observed(scenario, duration_s, |mpc| {
-        qps.extend(mpc.qps().map(|qp| qp.data()));
-    })
+    let (mut qps, mut stages) = (Vec::new(), Vec::new());
+    formation_run::run_prepared(
+        scenario,
+        duration_s,
+        |mpc| mpc.keep_stage_forms(),
+        |mpc| {
+            for qp in mpc.qps() {
+                qps.push(qp.data());
+                stages.extend(qp.stage_data().cloned());
+            }
+        },
+    )
     .map_err(|source| QpBenchError::Flight {
         case: case.label(),
         source,
     })?;
-    Ok(RecordedQps { case, qps })
+    if stages.len() != qps.len() {
+        return Err(QpBenchError::Solver {
+            solver: "stage-riccati".into(),
+            case: case.label(),
+            reason: format!("{} stage forms kept for {} QPs", stages.len(), qps.len()),
+        });
+    }
+    Ok(RecordedQps { case, qps, stages })
 }
 
 /// How one solver did on one case's QPs.
@@ -231,6 +248,38 @@ pub fn solve_clarabel(
     Ok(figures.finish(name))
 }
 
+/// Solves the stage form of every QP of `recorded` with the Riccati interior point, the solver
+/// built on the first one and reused for the rest (its data is the stage form, rebuilt by the
+/// MPC every cycle: no update time is counted).
+pub fn solve_stage(recorded: &RecordedQps) -> Result<SolverRun, QpBenchError> {
+    let name = "stage-riccati".to_string();
+    let err = |reason: String| QpBenchError::Solver {
+        solver: name.clone(),
+        case: recorded.case.label(),
+        reason,
+    };
+    let first = recorded
+        .stages
+        .first()
+        .ok_or_else(|| err("no QP recorded".into()))?;
+    let mut solver = stage_qp::Solver::new(first, stage_qp::Settings::default())
+        .map_err(|e| err(e.to_string()))?;
+    let mut figures = SolverFigures::with_capacity(recorded.stages.len());
+    for qp in &recorded.stages {
+        let started = Instant::now();
+        let outcome = solver.solve(qp);
+        let solve_ns = started.elapsed().as_nanos() as u64;
+        let (solved, iterations, objective) = match outcome {
+            Ok(s) => (true, u64::from(s.iterations), s.objective),
+            Err(_) => (false, 0, f64::NAN),
+        };
+        let u = solver.stage_variables(0);
+        // Stage 0's variables start with the first aircraft's (north, east) input.
+        figures.push_answer(0, solve_ns, solved, iterations, objective, [u[0], u[1]]);
+    }
+    Ok(figures.finish(name))
+}
+
 /// One solver's figures, gathered QP by QP.
 #[derive(Debug, Default)]
 pub struct SolverFigures {
@@ -266,15 +315,35 @@ impl SolverFigures {
         iterations: u64,
         x: &[f64],
     ) {
+        let k = qp.first_input_column;
+        self.push_answer(
+            update_ns,
+            solve_ns,
+            solved,
+            iterations,
+            objective(qp, x),
+            [x[k], x[k + 1]],
+        );
+    }
+
+    /// One QP's outcome, its objective and first input given.
+    pub fn push_answer(
+        &mut self,
+        update_ns: u64,
+        solve_ns: u64,
+        solved: bool,
+        iterations: u64,
+        objective: f64,
+        first_input: [f64; 2],
+    ) {
         self.update_ns.push(update_ns);
         self.solve_ns.push(solve_ns);
         if !solved {
             self.failed += 1;
         }
         self.iterations.push(iterations);
-        self.objectives.push(objective(qp, x));
-        let k = qp.first_input_column;
-        self.first_inputs.push([x[k], x[k + 1]]);
+        self.objectives.push(objective);
+        self.first_inputs.push(first_input);
     }
 
     /// The summary, for the solver `name`.

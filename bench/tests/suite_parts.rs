@@ -67,6 +67,22 @@ fn recorded_qps_are_the_flights_and_both_solvers_agree() {
             assert!((x[c] - y[c]).abs() < 1e-5, "first input {x:?} vs {y:?}");
         }
     }
+    // The stage form of the same QPs, solved by the Riccati interior point, gives clarabel's
+    // answers.
+    assert_eq!(recorded.stages.len(), 4);
+    let stage = qp::solve_stage(&recorded).expect("solves");
+    assert_eq!(stage.failed, 0);
+    for (a, b) in runs[0].objectives.iter().zip(&stage.objectives) {
+        assert!(
+            (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+            "objectives {a} vs {b}"
+        );
+    }
+    for (x, y) in runs[0].first_inputs.iter().zip(&stage.first_inputs) {
+        for c in 0..2 {
+            assert!((x[c] - y[c]).abs() < 1e-5, "first input {x:?} vs {y:?}");
+        }
+    }
     let (dim, nnz_l) = qp::kkt_fill(&recorded.qps[0]);
     assert_eq!(dim, recorded.variables() + recorded.constraints());
     assert!(nnz_l > 0);

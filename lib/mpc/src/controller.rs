@@ -131,6 +131,8 @@ pub struct FormationMpc {
     last_commands: Vec<Option<GuidanceCommand>>,
     /// The monotonic clock (s) handed to every QP, for solvers that do not time themselves.
     stopwatch: Option<fn() -> f64>,
+    /// Every QP keeps its last stage form (benchmarks).
+    keep_stage_forms: bool,
 }
 
 impl std::fmt::Debug for FormationMpc {
@@ -199,7 +201,17 @@ impl FormationMpc {
             plans: vec![None; n],
             last_commands: vec![None; n],
             stopwatch: None,
+            keep_stage_forms: false,
         })
+    }
+
+    /// Makes every QP keep the stage form of its last solve ([`FormationQp::stage_data`]), for
+    /// benchmarks that solve the same QPs with both solvers. It costs a build per solve.
+    pub fn keep_stage_forms(&mut self) {
+        self.keep_stage_forms = true;
+        for qp in self.qps.iter_mut().flatten() {
+            qp.keep_stage_form();
+        }
     }
 
     /// Hands over a monotonic clock (seconds) to time the QP solves with, for a solver that
@@ -364,6 +376,9 @@ impl FormationMpc {
                 FormationQp::new(self.config.clone(), shape, input).map_err(MpcError::Build)?;
             if let Some(now_s) = self.stopwatch {
                 qp.set_stopwatch(now_s);
+            }
+            if self.keep_stage_forms {
+                qp.keep_stage_form();
             }
             self.qps[qp_index] = Some(qp);
         }

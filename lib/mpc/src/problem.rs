@@ -313,6 +313,9 @@ pub struct FormationQp {
     stage: Option<(StageForm, stage_qp::Solver)>,
     /// The monotonic clock the stage solver's time is read from (s), if one was handed over.
     stopwatch: Option<fn() -> f64>,
+    /// The stage form of the last solve, kept when asked (`keep_stage_form`).
+    last_stage: Option<stage_qp::StageQp>,
+    keep_stage: bool,
     // Scratch, reused every cycle.
     a_triplets: Triplets,
     a_values: Vec<f64>,
@@ -442,6 +445,8 @@ impl FormationQp {
             solver: placeholder_solver()?,
             stage: None,
             stopwatch: None,
+            last_stage: None,
+            keep_stage: false,
             a_triplets: Triplets::default(),
             a_values: Vec::new(),
             q: vec![0.0; n_vars],
@@ -987,10 +992,25 @@ impl FormationQp {
         self.stopwatch = Some(now_s);
     }
 
+    /// Keeps the stage form of every later solve, for [`FormationQp::stage_data`].
+    pub fn keep_stage_form(&mut self) {
+        self.keep_stage = true;
+    }
+
+    /// The stage form of the last solve, if [`FormationQp::keep_stage_form`] asked for it: the
+    /// same QP as [`FormationQp::data`], for the stage solver.
+    pub fn stage_data(&self) -> Option<&stage_qp::StageQp> {
+        self.last_stage.as_ref()
+    }
+
     /// Updates the data in place for `input` and solves.
     pub fn solve(&mut self, input: &ProblemInput) -> Result<Solution, ProblemError> {
         self.check_input(input)?;
         self.assemble(input);
+        if self.keep_stage && self.stage.is_none() {
+            let form = StageForm::new(self.config.clone(), self.shape.clone());
+            self.last_stage = Some(form.build(input));
+        }
         if let Some((form, solver)) = self.stage.as_mut() {
             let started = self.stopwatch.map(|now| now());
             let sqp = form.build(input);
@@ -1013,6 +1033,9 @@ impl FormationQp {
                 (Some(t0), Some(now)) => now() - t0,
                 _ => 0.0,
             };
+            if self.keep_stage {
+                self.last_stage = Some(sqp);
+            }
             return Ok(Solution {
                 plans,
                 status: SolverStatus::Solved,

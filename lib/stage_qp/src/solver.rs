@@ -151,6 +151,11 @@ struct Work {
     slack_v: Vec<Vec<(usize, f64)>>,
     rows_of_slack: Vec<Vec<usize>>,
     scratch: DVector<f64>,
+    /// The dynamics' coefficients, by parts, copied at each factorisation (compact for the
+    /// hottest loop).
+    dyn_row: Vec<usize>,
+    dyn_col: Vec<usize>,
+    dyn_val: Vec<f64>,
 }
 
 /// A solver for problems of one shape, built once; every solve reuses its memory.
@@ -225,6 +230,9 @@ impl Solver {
                         .collect(),
                     rows_of_slack,
                     scratch: DVector::zeros(n),
+                    dyn_row: Vec::with_capacity(s.dynamics.len()),
+                    dyn_col: Vec::with_capacity(s.dynamics.len()),
+                    dyn_val: Vec::with_capacity(s.dynamics.len()),
                 }
             })
             .collect();
@@ -307,7 +315,7 @@ impl Solver {
         self.initial_point(qp)?;
         let mut last = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
         for iteration in 0..settings.max_iterations {
-            let (primal, dual) = self.residuals(qp);
+            let (primal, dual, objective) = self.residuals(qp);
             let gap: f64 = self
                 .work
                 .iter()
@@ -317,7 +325,6 @@ impl Solver {
                 return Err(SolveError::NotFinite(iteration));
             }
             last = (primal, dual, gap);
-            let objective = self.objective(qp);
             if primal <= settings.tolerance * scale_p
                 && dual <= settings.tolerance * scale_d
                 && gap <= settings.tolerance * (1.0 + objective.abs())
@@ -377,22 +384,6 @@ impl Solver {
         })
     }
 
-    /// The objective at the current iterate.
-    fn objective(&self, qp: &StageQp) -> f64 {
-        let mut f = 0.0;
-        for (s, w) in qp.stages.iter().zip(&self.work) {
-            let n = s.n();
-            for c in 0..n {
-                let hv: f64 = (0..n).map(|r| s.hessian[(r, c)] * w.v[r]).sum();
-                f += w.v[c] * (0.5 * hv + s.gradient[c]);
-            }
-            for (sl, &x) in s.slacks.iter().zip(&w.sig) {
-                f += x * (sl.linear + 0.5 * sl.quadratic * x);
-            }
-        }
-        f
-    }
-
     /// A starting point: the Newton step from zero with unit weights, its row slacks and
     /// multipliers shifted into the positive orthant (as CVXOPT starts).
     fn initial_point(&mut self, qp: &StageQp) -> Result<(), SolveError> {
@@ -434,10 +425,11 @@ impl Solver {
         Ok(())
     }
 
-    /// Fills every residual at the current iterate; returns the largest primal and dual ones.
-    fn residuals(&mut self, qp: &StageQp) -> (f64, f64) {
+    /// Fills every residual at the current iterate; returns the largest primal and dual ones,
+    /// and the objective.
+    fn residuals(&mut self, qp: &StageQp) -> (f64, f64, f64) {
         let n_stages = qp.stages.len();
-        let (mut primal, mut dual) = (0.0f64, 0.0f64);
+        let (mut primal, mut dual, mut objective) = (0.0f64, 0.0f64, 0.0f64);
         for k in 0..n_stages {
             let s = &qp.stages[k];
             let (head, tail) = self.work.split_at_mut(k + 1);
@@ -445,6 +437,17 @@ impl Solver {
             let next = tail.first();
             // Dual: H v + g + sum a lambda + F' pi_next - [0; pi].
             w.rd.gemv(1.0, &s.hessian, &w.v, 0.0);
+            objective +=
+                w.v.iter()
+                    .zip(w.rd.iter().zip(s.gradient.iter()))
+                    .map(|(v, (hv, g))| v * (0.5 * hv + g))
+                    .sum::<f64>();
+            objective += s
+                .slacks
+                .iter()
+                .zip(&w.sig)
+                .map(|(sl, x)| x * (sl.linear + 0.5 * sl.quadratic * x))
+                .sum::<f64>();
             w.rd += &s.gradient;
             for (i, r) in s.rows.iter().enumerate() {
                 for &(c, a) in &r.coefs {
@@ -495,7 +498,7 @@ impl Solver {
                 primal = primal.max(w.rp[i].abs());
             }
         }
-        (primal, dual)
+        (primal, dual, objective)
     }
 
     /// The backward pass of matrices for the current weights.
@@ -552,12 +555,20 @@ impl Solver {
                     }
                 }
                 let n = nu + nx;
+                w.dyn_row.clear();
+                w.dyn_col.clear();
+                w.dyn_val.clear();
+                for e in &s.dynamics {
+                    w.dyn_row.push(e.row);
+                    w.dyn_col.push(e.col);
+                    w.dyn_val.push(e.value);
+                }
                 let (m, pf) = (w.m.as_mut_slice(), w.pf.as_slice());
                 for c2 in 0..n {
                     let mcol = &mut m[c2 * n..(c2 + 1) * n];
                     let pcol = &pf[c2 * nxn..(c2 + 1) * nxn];
-                    for e in &s.dynamics {
-                        mcol[e.col] += e.value * pcol[e.row];
+                    for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                        mcol[c] += v * pcol[r];
                     }
                 }
             }
