@@ -542,16 +542,7 @@ impl FormationQp {
     /// measured: it follows from the measured climb rate and the command in force, through
     /// z' = a1 (z_c - z) + a2 xi.
     fn vertical_start(&self, ag: &AgentInput) -> (f64, f64) {
-        let (a1, a2) = altitude_loop_coefficients(
-            self.config.altitude_loop_natural_frequency_rps,
-            self.config.altitude_loop_damping,
-        );
-        let z0 = ag.position_ned_m.z;
-        let zc = -ag.altitude_command_in_force_m;
-        let xi0 = ag
-            .altitude_loop_integral
-            .unwrap_or((ag.velocity_ned_mps.z - a1 * (zc - z0)) / a2);
-        (z0, xi0)
+        vertical_start(&self.config, ag)
     }
 
     fn check_input(&self, input: &ProblemInput) -> Result<(), ProblemError> {
@@ -1137,6 +1128,22 @@ impl FormationQp {
             solver_time_s: sol.solve_time,
         })
     }
+}
+
+/// Down position and altitude-loop integral state at the plan's start under `cfg`'s altitude
+/// loop. The integral is not measured: it follows from the measured climb rate and the command
+/// in force, through z' = a1 (z_c - z) + a2 xi.
+fn vertical_start(cfg: &MpcConfig, ag: &AgentInput) -> (f64, f64) {
+    let (a1, a2) = altitude_loop_coefficients(
+        cfg.altitude_loop_natural_frequency_rps,
+        cfg.altitude_loop_damping,
+    );
+    let z0 = ag.position_ned_m.z;
+    let zc = -ag.altitude_command_in_force_m;
+    let xi0 = ag
+        .altitude_loop_integral
+        .unwrap_or((ag.velocity_ned_mps.z - a1 * (zc - z0)) / a2);
+    (z0, xi0)
 }
 
 /// Diagonal weight of state component `c` (0..3 position, 3..5 horizontal velocity, 5 the

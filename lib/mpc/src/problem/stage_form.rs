@@ -18,6 +18,7 @@
 use super::{
     ALTITUDE_COMMAND_WEIGHT, AgentPlan, MpcConfig, ProblemInput, ProblemShape, Tracking,
     altitude_loop_coefficients, altitude_loop_discrete, separation_normal, state_weight,
+    vertical_start,
 };
 use nalgebra::{Vector2, Vector3};
 use stage_qp::{Entry, Row, Slack, Stage, StageQp};
@@ -480,19 +481,4 @@ impl StageForm {
     pub fn first_input(&self, stage0: &[f64], a: usize) -> Vector2<f64> {
         Vector2::new(stage0[self.u(0, a, 0)], stage0[self.u(0, a, 1)])
     }
-}
-
-/// Down position and altitude-loop integral state at the plan's start (see
-/// `FormationQp::vertical_start`).
-fn vertical_start(cfg: &MpcConfig, ag: &super::AgentInput) -> (f64, f64) {
-    let (a1, a2) = altitude_loop_coefficients(
-        cfg.altitude_loop_natural_frequency_rps,
-        cfg.altitude_loop_damping,
-    );
-    let z0 = ag.position_ned_m.z;
-    let zc = -ag.altitude_command_in_force_m;
-    let xi0 = ag
-        .altitude_loop_integral
-        .unwrap_or((ag.velocity_ned_mps.z - a1 * (zc - z0)) / a2);
-    (z0, xi0)
 }
