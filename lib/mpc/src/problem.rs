@@ -308,9 +308,10 @@ pub struct FormationQp {
     /// The coefficient of each separation and obstacle slack in its own row: -1, the soft
     /// constraint, always outside tests; 0 makes the rows hard (`set_keep_out_slack`, test only).
     keep_out_slack_coefficient: f64,
-    /// The stage form and its solver, when the QP's solver is `riccati` (clarabel then holds a
-    /// placeholder).
-    stage: Option<(StageForm, stage_qp::Solver)>,
+    /// The same QP in stage form.
+    form: StageForm,
+    /// The stage solver, when the QP's solver is `riccati` (clarabel then holds a placeholder).
+    stage_solver: Option<stage_qp::Solver>,
     /// The monotonic clock the stage solver's time is read from (s), if one was handed over.
     stopwatch: Option<fn() -> f64>,
     /// The stage form of the last solve, kept when asked (`keep_stage_form`).
@@ -443,7 +444,8 @@ impl FormationQp {
             a_pattern: Pattern::new(&Triplets::default(), 0, 0),
             p_matrix: CscMatrix::zeros((0, 0)),
             solver: placeholder_solver()?,
-            stage: None,
+            form: StageForm::new(config.clone(), shape.clone()),
+            stage_solver: None,
             stopwatch: None,
             last_stage: None,
             keep_stage: false,
@@ -461,10 +463,10 @@ impl FormationQp {
         qp.assemble(input);
         qp.a_pattern = Pattern::new(&qp.a_triplets, qp.n_rows, n_vars);
         if qp.config.qp_solver == QpSolver::Riccati {
-            let form = StageForm::new(qp.config.clone(), qp.shape.clone());
-            let solver = stage_qp::Solver::new(&form.build(input), stage_qp::Settings::default())
-                .map_err(|source| ProblemError::Stage { source })?;
-            qp.stage = Some((form, solver));
+            let solver =
+                stage_qp::Solver::new(&qp.form.build(input), stage_qp::Settings::default())
+                    .map_err(|source| ProblemError::Stage { source })?;
+            qp.stage_solver = Some(solver);
             return Ok(qp);
         }
         let a = qp.a_pattern.matrix(&qp.a_triplets);
@@ -500,7 +502,8 @@ impl FormationQp {
     }
 
     /// The QP data of the last [`FormationQp::solve`] (or of construction): the same numbers
-    /// clarabel solved.
+    /// clarabel solved. With `qp_solver = "riccati"` the sparse form is not assembled per
+    /// solve, and this is the data of construction; [`FormationQp::stage_data`] is the QP solved.
     pub fn data(&self) -> QpData {
         QpData {
             p: self.p_matrix.clone(),
@@ -882,31 +885,15 @@ impl FormationQp {
                 }
             }
             for obstacle in &input.obstacles {
-                let keep_out = obstacle.radius_m + cfg.obstacle_margin_m;
                 for k in 1..=nc {
                     let pa = input.agents[a].linearisation_positions[k - 1];
-                    let c_ne = obstacle.centers_ne_m[k - 1];
-                    let diff = Vector2::new(pa.x, pa.y) - c_ne;
-                    let dist = diff.norm();
-                    let above = obstacle
-                        .top_altitude_m
-                        .is_some_and(|top| -pa.z > top + cfg.obstacle_margin_m);
-                    let active = !above && dist < keep_out + activation;
-                    let m = if dist > 1e-6 {
-                        diff / dist
-                    } else {
-                        Vector2::x()
-                    };
+                    let (m, bound) = obstacle_row(&cfg, obstacle, &pa, k)
+                        .map_or((Vector2::zeros(), 0.0), |(m, b)| (m, b));
                     for c in 0..2 {
-                        let coef = if active { m[c] } else { 0.0 };
-                        t.push(row, self.state_var(a, k, c), -coef);
+                        t.push(row, self.state_var(a, k, c), -m[c]);
                     }
                     t.push(row, slack, self.keep_out_slack_coefficient);
-                    b.push(if active {
-                        -keep_out - m.dot(&c_ne)
-                    } else {
-                        0.0
-                    });
+                    b.push(bound);
                     row += 1;
                     slack += 1;
                 }
@@ -997,12 +984,8 @@ impl FormationQp {
     /// Updates the data in place for `input` and solves.
     pub fn solve(&mut self, input: &ProblemInput) -> Result<Solution, ProblemError> {
         self.check_input(input)?;
-        self.assemble(input);
-        if self.keep_stage && self.stage.is_none() {
-            let form = StageForm::new(self.config.clone(), self.shape.clone());
-            self.last_stage = Some(form.build(input));
-        }
-        if let Some((form, solver)) = self.stage.as_mut() {
+        if let Some(solver) = self.stage_solver.as_mut() {
+            let form = &self.form;
             let started = self.stopwatch.map(|now| now());
             let sqp = form.build(input);
             let summary = solver.solve(&sqp).map_err(|e| match e {
@@ -1036,6 +1019,10 @@ impl FormationQp {
                 objective: summary.objective,
                 solver_time_s,
             });
+        }
+        self.assemble(input);
+        if self.keep_stage {
+            self.last_stage = Some(self.form.build(input));
         }
         self.a_pattern
             .values_into(&self.a_triplets, &mut self.a_values);
@@ -1164,6 +1151,33 @@ fn state_weight(cfg: &MpcConfig, k: usize, c: usize) -> f64 {
     } else {
         w
     }
+}
+
+/// The obstacle row at step k for an aircraft linearised at `pa`: `-m.p_ne - s <= bound`, with
+/// `m` the unit vector from the obstacle's centre, or `None` when the aircraft cannot reach it
+/// this cycle (above its top, or farther than the activation distance from its keep-out).
+fn obstacle_row(
+    cfg: &MpcConfig,
+    obstacle: &ObstacleInput,
+    pa: &Vector3<f64>,
+    k: usize,
+) -> Option<(Vector2<f64>, f64)> {
+    let keep_out = obstacle.radius_m + cfg.obstacle_margin_m;
+    let c_ne = obstacle.centers_ne_m[k - 1];
+    let diff = Vector2::new(pa.x, pa.y) - c_ne;
+    let dist = diff.norm();
+    let above = obstacle
+        .top_altitude_m
+        .is_some_and(|top| -pa.z > top + cfg.obstacle_margin_m);
+    if above || dist >= keep_out + cfg.activation_distance_m {
+        return None;
+    }
+    let m = if dist > 1e-6 {
+        diff / dist
+    } else {
+        Vector2::x()
+    };
+    Some((m, -keep_out - m.dot(&c_ne)))
 }
 
 /// The unit normal of a separation row between two linearisation points `diff = p - p_other`

@@ -151,8 +151,8 @@ struct Work {
     slack_v: Vec<Vec<(usize, f64)>>,
     rows_of_slack: Vec<Vec<usize>>,
     scratch: DVector<f64>,
-    /// The dynamics' coefficients, by parts, copied at each factorisation (compact for the
-    /// hottest loop).
+    /// The dynamics' coefficients, by parts, copied once per solve (compact for the hottest
+    /// loop).
     dyn_row: Vec<usize>,
     dyn_col: Vec<usize>,
     dyn_val: Vec<f64>,
@@ -312,6 +312,16 @@ impl Solver {
                 })
                 .fold(0.0, f64::max);
 
+        for (s, w) in qp.stages.iter().zip(&mut self.work) {
+            w.dyn_row.clear();
+            w.dyn_col.clear();
+            w.dyn_val.clear();
+            for e in &s.dynamics {
+                w.dyn_row.push(e.row);
+                w.dyn_col.push(e.col);
+                w.dyn_val.push(e.value);
+            }
+        }
         self.initial_point(qp)?;
         let mut last = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
         for iteration in 0..settings.max_iterations {
@@ -555,14 +565,6 @@ impl Solver {
                     }
                 }
                 let n = nu + nx;
-                w.dyn_row.clear();
-                w.dyn_col.clear();
-                w.dyn_val.clear();
-                for e in &s.dynamics {
-                    w.dyn_row.push(e.row);
-                    w.dyn_col.push(e.col);
-                    w.dyn_val.push(e.value);
-                }
                 let (m, pf) = (w.m.as_mut_slice(), w.pf.as_slice());
                 for c2 in 0..n {
                     let mcol = &mut m[c2 * n..(c2 + 1) * n];

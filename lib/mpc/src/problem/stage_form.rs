@@ -17,8 +17,8 @@
 
 use super::{
     ALTITUDE_COMMAND_WEIGHT, AgentPlan, MpcConfig, ProblemInput, ProblemShape, Tracking,
-    altitude_loop_coefficients, altitude_loop_discrete, separation_normal, state_weight,
-    vertical_start,
+    altitude_loop_coefficients, altitude_loop_discrete, obstacle_row, separation_normal,
+    state_weight, vertical_start,
 };
 use nalgebra::{Vector2, Vector3};
 use stage_qp::{Entry, Row, Slack, Stage, StageQp};
@@ -197,7 +197,8 @@ impl StageForm {
         };
         if k >= 1 {
             for (a, ag) in input.agents.iter().enumerate() {
-                for c in 0..6 {
+                // Position and horizontal velocity are scored; the integral state (XI) is not.
+                for c in 0..XI {
                     let w2 = 2.0 * state_weight(cfg, k, c);
                     let i = self.x(k, a, c);
                     add(s, i, i, w2);
@@ -208,10 +209,8 @@ impl StageForm {
                         } => {
                             let r = if c < 3 {
                                 positions[k - 1][c]
-                            } else if c < 5 {
-                                velocities[k - 1][c - 3]
                             } else {
-                                velocities[k - 1][2]
+                                velocities[k - 1][c - 3]
                             };
                             s.gradient[i] -= w2 * r;
                         }
@@ -222,10 +221,8 @@ impl StageForm {
                         } => {
                             let o = if c < 3 {
                                 offsets[k - 1][c]
-                            } else if c < 5 {
-                                offset_rates[k - 1][c - 3]
                             } else {
-                                offset_rates[k - 1][2]
+                                offset_rates[k - 1][c - 3]
                             };
                             let l = self.x(k, *leader, c);
                             add(s, l, l, w2);
@@ -363,28 +360,10 @@ impl StageForm {
                     row(s, coefs, bound, Some(s.slacks.len() - 1));
                 }
                 for obstacle in &input.obstacles {
-                    let keep_out = obstacle.radius_m + cfg.obstacle_margin_m;
-                    let c_ne = obstacle.centers_ne_m[k - 1];
-                    let diff = Vector2::new(pa.x, pa.y) - c_ne;
-                    let dist = diff.norm();
-                    let above = obstacle
-                        .top_altitude_m
-                        .is_some_and(|top| -pa.z > top + cfg.obstacle_margin_m);
-                    let active = !above && dist < keep_out + activation;
-                    let m = if dist > 1e-6 {
-                        diff / dist
-                    } else {
-                        Vector2::x()
-                    };
-                    let coefs = (0..2)
-                        .map(|c| (pos(a, c), if active { -m[c] } else { 0.0 }))
-                        .collect();
+                    let (m, bound) = obstacle_row(cfg, obstacle, &pa, k)
+                        .map_or((Vector2::zeros(), 0.0), |(m, b)| (m, b));
+                    let coefs = (0..2).map(|c| (pos(a, c), -m[c])).collect();
                     s.slacks.push(slack);
-                    let bound = if active {
-                        -keep_out - m.dot(&c_ne)
-                    } else {
-                        0.0
-                    };
                     row(s, coefs, bound, Some(s.slacks.len() - 1));
                 }
             }
