@@ -9,6 +9,8 @@
 //! Mehrotra's predictor-corrector, each Newton step solved by a backward Riccati recursion whose
 //! cost grows linearly with the number of stages, with the dynamics kept sparse. Pure: no
 //! clock, no IO; a solver is built once for a problem's shape and every solve reuses its memory.
+//! A controller solving one QP per cycle starts each from the last solution
+//! ([`Solver::solve_warm`], which falls back to a cold start if that fails).
 //!
 //! ```
 //! use stage_qp::{Entry, Row, Settings, Solver, Stage, StageQp};

@@ -5,11 +5,12 @@
 //!
 //! Per iteration: one backward pass of matrices (the factorisation) and two of vectors (the
 //! predictor and the corrector), each stage costing a Cholesky factor of its input block and
-//! products with its dynamics, which are kept sparse.
+//! products with its dynamics, which are kept sparse. A solve starts cold (CVXOPT's starting
+//! point) or warm, from the last solution.
 
 use crate::dense;
-use crate::problem::{ShapeError, StageQp};
-use nalgebra::{DMatrix, DVector};
+use crate::problem::{ShapeError, Stage, StageQp};
+use nalgebra::DMatrix;
 use thiserror::Error;
 
 /// The solver's settings, checked by [`Settings::validated`].
@@ -21,6 +22,8 @@ pub struct Settings {
     pub max_iterations: u32,
     /// Fraction of the step to the boundary taken (below 1).
     pub step_fraction: f64,
+    /// The least value of a row slack or multiplier a warm start begins from (> 0).
+    pub warm_floor: f64,
 }
 
 impl Default for Settings {
@@ -29,6 +32,7 @@ impl Default for Settings {
             tolerance: 1e-9,
             max_iterations: 50,
             step_fraction: 0.99,
+            warm_floor: 1e-3,
         }
     }
 }
@@ -57,6 +61,9 @@ impl Settings {
         }
         if !(self.step_fraction > 0.0 && self.step_fraction < 1.0) {
             return bad("step_fraction", self.step_fraction, "0 < fraction < 1");
+        }
+        if !(self.warm_floor > 0.0 && self.warm_floor.is_finite()) {
+            return bad("warm_floor", self.warm_floor, "a finite floor > 0");
         }
         Ok(self)
     }
@@ -107,17 +114,23 @@ pub struct Summary {
     pub primal_residual: f64,
     /// Largest dual residual.
     pub dual_residual: f64,
+    /// Whether the answer came from a warm start ([`Solver::solve_warm`]).
+    pub warm: bool,
 }
 
-/// One stage's iterate, step and factorisation.
+/// A row without a slack, in [`Work::row_slack`].
+const NO_SLACK: usize = usize::MAX;
+
+/// One stage's iterate, step and factorisation. Vectors are plain slices' owners: every loop
+/// runs over contiguous memory.
 #[derive(Debug, Clone)]
 struct Work {
     nu: usize,
     nx: usize,
     /// Rows of the problem; the slacks' bound rows follow them in the row arrays.
     rows: usize,
-    v: DVector<f64>,
-    dv: DVector<f64>,
+    v: Vec<f64>,
+    dv: Vec<f64>,
     sig: Vec<f64>,
     dsig: Vec<f64>,
     /// Multiplier of this stage's state in the dynamics that produce it.
@@ -130,19 +143,24 @@ struct Work {
     dt_aff: Vec<f64>,
     dlam_aff: Vec<f64>,
     w: Vec<f64>,
+    /// `1 / lam`, once per iteration.
+    inv_lam: Vec<f64>,
     rc: Vec<f64>,
     rp: Vec<f64>,
     rho: Vec<f64>,
-    rd: DVector<f64>,
+    rd: Vec<f64>,
     rsig: Vec<f64>,
     rdyn: Vec<f64>,
     /// The Riccati matrix M; its leading input block holds the Cholesky factor.
     m: DMatrix<f64>,
-    k: DMatrix<f64>,
+    /// The gain's transpose `K'` (`nx x nu`).
+    kt: DMatrix<f64>,
     p: DMatrix<f64>,
-    pvec: DVector<f64>,
+    pvec: Vec<f64>,
+    /// `P_next F` and its transpose.
     pf: DMatrix<f64>,
-    gt: DVector<f64>,
+    pft: DMatrix<f64>,
+    gt: Vec<f64>,
     kv: Vec<f64>,
     xnext: Vec<f64>,
     delta: Vec<f64>,
@@ -150,18 +168,165 @@ struct Work {
     /// Each slack's sparse coupling vector (index, value), and the rows it softens.
     slack_v: Vec<Vec<(usize, f64)>>,
     rows_of_slack: Vec<Vec<usize>>,
-    scratch: DVector<f64>,
-    /// The dynamics' coefficients, by parts, copied once per solve (compact for the hottest
-    /// loop).
+    scratch: Vec<f64>,
+    /// The stage's data copied once per solve into flat arrays for the hot loops: the
+    /// dynamics' coefficients, the Hessian's nonzeros, and the rows (compressed by row).
     dyn_row: Vec<usize>,
     dyn_col: Vec<usize>,
     dyn_val: Vec<f64>,
+    hess_row: Vec<usize>,
+    hess_col: Vec<usize>,
+    hess_val: Vec<f64>,
+    row_start: Vec<usize>,
+    row_col: Vec<usize>,
+    row_val: Vec<f64>,
+    row_bound: Vec<f64>,
+    row_slack: Vec<usize>,
+}
+
+impl Work {
+    fn new(s: &Stage, nx_next: usize) -> Self {
+        let n = s.n();
+        let ns = s.slacks.len();
+        let m = s.rows.len() + ns;
+        let mut rows_of_slack = vec![Vec::new(); ns];
+        let mut coefs_of_slack = vec![0usize; ns];
+        for (i, r) in s.rows.iter().enumerate() {
+            if let Some(j) = r.slack {
+                rows_of_slack[j].push(i);
+                coefs_of_slack[j] += r.coefs.len();
+            }
+        }
+        let coefs: usize = s.rows.iter().map(|r| r.coefs.len()).sum();
+        Self {
+            nu: s.nu,
+            nx: s.nx,
+            rows: s.rows.len(),
+            v: vec![0.0; n],
+            dv: vec![0.0; n],
+            sig: vec![0.0; ns],
+            dsig: vec![0.0; ns],
+            pi: vec![0.0; s.nx],
+            dpi: vec![0.0; s.nx],
+            t: vec![1.0; m],
+            lam: vec![1.0; m],
+            dt: vec![0.0; m],
+            dlam: vec![0.0; m],
+            dt_aff: vec![0.0; m],
+            dlam_aff: vec![0.0; m],
+            w: vec![1.0; m],
+            inv_lam: vec![1.0; m],
+            rc: vec![0.0; m],
+            rp: vec![0.0; m],
+            rho: vec![0.0; m],
+            rd: vec![0.0; n],
+            rsig: vec![0.0; ns],
+            rdyn: vec![0.0; nx_next],
+            m: DMatrix::zeros(n, n),
+            kt: DMatrix::zeros(s.nx, s.nu),
+            p: DMatrix::zeros(s.nx, s.nx),
+            pvec: vec![0.0; s.nx],
+            pf: DMatrix::zeros(nx_next, n),
+            pft: DMatrix::zeros(n, nx_next),
+            gt: vec![0.0; n],
+            kv: vec![0.0; s.nu],
+            xnext: vec![0.0; nx_next],
+            delta: vec![0.0; ns],
+            beta: vec![0.0; ns],
+            slack_v: coefs_of_slack
+                .iter()
+                .map(|&c| Vec::with_capacity(c))
+                .collect(),
+            rows_of_slack,
+            scratch: vec![0.0; n],
+            dyn_row: Vec::with_capacity(s.dynamics.len()),
+            dyn_col: Vec::with_capacity(s.dynamics.len()),
+            dyn_val: Vec::with_capacity(s.dynamics.len()),
+            hess_row: Vec::with_capacity(n * n),
+            hess_col: Vec::with_capacity(n * n),
+            hess_val: Vec::with_capacity(n * n),
+            row_start: Vec::with_capacity(s.rows.len() + 1),
+            row_col: Vec::with_capacity(coefs),
+            row_val: Vec::with_capacity(coefs),
+            row_bound: Vec::with_capacity(s.rows.len()),
+            row_slack: Vec::with_capacity(s.rows.len()),
+        }
+    }
+
+    /// Copies `s`'s data into the flat arrays.
+    fn load(&mut self, s: &Stage) {
+        self.dyn_row.clear();
+        self.dyn_col.clear();
+        self.dyn_val.clear();
+        for e in &s.dynamics {
+            self.dyn_row.push(e.row);
+            self.dyn_col.push(e.col);
+            self.dyn_val.push(e.value);
+        }
+        self.hess_row.clear();
+        self.hess_col.clear();
+        self.hess_val.clear();
+        let n = s.n();
+        for (i, &h) in s.hessian.as_slice().iter().enumerate() {
+            if h != 0.0 {
+                self.hess_row.push(i % n);
+                self.hess_col.push(i / n);
+                self.hess_val.push(h);
+            }
+        }
+        self.row_start.clear();
+        self.row_col.clear();
+        self.row_val.clear();
+        self.row_bound.clear();
+        self.row_slack.clear();
+        self.row_start.push(0);
+        for r in &s.rows {
+            for &(c, a) in &r.coefs {
+                self.row_col.push(c);
+                self.row_val.push(a);
+            }
+            self.row_start.push(self.row_col.len());
+            self.row_bound.push(r.bound);
+            self.row_slack.push(r.slack.unwrap_or(NO_SLACK));
+        }
+    }
+
+    /// Row i's columns and coefficients.
+    fn row(&self, i: usize) -> (&[usize], &[f64]) {
+        let (a, b) = (self.row_start[i], self.row_start[i + 1]);
+        (&self.row_col[a..b], &self.row_val[a..b])
+    }
+
+    /// Row i's value `a'x`.
+    fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
+        let (cols, vals) = self.row(i);
+        cols.iter().zip(vals).map(|(&c, a)| a * x[c]).sum()
+    }
+
+    /// `y += f a_i` for row i.
+    fn row_axpy(
+        row_start: &[usize],
+        row_col: &[usize],
+        row_val: &[f64],
+        i: usize,
+        f: f64,
+        y: &mut [f64],
+    ) {
+        let (a, b) = (row_start[i], row_start[i + 1]);
+        for (&c, &v) in row_col[a..b].iter().zip(&row_val[a..b]) {
+            y[c] += v * f;
+        }
+    }
 }
 
 /// A solver for problems of one shape, built once; every solve reuses its memory.
 #[derive(Debug, Clone)]
 pub struct Solver {
     settings: Settings,
+    /// Whether the iterate is the last solve's solution (a warm start's starting point).
+    solved: bool,
+    /// Iterations of the last attempt.
+    spent: u32,
     work: Vec<Work>,
 }
 
@@ -175,68 +340,17 @@ impl Solver {
             .iter()
             .enumerate()
             .map(|(k, s)| {
-                let n = s.n();
-                let ns = s.slacks.len();
-                let m = s.rows.len() + ns;
                 let nx_next = if k + 1 < n_stages {
                     qp.stages[k + 1].nx
                 } else {
                     0
                 };
-                let mut rows_of_slack = vec![Vec::new(); ns];
-                let mut coefs_of_slack = vec![0usize; ns];
-                for (i, r) in s.rows.iter().enumerate() {
-                    if let Some(j) = r.slack {
-                        rows_of_slack[j].push(i);
-                        coefs_of_slack[j] += r.coefs.len();
-                    }
-                }
-                Work {
-                    nu: s.nu,
-                    nx: s.nx,
-                    rows: s.rows.len(),
-                    v: DVector::zeros(n),
-                    dv: DVector::zeros(n),
-                    sig: vec![0.0; ns],
-                    dsig: vec![0.0; ns],
-                    pi: vec![0.0; s.nx],
-                    dpi: vec![0.0; s.nx],
-                    t: vec![1.0; m],
-                    lam: vec![1.0; m],
-                    dt: vec![0.0; m],
-                    dlam: vec![0.0; m],
-                    dt_aff: vec![0.0; m],
-                    dlam_aff: vec![0.0; m],
-                    w: vec![1.0; m],
-                    rc: vec![0.0; m],
-                    rp: vec![0.0; m],
-                    rho: vec![0.0; m],
-                    rd: DVector::zeros(n),
-                    rsig: vec![0.0; ns],
-                    rdyn: vec![0.0; nx_next],
-                    m: DMatrix::zeros(n, n),
-                    k: DMatrix::zeros(s.nu, s.nx),
-                    p: DMatrix::zeros(s.nx, s.nx),
-                    pvec: DVector::zeros(s.nx),
-                    pf: DMatrix::zeros(nx_next, n),
-                    gt: DVector::zeros(n),
-                    kv: vec![0.0; s.nu],
-                    xnext: vec![0.0; nx_next],
-                    delta: vec![0.0; ns],
-                    beta: vec![0.0; ns],
-                    slack_v: coefs_of_slack
-                        .iter()
-                        .map(|&c| Vec::with_capacity(c))
-                        .collect(),
-                    rows_of_slack,
-                    scratch: DVector::zeros(n),
-                    dyn_row: Vec::with_capacity(s.dynamics.len()),
-                    dyn_col: Vec::with_capacity(s.dynamics.len()),
-                    dyn_val: Vec::with_capacity(s.dynamics.len()),
-                }
+                Work::new(s, nx_next)
             })
             .collect();
         Ok(Self {
+            solved: false,
+            spent: 0,
             settings: settings.validated()?,
             work,
         })
@@ -244,7 +358,7 @@ impl Solver {
 
     /// Stage `k`'s variables `[u; x]` at the last solution.
     pub fn stage_variables(&self, k: usize) -> &[f64] {
-        self.work[k].v.as_slice()
+        &self.work[k].v
     }
 
     /// Stage `k`'s slacks at the last solution.
@@ -287,8 +401,53 @@ impl Solver {
     /// Solves `qp` (of the solver's shape) from a cold start. Makes no heap allocation unless a
     /// row's coefficient count grew since the solver was built.
     pub fn solve(&mut self, qp: &StageQp) -> Result<Summary, SolveError> {
+        self.prepare(qp)?;
+        self.solved = false;
+        self.initial_point(qp)?;
+        let summary = self.iterate(qp, false)?;
+        self.solved = true;
+        Ok(summary)
+    }
+
+    /// Solves `qp` starting from the last solution, as a controller solving a QP every cycle
+    /// wants: the last solve's variables and multipliers, every row slack and multiplier raised
+    /// to at least [`Settings::warm_floor`]. Falls back to a cold start if there is no last
+    /// solution or the warm start fails; [`Summary::warm`] says which answered, and
+    /// [`Summary::iterations`] counts both attempts.
+    pub fn solve_warm(&mut self, qp: &StageQp) -> Result<Summary, SolveError> {
+        if !self.solved {
+            return self.solve(qp);
+        }
+        self.prepare(qp)?;
+        let floor = self.settings.warm_floor;
+        for w in &mut self.work {
+            w.t.iter_mut().for_each(|t| *t = t.max(floor));
+            w.lam.iter_mut().for_each(|l| *l = l.max(floor));
+        }
+        match self.iterate(qp, true) {
+            Ok(summary) => Ok(summary),
+            Err(SolveError::Shape(e)) => Err(SolveError::Shape(e)),
+            Err(_) => {
+                let spent = self.spent;
+                let mut summary = self.solve(qp)?;
+                summary.iterations += spent;
+                Ok(summary)
+            }
+        }
+    }
+
+    /// Checks `qp` against the solver's shape and loads its data.
+    fn prepare(&mut self, qp: &StageQp) -> Result<(), SolveError> {
         qp.check()?;
         self.matches(qp)?;
+        for (s, w) in qp.stages.iter().zip(&mut self.work) {
+            w.load(s);
+        }
+        Ok(())
+    }
+
+    /// Mehrotra's iterations from the current iterate to a solution.
+    fn iterate(&mut self, qp: &StageQp, warm: bool) -> Result<Summary, SolveError> {
         let settings = self.settings;
         let m_total: usize = self.work.iter().map(|w| w.t.len()).sum();
         let scale_p = 1.0
@@ -312,25 +471,15 @@ impl Solver {
                 })
                 .fold(0.0, f64::max);
 
-        for (s, w) in qp.stages.iter().zip(&mut self.work) {
-            w.dyn_row.clear();
-            w.dyn_col.clear();
-            w.dyn_val.clear();
-            for e in &s.dynamics {
-                w.dyn_row.push(e.row);
-                w.dyn_col.push(e.col);
-                w.dyn_val.push(e.value);
-            }
-        }
-        self.initial_point(qp)?;
         let mut last = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
-        for iteration in 0..settings.max_iterations {
+        for iteration in 0..=settings.max_iterations {
             let (primal, dual, objective) = self.residuals(qp);
             let gap: f64 = self
                 .work
                 .iter()
                 .flat_map(|w| w.t.iter().zip(&w.lam).map(|(t, l)| t * l))
                 .sum();
+            self.spent = iteration;
             if !(primal.is_finite() && dual.is_finite() && gap.is_finite()) {
                 return Err(SolveError::NotFinite(iteration));
             }
@@ -344,12 +493,17 @@ impl Solver {
                     objective,
                     primal_residual: primal,
                     dual_residual: dual,
+                    warm,
                 });
+            }
+            if iteration == settings.max_iterations {
+                break;
             }
             let mu = gap / m_total.max(1) as f64;
             for w in &mut self.work {
-                for ((w, l), t) in w.w.iter_mut().zip(&w.lam).zip(&w.t) {
-                    *w = l / t;
+                for i in 0..w.t.len() {
+                    w.inv_lam[i] = 1.0 / w.lam[i];
+                    w.w[i] = w.lam[i] / w.t[i];
                 }
             }
             self.factor(qp)?;
@@ -359,7 +513,7 @@ impl Solver {
                     *rc = t * l;
                 }
             }
-            self.newton(qp);
+            self.newton();
             let alpha_aff = self.step_to_boundary(1.0);
             let mut gap_aff = 0.0;
             for w in &mut self.work {
@@ -376,16 +530,17 @@ impl Solver {
                     w.rc[i] = w.t[i] * w.lam[i] + w.dt_aff[i] * w.dlam_aff[i] - centering * mu;
                 }
             }
-            self.newton(qp);
+            self.newton();
             let alpha = (settings.step_fraction * self.step_to_boundary(f64::INFINITY)).min(1.0);
             for w in &mut self.work {
-                w.v.axpy(alpha, &w.dv, 1.0);
-                axpy(alpha, &w.dsig, &mut w.sig);
-                axpy(alpha, &w.dpi, &mut w.pi);
-                axpy(alpha, &w.dt, &mut w.t);
-                axpy(alpha, &w.dlam, &mut w.lam);
+                dense::axpy(alpha, &w.dv, &mut w.v);
+                dense::axpy(alpha, &w.dsig, &mut w.sig);
+                dense::axpy(alpha, &w.dpi, &mut w.pi);
+                dense::axpy(alpha, &w.dt, &mut w.t);
+                dense::axpy(alpha, &w.dlam, &mut w.lam);
             }
         }
+        self.spent = settings.max_iterations;
         Err(SolveError::MaxIterations {
             iterations: settings.max_iterations,
             primal: last.0,
@@ -409,13 +564,14 @@ impl Solver {
             w.t.fill(1.0);
             w.lam.fill(1.0);
             w.w.fill(1.0);
+            w.inv_lam.fill(1.0);
             w.rc.fill(0.0);
         }
         self.factor(qp)?;
-        self.newton(qp);
+        self.newton();
         let (mut min_t, mut min_l) = (f64::INFINITY, f64::INFINITY);
         for w in &mut self.work {
-            w.v.copy_from(&w.dv);
+            w.v.copy_from_slice(&w.dv);
             w.sig.copy_from_slice(&w.dsig);
             w.pi.copy_from_slice(&w.dpi);
             for i in 0..w.t.len() {
@@ -446,7 +602,10 @@ impl Solver {
             let w = &mut head[k];
             let next = tail.first();
             // Dual: H v + g + sum a lambda + F' pi_next - [0; pi].
-            w.rd.gemv(1.0, &s.hessian, &w.v, 0.0);
+            w.rd.fill(0.0);
+            for ((&r, &c), &h) in w.hess_row.iter().zip(&w.hess_col).zip(&w.hess_val) {
+                w.rd[r] += h * w.v[c];
+            }
             objective +=
                 w.v.iter()
                     .zip(w.rd.iter().zip(s.gradient.iter()))
@@ -458,21 +617,21 @@ impl Solver {
                 .zip(&w.sig)
                 .map(|(sl, x)| x * (sl.linear + 0.5 * sl.quadratic * x))
                 .sum::<f64>();
-            w.rd += &s.gradient;
-            for (i, r) in s.rows.iter().enumerate() {
-                for &(c, a) in &r.coefs {
-                    w.rd[c] += a * w.lam[i];
-                }
+            for (r, g) in w.rd.iter_mut().zip(s.gradient.iter()) {
+                *r += g;
+            }
+            for i in 0..w.rows {
+                Work::row_axpy(&w.row_start, &w.row_col, &w.row_val, i, w.lam[i], &mut w.rd);
             }
             if let Some(next) = next {
-                for e in &s.dynamics {
-                    w.rd[e.col] += e.value * next.pi[e.row];
+                for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                    w.rd[c] += v * next.pi[r];
                 }
             }
-            for j in 0..w.nx {
-                w.rd[w.nu + j] -= w.pi[j];
+            for (r, pi) in w.rd[w.nu..].iter_mut().zip(&w.pi) {
+                *r -= pi;
             }
-            dual = dual.max(w.rd.amax());
+            dual = dual.max(amax(&w.rd));
             // Slacks: eps s + rho - sum of their rows' multipliers (bound row included).
             for (j, sl) in s.slacks.iter().enumerate() {
                 let mut r = sl.quadratic * w.sig[j] + sl.linear - w.lam[w.rows + j];
@@ -485,21 +644,21 @@ impl Solver {
             // Dynamics: F v + offset - x_next.
             if let Some(next) = next {
                 w.rdyn.copy_from_slice(s.offset.as_slice());
-                for e in &s.dynamics {
-                    w.rdyn[e.row] += e.value * w.v[e.col];
+                for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                    w.rdyn[r] += v * w.v[c];
                 }
-                for (r, x) in w.rdyn.iter_mut().zip(next.v.iter().skip(next.nu)) {
+                for (r, x) in w.rdyn.iter_mut().zip(&next.v[next.nu..]) {
                     *r -= x;
                     primal = primal.max(r.abs());
                 }
             }
             // Rows: a'v - s + t - h; bounds: -s + t.
-            for (i, r) in s.rows.iter().enumerate() {
-                let mut v: f64 = r.coefs.iter().map(|&(c, a)| a * w.v[c]).sum();
-                if let Some(j) = r.slack {
-                    v -= w.sig[j];
+            for i in 0..w.rows {
+                let mut v = w.row_dot(i, &w.v);
+                if w.row_slack[i] != NO_SLACK {
+                    v -= w.sig[w.row_slack[i]];
                 }
-                w.rp[i] = v + w.t[i] - r.bound;
+                w.rp[i] = v + w.t[i] - w.row_bound[i];
                 primal = primal.max(w.rp[i].abs());
             }
             for j in 0..w.sig.len() {
@@ -519,84 +678,95 @@ impl Solver {
             let (head, tail) = self.work.split_at_mut(k + 1);
             let w = &mut head[k];
             let (nu, nx) = (w.nu, w.nx);
-            w.m.copy_from(&s.hessian);
-            for (i, r) in s.rows.iter().enumerate() {
-                let wi = w.w[i];
-                for &(c1, a1) in &r.coefs {
-                    for &(c2, a2) in &r.coefs {
-                        w.m[(c1, c2)] += wi * a1 * a2;
+            let n = nu + nx;
+            w.m.as_mut_slice().copy_from_slice(s.hessian.as_slice());
+            {
+                let m = w.m.as_mut_slice();
+                for i in 0..w.rows {
+                    let wi = w.w[i];
+                    let (a, b) = (w.row_start[i], w.row_start[i + 1]);
+                    let (cols, vals) = (&w.row_col[a..b], &w.row_val[a..b]);
+                    for (&c2, &a2) in cols.iter().zip(vals) {
+                        let f = wi * a2;
+                        let mcol = &mut m[c2 * n..(c2 + 1) * n];
+                        for (&c1, &a1) in cols.iter().zip(vals) {
+                            mcol[c1] += f * a1;
+                        }
                     }
                 }
             }
-            for (j, sl) in s.slacks.iter().enumerate() {
-                let mut delta = sl.quadratic + w.w[w.rows + j];
+            for j in 0..w.sig.len() {
+                let mut delta = s.slacks[j].quadratic + w.w[w.rows + j];
                 for &i in &w.rows_of_slack[j] {
                     delta += w.w[i];
-                    for &(c, a) in &s.rows[i].coefs {
-                        w.scratch[c] += w.w[i] * a;
-                    }
+                    Work::row_axpy(
+                        &w.row_start,
+                        &w.row_col,
+                        &w.row_val,
+                        i,
+                        w.w[i],
+                        &mut w.scratch,
+                    );
                 }
                 w.delta[j] = delta;
                 let v = &mut w.slack_v[j];
                 v.clear();
                 for &i in &w.rows_of_slack[j] {
-                    for &(c, _) in &s.rows[i].coefs {
+                    for &c in &w.row_col[w.row_start[i]..w.row_start[i + 1]] {
                         if w.scratch[c] != 0.0 {
                             v.push((c, w.scratch[c]));
                             w.scratch[c] = 0.0;
                         }
                     }
                 }
-                for &(c1, a1) in v.iter() {
-                    for &(c2, a2) in v.iter() {
-                        w.m[(c1, c2)] -= a1 * a2 / delta;
+                let m = w.m.as_mut_slice();
+                for &(c2, a2) in v.iter() {
+                    let f = a2 / delta;
+                    let mcol = &mut m[c2 * n..(c2 + 1) * n];
+                    for &(c1, a1) in v.iter() {
+                        mcol[c1] -= a1 * f;
                     }
                 }
             }
             if let Some(next) = tail.first() {
-                // M += F' P_next F, with F sparse.
-                w.pf.fill(0.0);
+                // M += F' P_next F, with F sparse: PF = P_next F by columns, transposed, then
+                // M's column c gains v times (PF)' column r for each coefficient (r, c, v).
                 let nxn = next.nx;
-                for e in &s.dynamics {
-                    let src = &next.p.as_slice()[e.row * nxn..(e.row + 1) * nxn];
-                    let dst = &mut w.pf.as_mut_slice()[e.col * nxn..(e.col + 1) * nxn];
-                    for (d, p) in dst.iter_mut().zip(src) {
-                        *d += e.value * p;
-                    }
+                let (pf, p) = (w.pf.as_mut_slice(), next.p.as_slice());
+                pf.fill(0.0);
+                for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                    dense::axpy(
+                        v,
+                        &p[r * nxn..(r + 1) * nxn],
+                        &mut pf[c * nxn..(c + 1) * nxn],
+                    );
                 }
-                let n = nu + nx;
-                let (m, pf) = (w.m.as_mut_slice(), w.pf.as_slice());
-                for c2 in 0..n {
-                    let mcol = &mut m[c2 * n..(c2 + 1) * n];
-                    let pcol = &pf[c2 * nxn..(c2 + 1) * nxn];
-                    for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
-                        mcol[c] += v * pcol[r];
-                    }
+                dense::transpose(pf, nxn, n, w.pft.as_mut_slice());
+                let (m, pft) = (w.m.as_mut_slice(), w.pft.as_slice());
+                for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                    dense::axpy(v, &pft[r * n..(r + 1) * n], &mut m[c * n..(c + 1) * n]);
                 }
             }
             if !dense::cholesky_leading(&mut w.m, nu) {
                 return Err(SolveError::NotPositiveDefinite(k));
             }
-            dense::gain(&w.m, nu, nx, &mut w.k);
-            dense::schur(&w.m, nu, nx, &w.k, &mut w.p);
+            dense::gain_and_cost_to_go(&w.m, nu, nx, &mut w.kt, &mut w.p);
         }
         Ok(())
     }
 
     /// One Newton step for the complementarity target in `rc`, into the step arrays.
-    fn newton(&mut self, qp: &StageQp) {
-        let n_stages = qp.stages.len();
+    fn newton(&mut self) {
+        let n_stages = self.work.len();
         // Right-hand sides, slacks eliminated.
-        for (s, w) in qp.stages.iter().zip(&mut self.work) {
+        for w in &mut self.work {
             for i in 0..w.t.len() {
-                w.rho[i] = w.rp[i] - w.rc[i] / w.lam[i];
+                w.rho[i] = w.rp[i] - w.rc[i] * w.inv_lam[i];
             }
-            w.gt.copy_from(&w.rd);
-            for (i, r) in s.rows.iter().enumerate() {
+            w.gt.copy_from_slice(&w.rd);
+            for i in 0..w.rows {
                 let f = w.w[i] * w.rho[i];
-                for &(c, a) in &r.coefs {
-                    w.gt[c] += a * f;
-                }
+                Work::row_axpy(&w.row_start, &w.row_col, &w.row_val, i, f, &mut w.gt);
             }
             for j in 0..w.sig.len() {
                 let b = w.w[w.rows + j] * w.rho[w.rows + j] - w.rsig[j]
@@ -613,57 +783,54 @@ impl Solver {
         }
         // Backward pass of vectors.
         for k in (0..n_stages).rev() {
-            let s = &qp.stages[k];
             let (head, tail) = self.work.split_at_mut(k + 1);
             let w = &mut head[k];
             if let Some(next) = tail.first() {
                 dense::affine(&next.p, &w.rdyn, &next.pvec, &mut w.xnext);
-                for e in &s.dynamics {
-                    w.gt[e.col] += e.value * w.xnext[e.row];
+                for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                    w.gt[c] += v * w.xnext[r];
                 }
             }
             let nu = w.nu;
-            w.kv.copy_from_slice(&w.gt.as_slice()[..nu]);
+            w.kv.copy_from_slice(&w.gt[..nu]);
             dense::cholesky_solve(&w.m, nu, &mut w.kv);
-            let (gu, gx) = w.gt.as_slice().split_at(nu);
-            dense::gain_transpose_times(&w.k, gu, w.pvec.as_mut_slice());
+            let (gu, gx) = w.gt.split_at(nu);
+            dense::gain_transpose_times(&w.kt, gu, &mut w.pvec);
             for (p, g) in w.pvec.iter_mut().zip(gx) {
                 *p = g - *p;
             }
         }
         // Forward pass.
         for k in 0..n_stages {
-            let s = &qp.stages[k];
             let (head, tail) = self.work.split_at_mut(k + 1);
             let w = &mut head[k];
             let nu = w.nu;
             {
-                let (u, x) = w.dv.as_mut_slice().split_at_mut(nu);
-                dense::gain_times(&w.k, x, u);
+                let (u, x) = w.dv.split_at_mut(nu);
+                dense::gain_times(&w.kt, x, u);
                 for (ui, kv) in u.iter_mut().zip(&w.kv) {
                     *ui = -(*ui + kv);
                 }
             }
             if let Some(next) = tail.first_mut() {
-                let x = &mut next.dv.as_mut_slice()[next.nu..];
+                let x = &mut next.dv[next.nu..];
                 x.copy_from_slice(&w.rdyn);
-                for e in &s.dynamics {
-                    x[e.row] += e.value * w.dv[e.col];
+                for ((&r, &c), &v) in w.dyn_row.iter().zip(&w.dyn_col).zip(&w.dyn_val) {
+                    x[r] += v * w.dv[c];
                 }
-                let x = &next.dv.as_slice()[next.nu..];
-                dense::affine(&next.p, x, &next.pvec, &mut next.dpi);
+                dense::affine(&next.p, &next.dv[next.nu..], &next.pvec, &mut next.dpi);
             }
         }
         // Slacks, multipliers and row slacks.
-        for (s, w) in qp.stages.iter().zip(&mut self.work) {
+        for w in &mut self.work {
             for j in 0..w.sig.len() {
                 let vd: f64 = w.slack_v[j].iter().map(|&(c, a)| a * w.dv[c]).sum();
                 w.dsig[j] = (w.beta[j] + vd) / w.delta[j];
             }
-            for (i, r) in s.rows.iter().enumerate() {
-                let mut g: f64 = r.coefs.iter().map(|&(c, a)| a * w.dv[c]).sum();
-                if let Some(j) = r.slack {
-                    g -= w.dsig[j];
+            for i in 0..w.rows {
+                let mut g = w.row_dot(i, &w.dv);
+                if w.row_slack[i] != NO_SLACK {
+                    g -= w.dsig[w.row_slack[i]];
                 }
                 w.dlam[i] = w.w[i] * (g + w.rho[i]);
             }
@@ -672,7 +839,7 @@ impl Solver {
                 w.dlam[i] = w.w[i] * (-w.dsig[j] + w.rho[i]);
             }
             for i in 0..w.t.len() {
-                w.dt[i] = (-w.rc[i] - w.t[i] * w.dlam[i]) / w.lam[i];
+                w.dt[i] = (-w.rc[i] - w.t[i] * w.dlam[i]) * w.inv_lam[i];
             }
         }
     }
@@ -694,8 +861,7 @@ impl Solver {
     }
 }
 
-fn axpy(alpha: f64, x: &[f64], y: &mut [f64]) {
-    for (y, x) in y.iter_mut().zip(x) {
-        *y += alpha * x;
-    }
+/// The largest magnitude in `x` (0 for none).
+fn amax(x: &[f64]) -> f64 {
+    x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
 }

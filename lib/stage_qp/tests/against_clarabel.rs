@@ -196,6 +196,103 @@ fn random_stage_qps_match_clarabel() {
 }
 
 #[test]
+fn warm_starts_along_a_drifting_problem_match_clarabel_in_fewer_iterations() {
+    // A controller's sequence: the same problem with its gradients and start drifting a little
+    // each cycle. Every warm answer meets clarabel's as a cold one does, in fewer iterations.
+    let mut rng = Pcg64::seed_from_u64(11);
+    let mut qp = random_qp(&mut rng, 12, 3, 5);
+    let mut warm = Solver::new(&qp, Settings::default()).unwrap();
+    let mut cold = Solver::new(&qp, Settings::default()).unwrap();
+    let (mut warm_iterations, mut cold_iterations) = (0, 0);
+    for cycle in 0..30 {
+        for s in &mut qp.stages {
+            for g in s.gradient.iter_mut() {
+                *g += rng.random_range(-0.05..0.05);
+            }
+        }
+        qp.stages[0].offset[0] += 0.02;
+        let sparse = qp.to_sparse();
+        let (f_ref, z_ref) = clarabel(&sparse);
+        let w = warm.solve_warm(&qp).unwrap();
+        let c = cold.solve(&qp).unwrap();
+        assert_eq!(w.warm, cycle > 0, "cycle {cycle}");
+        assert!(!c.warm);
+        let z = warm.stacked_solution();
+        let rel = (sparse.objective(&z) - f_ref).abs() / (1.0 + f_ref.abs());
+        let du = (0..3).map(|i| (z[i] - z_ref[i]).abs()).fold(0.0, f64::max);
+        assert!(rel <= 1e-6, "cycle {cycle}: objective off by {rel:.1e}");
+        assert!(du <= 1e-5, "cycle {cycle}: first input off by {du:.1e}");
+        if cycle > 0 {
+            warm_iterations += w.iterations;
+            cold_iterations += c.iterations;
+        }
+    }
+    eprintln!("warm {warm_iterations} iterations, cold {cold_iterations}");
+    assert!(
+        warm_iterations * 4 <= cold_iterations * 3,
+        "warm {warm_iterations} vs cold {cold_iterations}"
+    );
+}
+
+#[test]
+fn a_failed_warm_start_falls_back_to_a_cold_one() {
+    // With the iteration limit at what a cold start of `other` needs, a warm start from a far
+    // problem's solution runs out, and the cold start behind it answers: clarabel's answer, the
+    // iterations of both attempts counted.
+    let mut rng = Pcg64::seed_from_u64(5);
+    let qp = random_qp(&mut rng, 8, 2, 4);
+    let mut other = qp.clone();
+    for s in &mut other.stages {
+        for g in s.gradient.iter_mut() {
+            *g = -40.0 * *g + 3.0;
+        }
+    }
+    let needed = Solver::new(&other, Settings::default())
+        .unwrap()
+        .solve(&other)
+        .unwrap()
+        .iterations;
+    let limited = Settings {
+        max_iterations: needed,
+        ..Settings::default()
+    };
+    let mut solver = Solver::new(&qp, limited).unwrap();
+    solver.solve(&qp).unwrap();
+    let summary = solver.solve_warm(&other).unwrap();
+    eprintln!(
+        "cold needs {needed}; warm answered {} in {}",
+        summary.warm, summary.iterations
+    );
+    assert!(
+        !summary.warm,
+        "the warm start answered in {}",
+        summary.iterations
+    );
+    assert_eq!(summary.iterations, 2 * needed);
+    let sparse = other.to_sparse();
+    let (f_ref, _) = clarabel(&sparse);
+    let f = sparse.objective(&solver.stacked_solution());
+    assert!(
+        (f - f_ref).abs() <= 1e-6 * (1.0 + f_ref.abs()),
+        "{f} vs {f_ref}"
+    );
+    // After a failed solve there is no last solution: a warm solve starts cold.
+    let mut failing = Solver::new(
+        &qp,
+        Settings {
+            max_iterations: 1,
+            ..Settings::default()
+        },
+    )
+    .unwrap();
+    assert!(failing.solve(&qp).is_err());
+    assert!(matches!(
+        failing.solve_warm(&qp),
+        Err(SolveError::MaxIterations { iterations: 1, .. })
+    ));
+}
+
+#[test]
 fn a_problem_of_another_shape_is_refused() {
     let mut rng = Pcg64::seed_from_u64(1);
     let qp = random_qp(&mut rng, 5, 2, 3);
