@@ -250,24 +250,45 @@ pub fn solve_clarabel(
 
 /// Solves the stage form of every QP of `recorded` with the Riccati interior point, the solver
 /// built on the first one and reused for the rest (its data is the stage form, rebuilt by the
-/// MPC every cycle: no update time is counted).
-pub fn solve_stage(recorded: &RecordedQps) -> Result<SolverRun, QpBenchError> {
-    let name = "stage-riccati".to_string();
+/// MPC every cycle: no update time is counted). With `warm`, each solve starts from the last
+/// one's solution, as the MPC solves (`stage-riccati-warm`); without, from a cold start.
+pub fn solve_stage(recorded: &RecordedQps, warm: bool) -> Result<SolverRun, QpBenchError> {
+    let name = if warm {
+        "stage-riccati-warm"
+    } else {
+        "stage-riccati"
+    }
+    .to_string();
     let err = |reason: String| QpBenchError::Solver {
         solver: name.clone(),
         case: recorded.case.label(),
         reason,
     };
-    let first = recorded
-        .stages
-        .first()
-        .ok_or_else(|| err("no QP recorded".into()))?;
-    let mut solver = stage_qp::Solver::new(first, stage_qp::Settings::default())
-        .map_err(|e| err(e.to_string()))?;
+    // Decentralized, the QPs of a cycle are one per aircraft in turn, and each aircraft's MPC
+    // has its own solver (a warm start comes from that aircraft's last QP).
+    let slots = match recorded.case.mode {
+        MpcMode::Decentralized => recorded.case.aircraft.max(1),
+        MpcMode::Centralized => 1,
+    };
+    let mut solvers = Vec::with_capacity(slots);
+    for qp in recorded.stages.iter().take(slots) {
+        solvers.push(
+            stage_qp::Solver::new(qp, stage_qp::Settings::default())
+                .map_err(|e| err(e.to_string()))?,
+        );
+    }
+    if solvers.is_empty() {
+        return Err(err("no QP recorded".into()));
+    }
     let mut figures = SolverFigures::with_capacity(recorded.stages.len());
-    for qp in &recorded.stages {
+    for (i, qp) in recorded.stages.iter().enumerate() {
+        let solver = &mut solvers[i % slots];
         let started = Instant::now();
-        let outcome = solver.solve(qp);
+        let outcome = if warm {
+            solver.solve_warm(qp)
+        } else {
+            solver.solve(qp)
+        };
         let solve_ns = started.elapsed().as_nanos() as u64;
         let (solved, iterations, objective) = match outcome {
             Ok(s) => (true, u64::from(s.iterations), s.objective),

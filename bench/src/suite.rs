@@ -387,7 +387,8 @@ fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError
     for method in LINEAR_SOLVERS {
         solvers.push(qp::solve_clarabel(&recorded, method)?);
     }
-    solvers.push(qp::solve_stage(&recorded)?);
+    solvers.push(qp::solve_stage(&recorded, false)?);
+    solvers.push(qp::solve_stage(&recorded, true)?);
     #[cfg(feature = "osqp")]
     solvers.push(crate::osqp_solve::solve(&recorded)?);
     let faster_clarabel = solvers

@@ -67,20 +67,25 @@ fn recorded_qps_are_the_flights_and_both_solvers_agree() {
             assert!((x[c] - y[c]).abs() < 1e-5, "first input {x:?} vs {y:?}");
         }
     }
-    // The stage form of the same QPs, solved by the Riccati interior point, gives clarabel's
-    // answers.
+    // The stage form of the same QPs, solved by the Riccati interior point from cold and from
+    // warm starts, gives clarabel's answers.
     assert_eq!(recorded.stages.len(), 4);
-    let stage = qp::solve_stage(&recorded).expect("solves");
-    assert_eq!(stage.failed, 0);
-    for (a, b) in runs[0].objectives.iter().zip(&stage.objectives) {
-        assert!(
-            (a - b).abs() <= 1e-6 * a.abs().max(1.0),
-            "objectives {a} vs {b}"
-        );
-    }
-    for (x, y) in runs[0].first_inputs.iter().zip(&stage.first_inputs) {
-        for c in 0..2 {
-            assert!((x[c] - y[c]).abs() < 1e-5, "first input {x:?} vs {y:?}");
+    for warm in [false, true] {
+        let stage = qp::solve_stage(&recorded, warm).expect("solves");
+        assert_eq!(stage.failed, 0);
+        for (a, b) in runs[0].objectives.iter().zip(&stage.objectives) {
+            assert!(
+                (a - b).abs() <= 1e-6 * a.abs().max(1.0),
+                "warm {warm}: objectives {a} vs {b}"
+            );
+        }
+        for (x, y) in runs[0].first_inputs.iter().zip(&stage.first_inputs) {
+            for c in 0..2 {
+                assert!(
+                    (x[c] - y[c]).abs() < 1e-5,
+                    "warm {warm}: first input {x:?} vs {y:?}"
+                );
+            }
         }
     }
     let (dim, nnz_l) = qp::kkt_fill(&recorded.qps[0]);

@@ -312,6 +312,8 @@ pub struct FormationQp {
     form: StageForm,
     /// The stage solver, when the QP's solver is `riccati` (clarabel then holds a placeholder).
     stage_solver: Option<stage_qp::Solver>,
+    /// The stage QP the stage solver solves, rewritten in place every cycle.
+    stage_problem: stage_qp::StageQp,
     /// The monotonic clock the stage solver's time is read from (s), if one was handed over.
     stopwatch: Option<fn() -> f64>,
     /// The stage form of the last solve, kept when asked (`keep_stage_form`).
@@ -446,6 +448,7 @@ impl FormationQp {
             solver: placeholder_solver()?,
             form: StageForm::new(config.clone(), shape.clone()),
             stage_solver: None,
+            stage_problem: stage_qp::StageQp::default(),
             stopwatch: None,
             last_stage: None,
             keep_stage: false,
@@ -463,9 +466,9 @@ impl FormationQp {
         qp.assemble(input);
         qp.a_pattern = Pattern::new(&qp.a_triplets, qp.n_rows, n_vars);
         if qp.config.qp_solver == QpSolver::Riccati {
-            let solver =
-                stage_qp::Solver::new(&qp.form.build(input), stage_qp::Settings::default())
-                    .map_err(|source| ProblemError::Stage { source })?;
+            qp.form.build_into(input, &mut qp.stage_problem);
+            let solver = stage_qp::Solver::new(&qp.stage_problem, stage_qp::Settings::default())
+                .map_err(|source| ProblemError::Stage { source })?;
             qp.stage_solver = Some(solver);
             return Ok(qp);
         }
@@ -987,8 +990,9 @@ impl FormationQp {
         if let Some(solver) = self.stage_solver.as_mut() {
             let form = &self.form;
             let started = self.stopwatch.map(|now| now());
-            let sqp = form.build(input);
-            let summary = solver.solve(&sqp).map_err(|e| match e {
+            let sqp = &mut self.stage_problem;
+            form.build_into(input, sqp);
+            let summary = solver.solve_warm(sqp).map_err(|e| match e {
                 stage_qp::SolveError::MaxIterations { .. } => {
                     ProblemError::NotSolved(SolverStatus::MaxIterations)
                 }
@@ -1008,7 +1012,7 @@ impl FormationQp {
                 _ => 0.0,
             };
             if self.keep_stage {
-                self.last_stage = Some(sqp);
+                self.last_stage = Some(sqp.clone());
             }
             return Ok(Solution {
                 plans,
@@ -1291,6 +1295,35 @@ mod tests {
             obstacles: 1,
         };
         (shape, inp)
+    }
+
+    #[test]
+    fn the_stage_form_written_in_place_is_the_one_built_anew() {
+        // Written over the stage QP of another formation's input (and over one of another
+        // shape), the stage form is the one built from nothing, number for number.
+        let cfg = test_config();
+        let (shape, inp) = busy_formation(&cfg);
+        let form = StageForm::new(cfg.clone(), shape);
+        let want = form.build(&inp);
+        let mut other = inp.clone();
+        for ag in &mut other.agents {
+            ag.position_ned_m.x += 40.0;
+            ag.velocity_ned_mps.y -= 2.0;
+        }
+        let mut qp = form.build(&other);
+        assert_ne!(qp, want);
+        form.build_into(&inp, &mut qp);
+        assert_eq!(qp, want);
+        let short = MpcConfig {
+            horizon: cfg.horizon / 2,
+            control_horizon: cfg.control_horizon / 2,
+            constraint_horizon: cfg.constraint_horizon / 2,
+            ..cfg
+        };
+        let (short_shape, short_inp) = busy_formation(&short);
+        let mut qp = StageForm::new(short, short_shape).build(&short_inp);
+        form.build_into(&inp, &mut qp);
+        assert_eq!(qp, want);
     }
 
     #[test]

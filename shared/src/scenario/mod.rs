@@ -359,7 +359,8 @@ pub enum LinearSolver {
 ///
 /// Clarabel is the default: it solves the QP as one sparse problem. `riccati` solves the same
 /// QP in stage form by a Riccati-recursion interior point (`lib/stage_qp`), whose cost grows
-/// linearly with the horizon; it ignores `linear_solver`.
+/// linearly with the horizon, each cycle starting from the last cycle's solution; it ignores
+/// `linear_solver`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum QpSolver {

@@ -98,6 +98,14 @@ impl StageForm {
 
     /// The stage QP for `input` (whose sizes [`FormationQp`](super::FormationQp) has checked).
     pub fn build(&self, input: &ProblemInput) -> StageQp {
+        let mut qp = StageQp::default();
+        self.build_into(input, &mut qp);
+        qp
+    }
+
+    /// Writes the stage QP for `input` into `qp` in place: after the first call for this shape
+    /// every matrix, vector and row is overwritten where it is, and no memory is allocated.
+    pub fn build_into(&self, input: &ProblemInput, qp: &mut StageQp) {
         let cfg = &self.config;
         let (np, dt) = (cfg.horizon, cfg.step_s);
         let agents = self.shape.agents;
@@ -110,7 +118,7 @@ impl StageForm {
             cfg.altitude_loop_natural_frequency_rps,
             cfg.altitude_loop_damping,
         );
-        let mut qp = StageQp::default();
+        qp.stages.truncate(np + 1);
         for k in 0..=np {
             let nu = self.nu_agent(k) * agents;
             let nx = self.nx_agent(k) * agents;
@@ -119,15 +127,25 @@ impl StageForm {
             } else {
                 0
             };
-            let mut s = Stage::new(nu, nx, nx_next);
-            if k < np {
-                self.dynamics(&mut s, k, input, (phi, gamma), (a1, a2));
+            if qp.stages.len() == k {
+                qp.stages.push(Stage::new(nu, nx, nx_next));
             }
-            self.cost(&mut s, k, input);
-            self.rows(&mut s, k, input);
-            qp.stages.push(s);
+            let s = &mut qp.stages[k];
+            if (s.nu, s.nx, s.offset.len()) != (nu, nx, nx_next) {
+                *s = Stage::new(nu, nx, nx_next);
+            }
+            s.hessian.as_mut_slice().fill(0.0);
+            s.gradient.as_mut_slice().fill(0.0);
+            s.offset.as_mut_slice().fill(0.0);
+            s.dynamics.clear();
+            s.slacks.clear();
+            if k < np {
+                self.dynamics(s, k, input, (phi, gamma), (a1, a2));
+            }
+            self.cost(s, k, input);
+            let rows = self.rows(s, k, input);
+            s.rows.truncate(rows);
         }
-        qp
     }
 
     fn dynamics(
@@ -248,16 +266,27 @@ impl StageForm {
         }
     }
 
-    fn rows(&self, s: &mut Stage, k: usize, input: &ProblemInput) {
+    /// Writes stage k's rows over `s.rows` in order (reusing each row's memory); returns how
+    /// many there are.
+    fn rows(&self, s: &mut Stage, k: usize, input: &ProblemInput) -> usize {
         let cfg = &self.config;
         let np = cfg.horizon;
         let wind_h = Vector2::new(input.wind_ned_mps.x, input.wind_ned_mps.y);
-        let row = |s: &mut Stage, coefs: Vec<(usize, f64)>, bound: f64, slack: Option<usize>| {
-            s.rows.push(Row {
-                coefs,
-                bound,
-                slack,
-            });
+        let mut at = 0;
+        let mut row = |s: &mut Stage, coefs: &[(usize, f64)], bound: f64, slack: Option<usize>| {
+            if let Some(r) = s.rows.get_mut(at) {
+                r.coefs.clear();
+                r.coefs.extend_from_slice(coefs);
+                r.bound = bound;
+                r.slack = slack;
+            } else {
+                s.rows.push(Row {
+                    coefs: coefs.to_vec(),
+                    bound,
+                    slack,
+                });
+            }
+            at += 1;
         };
         let slack = Slack {
             linear: cfg.slack_penalty,
@@ -274,25 +303,25 @@ impl StageForm {
                 let (vn, ve, pd) = (self.x(k, a, 3), self.x(k, a, 4), self.x(k, a, 2));
                 row(
                     s,
-                    vec![(vn, d.x), (ve, d.y)],
+                    &[(vn, d.x), (ve, d.y)],
                     cfg.airspeed_max_mps + d_wind,
                     sl,
                 );
                 row(
                     s,
-                    vec![(vn, -d.x), (ve, -d.y)],
+                    &[(vn, -d.x), (ve, -d.y)],
                     -(cfg.airspeed_min_mps + d_wind),
                     sl,
                 );
-                row(s, vec![(pd, -1.0)], cfg.altitude_max_m, sl);
-                row(s, vec![(pd, 1.0)], -cfg.altitude_min_m, sl);
+                row(s, &[(pd, -1.0)], cfg.altitude_max_m, sl);
+                row(s, &[(pd, 1.0)], -cfg.altitude_min_m, sl);
                 let (r, rr) = (self.x(k, a, RATE), self.x(k, a, PREVIOUS_RATE));
                 for sign in [1.0, -1.0] {
-                    row(s, vec![(r, sign)], cfg.climb_rate_max_mps, sl);
+                    row(s, &[(r, sign)], cfg.climb_rate_max_mps, sl);
                 }
                 let step_change = cfg.vertical_accel_max_mps2 * cfg.step_s;
                 for sign in [1.0, -1.0] {
-                    row(s, vec![(r, sign), (rr, -sign)], step_change, sl);
+                    row(s, &[(r, sign), (rr, -sign)], step_change, sl);
                 }
             }
         }
@@ -305,19 +334,19 @@ impl StageForm {
                     (n, cfg.lateral_accel_max_mps2),
                     (d, cfg.along_accel_max_mps2),
                 ] {
-                    row(s, vec![(an, dir.x), (ae, dir.y)], limit, None);
-                    row(s, vec![(an, -dir.x), (ae, -dir.y)], limit, None);
+                    row(s, &[(an, dir.x), (ae, dir.y)], limit, None);
+                    row(s, &[(an, -dir.x), (ae, -dir.y)], limit, None);
                 }
                 if k < cfg.control_horizon {
                     let zc = self.u(k, a, 2);
                     let (z0, _) = vertical_start(cfg, ag);
                     for sign in [1.0, -1.0] {
                         if k == 0 {
-                            row(s, vec![(zc, sign)], cfg.altitude_band_m + sign * z0, None);
+                            row(s, &[(zc, sign)], cfg.altitude_band_m + sign * z0, None);
                         } else {
                             row(
                                 s,
-                                vec![(zc, sign), (self.x(k, a, 2), -sign)],
+                                &[(zc, sign), (self.x(k, a, 2), -sign)],
                                 cfg.altitude_band_m,
                                 None,
                             );
@@ -333,11 +362,11 @@ impl StageForm {
                 let pi = input.agents[i].linearisation_positions[k - 1];
                 let pj = input.agents[j].linearisation_positions[k - 1];
                 let n = separation_normal(&(pi - pj), activation);
-                let mut coefs = Vec::with_capacity(6);
+                let mut coefs = [(0, 0.0); 6];
                 for c in 0..3 {
                     let coef = n.map_or(0.0, |n| n[c]);
-                    coefs.push((pos(i, c), -coef));
-                    coefs.push((pos(j, c), coef));
+                    coefs[2 * c] = (pos(i, c), -coef);
+                    coefs[2 * c + 1] = (pos(j, c), coef);
                 }
                 s.slacks.push(slack);
                 let bound = if n.is_some() {
@@ -345,29 +374,29 @@ impl StageForm {
                 } else {
                     0.0
                 };
-                row(s, coefs, bound, Some(s.slacks.len() - 1));
+                row(s, &coefs, bound, Some(s.slacks.len() - 1));
             }
             for a in 0..self.shape.agents {
                 let pa = input.agents[a].linearisation_positions[k - 1];
                 for path in &input.neighbours {
                     let pn: Vector3<f64> = path[k - 1];
                     let n = separation_normal(&(pa - pn), activation);
-                    let coefs = (0..3)
-                        .map(|c| (pos(a, c), -n.map_or(0.0, |n| n[c])))
-                        .collect();
+                    let coefs: [(usize, f64); 3] =
+                        std::array::from_fn(|c| (pos(a, c), -n.map_or(0.0, |n| n[c])));
                     s.slacks.push(slack);
                     let bound = n.map_or(0.0, |n| -cfg.separation_min_m - n.dot(&pn));
-                    row(s, coefs, bound, Some(s.slacks.len() - 1));
+                    row(s, &coefs, bound, Some(s.slacks.len() - 1));
                 }
                 for obstacle in &input.obstacles {
                     let (m, bound) = obstacle_row(cfg, obstacle, &pa, k)
                         .map_or((Vector2::zeros(), 0.0), |(m, b)| (m, b));
-                    let coefs = (0..2).map(|c| (pos(a, c), -m[c])).collect();
+                    let coefs: [(usize, f64); 2] = std::array::from_fn(|c| (pos(a, c), -m[c]));
                     s.slacks.push(slack);
-                    row(s, coefs, bound, Some(s.slacks.len() - 1));
+                    row(s, &coefs, bound, Some(s.slacks.len() - 1));
                 }
             }
         }
+        at
     }
 }
 
