@@ -48,7 +48,8 @@ pub struct MpcReport {
     pub iterations_p50: u64,
     /// Most interior-point iterations.
     pub iterations_max: u64,
-    /// Time of one QP solve as clarabel measures it (ms).
+    /// Time of one QP solve as the solver measures it: clarabel's own timers, or for riccati the
+    /// monotonic clock the process hands the controller (ms).
     pub solve_ms: Percentiles,
     /// Wall time of a whole MPC cycle: assembling and solving every QP of the cycle (ms).
     pub cycle_ms: Percentiles,

@@ -9,7 +9,7 @@ use clarabel::solver::{DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use formation::formation_run;
 use mpc::{LinearSolver, QpData, clarabel_method, solver_settings};
 use serde::Serialize;
-use shared::scenario::{MpcMode, Scenario};
+use shared::scenario::{MpcMode, QpSolver, Scenario};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -141,9 +141,14 @@ pub fn record_scenario(
     cycles: usize,
 ) -> Result<RecordedQps, QpBenchError> {
     let duration_s = scenario.rates.mpc_period_s * cycles as f64;
+    // Flown with clarabel, whose path assembles the sparse form every cycle (`data()`); the
+    // stage form of each QP is kept beside it. The flight is the same with either solver to
+    // their tolerance.
+    let mut scenario = scenario.clone();
+    scenario.mpc.qp_solver = QpSolver::Clarabel;
     let (mut qps, mut stages) = (Vec::new(), Vec::new());
     formation_run::run_prepared(
-        scenario,
+        &scenario,
         duration_s,
         |mpc| mpc.keep_stage_forms(),
         |mpc| {

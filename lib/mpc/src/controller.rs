@@ -622,6 +622,7 @@ fn rotated_offset_rate(offset: &Vector3<f64>, chi: f64, rate: f64) -> Vector3<f6
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared::scenario::QpSolver;
 
     const SCENARIO: &str = r#"
 name = "unit"
@@ -683,6 +684,8 @@ waypoints = [
         for mode in [MpcMode::Centralized, MpcMode::Decentralized] {
             let mut scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
             scenario.mpc.mode = mode;
+            // The failure is forced through clarabel's iteration limit.
+            scenario.mpc.qp_solver = QpSolver::Clarabel;
             let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
             let states = start_states(&scenario);
             let first = mpc.step(0.0, &states).unwrap();
@@ -763,7 +766,9 @@ radius_m = 1000.0
     /// the aircraft short of it either (see the QP test of the same wall in `problem`).
     #[test]
     fn an_obstacle_with_no_room_to_pass_is_flown_on_slack_or_on_the_fallback_and_counted() {
-        let scenario = Scenario::from_toml_str(WALL_AHEAD, "wall.toml").unwrap();
+        let mut scenario = Scenario::from_toml_str(WALL_AHEAD, "wall.toml").unwrap();
+        // The hard variant below removes the slack from clarabel's sparse form.
+        scenario.mpc.qp_solver = QpSolver::Clarabel;
         let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
         let (np, dt) = (mpc.config().horizon, mpc.config().step_s);
         let t_end = dt * np as f64;

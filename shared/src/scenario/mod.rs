@@ -89,8 +89,8 @@
 //! obstacle_margin_m = 10.0     # added to every obstacle's radius
 //! slack_penalty = 1e4          # exact L1 penalty per metre of softened constraint
 //! mode = "centralized"         # centralized | decentralized
+//! qp_solver = "riccati"        # riccati (the stage-structured interior point) | clarabel
 //! linear_solver = "qdldl"      # qdldl | faer: clarabel's KKT solver (see bench/)
-//! qp_solver = "clarabel"       # clarabel | riccati: the stage-structured interior point
 //! # compute_delay_s = 0.005    # default one autopilot period; less than one MPC period
 //!
 //! [mpc.weights]                # all >= 0, acceleration > 0
@@ -357,17 +357,17 @@ pub enum LinearSolver {
 
 /// The solver of the MPC's QP.
 ///
-/// Clarabel is the default: it solves the QP as one sparse problem. `riccati` solves the same
-/// QP in stage form by a Riccati-recursion interior point (`lib/stage_qp`), whose cost grows
-/// linearly with the horizon, each cycle starting from the last cycle's solution; it ignores
-/// `linear_solver`.
+/// `riccati`, the default, solves the QP in stage form by a Riccati-recursion interior point
+/// (`lib/stage_qp`), whose cost grows linearly with the horizon, each cycle starting from the
+/// last cycle's solution; it ignores `linear_solver`. `clarabel` solves the same QP as one
+/// sparse problem, with the KKT solver `linear_solver`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum QpSolver {
     /// Clarabel, with its KKT solver `linear_solver`.
-    #[default]
     Clarabel,
     /// The stage-structured Riccati interior point.
+    #[default]
     Riccati,
 }
 

@@ -2374,13 +2374,13 @@ fn realtime_priorities_and_pins_are_read_and_checked() {
 }
 
 #[test]
-fn the_qp_solver_defaults_to_clarabel_and_takes_riccati() {
-    assert_eq!(load(BASE).unwrap().mpc.qp_solver, QpSolver::Clarabel);
+fn the_qp_solver_defaults_to_riccati_and_takes_clarabel() {
+    assert_eq!(load(BASE).unwrap().mpc.qp_solver, QpSolver::Riccati);
     let text = edit(
         "mode = \"centralized\"",
-        "mode = \"centralized\"\nqp_solver = \"riccati\"",
+        "mode = \"centralized\"\nqp_solver = \"clarabel\"",
     );
-    assert_eq!(load(&text).unwrap().mpc.qp_solver, QpSolver::Riccati);
+    assert_eq!(load(&text).unwrap().mpc.qp_solver, QpSolver::Clarabel);
     let text = edit(
         "mode = \"centralized\"",
         "mode = \"centralized\"\nqp_solver = \"osqp\"",
