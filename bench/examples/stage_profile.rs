@@ -33,6 +33,9 @@ struct Args {
     /// Start each solve from the last one's solution, as the MPC does.
     #[arg(long)]
     warm: bool,
+    /// The warm start's floor on row slacks and multipliers (`Settings::warm_floor`).
+    #[arg(long, default_value_t = stage_qp::Settings::default().warm_floor)]
+    warm_floor: f64,
     /// Print each stage's shape.
     #[arg(long)]
     shapes: bool,
@@ -73,7 +76,11 @@ fn main() -> ExitCode {
             );
         }
     }
-    let mut solver = match stage_qp::Solver::new(first, stage_qp::Settings::default()) {
+    let settings = stage_qp::Settings {
+        warm_floor: args.warm_floor,
+        ..stage_qp::Settings::default()
+    };
+    let mut solver = match stage_qp::Solver::new(first, settings) {
         Ok(s) => s,
         Err(e) => {
             eprintln!("stage_profile: {e}");

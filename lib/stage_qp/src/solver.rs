@@ -22,7 +22,10 @@ pub struct Settings {
     pub max_iterations: u32,
     /// Fraction of the step to the boundary taken (below 1).
     pub step_fraction: f64,
-    /// The least value of a row slack or multiplier a warm start begins from (> 0).
+    /// The least value a warm start gives a row slack and a multiplier, relative to the
+    /// problem's primal and dual scales (> 0): each row slack starts at least at
+    /// `warm_floor * (1 + the largest bound)`, each multiplier at least at
+    /// `warm_floor * (1 + the largest gradient entry or slack price)`.
     pub warm_floor: f64,
 }
 
@@ -411,18 +414,22 @@ impl Solver {
 
     /// Solves `qp` starting from the last solution, as a controller solving a QP every cycle
     /// wants: the last solve's variables and multipliers, every row slack and multiplier raised
-    /// to at least [`Settings::warm_floor`]. Falls back to a cold start if there is no last
-    /// solution or the warm start fails; [`Summary::warm`] says which answered, and
-    /// [`Summary::iterations`] counts both attempts.
+    /// to at least its floor ([`Settings::warm_floor`], relative to the problem's scales).
+    /// Falls back to a cold start if there is no last solution or the warm start fails;
+    /// [`Summary::warm`] says which answered, and [`Summary::iterations`] counts both attempts.
     pub fn solve_warm(&mut self, qp: &StageQp) -> Result<Summary, SolveError> {
         if !self.solved {
             return self.solve(qp);
         }
         self.prepare(qp)?;
-        let floor = self.settings.warm_floor;
+        let (scale_p, scale_d) = scales(qp);
+        let (floor_t, floor_l) = (
+            self.settings.warm_floor * scale_p,
+            self.settings.warm_floor * scale_d,
+        );
         for w in &mut self.work {
-            w.t.iter_mut().for_each(|t| *t = t.max(floor));
-            w.lam.iter_mut().for_each(|l| *l = l.max(floor));
+            w.t.iter_mut().for_each(|t| *t = t.max(floor_t));
+            w.lam.iter_mut().for_each(|l| *l = l.max(floor_l));
         }
         match self.iterate(qp, true) {
             Ok(summary) => Ok(summary),
@@ -450,27 +457,7 @@ impl Solver {
     fn iterate(&mut self, qp: &StageQp, warm: bool) -> Result<Summary, SolveError> {
         let settings = self.settings;
         let m_total: usize = self.work.iter().map(|w| w.t.len()).sum();
-        let scale_p = 1.0
-            + qp.stages
-                .iter()
-                .flat_map(|s| {
-                    s.rows
-                        .iter()
-                        .map(|r| r.bound.abs())
-                        .chain(s.offset.iter().map(|v| v.abs()))
-                })
-                .fold(0.0, f64::max);
-        let scale_d = 1.0
-            + qp.stages
-                .iter()
-                .flat_map(|s| {
-                    s.gradient
-                        .iter()
-                        .map(|v| v.abs())
-                        .chain(s.slacks.iter().map(|sl| sl.linear.abs()))
-                })
-                .fold(0.0, f64::max);
-
+        let (scale_p, scale_d) = scales(qp);
         let mut last = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
         for iteration in 0..=settings.max_iterations {
             let (primal, dual, objective) = self.residuals(qp);
@@ -864,4 +851,32 @@ impl Solver {
 /// The largest magnitude in `x` (0 for none).
 fn amax(x: &[f64]) -> f64 {
     x.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+}
+
+/// The problem's primal and dual scales: 1 + the largest bound or dynamics offset, and 1 + the
+/// largest gradient entry or slack price. Tolerances and the warm start's floors are relative
+/// to them.
+fn scales(qp: &StageQp) -> (f64, f64) {
+    let scale_p = 1.0
+        + qp.stages
+            .iter()
+            .flat_map(|s| {
+                s.rows
+                    .iter()
+                    .map(|r| r.bound.abs())
+                    .chain(s.offset.iter().map(|v| v.abs()))
+            })
+            .fold(0.0, f64::max);
+    let scale_d = 1.0
+        + qp.stages
+            .iter()
+            .flat_map(|s| {
+                s.gradient
+                    .iter()
+                    .map(|v| v.abs())
+                    .chain(s.slacks.iter().map(|sl| sl.linear.abs()))
+            })
+            .fold(0.0, f64::max);
+
+    (scale_p, scale_d)
 }
