@@ -404,12 +404,8 @@ impl Solver {
     /// Solves `qp` (of the solver's shape) from a cold start. Makes no heap allocation unless a
     /// row's coefficient count grew since the solver was built.
     pub fn solve(&mut self, qp: &StageQp) -> Result<Summary, SolveError> {
-        self.prepare(qp)?;
-        self.solved = false;
-        self.initial_point(qp)?;
-        let summary = self.iterate(qp, false)?;
-        self.solved = true;
-        Ok(summary)
+        let scales = self.prepare(qp)?;
+        self.cold(qp, scales)
     }
 
     /// Solves `qp` starting from the last solution, as a controller solving a QP every cycle
@@ -421,8 +417,7 @@ impl Solver {
         if !self.solved {
             return self.solve(qp);
         }
-        self.prepare(qp)?;
-        let (scale_p, scale_d) = scales(qp);
+        let (scale_p, scale_d) = self.prepare(qp)?;
         let (floor_t, floor_l) = (
             self.settings.warm_floor * scale_p,
             self.settings.warm_floor * scale_d,
@@ -431,33 +426,46 @@ impl Solver {
             w.t.iter_mut().for_each(|t| *t = t.max(floor_t));
             w.lam.iter_mut().for_each(|l| *l = l.max(floor_l));
         }
-        match self.iterate(qp, true) {
+        match self.iterate(qp, (scale_p, scale_d), true) {
             Ok(summary) => Ok(summary),
-            Err(SolveError::Shape(e)) => Err(SolveError::Shape(e)),
             Err(_) => {
                 let spent = self.spent;
-                let mut summary = self.solve(qp)?;
+                let mut summary = self.cold(qp, (scale_p, scale_d))?;
                 summary.iterations += spent;
                 Ok(summary)
             }
         }
     }
 
-    /// Checks `qp` against the solver's shape and loads its data.
-    fn prepare(&mut self, qp: &StageQp) -> Result<(), SolveError> {
+    /// Checks `qp` against the solver's shape, loads its data, and returns its primal and dual
+    /// scales.
+    fn prepare(&mut self, qp: &StageQp) -> Result<(f64, f64), SolveError> {
         qp.check()?;
         self.matches(qp)?;
         for (s, w) in qp.stages.iter().zip(&mut self.work) {
             w.load(s);
         }
-        Ok(())
+        Ok(scales(qp))
+    }
+
+    /// A cold start and its iterations, on loaded data.
+    fn cold(&mut self, qp: &StageQp, scales: (f64, f64)) -> Result<Summary, SolveError> {
+        self.solved = false;
+        self.initial_point(qp)?;
+        let summary = self.iterate(qp, scales, false)?;
+        self.solved = true;
+        Ok(summary)
     }
 
     /// Mehrotra's iterations from the current iterate to a solution.
-    fn iterate(&mut self, qp: &StageQp, warm: bool) -> Result<Summary, SolveError> {
+    fn iterate(
+        &mut self,
+        qp: &StageQp,
+        (scale_p, scale_d): (f64, f64),
+        warm: bool,
+    ) -> Result<Summary, SolveError> {
         let settings = self.settings;
         let m_total: usize = self.work.iter().map(|w| w.t.len()).sum();
-        let (scale_p, scale_d) = scales(qp);
         let mut last = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
         for iteration in 0..=settings.max_iterations {
             let (primal, dual, objective) = self.residuals(qp);
@@ -877,6 +885,5 @@ fn scales(qp: &StageQp) -> (f64, f64) {
                     .chain(s.slacks.iter().map(|sl| sl.linear.abs()))
             })
             .fold(0.0, f64::max);
-
     (scale_p, scale_d)
 }
