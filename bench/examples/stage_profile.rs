@@ -7,6 +7,7 @@
 //! ```
 
 use bench::qp::{QpCase, record};
+use bench::stats::summarize;
 use clap::Parser;
 use shared::scenario::MpcMode;
 use std::process::ExitCode;
@@ -87,7 +88,7 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let (mut times_ms, mut iterations) = (Vec::new(), Vec::new());
+    let (mut times_ns, mut iterations) = (Vec::new(), Vec::new());
     for _ in 0..args.rounds.max(1) {
         for qp in &recorded.stages {
             let started = Instant::now();
@@ -96,7 +97,7 @@ fn main() -> ExitCode {
             } else {
                 solver.solve(qp)
             };
-            times_ms.push(started.elapsed().as_secs_f64() * 1e3);
+            times_ns.push(started.elapsed().as_nanos() as u64);
             match outcome {
                 Ok(s) => iterations.push(s.iterations),
                 Err(e) => {
@@ -106,21 +107,20 @@ fn main() -> ExitCode {
             }
         }
     }
-    let total_ms: f64 = times_ms.iter().sum();
+    let total_us = times_ns.iter().sum::<u64>() as f64 / 1e3;
     let total_iterations: u32 = iterations.iter().sum();
-    times_ms.sort_by(f64::total_cmp);
+    let time_us = summarize(&times_ns);
     iterations.sort_unstable();
-    let at = |q: f64| ((times_ms.len() - 1) as f64 * q).round() as usize;
     println!(
         "{} solves ({}): p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; iterations p50 {} max {}; {:.1} us per iteration",
-        times_ms.len(),
+        time_us.count,
         if args.warm { "warm" } else { "cold" },
-        times_ms[at(0.5)],
-        times_ms[at(0.99)],
-        times_ms[times_ms.len() - 1],
+        time_us.p50 / 1e3,
+        time_us.p99 / 1e3,
+        time_us.max / 1e3,
         iterations[iterations.len() / 2],
         iterations[iterations.len() - 1],
-        total_ms * 1e3 / f64::from(total_iterations.max(1)),
+        total_us / f64::from(total_iterations.max(1)),
     );
     ExitCode::SUCCESS
 }
