@@ -90,8 +90,9 @@ fn orphans(launcher_pid: u32) -> Vec<String> {
         .collect()
 }
 
-/// The sim's and the autopilots' steady-state loops never call the system heap; iceoryx2's
-/// per-sample block comes from the fixed pool, which stays nearly empty. The MPC reports its own.
+/// No loop's steady state calls the system heap (the MPC with the default stage solver: its
+/// inputs, plans and output are written in place); iceoryx2's per-sample block comes from the
+/// fixed pool, which the 200 Hz loops keep nearly empty.
 fn assert_allocation_free(report: &serde_json::Value, what: &str) {
     for kind in ["sim", "autopilot"] {
         for l in report["loops"][kind].as_array().unwrap() {
@@ -108,7 +109,11 @@ fn assert_allocation_free(report: &serde_json::Value, what: &str) {
         }
     }
     for l in report["loops"]["mpc"].as_array().unwrap() {
-        assert!(l["steady_state_allocations"].is_u64(), "{what}: {l}");
+        assert_eq!(l["steady_state_allocations"], 0, "{what}: {l}");
+        assert!(
+            l["steady_state_pool_blocks"].as_u64().unwrap() > 0,
+            "{what}: {l}"
+        );
     }
 }
 

@@ -13,8 +13,8 @@
 //! does not plan (its fail-safe, counted). A restarted MPC (`--join-at-ns`) joins at the first
 //! release still ahead.
 
-use mpc::published::{path_sample, plan_from_sample};
-use mpc::{AltitudeLoopModel, FormationMpc};
+use mpc::published::{path_sample, plan_from_sample_into};
+use mpc::{AltitudeLoopModel, FormationMpc, MpcOutput, TimedPlan};
 use runtime::executor::{
     self, Clock, Cycle, CycleContext, NodeSpec, Overrun, ProcessNode, Release, Wake, Waking,
 };
@@ -49,6 +49,9 @@ pub struct MpcProcess<X: Transport> {
     newest: Vec<Option<VehicleStateSample>>,
     states: Vec<VehicleState>,
     stamps: Vec<Stamp>,
+    /// The cycle's output and the last plan received, kept so that a cycle makes no heap call.
+    out: MpcOutput,
+    received_plan: TimedPlan,
 }
 
 impl<X: Transport> MpcProcess<X> {
@@ -90,6 +93,8 @@ impl<X: Transport> MpcProcess<X> {
             newest: vec![None; n as usize],
             states: Vec::with_capacity(n as usize),
             stamps: Vec::with_capacity(n as usize),
+            out: MpcOutput::default(),
+            received_plan: TimedPlan::default(),
             instance: vehicle.unwrap_or(0),
             owned,
             mpc,
@@ -247,19 +252,22 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
             if let Some(p) = plan
                 && p.steps > 0
             {
+                plan_from_sample_into(&p, &mut self.received_plan);
                 self.mpc
-                    .set_published_plan(j, plan_from_sample(&p))
+                    .set_published_plan(j, &self.received_plan)
                     .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
             }
         }
         let started = now();
-        let out = self
-            .mpc
-            .step(self.timeline.time_s(m), &self.states)
+        self.mpc
+            .step_into(self.timeline.time_s(m), &self.states, &mut self.out)
             .map_err(|e| ProcessError::failed(format!("MPC cycle at tick {m}"))(e))?;
         let computed = now();
-        let (failures, iterations_max) = self.publish(cycle, m, &out, computed.since(started))?;
-        account.record_solves(out.solves.len() as u64, failures, iterations_max);
+        let out = std::mem::take(&mut self.out);
+        let published = self.publish(cycle, m, &out, computed.since(started));
+        self.out = out;
+        let (failures, iterations_max) = published?;
+        account.record_solves(self.out.solves.len() as u64, failures, iterations_max);
         let oldest = self
             .stamps
             .iter()

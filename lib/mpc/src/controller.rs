@@ -24,7 +24,8 @@ use crate::guidance::{
     MeasuredSpeeds, TimedPlan, command_from_plan, course_rate, horizontal_direction,
 };
 use crate::problem::{
-    AgentInput, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape, Tracking,
+    AgentInput, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape, Solution,
+    Tracking,
 };
 use nalgebra::{Vector2, Vector3};
 pub use shared::AltitudeLoopModel;
@@ -98,7 +99,7 @@ pub struct SolveRecord {
 }
 
 /// The result of one MPC cycle.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct MpcOutput {
     /// One command per aircraft this MPC plans for ([`FormationMpc::owned`], in that order), to
     /// take effect at `effective_time_s`.
@@ -133,6 +134,22 @@ pub struct FormationMpc {
     stopwatch: Option<fn() -> f64>,
     /// Every QP keeps its last stage form (benchmarks).
     keep_stage_forms: bool,
+    /// The cycle's working storage.
+    scratch: Scratch,
+}
+
+/// What a cycle works in, kept from cycle to cycle: once every vector has its length (after the
+/// first cycles), a cycle makes no heap call.
+#[derive(Debug, Default)]
+struct Scratch {
+    /// Every aircraft's state at the plan's start (position, velocity).
+    starts: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// One problem input per QP, rewritten in place.
+    inputs: Vec<ProblemInput>,
+    /// The plans of the cycle before, which every aircraft plans against (decentralized).
+    previous: Vec<Option<TimedPlan>>,
+    /// The last solve's answer; its plans trade storage with [`FormationMpc::plans`].
+    solution: Solution,
 }
 
 impl std::fmt::Debug for FormationMpc {
@@ -202,6 +219,7 @@ impl FormationMpc {
             last_commands: vec![None; n],
             stopwatch: None,
             keep_stage_forms: false,
+            scratch: Scratch::default(),
         })
     }
 
@@ -247,15 +265,18 @@ impl FormationMpc {
     }
 
     /// Takes aircraft `vehicle`'s latest published plan (from its own MPC): the moving constraint
-    /// and, for a wingman of that leader, the reference of the next cycle.
-    pub fn set_published_plan(&mut self, vehicle: usize, plan: TimedPlan) -> Result<(), MpcError> {
+    /// and, for a wingman of that leader, the reference of the next cycle. The plan is copied into the one held before (no heap call in the steady state).
+    pub fn set_published_plan(&mut self, vehicle: usize, plan: &TimedPlan) -> Result<(), MpcError> {
         if vehicle >= self.plans.len() {
             return Err(MpcError::NoSuchAircraft(vehicle));
         }
         if self.owned.contains(&vehicle) {
             return Err(MpcError::OwnAircraft(vehicle));
         }
-        self.plans[vehicle] = Some(plan);
+        match &mut self.plans[vehicle] {
+            Some(held) => held.clone_from(plan),
+            empty => *empty = Some(plan.clone()),
+        }
         Ok(())
     }
 
@@ -274,8 +295,22 @@ impl FormationMpc {
         &self.plans
     }
 
-    /// One MPC cycle at simulated time `time_s` with the aircraft's current states.
+    /// One MPC cycle at simulated time `time_s` with the aircraft's current states (the
+    /// workspace's `examples/solve_formation_qp.rs` runs one).
     pub fn step(&mut self, time_s: f64, states: &[VehicleState]) -> Result<MpcOutput, MpcError> {
+        let mut out = MpcOutput::default();
+        self.step_into(time_s, states, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`FormationMpc::step`] into `out`, whose vectors are reused: the cycle the MPC process
+    /// runs, which makes no heap call in its steady state. On an error `out` must not be read.
+    pub fn step_into(
+        &mut self,
+        time_s: f64,
+        states: &[VehicleState],
+        out: &mut MpcOutput,
+    ) -> Result<(), MpcError> {
         let n = self.scenario.vehicles.len();
         if states.len() != n {
             return Err(MpcError::VehicleCount {
@@ -286,53 +321,72 @@ impl FormationMpc {
         if let Some(i) = states.iter().position(|s| !s.is_finite()) {
             return Err(MpcError::BadState(i));
         }
+        // The working storage is taken out for the cycle, so that it can be written while the
+        // rest of the controller is read.
+        let mut scratch = std::mem::take(&mut self.scratch);
+        let result = self.cycle(time_s, states, &mut scratch, out);
+        self.scratch = scratch;
+        result
+    }
+
+    fn cycle(
+        &mut self,
+        time_s: f64,
+        states: &[VehicleState],
+        scratch: &mut Scratch,
+        out: &mut MpcOutput,
+    ) -> Result<(), MpcError> {
+        let n = self.scenario.vehicles.len();
         let t0 = time_s + self.scenario.mpc.compute_delay_s;
-        let starts: Vec<(Vector3<f64>, Vector3<f64>)> = (0..n)
-            .map(|i| self.predicted_start(i, &states[i], time_s, t0))
-            .collect();
-        let mut solves = Vec::new();
+        scratch.starts.clear();
+        for (i, state) in states.iter().enumerate() {
+            let start = self.predicted_start(i, state, time_s, t0);
+            scratch.starts.push(start);
+        }
+        out.solves.clear();
         match self.mode {
             MpcMode::Centralized => {
-                let agents: Vec<AgentInput> = (0..n)
-                    .map(|i| self.agent_input(i, t0, starts[i], true))
-                    .collect();
-                let leader_of = (0..n).map(|i| self.centralized_leader(i)).collect();
-                let input = self.problem_input(agents, vec![], t0);
-                let shape = ProblemShape {
-                    agents: n,
-                    leader_of,
-                    neighbours: 0,
-                    obstacles: self.scenario.obstacles.len(),
-                };
-                let record = self.solve_qp(0, shape, &input, t0, &(0..n).collect::<Vec<_>>())?;
-                solves.push(record);
+                scratch.inputs.resize_with(1, ProblemInput::default);
+                let input = &mut scratch.inputs[0];
+                input.agents.resize_with(n, empty_agent);
+                for (i, agent) in input.agents.iter_mut().enumerate() {
+                    self.fill_agent_input(agent, i, t0, scratch.starts[i], true, &self.plans);
+                }
+                input.neighbours.clear();
+                self.fill_environment(input, t0);
+                let record = self.solve_qp(0, input, &mut scratch.solution, t0, 0..n)?;
+                out.solves.push(record);
             }
             MpcMode::Decentralized => {
                 // Every aircraft plans against the others' plans of the previous cycle, as
                 // separate computers running at once would: decide all, then publish all.
-                let previous = self.plans.clone();
-                for (qp_index, i) in self.owned.clone().into_iter().enumerate() {
-                    let agent = self.agent_input_with(i, t0, starts[i], false, &previous);
-                    let neighbours = (0..n)
-                        .filter(|&j| j != i)
-                        .map(|j| self.published_path(j, t0, &starts[j], &previous))
-                        .collect();
-                    let input = self.problem_input(vec![agent], neighbours, t0);
-                    let shape = ProblemShape {
-                        agents: 1,
-                        leader_of: vec![None],
-                        neighbours: n - 1,
-                        obstacles: self.scenario.obstacles.len(),
-                    };
-                    solves.push(self.solve_qp(qp_index, shape, &input, t0, &[i])?);
+                scratch.previous.clone_from(&self.plans);
+                let previous = &scratch.previous;
+                scratch
+                    .inputs
+                    .resize_with(self.owned.len(), ProblemInput::default);
+                for qp_index in 0..self.owned.len() {
+                    let i = self.owned[qp_index];
+                    let input = &mut scratch.inputs[qp_index];
+                    input.agents.resize_with(1, empty_agent);
+                    let start = scratch.starts[i];
+                    self.fill_agent_input(&mut input.agents[0], i, t0, start, false, previous);
+                    input.neighbours.resize_with(n - 1, Vec::new);
+                    let others = (0..n).filter(|&j| j != i);
+                    for (path, j) in input.neighbours.iter_mut().zip(others) {
+                        self.published_path_into(j, t0, &scratch.starts[j], previous, path);
+                    }
+                    self.fill_environment(input, t0);
+                    let record =
+                        self.solve_qp(qp_index, input, &mut scratch.solution, t0, i..i + 1)?;
+                    out.solves.push(record);
                 }
             }
         }
         let g = self.scenario.aircraft.gravity_mps2;
-        let commands: Vec<GuidanceCommand> = self
-            .owned
-            .iter()
-            .map(|&i| match &self.plans[i] {
+        out.commands.clear();
+        for &i in &self.owned {
+            let command = match &self.plans[i] {
                 Some(plan) => {
                     let now = MeasuredSpeeds {
                         airspeed_mps: states[i].airspeed_mps,
@@ -350,30 +404,46 @@ impl FormationMpc {
                     states[i].course_rad,
                     states[i].altitude_m(),
                 ),
-            })
-            .collect();
-        for (&i, c) in self.owned.iter().zip(&commands) {
-            self.last_commands[i] = Some(*c);
+            };
+            self.last_commands[i] = Some(command);
+            out.commands.push(command);
         }
-        Ok(MpcOutput {
-            commands,
-            effective_time_s: t0,
-            solves,
-        })
+        out.effective_time_s = t0;
+        Ok(())
+    }
+
+    /// The fixed shape of this MPC's QPs (one for all, or one per aircraft).
+    fn shape(&self) -> ProblemShape {
+        let n = self.scenario.vehicles.len();
+        let obstacles = self.scenario.obstacles.len();
+        match self.mode {
+            MpcMode::Centralized => ProblemShape {
+                agents: n,
+                leader_of: (0..n).map(|i| self.centralized_leader(i)).collect(),
+                neighbours: 0,
+                obstacles,
+            },
+            MpcMode::Decentralized => ProblemShape {
+                agents: 1,
+                leader_of: vec![None],
+                neighbours: n - 1,
+                obstacles,
+            },
+        }
     }
 
     /// Builds the QP on first use, solves it, and stores the plans of `vehicles` on success.
     fn solve_qp(
         &mut self,
         qp_index: usize,
-        shape: ProblemShape,
         input: &ProblemInput,
+        solution: &mut Solution,
         t0: f64,
-        vehicles: &[usize],
+        vehicles: std::ops::Range<usize>,
     ) -> Result<SolveRecord, MpcError> {
         if self.qps[qp_index].is_none() {
-            let mut qp =
-                FormationQp::new(self.config.clone(), shape, input).map_err(MpcError::Build)?;
+            let mut qp = FormationQp::new(self.config.clone(), self.shape(), input)
+                .map_err(MpcError::Build)?;
             if let Some(now_s) = self.stopwatch {
                 qp.set_stopwatch(now_s);
             }
@@ -383,14 +453,24 @@ impl FormationMpc {
             self.qps[qp_index] = Some(qp);
         }
         let qp = self.qps[qp_index].as_mut().expect("built above");
-        match qp.solve(input) {
-            Ok(solution) => {
-                for (plan, &i) in solution.plans.into_iter().zip(vehicles) {
-                    self.plans[i] = Some(TimedPlan {
-                        start_time_s: t0,
-                        step_s: self.config.step_s,
-                        plan,
-                    });
+        match qp.solve_into(input, solution) {
+            Ok(()) => {
+                for (plan, i) in solution.plans.iter_mut().zip(vehicles) {
+                    // The new plan and the old one trade storage: nothing is copied.
+                    match &mut self.plans[i] {
+                        Some(held) => {
+                            held.start_time_s = t0;
+                            held.step_s = self.config.step_s;
+                            std::mem::swap(&mut held.plan, plan);
+                        }
+                        empty => {
+                            *empty = Some(TimedPlan {
+                                start_time_s: t0,
+                                step_s: self.config.step_s,
+                                plan: std::mem::take(plan),
+                            });
+                        }
+                    }
                 }
                 Ok(SolveRecord {
                     solved: true,
@@ -442,77 +522,72 @@ impl FormationMpc {
         (1..=self.config.horizon).map(move |k| t0 + self.config.step_s * k as f64)
     }
 
-    /// A path for aircraft `j` at steps 1..=Np: its published plan, or straight on from its
-    /// start if it has none yet.
-    fn published_path(
+    /// Into `path`: a path for aircraft `j` at steps 1..=Np, its published plan, or straight on
+    /// from its start if it has none yet.
+    fn published_path_into(
         &self,
         j: usize,
         t0: f64,
         start: &(Vector3<f64>, Vector3<f64>),
         plans: &[Option<TimedPlan>],
-    ) -> Vec<Vector3<f64>> {
+        path: &mut Vec<Vector3<f64>>,
+    ) {
         match &plans[j] {
-            Some(p) => p.positions_from(t0, self.config.step_s, self.config.horizon),
-            None => self
-                .step_times(t0)
-                .map(|t| start.0 + start.1 * (t - t0))
-                .collect(),
+            Some(p) => p.positions_into(t0, self.config.step_s, self.config.horizon, path),
+            None => {
+                path.clear();
+                path.extend(self.step_times(t0).map(|t| start.0 + start.1 * (t - t0)));
+            }
         }
     }
 
-    fn agent_input(
+    /// Aircraft `i`'s input to its QP, written into `agent`.
+    fn fill_agent_input(
         &self,
-        i: usize,
-        t0: f64,
-        start: (Vector3<f64>, Vector3<f64>),
-        centralized: bool,
-    ) -> AgentInput {
-        self.agent_input_with(i, t0, start, centralized, &self.plans)
-    }
-
-    fn agent_input_with(
-        &self,
+        agent: &mut AgentInput,
         i: usize,
         t0: f64,
         start: (Vector3<f64>, Vector3<f64>),
         centralized: bool,
         plans: &[Option<TimedPlan>],
-    ) -> AgentInput {
+    ) {
         let (np, dt) = (self.config.horizon, self.config.step_s);
-        let (linearisation_positions, linearisation_directions) = match &plans[i] {
-            Some(p) => (p.positions_from(t0, dt, np), p.directions_from(t0, dt, np)),
+        match &plans[i] {
+            Some(p) => {
+                p.positions_into(t0, dt, np, &mut agent.linearisation_positions);
+                p.directions_into(t0, dt, np, &mut agent.linearisation_directions);
+            }
             None => {
                 let d = horizontal_direction(&start.1);
-                (
-                    self.step_times(t0)
-                        .map(|t| start.0 + start.1 * (t - t0))
-                        .collect(),
-                    vec![d; np + 1],
-                )
+                agent.linearisation_positions.clear();
+                agent
+                    .linearisation_positions
+                    .extend(self.step_times(t0).map(|t| start.0 + start.1 * (t - t0)));
+                agent.linearisation_directions.clear();
+                agent
+                    .linearisation_directions
+                    .extend(std::iter::repeat_n(d, np + 1));
             }
-        };
-        let tracking = self.tracking(i, t0, centralized, plans);
-        AgentInput {
-            position_ned_m: start.0,
-            velocity_ned_mps: start.1,
-            tracking,
-            linearisation_positions,
-            linearisation_directions,
-            altitude_command_in_force_m: self.last_commands[i].map_or(-start.0.z, |c| c.altitude_m),
-            altitude_loop_integral: None,
         }
+        self.fill_tracking(&mut agent.tracking, i, t0, centralized, plans);
+        agent.position_ned_m = start.0;
+        agent.velocity_ned_mps = start.1;
+        agent.altitude_command_in_force_m =
+            self.last_commands[i].map_or(-start.0.z, |c| c.altitude_m);
+        agent.altitude_loop_integral = None;
     }
 
-    /// What aircraft `i` tracks over the horizon starting at `t0`.
-    fn tracking(
+    /// What aircraft `i` tracks over the horizon starting at `t0`, written into `tracking` (its
+    /// kind replaced only if it changes, which it does not from cycle to cycle).
+    fn fill_tracking(
         &self,
+        tracking: &mut Tracking,
         i: usize,
         t0: f64,
         centralized: bool,
         plans: &[Option<TimedPlan>],
-    ) -> Tracking {
+    ) {
         let route = &self.scenario.route;
-        let times: Vec<f64> = self.step_times(t0).collect();
         let slot = |t: f64| self.scenario.slots_at(t)[i];
         let leader_follower = self.scenario.formation.architecture == Architecture::LeaderFollower;
         if leader_follower && i != 0 {
@@ -528,83 +603,124 @@ impl FormationMpc {
                     (r.course_rad, r.course_rate_rps)
                 }
             };
-            let offsets: Vec<Vector3<f64>> = times
-                .iter()
-                .map(|&t| slot_to_ned(&slot(t), heading_and_rate(t).0))
-                .collect();
-            let offset_rates: Vec<Vector3<f64>> = times
-                .iter()
-                .map(|&t| {
-                    let (chi, rate) = heading_and_rate(t);
-                    rotated_offset_rate(&slot(t), chi, rate)
-                })
-                .collect();
+            let offset = |t: f64| slot_to_ned(&slot(t), heading_and_rate(t).0);
+            let offset_rate = |t: f64| {
+                let (chi, rate) = heading_and_rate(t);
+                rotated_offset_rate(&slot(t), chi, rate)
+            };
             if centralized {
-                return Tracking::Relative {
-                    leader: 0,
+                if !matches!(tracking, Tracking::Relative { .. }) {
+                    *tracking = Tracking::Relative {
+                        leader: 0,
+                        offsets: Vec::new(),
+                        offset_rates: Vec::new(),
+                    };
+                }
+                if let Tracking::Relative {
+                    leader,
                     offsets,
                     offset_rates,
-                };
+                } = tracking
+                {
+                    *leader = 0;
+                    offsets.clear();
+                    offsets.extend(self.step_times(t0).map(offset));
+                    offset_rates.clear();
+                    offset_rates.extend(self.step_times(t0).map(offset_rate));
+                }
+                return;
             }
-            let (positions, velocities) = times
-                .iter()
-                .zip(offsets.iter().zip(&offset_rates))
-                .map(|(&t, (o, o_rate))| match leader_plan {
+            let (positions, velocities) = absolute(tracking);
+            for t in self.step_times(t0) {
+                let (o, o_rate) = (offset(t), offset_rate(t));
+                let (p, v) = match leader_plan {
                     Some(p) => (p.position_at(t) + o, p.velocity_at(t) + o_rate),
                     None => {
                         let r = route.at_time(t);
                         (r.position_ned_m + o, r.velocity_ned_mps + o_rate)
                     }
-                })
-                .unzip();
-            return Tracking::Absolute {
-                positions,
-                velocities,
-            };
+                };
+                positions.push(p);
+                velocities.push(v);
+            }
+            return;
         }
         // The leader, or any aircraft of a virtual structure: the route's point (the virtual
         // point) plus the slot turned with the route's heading.
-        let (positions, velocities) = times
-            .iter()
-            .map(|&t| {
-                let r = route.at_time(t);
-                let o = slot(t);
-                (
-                    r.position_ned_m + slot_to_ned(&o, r.course_rad),
-                    r.velocity_ned_mps + rotated_offset_rate(&o, r.course_rad, r.course_rate_rps),
-                )
-            })
-            .unzip();
+        let (positions, velocities) = absolute(tracking);
+        for t in self.step_times(t0) {
+            let r = route.at_time(t);
+            let o = slot(t);
+            positions.push(r.position_ned_m + slot_to_ned(&o, r.course_rad));
+            velocities.push(
+                r.velocity_ned_mps + rotated_offset_rate(&o, r.course_rad, r.course_rate_rps),
+            );
+        }
+    }
+
+    /// The obstacles over the horizon and the steady wind, written into `input`.
+    fn fill_environment(&self, input: &mut ProblemInput, t0: f64) {
+        let obstacles = &self.scenario.obstacles;
+        input
+            .obstacles
+            .resize_with(obstacles.len(), || ObstacleInput {
+                centers_ne_m: Vec::new(),
+                radius_m: 0.0,
+                top_altitude_m: None,
+            });
+        for (into, o) in input.obstacles.iter_mut().zip(obstacles) {
+            into.centers_ne_m.clear();
+            into.centers_ne_m
+                .extend(self.step_times(t0).map(|t| o.center_at(t)));
+            into.radius_m = o.radius_m;
+            into.top_altitude_m = o.top_altitude_m;
+        }
+        input.wind_ned_mps = self.scenario.wind.steady_ned_mps;
+    }
+}
+
+/// An aircraft's input before its first cycle (every vector empty).
+fn empty_agent() -> AgentInput {
+    AgentInput {
+        position_ned_m: Vector3::zeros(),
+        velocity_ned_mps: Vector3::zeros(),
+        tracking: Tracking::Absolute {
+            positions: Vec::new(),
+            velocities: Vec::new(),
+        },
+        linearisation_positions: Vec::new(),
+        linearisation_directions: Vec::new(),
+        altitude_command_in_force_m: 0.0,
+        altitude_loop_integral: None,
+    }
+}
+
+/// `tracking` as absolute references, emptied: its vectors kept if it was absolute already.
+fn absolute(tracking: &mut Tracking) -> (&mut Vec<Vector3<f64>>, &mut Vec<Vector3<f64>>) {
+    if let Tracking::Relative {
+        offsets,
+        offset_rates,
+        ..
+    } = tracking
+    {
+        *tracking = Tracking::Absolute {
+            positions: std::mem::take(offsets),
+            velocities: std::mem::take(offset_rates),
+        };
+    }
+    match tracking {
         Tracking::Absolute {
             positions,
             velocities,
         }
-    }
-
-    fn problem_input(
-        &self,
-        agents: Vec<AgentInput>,
-        neighbours: Vec<Vec<Vector3<f64>>>,
-        t0: f64,
-    ) -> ProblemInput {
-        let obstacles = self
-            .scenario
-            .obstacles
-            .iter()
-            .map(|o| ObstacleInput {
-                centers_ne_m: self
-                    .step_times(t0)
-                    .map(|t| o.center_at(t))
-                    .collect::<Vec<Vector2<f64>>>(),
-                radius_m: o.radius_m,
-                top_altitude_m: o.top_altitude_m,
-            })
-            .collect();
-        ProblemInput {
-            agents,
-            neighbours,
-            obstacles,
-            wind_ned_mps: self.scenario.wind.steady_ned_mps,
+        | Tracking::Relative {
+            offsets: positions,
+            offset_rates: velocities,
+            ..
+        } => {
+            positions.clear();
+            velocities.clear();
+            (positions, velocities)
         }
     }
 }
@@ -895,7 +1011,7 @@ radius_m = 1000.0
             for (i, mpc) in each.iter_mut().enumerate() {
                 for (j, plan) in published.iter().enumerate() {
                     if i != j {
-                        mpc.set_published_plan(j, plan.clone()).unwrap();
+                        mpc.set_published_plan(j, plan).unwrap();
                     }
                 }
             }
@@ -909,7 +1025,7 @@ radius_m = 1000.0
             );
         }
         assert_eq!(
-            each[0].set_published_plan(0, all.plans()[0].clone().unwrap()),
+            each[0].set_published_plan(0, all.plans()[0].as_ref().unwrap()),
             Err(MpcError::OwnAircraft(0))
         );
         scenario.mpc.mode = MpcMode::Centralized;

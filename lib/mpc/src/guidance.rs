@@ -28,7 +28,7 @@ use nalgebra::{Vector2, Vector3};
 use shared::GuidanceCommand;
 
 /// A plan with the time of its step 0.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq, Default)]
 pub struct TimedPlan {
     /// Simulated time of step 0 (s).
     pub start_time_s: f64,
@@ -36,6 +36,23 @@ pub struct TimedPlan {
     pub step_s: f64,
     /// The trajectory.
     pub plan: AgentPlan,
+}
+
+impl Clone for TimedPlan {
+    fn clone(&self) -> Self {
+        Self {
+            start_time_s: self.start_time_s,
+            step_s: self.step_s,
+            plan: self.plan.clone(),
+        }
+    }
+
+    /// Into the vectors already there: the MPC's steady state copies plans without the heap.
+    fn clone_from(&mut self, source: &Self) {
+        self.start_time_s = source.start_time_s;
+        self.step_s = source.step_s;
+        self.plan.clone_from(&source.plan);
+    }
 }
 
 impl TimedPlan {
@@ -120,18 +137,20 @@ impl TimedPlan {
         self.plan.accelerations_ned_mps2[self.locate(t_s).0]
     }
 
-    /// Positions at `t0 + k dt` for k = 1..=n: this plan carried to a new cycle.
-    pub fn positions_from(&self, t0_s: f64, dt_s: f64, n: usize) -> Vec<Vector3<f64>> {
-        (1..=n)
-            .map(|k| self.position_at(t0_s + dt_s * k as f64))
-            .collect()
+    /// Positions at `t0 + k dt` for k = 1..=n, into `out` (its contents replaced): this plan
+    /// carried to a new cycle.
+    pub fn positions_into(&self, t0_s: f64, dt_s: f64, n: usize, out: &mut Vec<Vector3<f64>>) {
+        out.clear();
+        out.extend((1..=n).map(|k| self.position_at(t0_s + dt_s * k as f64)));
     }
 
-    /// Horizontal directions of travel (unit) at `t0 + k dt` for k = 0..=n.
-    pub fn directions_from(&self, t0_s: f64, dt_s: f64, n: usize) -> Vec<Vector2<f64>> {
-        (0..=n)
-            .map(|k| horizontal_direction(&self.velocity_at(t0_s + dt_s * k as f64)))
-            .collect()
+    /// Horizontal directions of travel (unit) at `t0 + k dt` for k = 0..=n, into `out` (its
+    /// contents replaced).
+    pub fn directions_into(&self, t0_s: f64, dt_s: f64, n: usize, out: &mut Vec<Vector2<f64>>) {
+        out.clear();
+        out.extend(
+            (0..=n).map(|k| horizontal_direction(&self.velocity_at(t0_s + dt_s * k as f64))),
+        );
     }
 }
 

@@ -95,7 +95,7 @@ pub struct ObstacleInput {
 }
 
 /// Everything that changes from cycle to cycle.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct ProblemInput {
     /// The QP's aircraft.
     pub agents: Vec<AgentInput>,
@@ -121,7 +121,7 @@ pub struct ProblemShape {
 }
 
 /// One aircraft's plan: the guidance model's trajectory from the start state.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, PartialEq, Default)]
 pub struct AgentPlan {
     /// Positions at steps 0..=Np, NED (m); step 0 is the start state.
     pub positions_ned_m: Vec<Vector3<f64>>,
@@ -136,8 +136,44 @@ pub struct AgentPlan {
     pub altitude_loop_integrals: Vec<f64>,
 }
 
+impl Clone for AgentPlan {
+    fn clone(&self) -> Self {
+        Self {
+            positions_ned_m: self.positions_ned_m.clone(),
+            velocities_ned_mps: self.velocities_ned_mps.clone(),
+            accelerations_ned_mps2: self.accelerations_ned_mps2.clone(),
+            altitude_commands_m: self.altitude_commands_m.clone(),
+            altitude_loop_integrals: self.altitude_loop_integrals.clone(),
+        }
+    }
+
+    /// Into the vectors already there (no heap call once they have the plan's length).
+    fn clone_from(&mut self, source: &Self) {
+        self.positions_ned_m.clone_from(&source.positions_ned_m);
+        self.velocities_ned_mps
+            .clone_from(&source.velocities_ned_mps);
+        self.accelerations_ned_mps2
+            .clone_from(&source.accelerations_ned_mps2);
+        self.altitude_commands_m
+            .clone_from(&source.altitude_commands_m);
+        self.altitude_loop_integrals
+            .clone_from(&source.altitude_loop_integrals);
+    }
+}
+
+impl AgentPlan {
+    /// Every vector emptied, its storage kept.
+    fn clear(&mut self) {
+        self.positions_ned_m.clear();
+        self.velocities_ned_mps.clear();
+        self.accelerations_ned_mps2.clear();
+        self.altitude_commands_m.clear();
+        self.altitude_loop_integrals.clear();
+    }
+}
+
 /// The outcome of one solve.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Solution {
     /// One plan per agent.
     pub plans: Vec<AgentPlan>,
@@ -986,7 +1022,23 @@ impl FormationQp {
 
     /// Updates the data in place for `input` and solves.
     pub fn solve(&mut self, input: &ProblemInput) -> Result<Solution, ProblemError> {
+        let mut solution = Solution::default();
+        self.solve_into(input, &mut solution)?;
+        Ok(solution)
+    }
+
+    /// [`FormationQp::solve`] into `out`, whose plans' storage is reused: with the stage solver
+    /// and `out` kept from cycle to cycle, a solve makes no heap call. On an error `out` is left
+    /// as it was or partly written, and must not be read.
+    pub fn solve_into(
+        &mut self,
+        input: &ProblemInput,
+        out: &mut Solution,
+    ) -> Result<(), ProblemError> {
         self.check_input(input)?;
+        out.plans.truncate(input.agents.len());
+        out.plans
+            .resize_with(input.agents.len(), AgentPlan::default);
         if let Some(solver) = self.stage_solver.as_mut() {
             let form = &self.form;
             let started = self.stopwatch.map(|now| now());
@@ -1002,10 +1054,11 @@ impl FormationQp {
                 }
                 source => ProblemError::Stage { source },
             })?;
-            let (plans, max_slack_m, max_state_slack) = form.plans(
+            let (max_slack_m, max_state_slack) = form.plans_into(
                 input,
                 |k| solver.stage_variables(k),
                 |k| solver.stage_slacks(k),
+                &mut out.plans,
             );
             let solver_time_s = match (started, self.stopwatch) {
                 (Some(t0), Some(now)) => now() - t0,
@@ -1014,15 +1067,13 @@ impl FormationQp {
             if self.keep_stage {
                 self.last_stage = Some(sqp.clone());
             }
-            return Ok(Solution {
-                plans,
-                status: SolverStatus::Solved,
-                iterations: summary.iterations,
-                max_slack_m,
-                max_state_slack,
-                objective: summary.objective,
-                solver_time_s,
-            });
+            out.status = SolverStatus::Solved;
+            out.iterations = summary.iterations;
+            out.max_slack_m = max_slack_m;
+            out.max_state_slack = max_state_slack;
+            out.objective = summary.objective;
+            out.solver_time_s = solver_time_s;
+            return Ok(());
         }
         self.assemble(input);
         if self.keep_stage {
@@ -1051,73 +1102,59 @@ impl FormationQp {
         }
         let x = &sol.x;
         let np = self.config.horizon;
-        let plans = input
-            .agents
-            .iter()
-            .enumerate()
-            .map(|(a, ag)| {
-                let mut positions_ned_m = vec![ag.position_ned_m];
-                let mut velocities_ned_mps = vec![ag.velocity_ned_mps];
-                for k in 1..=np {
-                    positions_ned_m.push(Vector3::from_fn(|c, _| x[self.state_var(a, k, c)]));
-                    velocities_ned_mps
-                        .push(Vector3::from_fn(|c, _| x[self.state_var(a, k, 3 + c)]));
+        let (a1, a2) = altitude_loop_coefficients(
+            self.config.altitude_loop_natural_frequency_rps,
+            self.config.altitude_loop_damping,
+        );
+        for ((a, ag), plan) in input.agents.iter().enumerate().zip(out.plans.iter_mut()) {
+            plan.clear();
+            plan.positions_ned_m.push(ag.position_ned_m);
+            plan.velocities_ned_mps.push(ag.velocity_ned_mps);
+            for k in 1..=np {
+                plan.positions_ned_m
+                    .push(Vector3::from_fn(|c, _| x[self.state_var(a, k, c)]));
+                plan.velocities_ned_mps
+                    .push(Vector3::from_fn(|c, _| x[self.state_var(a, k, 3 + c)]));
+            }
+            let z_cmd = |k: usize| x[self.input_var(a, k.min(np - 1), 2)];
+            let xi = |k: usize| {
+                if k == 0 {
+                    self.vertical_start(ag).1
+                } else {
+                    x[self.state_var(a, k, 5)]
                 }
-                let (a1, a2) = altitude_loop_coefficients(
-                    self.config.altitude_loop_natural_frequency_rps,
-                    self.config.altitude_loop_damping,
-                );
-                let z_cmd = |k: usize| x[self.input_var(a, k.min(np - 1), 2)];
-                let xi = |k: usize| {
-                    if k == 0 {
-                        self.vertical_start(ag).1
-                    } else {
-                        x[self.state_var(a, k, 5)]
-                    }
-                };
-                // The vertical velocity slot holds the integral state in the QP; the plan gets the
-                // climb rate it implies.
-                for k in 0..=np {
-                    let z = positions_ned_m[k].z;
-                    velocities_ned_mps[k].z = a1 * (z_cmd(k) - z) + a2 * xi(k);
-                }
-                let altitude_commands_m: Vec<f64> = (0..np).map(|k| -z_cmd(k)).collect();
-                let altitude_loop_integrals: Vec<f64> = (0..=np).map(xi).collect();
-                let accelerations_ned_mps2 = (0..np)
-                    .map(|k| {
-                        let vertical = (velocities_ned_mps[k + 1].z - velocities_ned_mps[k].z)
-                            / self.config.step_s;
-                        Vector3::new(
-                            x[self.input_var(a, k, 0)],
-                            x[self.input_var(a, k, 1)],
-                            vertical,
-                        )
-                    })
-                    .collect();
-                AgentPlan {
-                    positions_ned_m,
-                    velocities_ned_mps,
-                    accelerations_ned_mps2,
-                    altitude_commands_m,
-                    altitude_loop_integrals,
-                }
-            })
-            .collect();
+            };
+            // The vertical velocity slot holds the integral state in the QP; the plan gets the
+            // climb rate it implies.
+            for k in 0..=np {
+                let z = plan.positions_ned_m[k].z;
+                plan.velocities_ned_mps[k].z = a1 * (z_cmd(k) - z) + a2 * xi(k);
+            }
+            plan.altitude_commands_m.extend((0..np).map(|k| -z_cmd(k)));
+            plan.altitude_loop_integrals.extend((0..=np).map(xi));
+            let velocities = &plan.velocities_ned_mps;
+            plan.accelerations_ned_mps2.extend((0..np).map(|k| {
+                let vertical = (velocities[k + 1].z - velocities[k].z) / self.config.step_s;
+                Vector3::new(
+                    x[self.input_var(a, k, 0)],
+                    x[self.input_var(a, k, 1)],
+                    vertical,
+                )
+            }));
+        }
         let state_slacks = self.n_vars - self.shape.agents * np;
         let max_slack_m = x[self.slack_base()..state_slacks]
             .iter()
             .cloned()
             .fold(0.0, f64::max);
         let max_state_slack = x[state_slacks..].iter().cloned().fold(0.0, f64::max);
-        Ok(Solution {
-            plans,
-            status,
-            iterations: sol.iterations,
-            max_slack_m,
-            max_state_slack,
-            objective: sol.obj_val,
-            solver_time_s: sol.solve_time,
-        })
+        out.status = status;
+        out.iterations = sol.iterations;
+        out.max_slack_m = max_slack_m;
+        out.max_state_slack = max_state_slack;
+        out.objective = sol.obj_val;
+        out.solver_time_s = sol.solve_time;
+        Ok(())
     }
 }
 

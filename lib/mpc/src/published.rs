@@ -3,7 +3,6 @@
 //! exactly the plan its neighbour computed.
 
 use crate::guidance::TimedPlan;
-use crate::problem::AgentPlan;
 use nalgebra::Vector3;
 use shared::samples::{PATH_CAPACITY, PredictedPathSample, Stamp};
 use thiserror::Error;
@@ -63,32 +62,40 @@ pub fn path_sample(
 
 /// The plan a (validated) sample carries.
 pub fn plan_from_sample(s: &PredictedPathSample) -> TimedPlan {
+    let mut plan = TimedPlan::default();
+    plan_from_sample_into(s, &mut plan);
+    plan
+}
+
+/// [`plan_from_sample`] into `plan`, its storage reused: no heap call once it has held a plan
+/// this long (the MPC process's steady state).
+pub fn plan_from_sample_into(s: &PredictedPathSample, plan: &mut TimedPlan) {
     let n = (s.steps as usize).min(PATH_CAPACITY);
-    TimedPlan {
-        start_time_s: s.start_time_s,
-        step_s: s.step_s,
-        plan: AgentPlan {
-            positions_ned_m: s.positions_ned_m[..=n]
-                .iter()
-                .map(|&v| Vector3::from(v))
-                .collect(),
-            velocities_ned_mps: s.velocities_ned_mps[..=n]
-                .iter()
-                .map(|&v| Vector3::from(v))
-                .collect(),
-            accelerations_ned_mps2: s.accelerations_ned_mps2[..n]
-                .iter()
-                .map(|&v| Vector3::from(v))
-                .collect(),
-            altitude_commands_m: s.altitude_commands_m[..n].to_vec(),
-            altitude_loop_integrals: s.altitude_loop_integrals[..=n].to_vec(),
-        },
-    }
+    plan.start_time_s = s.start_time_s;
+    plan.step_s = s.step_s;
+    let p = &mut plan.plan;
+    let vectors = |from: &[_], to: &mut Vec<Vector3<f64>>| {
+        to.clear();
+        to.extend(from.iter().map(|&v| Vector3::from(v)));
+    };
+    vectors(&s.positions_ned_m[..=n], &mut p.positions_ned_m);
+    vectors(&s.velocities_ned_mps[..=n], &mut p.velocities_ned_mps);
+    vectors(
+        &s.accelerations_ned_mps2[..n],
+        &mut p.accelerations_ned_mps2,
+    );
+    p.altitude_commands_m.clear();
+    p.altitude_commands_m
+        .extend_from_slice(&s.altitude_commands_m[..n]);
+    p.altitude_loop_integrals.clear();
+    p.altitude_loop_integrals
+        .extend_from_slice(&s.altitude_loop_integrals[..=n]);
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::problem::AgentPlan;
 
     fn plan(steps: usize) -> TimedPlan {
         let v = |k: usize| Vector3::new(k as f64 * 0.1, -(k as f64) / 3.0, 1e-300 * k as f64);
@@ -113,6 +120,13 @@ mod tests {
             assert_eq!(s.validate(3), Ok(()));
             assert_eq!(plan_from_sample(&s), p);
         }
+        // Into a plan that held a longer one: the same plan, the storage kept.
+        let mut into = plan(PATH_CAPACITY);
+        let capacity = into.plan.positions_ned_m.capacity();
+        let p = plan(20);
+        plan_from_sample_into(&path_sample(Stamp::default(), 1, &p).unwrap(), &mut into);
+        assert_eq!(into, p);
+        assert_eq!(into.plan.positions_ned_m.capacity(), capacity);
     }
 
     #[test]

@@ -417,60 +417,55 @@ impl StageForm {
     }
 
     /// Every aircraft's plan from the solved stage variables (`stage(k)`) and slacks
-    /// (`slacks(k)`), with the largest separation or obstacle slack (m) and the largest state
-    /// slack: what [`FormationQp::solve`](super::FormationQp::solve) reports.
-    pub fn plans<'a>(
+    /// (`slacks(k)`), written into `plans` (one per agent, their storage reused), with the
+    /// largest separation or obstacle slack (m) and the largest state slack: what
+    /// [`FormationQp::solve`](super::FormationQp::solve) reports.
+    pub fn plans_into<'a>(
         &self,
         input: &ProblemInput,
         stage: impl Fn(usize) -> &'a [f64],
         slacks: impl Fn(usize) -> &'a [f64],
-    ) -> (Vec<AgentPlan>, f64, f64) {
+        plans: &mut [AgentPlan],
+    ) -> (f64, f64) {
         let cfg = &self.config;
         let (np, dt) = (cfg.horizon, cfg.step_s);
         let (a1, a2) = altitude_loop_coefficients(
             cfg.altitude_loop_natural_frequency_rps,
             cfg.altitude_loop_damping,
         );
-        let plans = input
-            .agents
-            .iter()
-            .enumerate()
-            .map(|(a, ag)| {
-                let (_, xi0) = vertical_start(cfg, ag);
-                let state = |k: usize, c: usize| stage(k)[self.x(k, a, c)];
-                let command = |k: usize| {
-                    let k = k.min(np - 1);
-                    stage(k)[self.input(k, a, 2)]
-                };
-                let xi = |k: usize| if k == 0 { xi0 } else { state(k, XI) };
-                let mut positions_ned_m = vec![ag.position_ned_m];
-                let mut velocities_ned_mps = vec![ag.velocity_ned_mps];
-                for k in 1..=np {
-                    positions_ned_m.push(Vector3::from_fn(|c, _| state(k, c)));
-                    velocities_ned_mps.push(Vector3::new(state(k, 3), state(k, 4), 0.0));
-                }
-                // The plan's climb rate is the one the altitude loop gives under the command.
-                for (k, v) in velocities_ned_mps.iter_mut().enumerate() {
-                    v.z = a1 * (command(k) - positions_ned_m[k].z) + a2 * xi(k);
-                }
-                let accelerations_ned_mps2 = (0..np)
-                    .map(|k| {
-                        Vector3::new(
-                            stage(k)[self.input(k, a, 0)],
-                            stage(k)[self.input(k, a, 1)],
-                            (velocities_ned_mps[k + 1].z - velocities_ned_mps[k].z) / dt,
-                        )
-                    })
-                    .collect();
-                AgentPlan {
-                    positions_ned_m,
-                    velocities_ned_mps,
-                    accelerations_ned_mps2,
-                    altitude_commands_m: (0..np).map(|k| -command(k)).collect(),
-                    altitude_loop_integrals: (0..=np).map(xi).collect(),
-                }
-            })
-            .collect();
+        for ((a, ag), plan) in input.agents.iter().enumerate().zip(plans.iter_mut()) {
+            let (_, xi0) = vertical_start(cfg, ag);
+            let state = |k: usize, c: usize| stage(k)[self.x(k, a, c)];
+            let command = |k: usize| {
+                let k = k.min(np - 1);
+                stage(k)[self.input(k, a, 2)]
+            };
+            let xi = |k: usize| if k == 0 { xi0 } else { state(k, XI) };
+            plan.clear();
+            plan.positions_ned_m.push(ag.position_ned_m);
+            plan.velocities_ned_mps.push(ag.velocity_ned_mps);
+            for k in 1..=np {
+                plan.positions_ned_m
+                    .push(Vector3::from_fn(|c, _| state(k, c)));
+                plan.velocities_ned_mps
+                    .push(Vector3::new(state(k, 3), state(k, 4), 0.0));
+            }
+            // The plan's climb rate is the one the altitude loop gives under the command.
+            for (k, v) in plan.velocities_ned_mps.iter_mut().enumerate() {
+                v.z = a1 * (command(k) - plan.positions_ned_m[k].z) + a2 * xi(k);
+            }
+            let velocities = &plan.velocities_ned_mps;
+            plan.accelerations_ned_mps2.extend((0..np).map(|k| {
+                Vector3::new(
+                    stage(k)[self.input(k, a, 0)],
+                    stage(k)[self.input(k, a, 1)],
+                    (velocities[k + 1].z - velocities[k].z) / dt,
+                )
+            }));
+            plan.altitude_commands_m
+                .extend((0..np).map(|k| -command(k)));
+            plan.altitude_loop_integrals.extend((0..=np).map(xi));
+        }
         let agents = self.shape.agents;
         let (mut keep_out, mut state) = (0.0f64, 0.0f64);
         for k in 1..=np {
@@ -482,7 +477,7 @@ impl StageForm {
                 }
             }
         }
-        (plans, keep_out, state)
+        (keep_out, state)
     }
 
     /// Aircraft `a`'s horizontal input over step 0 (north, east; m/s^2).
