@@ -183,6 +183,8 @@ pub struct LoopReport {
     pub poll_us: Distribution,
     /// All its polling over the time its cycles spanned: the share of a core it spent polling.
     pub poll_core_share: f64,
+    /// How long a cycle took to publish its outputs (us; part of its execution time).
+    pub publish_us: Distribution,
 }
 
 /// The loops of a stack run, by kind.
@@ -297,6 +299,7 @@ pub fn add_stack(
             failsafe_cycles: s.failsafe_cycles,
             wake_us: Distribution::of(&s.wake),
             poll_us: Distribution::of(&s.poll),
+            publish_us: Distribution::of(&s.publish),
             poll_core_share: poll_core_share(s),
         };
         for (total, c) in ipc.iter_mut().zip(&s.ipc) {

@@ -110,14 +110,17 @@ impl<X: Transport> Autopilot1<X> {
             k,
             sample.stamp.published,
         );
+        let publishing = now();
         self.actuator_out
             .publish(ActuatorSample::new(stamp, vehicle, &actuators))?;
+        let finish = now();
+        account.record_publish(finish.since(publishing));
         Ok(Answered {
             tick: k,
             times: CycleTimes {
                 release: clock.reported_release(sample.stamp.published, started),
                 start: started,
-                finish: now(),
+                finish,
                 sim_time: sample.stamp.sim_time,
                 input_age_ns: Some(started.since(sample.stamp.published)),
             },

@@ -4,7 +4,8 @@
 use crate::ipc::{self, PingPong, Transport};
 use crate::plant::{self, StepCost};
 use crate::qp::{self, QpCase, SolverRun};
-use crate::stack_runs::{self, StackRun};
+use crate::stack_runs::{self, Deployment, StackRun};
+use crate::wakeup::{self, WakeupProbe};
 use mpc::LINEAR_SOLVERS;
 use runtime::process::{ClockArg, ModeArg};
 use serde::Serialize;
@@ -49,6 +50,7 @@ struct Sizes {
     plant_steps: u64,
     realtime_s: f64,
     lockstep_s: f64,
+    wakeups: u64,
 }
 
 impl SuiteMode {
@@ -60,6 +62,7 @@ impl SuiteMode {
                 plant_steps: 200_000,
                 realtime_s: 10.0,
                 lockstep_s: 10.0,
+                wakeups: 400,
             },
             SuiteMode::Full => Sizes {
                 round_trips: 1_000_000,
@@ -67,6 +70,7 @@ impl SuiteMode {
                 plant_steps: 2_000_000,
                 realtime_s: 120.0,
                 lockstep_s: 60.0,
+                wakeups: 2000,
             },
         }
     }
@@ -166,6 +170,8 @@ pub struct SuiteReport {
     pub steps: Vec<StepCost>,
     /// Process-stack runs: realtime latency and lockstep speed.
     pub stack: Vec<StackRun>,
+    /// The machine's own wake-up floor, before and after the stack runs.
+    pub wakeup: Vec<WakeupProbe>,
 }
 
 /// The QP sizes of the suite: aircraft 3, 6, 9 x Np 10, 20, 40 x both modes.
@@ -209,6 +215,7 @@ pub fn run(
         qp: Vec::new(),
         steps: Vec::new(),
         stack: Vec::new(),
+        wakeup: Vec::new(),
     };
     let triangle = shared::shipped::load("triangle").expect("the shipped triangle scenario loads");
     for &section in sections {
@@ -337,48 +344,74 @@ fn qp_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
     }
 }
 
-/// The process stack: realtime latency with and without `--rt`, swarm9 decentralized, and
-/// lockstep speed.
+/// One stack run of the suite: scenario, clock, `--rt`, MPC mode, deployment, simulated seconds.
+type StackCase = (
+    &'static str,
+    ClockArg,
+    bool,
+    Option<ModeArg>,
+    Deployment,
+    f64,
+);
+
+/// The process stack: realtime latency with and without `--rt`, with events and polled,
+/// swarm9 decentralized, and lockstep speed; the machine's wake-up floor before and after.
 fn stack_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
-    let runs: [(&str, ClockArg, bool, Option<ModeArg>, f64); 5] = [
-        (
-            "triangle",
-            ClockArg::Realtime,
-            false,
-            None,
-            sizes.realtime_s,
-        ),
-        ("triangle", ClockArg::Realtime, true, None, sizes.realtime_s),
+    let (events, polled) = (Deployment::default(), Deployment::polled());
+    let rt = sizes.realtime_s;
+    let runs: [StackCase; 7] = [
+        ("triangle", ClockArg::Realtime, false, None, events, rt),
+        ("triangle", ClockArg::Realtime, true, None, events, rt),
+        ("triangle", ClockArg::Realtime, false, None, polled, rt),
+        ("triangle", ClockArg::Realtime, true, None, polled, rt),
         (
             "swarm9",
             ClockArg::Realtime,
             false,
             Some(ModeArg::Decentralized),
-            sizes.realtime_s,
+            events,
+            rt,
         ),
         (
             "triangle",
             ClockArg::Lockstep,
             false,
             None,
+            events,
             sizes.lockstep_s,
         ),
-        ("swarm9", ClockArg::Lockstep, false, None, sizes.lockstep_s),
+        (
+            "swarm9",
+            ClockArg::Lockstep,
+            false,
+            None,
+            events,
+            sizes.lockstep_s,
+        ),
     ];
-    for (scenario, clock, rt, mpc_mode, duration_s) in runs {
+    progress(started, "the machine's wake-up floor");
+    report
+        .wakeup
+        .push(wakeup::probe("before the stack runs", sizes.wakeups));
+    for (scenario, clock, rt, mpc_mode, deployment, duration_s) in runs {
         progress(
             started,
             &format!(
-                "stack {scenario}{} {clock:?}{} for {duration_s} s",
+                "stack {scenario}{} {clock:?}{} {} for {duration_s} s",
                 mpc_mode.map_or(String::new(), |m| format!(" {m:?}")),
-                if rt { " --rt" } else { "" }
+                if rt { " --rt" } else { "" },
+                deployment.options(rt),
             ),
         );
-        match stack_runs::fly(scenario, duration_s, clock, rt, mpc_mode) {
+        match stack_runs::fly(scenario, duration_s, clock, rt, mpc_mode, deployment) {
             Ok(r) => report.stack.push(r),
             Err(e) => report.skipped.push(format!("stack {scenario}: {e}")),
         }
     }
+    progress(started, "the machine's wake-up floor");
+    report
+        .wakeup
+        .push(wakeup::probe("after the stack runs", sizes.wakeups));
 }
 
 fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError> {
@@ -585,7 +618,7 @@ pub fn markdown(r: &SuiteReport) -> String {
     }
     let _ = writeln!(
         s,
-        "\n### The process stack\n\n| scenario | mode | clock | --rt | sim s | wall s | speed | state->actuator p50 / p99 | state->guidance p50 / p99 | MPC misses / cycles | MPC exec p99 | late actuator cmds |\n|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+        "\n### The process stack\n\n\"set-up\" is the deployment's options beyond `--rt` (none: events wake the 200 Hz loops, one autopilot process per aircraft). \"late\" is actuator commands that missed their 1 ms window (the sim held the previous one), of all the commands sent; \"fail-safe\" the sim's entries into trim for an aircraft without a fresh command.\n\n| scenario | mode | clock | --rt | set-up | sim s | wall s | speed | state->actuator p50 / p99 | state->guidance p50 / p99 | MPC misses / cycles | MPC exec p99 | late / commands | fail-safe |\n|---|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     );
     for st in &r.stack {
         let lat = |f: fn(&formation::report::LatencyReport) -> (f64, f64)| {
@@ -596,11 +629,16 @@ pub fn markdown(r: &SuiteReport) -> String {
         };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.0} | {:.1} | {:.2}x | {} | {} | {} / {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {:.0} | {:.1} | {:.2}x | {} | {} | {} / {} | {} | {} / {} ({:.3} %) | {} |",
             st.scenario,
             st.mode,
             st.clock,
             if st.rt { "yes" } else { "no" },
+            if st.setup.is_empty() {
+                "-".to_string()
+            } else {
+                format!("`{}`", st.setup)
+            },
             st.sim_s,
             st.wall_s,
             st.speed,
@@ -609,8 +647,66 @@ pub fn markdown(r: &SuiteReport) -> String {
             st.mpc_deadline_misses,
             st.mpc_cycles,
             us(st.mpc_execution_p99_us),
-            st.late_actuator_commands
+            st.late_actuator_commands,
+            st.actuator_commands,
+            100.0 * st.late_actuator_commands as f64 / st.actuator_commands.max(1) as f64,
+            st.sim_failsafe_entries,
         );
+    }
+    let realtime: Vec<&StackRun> = r.stack.iter().filter(|st| st.clock == "realtime").collect();
+    if !realtime.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n#### The 200 Hz path, part by part (realtime runs)\n\nPer loop kind, the worst loop of the kind at each percentile, p50 / p99: \"wake\" how late its timed wake-ups came after the time asked for (events: the sim's only; the autopilots are woken by the sim's publish), \"poll\" how long a cycle that polled spent polling, \"exec\" its cycle's work (input, compute, publish, accounting), \"publish\" the publish alone, and its polling as a share of a core.\n\n| scenario | --rt | set-up | loop | wake | poll | exec | publish | poll % core |\n|---|---|---|---|---:|---:|---:|---:|---:|"
+        );
+        for st in realtime {
+            for (name, p) in [("sim", &st.sim), ("autopilots", &st.autopilot)] {
+                let pair = |v: &stack_runs::P50P99| format!("{} / {}", us(v.p50), us(v.p99));
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {name} | {} | {} | {} | {} | {:.1} |",
+                    st.scenario,
+                    if st.rt { "yes" } else { "no" },
+                    if st.setup.is_empty() {
+                        "-".to_string()
+                    } else {
+                        format!("`{}`", st.setup)
+                    },
+                    pair(&p.wake_us),
+                    pair(&p.poll_us),
+                    pair(&p.execution_us),
+                    pair(&p.publish_us),
+                    100.0 * p.poll_core_share,
+                );
+            }
+        }
+    }
+    if !r.wakeup.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n#### The machine's own wake-up floor\n\nWhat `cyclictest -m -p {} -t N -a -i {}` measures, in the same sitting: one thread per CPU, pinned, at SCHED_FIFO {} where allowed, memory locked, CPUs held out of deep idle, waking every {} ms to an absolute release; how late each wake-up came.\n\n| when | threads x wake-ups | SCHED_FIFO | CPUs awake | mean | p50 | p99 | p99.9 | max | >= 1 ms |\n|---|---:|---|---|---:|---:|---:|---:|---:|---:|",
+            wakeup::PRIORITY,
+            wakeup::INTERVAL_NS / 1000,
+            wakeup::PRIORITY,
+            wakeup::INTERVAL_NS / 1_000_000,
+        );
+        for w in &r.wakeup {
+            let _ = writeln!(
+                s,
+                "| {} | {} x {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                w.when,
+                w.threads,
+                w.loops,
+                if w.fifo { "yes" } else { "refused" },
+                if w.cpus_awake { "yes" } else { "no" },
+                us(w.mean_us),
+                us(w.late_us.p50),
+                us(w.late_us.p99),
+                us(w.late_us.p999),
+                us(w.late_us.max),
+                w.over_1ms,
+            );
+        }
     }
     if !r.not_possible.is_empty() {
         let _ = writeln!(s, "\nLeft out, as this machine does not allow them:\n");

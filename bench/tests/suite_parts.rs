@@ -4,7 +4,7 @@
 
 use bench::ipc::{self, Transport};
 use bench::qp::{self, QpCase};
-use bench::suite;
+use bench::{suite, wakeup};
 use mpc::LINEAR_SOLVERS;
 use shared::scenario::MpcMode;
 
@@ -122,10 +122,26 @@ fn markdown_lists_every_case_and_solver() {
         qp: vec![],
         steps: vec![],
         stack: vec![],
+        wakeup: vec![wakeup::probe("before the stack runs", 4)],
     };
     let md = suite::markdown(&report);
+    assert!(md.contains("#### The machine's own wake-up floor"));
+    assert!(md.contains("| before the stack runs | "), "{md}");
     assert!(md.contains("cargo run --release -p bench -- quick"));
     assert!(md.contains("Not measured (failed):\n\n- ping-pong: example"));
     assert!(md.contains("does not allow them:\n\n- pinned ping-pongs: example"));
     assert!(md.contains("### The process stack"));
+}
+
+#[test]
+fn the_wake_up_probe_counts_every_wake_up_of_every_cpu() {
+    let p = wakeup::probe("test", 10);
+    let cpus = runtime::process::pinnable_cpus().max(1);
+    assert_eq!(p.threads, cpus);
+    assert_eq!(p.late_us.count, 10 * cpus as u64);
+    assert!(p.late_us.p50 <= p.late_us.max && p.mean_us <= p.late_us.max);
+    assert!(p.over_1ms <= p.late_us.count);
+    if !p.fifo {
+        eprintln!("the wake-up probe ran without SCHED_FIFO here (no privilege): ordinary threads");
+    }
 }

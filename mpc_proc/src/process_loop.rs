@@ -266,6 +266,7 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
         let out = std::mem::take(&mut self.out);
         let published = self.publish(cycle, m, &out, computed.since(started));
         self.out = out;
+        account.record_publish(now().since(computed));
         let (failures, iterations_max) = published?;
         account.record_solves(self.out.solves.len() as u64, failures, iterations_max);
         let oldest = self

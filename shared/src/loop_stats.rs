@@ -91,11 +91,12 @@ pub struct LoopAccount {
     wake: Histogram<u64>,
     poll: Histogram<u64>,
     polling_ns: u64,
-    /// The percentiles of jitter, execution, input age, latency, wake-up lateness and polling,
-    /// and the cycle count they were computed at: reading them out walks every bucket of six
-    /// histograms, work the 10 Hz heartbeat of a 200 Hz loop need not do each time, so they are
+    publish: Histogram<u64>,
+    /// The percentiles of jitter, execution, input age, latency, wake-up lateness, polling and
+    /// publishing, and the cycle count they were computed at: reading them out walks every
+    /// bucket of seven histograms, work the 10 Hz heartbeat of a 200 Hz loop need not do each time, so they are
     /// refreshed once a second and at the end.
-    summaries: Option<(u64, [PercentilesNs; 6])>,
+    summaries: Option<(u64, [PercentilesNs; 7])>,
 }
 
 impl LoopAccount {
@@ -126,6 +127,7 @@ impl LoopAccount {
             wake: histogram(),
             poll: histogram(),
             polling_ns: 0,
+            publish: histogram(),
             summaries: None,
         }
     }
@@ -214,6 +216,12 @@ impl LoopAccount {
         self.polling_ns += polled_ns;
     }
 
+    /// Counts how long a cycle took to publish its outputs (`publish_ns`: from its first send to
+    /// its last done, part of its execution time).
+    pub fn record_publish(&mut self, publish_ns: u64) {
+        let _ = self.publish.record(publish_ns.max(1));
+    }
+
     /// Counts releases skipped because a cycle overran them.
     pub fn skipped(&mut self, releases: u64) {
         self.skipped += releases;
@@ -238,7 +246,7 @@ impl LoopAccount {
 
     /// The percentiles, refreshed if a second of cycles has passed since they were computed (or
     /// `fresh` asks for it).
-    fn summaries(&mut self, fresh: bool) -> [PercentilesNs; 6] {
+    fn summaries(&mut self, fresh: bool) -> [PercentilesNs; 7] {
         let every = (1_000_000_000 / self.period_ns.max(1)).max(1);
         match self.summaries {
             Some((at, s)) if !fresh && self.cycles < at + every => s,
@@ -250,6 +258,7 @@ impl LoopAccount {
                     percentiles(&self.latency),
                     percentiles(&self.wake),
                     percentiles(&self.poll),
+                    percentiles(&self.publish),
                 ];
                 self.summaries = Some((self.cycles, s));
                 s
@@ -260,7 +269,7 @@ impl LoopAccount {
     /// The account as a sample, stamped `stamp`; `is_final` marks the loop's last one. The
     /// counters are always current; the percentiles at most a second old (current in the last).
     pub fn sample(&mut self, stamp: Stamp, is_final: bool) -> LoopStatsSample {
-        let [jitter, execution, input_age, latency, wake, poll] = self.summaries(is_final);
+        let [jitter, execution, input_age, latency, wake, poll, publish] = self.summaries(is_final);
         LoopStatsSample {
             stamp,
             kind: self.kind as u32,
@@ -299,6 +308,7 @@ impl LoopAccount {
             wake,
             poll,
             polling_ns: self.polling_ns,
+            publish,
         }
     }
 }
@@ -368,6 +378,19 @@ mod tests {
             s.poll
         );
         assert_eq!(s.polling_ns, 99 * 40_000 + 2_000);
+        assert_eq!(s.publish, PercentilesNs::default(), "nothing published yet");
+    }
+
+    #[test]
+    fn publish_times_are_summarised() {
+        let mut a = LoopAccount::new(LoopKind::Sim, 0, 5 * MS, 5 * MS);
+        for k in 0..100 {
+            a.record_publish(if k == 99 { 50_000 } else { 3_000 });
+        }
+        let s = a.sample(Stamp::default(), true);
+        let near = |v: u64, want: u64| (v as f64 - want as f64).abs() <= want as f64 * 1e-3;
+        assert!(near(s.publish.p50, 3_000), "{:?}", s.publish);
+        assert!(near(s.publish.max, 50_000), "{:?}", s.publish);
     }
 
     #[test]

@@ -626,6 +626,9 @@ pub struct LoopStatsSample {
     /// All the loop's polling so far (ns): over the cycles' periods, its share of a core.
     #[serde(default)]
     pub polling_ns: u64,
+    /// How long each cycle took to publish its outputs (part of its execution time).
+    #[serde(default)]
+    pub publish: PercentilesNs,
 }
 
 /// Cycles a loop runs before its allocations are counted as steady state (start-up fills
@@ -798,6 +801,7 @@ const _: () = assert!(
             + EXECUTION_BUCKETS * 8
             + 2 * 48
             + 8
+            + 48
 );
 
 #[cfg(test)]

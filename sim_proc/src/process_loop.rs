@@ -117,6 +117,7 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         // In lockstep the cycle's own work is publishing and stepping; the waits for the
         // autopilots are the other processes' time and are left out.
         let mut own_ns = now().since(started);
+        account.record_publish(own_ns);
         let mut oldest_input: Option<MonoTime> = None;
         // The autopilots get their window from the states' publication: a sim that woke late
         // (or catches up after a stall) does not take its own lateness out of their time.

@@ -206,15 +206,20 @@ impl Supervisor<'_> {
             flight.last_progress = runtime::clock::now();
         } else if runtime::clock::now().since(flight.last_progress) > self.timeout_ns() {
             return Err(StackError::Timeout("the processes to make progress".into()));
-        } else {
-            match self.spec.clock {
-                ClockArg::Lockstep => {
-                    self.inboxes.states[0].wait(Duration::from_millis(5))?;
-                }
-                // Nothing on the 200 Hz path wakes the recorder: it looks every 5 ms (its
-                // queues hold SUBSCRIBER_BUFFER samples, 1.28 s of states).
-                ClockArg::Realtime => std::thread::sleep(Duration::from_millis(5)),
+        }
+        match self.spec.clock {
+            // The sim's states wake the recorder once a tick, whether or not this pass took
+            // anything: a pass per sample that came (the recorder looked again at once after
+            // progress) spent a tenth of the 2 CPUs' time on passes and child polls that the
+            // processes of the 200 Hz path were waiting for. A notification still pending
+            // returns at once.
+            ClockArg::Lockstep => {
+                self.inboxes.states[0].wait(Duration::from_millis(5))?;
             }
+            // Nothing on the 200 Hz path wakes the recorder: it looks every 5 ms (its queues
+            // hold SUBSCRIBER_BUFFER samples, 1.28 s of states).
+            ClockArg::Realtime if !progressed => std::thread::sleep(Duration::from_millis(5)),
+            ClockArg::Realtime => {}
         }
         Ok(false)
     }

@@ -9,11 +9,11 @@ use crate::faults::FaultRecord;
 pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String {
     let us = |ns: u64| ns as f64 / 1e3;
     let mut out = String::from(
-        "loop                        period   cycles  misses skipped    late  exec p50/p99/max (us)        jitter p99 (us) fail-safe  wake p50/p99 (us)  poll p50/p99 (us) poll %core\n",
+        "loop                        period   cycles  misses skipped    late  exec p50/p99/max (us)        jitter p99 (us) fail-safe  wake p50/p99 (us)  poll p50/p99 (us) poll %core  publish p50/p99 (us)\n",
     );
     for (name, s) in &stats.loops {
         out.push_str(&format!(
-            "{:<26} {:>5.0} ms {:>8} {:>7} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1} {:>9}  {:>8.1} {:>8.1}  {:>8.1} {:>8.1} {:>9.2}\n",
+            "{:<26} {:>5.0} ms {:>8} {:>7} {:>7} {:>7}  {:>8.1} {:>8.1} {:>9.1}  {:>10.1} {:>9}  {:>8.1} {:>8.1}  {:>8.1} {:>8.1} {:>9.2}  {:>9.1} {:>9.1}\n",
             name,
             s.period_ns as f64 / 1e6,
             s.cycles,
@@ -30,6 +30,8 @@ pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String
             us(s.poll.p50),
             us(s.poll.p99),
             100.0 * crate::report::poll_core_share(s),
+            us(s.publish.p50),
+            us(s.publish.p99),
         ));
     }
     if let Some(l) = &report.latency_us {
