@@ -463,6 +463,15 @@ fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError
     })
 }
 
+/// A deployment's options as a table cell ("-" for the default).
+fn setup_cell(setup: &str) -> String {
+    if setup.is_empty() {
+        "-".to_string()
+    } else {
+        format!("`{setup}`")
+    }
+}
+
 fn us(v: f64) -> String {
     if v >= 1000.0 {
         format!("{:.2} ms", v / 1000.0)
@@ -634,11 +643,7 @@ pub fn markdown(r: &SuiteReport) -> String {
             st.mode,
             st.clock,
             if st.rt { "yes" } else { "no" },
-            if st.setup.is_empty() {
-                "-".to_string()
-            } else {
-                format!("`{}`", st.setup)
-            },
+            setup_cell(&st.setup),
             st.sim_s,
             st.wall_s,
             st.speed,
@@ -667,11 +672,7 @@ pub fn markdown(r: &SuiteReport) -> String {
                     "| {} | {} | {} | {name} | {} | {} | {} | {} | {:.1} |",
                     st.scenario,
                     if st.rt { "yes" } else { "no" },
-                    if st.setup.is_empty() {
-                        "-".to_string()
-                    } else {
-                        format!("`{}`", st.setup)
-                    },
+                    setup_cell(&st.setup),
                     pair(&p.wake_us),
                     pair(&p.poll_us),
                     pair(&p.execution_us),
