@@ -114,6 +114,11 @@ fn assert_allocation_free(report: &serde_json::Value, what: &str) {
             l["steady_state_pool_blocks"].as_u64().unwrap() > 0,
             "{what}: {l}"
         );
+        // What its first cycles build (the QP) stays on the heap: the pool's blocks go round.
+        assert!(
+            l["pool_high_water_blocks"].as_u64().unwrap() <= 16,
+            "{what}: {l}"
+        );
     }
 }
 

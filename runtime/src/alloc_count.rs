@@ -1,6 +1,7 @@
 //! The global allocator of every process of the stack: it counts the calls that reach the system
-//! heap, and, once a process's loop has started ([`serve_small_blocks_from_pool`]), serves small
-//! blocks from a fixed, pre-reserved pool instead of the system heap.
+//! heap, and, once a process's loop has reached its steady state ([`serve_small_blocks_from_pool`],
+//! after its first `STEADY_STATE_AFTER` cycles), serves small blocks from a fixed, pre-reserved
+//! pool instead of the system heap.
 //!
 //! Why the pool: iceoryx2 0.10 builds a 48-byte reference-counted control block for every sample
 //! it loans (`ChunkMutSharedState::new` in `iceoryx2-0.10.0/src/port/details/
@@ -143,9 +144,9 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 }
 
-/// From now on, blocks of up to [`POOL_BLOCK_BYTES`] come from the pool (a process calls this
-/// when its loop starts; start-up keeps the system heap, so its long-lived blocks stay out of
-/// the pool).
+/// From now on, blocks of up to [`POOL_BLOCK_BYTES`] come from the pool (the executor calls this
+/// when a loop reaches its steady state; start-up and the first cycles keep the system heap, so
+/// their long-lived blocks stay out of the pool).
 pub fn serve_small_blocks_from_pool() {
     ARMED.store(true, Ordering::Relaxed);
 }

@@ -27,7 +27,7 @@ use crate::transport::Receive;
 use shared::failsafe::StalenessWatch;
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::release::{LeadBounds, WakeLead};
-use shared::samples::LoopKind;
+use shared::samples::{LoopKind, STEADY_STATE_AFTER};
 use shared::scenario::Scenario;
 use shared::schedule::{RECORD_WINDOW, Schedule};
 use shared::time::{MonoTime, SimTime};
@@ -684,9 +684,6 @@ pub fn run<N: ProcessNode, C: Clock>(
     let mut link = LauncherLink::open(ipc, spec.kind, spec.instance)?;
     apply_realtime_setup(args, spec.process, spec.kind, &scenario.realtime);
     let start = link.ready_and_wait_for_start(clock.timeout(), args.join_at())?;
-    // From here on iceoryx2's per-sample control block (and any other small block) comes from
-    // the fixed pool, not the system heap.
-    crate::alloc_count::serve_small_blocks_from_pool();
     let period_ns = SimTime::from_secs(spec.period_s).nanos();
     let schedule = Schedule { start, period_ns };
     node.started(&clock, start);
@@ -735,6 +732,14 @@ pub fn run<N: ProcessNode, C: Clock>(
                     account.record(&times);
                     account.record_wait(released.woke_late_ns, polling_ns() - polled_before);
                     account.note_allocations(crate::alloc_count::counts());
+                    // From its steady state on, iceoryx2's per-sample control block (and any
+                    // other small block) comes from the fixed pool, not the system heap. Not
+                    // before: what the first cycles build and keep (the MPC's QP, about 3300
+                    // small blocks for nine aircraft) stays on the heap, and the pool's blocks
+                    // go round.
+                    if account.cycles() == STEADY_STATE_AFTER {
+                        crate::alloc_count::serve_small_blocks_from_pool();
+                    }
                     sim_time = times.sim_time;
                     cycle
                 }
