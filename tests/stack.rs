@@ -92,9 +92,10 @@ fn orphans(launcher_pid: u32) -> Vec<String> {
 
 /// No loop's steady state calls the system heap (the MPC with the default stage solver: its
 /// inputs, plans and output are written in place); iceoryx2's per-sample block comes from the
-/// fixed pool, which the 200 Hz loops keep nearly empty.
+/// fixed pool, armed at the steady state, so what the first cycles build and keep (the MPC's
+/// QP) stays out of it and every loop keeps it nearly empty.
 fn assert_allocation_free(report: &serde_json::Value, what: &str) {
-    for kind in ["sim", "autopilot"] {
+    for kind in ["sim", "autopilot", "mpc"] {
         for l in report["loops"][kind].as_array().unwrap() {
             assert_eq!(l["steady_state_allocations"], 0, "{what}: {l}");
             // The pool did serve (one block per sample sent), and never held more than a few.
@@ -107,18 +108,6 @@ fn assert_allocation_free(report: &serde_json::Value, what: &str) {
                 "{what}: {l}"
             );
         }
-    }
-    for l in report["loops"]["mpc"].as_array().unwrap() {
-        assert_eq!(l["steady_state_allocations"], 0, "{what}: {l}");
-        assert!(
-            l["steady_state_pool_blocks"].as_u64().unwrap() > 0,
-            "{what}: {l}"
-        );
-        // What its first cycles build (the QP) stays on the heap: the pool's blocks go round.
-        assert!(
-            l["pool_high_water_blocks"].as_u64().unwrap() <= 16,
-            "{what}: {l}"
-        );
     }
 }
 
