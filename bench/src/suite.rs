@@ -397,10 +397,10 @@ fn stack_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
         progress(
             started,
             &format!(
-                "stack {scenario}{} {clock:?}{} {} for {duration_s} s",
+                "stack {scenario}{} {clock:?}{}{} for {duration_s} s",
                 mpc_mode.map_or(String::new(), |m| format!(" {m:?}")),
                 if rt { " --rt" } else { "" },
-                deployment.options(rt),
+                setup_suffix(&deployment.options(rt)),
             ),
         );
         match stack_runs::fly(scenario, duration_s, clock, rt, mpc_mode, deployment) {
@@ -461,6 +461,15 @@ fn qp_case(case: QpCase, cycles: usize) -> Result<QpCaseReport, qp::QpBenchError
         faster_clarabel,
         differences,
     })
+}
+
+/// A deployment's options after a space (nothing for the default).
+fn setup_suffix(setup: &str) -> String {
+    if setup.is_empty() {
+        String::new()
+    } else {
+        format!(" {setup}")
+    }
 }
 
 /// A deployment's options as a table cell ("-" for the default).

@@ -121,12 +121,46 @@ fn markdown_lists_every_case_and_solver() {
         not_possible: vec!["pinned ping-pongs: example".into()],
         qp: vec![],
         steps: vec![],
-        stack: vec![],
-        wakeup: vec![wakeup::probe("before the stack runs", 4)],
+        stack: vec![polled_run()],
+        wakeup: vec![wakeup::WakeupProbe {
+            when: "before the stack runs".into(),
+            threads: 2,
+            loops: 2000,
+            fifo: true,
+            cpus_awake: true,
+            mean_us: 38.5,
+            late_us: bench::stats::Percentiles {
+                count: 4000,
+                p50: 37.0,
+                p90: 50.0,
+                p99: 72.5,
+                p999: 86.9,
+                max: 390.9,
+            },
+            over_1ms: 0,
+        }],
     };
     let md = suite::markdown(&report);
+    // The stack run, its late commands of all sent, and its deployment.
+    assert!(
+        md.contains(
+            "| triangle | centralized | realtime | yes | `--wake poll --autopilots one-process --pin 0,1,1 --priorities 80,70,60` | 120 |"
+        ),
+        "{md}"
+    );
+    assert!(md.contains("| 3 / 72000 (0.004 %) | 0 |"), "{md}");
+    // Its parts: wake, poll, exec, publish and polling share, for the sim and the autopilots.
+    assert!(
+        md.contains("| sim | 29.40 us / 68.60 us | 51.40 us / 165.40 us | 37.90 us / 73.70 us | 7.10 us / 17.10 us | 1.1 |"),
+        "{md}"
+    );
+    assert!(md.contains("| autopilots | 35.80 us / "), "{md}");
+    // The machine's floor.
     assert!(md.contains("#### The machine's own wake-up floor"));
-    assert!(md.contains("| before the stack runs | "), "{md}");
+    assert!(
+        md.contains("| before the stack runs | 2 x 2000 | yes | yes | 38.50 us | 37.00 us | 72.50 us | 86.90 us | 390.90 us | 0 |"),
+        "{md}"
+    );
     assert!(md.contains("cargo run --release -p bench -- quick"));
     assert!(md.contains("Not measured (failed):\n\n- ping-pong: example"));
     assert!(md.contains("does not allow them:\n\n- pinned ping-pongs: example"));
@@ -143,5 +177,42 @@ fn the_wake_up_probe_counts_every_wake_up_of_every_cpu() {
     assert!(p.over_1ms <= p.late_us.count);
     if !p.fifo {
         eprintln!("the wake-up probe ran without SCHED_FIFO here (no privilege): ordinary threads");
+    }
+}
+
+/// A realtime run of the polled deployment with `--rt`, as the suite records it.
+fn polled_run() -> bench::stack_runs::StackRun {
+    use bench::stack_runs::{Deployment, LoopParts, P50P99, StackRun};
+    let pair = |p50, p99| P50P99 { p50, p99 };
+    StackRun {
+        scenario: "triangle".into(),
+        mode: "centralized".into(),
+        clock: "realtime".into(),
+        rt: true,
+        setup: Deployment::polled().options(true),
+        sim_s: 120.0,
+        wall_s: 120.8,
+        speed: 0.99,
+        latency_us: None,
+        mpc_deadline_misses: 0,
+        mpc_cycles: 1200,
+        mpc_execution_p99_us: 4640.0,
+        late_actuator_commands: 3,
+        actuator_commands: 72_000,
+        sim_failsafe_entries: 0,
+        sim: LoopParts {
+            wake_us: pair(29.4, 68.6),
+            poll_us: pair(51.4, 165.4),
+            execution_us: pair(37.9, 73.7),
+            publish_us: pair(7.1, 17.1),
+            poll_core_share: 0.011,
+        },
+        autopilot: LoopParts {
+            wake_us: pair(35.8, 84.5),
+            poll_us: pair(52.3, 150.8),
+            execution_us: pair(8.4, 18.7),
+            publish_us: pair(1.2, 3.1),
+            poll_core_share: 0.011,
+        },
     }
 }

@@ -94,8 +94,8 @@ pub struct LoopAccount {
     publish: Histogram<u64>,
     /// The percentiles of jitter, execution, input age, latency, wake-up lateness, polling and
     /// publishing, and the cycle count they were computed at: reading them out walks every
-    /// bucket of seven histograms, work the 10 Hz heartbeat of a 200 Hz loop need not do each time, so they are
-    /// refreshed once a second and at the end.
+    /// bucket of seven histograms, work the 10 Hz heartbeat of a 200 Hz loop need not do each
+    /// time, so they are refreshed once a second and at the end.
     summaries: Option<(u64, [PercentilesNs; 7])>,
 }
 

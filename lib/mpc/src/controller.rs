@@ -265,7 +265,8 @@ impl FormationMpc {
     }
 
     /// Takes aircraft `vehicle`'s latest published plan (from its own MPC): the moving constraint
-    /// and, for a wingman of that leader, the reference of the next cycle. The plan is copied into the one held before (no heap call in the steady state).
+    /// and, for a wingman of that leader, the reference of the next cycle. The plan is copied
+    /// into the one held before (no heap call in the steady state).
     pub fn set_published_plan(&mut self, vehicle: usize, plan: &TimedPlan) -> Result<(), MpcError> {
         if vehicle >= self.plans.len() {
             return Err(MpcError::NoSuchAircraft(vehicle));
@@ -374,7 +375,7 @@ impl FormationMpc {
                     input.neighbours.resize_with(n - 1, Vec::new);
                     let others = (0..n).filter(|&j| j != i);
                     for (path, j) in input.neighbours.iter_mut().zip(others) {
-                        self.published_path_into(j, t0, &scratch.starts[j], previous, path);
+                        self.path_into(j, t0, &scratch.starts[j], previous, path);
                     }
                     self.fill_environment(input, t0);
                     let record =
@@ -522,9 +523,9 @@ impl FormationMpc {
         (1..=self.config.horizon).map(move |k| t0 + self.config.step_s * k as f64)
     }
 
-    /// Into `path`: a path for aircraft `j` at steps 1..=Np, its published plan, or straight on
-    /// from its start if it has none yet.
-    fn published_path_into(
+    /// Into `path`: aircraft `j`'s path at steps 1..=Np, its latest plan carried to this cycle,
+    /// or straight on from its start if it has none yet.
+    fn path_into(
         &self,
         j: usize,
         t0: f64,
@@ -552,21 +553,13 @@ impl FormationMpc {
         plans: &[Option<TimedPlan>],
     ) {
         let (np, dt) = (self.config.horizon, self.config.step_s);
+        self.path_into(i, t0, &start, plans, &mut agent.linearisation_positions);
+        let directions = &mut agent.linearisation_directions;
         match &plans[i] {
-            Some(p) => {
-                p.positions_into(t0, dt, np, &mut agent.linearisation_positions);
-                p.directions_into(t0, dt, np, &mut agent.linearisation_directions);
-            }
+            Some(p) => p.directions_into(t0, dt, np, directions),
             None => {
-                let d = horizontal_direction(&start.1);
-                agent.linearisation_positions.clear();
-                agent
-                    .linearisation_positions
-                    .extend(self.step_times(t0).map(|t| start.0 + start.1 * (t - t0)));
-                agent.linearisation_directions.clear();
-                agent
-                    .linearisation_directions
-                    .extend(std::iter::repeat_n(d, np + 1));
+                directions.clear();
+                directions.extend(std::iter::repeat_n(horizontal_direction(&start.1), np + 1));
             }
         }
         self.fill_tracking(&mut agent.tracking, i, t0, centralized, plans);
@@ -603,10 +596,11 @@ impl FormationMpc {
                     (r.course_rad, r.course_rate_rps)
                 }
             };
-            let offset = |t: f64| slot_to_ned(&slot(t), heading_and_rate(t).0);
-            let offset_rate = |t: f64| {
+            // The slot's offset and its rate at `t`, from one look at the leader's heading.
+            let offset_and_rate = |t: f64| {
                 let (chi, rate) = heading_and_rate(t);
-                rotated_offset_rate(&slot(t), chi, rate)
+                let o = slot(t);
+                (slot_to_ned(&o, chi), rotated_offset_rate(&o, chi, rate))
             };
             if centralized {
                 if !matches!(tracking, Tracking::Relative { .. }) {
@@ -624,15 +618,18 @@ impl FormationMpc {
                 {
                     *leader = 0;
                     offsets.clear();
-                    offsets.extend(self.step_times(t0).map(offset));
                     offset_rates.clear();
-                    offset_rates.extend(self.step_times(t0).map(offset_rate));
+                    for t in self.step_times(t0) {
+                        let (o, o_rate) = offset_and_rate(t);
+                        offsets.push(o);
+                        offset_rates.push(o_rate);
+                    }
                 }
                 return;
             }
             let (positions, velocities) = absolute(tracking);
             for t in self.step_times(t0) {
-                let (o, o_rate) = (offset(t), offset_rate(t));
+                let (o, o_rate) = offset_and_rate(t);
                 let (p, v) = match leader_plan {
                     Some(p) => (p.position_at(t) + o, p.velocity_at(t) + o_rate),
                     None => {

@@ -170,6 +170,50 @@ impl AgentPlan {
         self.altitude_commands_m.clear();
         self.altitude_loop_integrals.clear();
     }
+
+    /// Writes aircraft `ag`'s plan from its solved variables, its storage reused: `state(k)` is
+    /// step k's position, horizontal velocity and altitude-loop integral (k in 1..=Np), `input(k)`
+    /// step k's horizontal acceleration and altitude command, down (k in 0..Np). The plan's climb
+    /// rate is the one the altitude loop gives under the command. Both solvers' answers are read
+    /// through this.
+    fn write(
+        &mut self,
+        cfg: &MpcConfig,
+        ag: &AgentInput,
+        state: impl Fn(usize) -> (Vector3<f64>, Vector2<f64>, f64),
+        input: impl Fn(usize) -> (Vector2<f64>, f64),
+    ) {
+        let np = cfg.horizon;
+        let (a1, a2) = altitude_loop_coefficients(
+            cfg.altitude_loop_natural_frequency_rps,
+            cfg.altitude_loop_damping,
+        );
+        self.clear();
+        self.positions_ned_m.push(ag.position_ned_m);
+        self.velocities_ned_mps.push(ag.velocity_ned_mps);
+        self.altitude_loop_integrals.push(vertical_start(cfg, ag).1);
+        for k in 1..=np {
+            let (p, v, xi) = state(k);
+            self.positions_ned_m.push(p);
+            self.velocities_ned_mps.push(Vector3::new(v.x, v.y, 0.0));
+            self.altitude_loop_integrals.push(xi);
+        }
+        let z_command = |k: usize| input(k.min(np - 1)).1;
+        for (k, v) in self.velocities_ned_mps.iter_mut().enumerate() {
+            v.z = a1 * (z_command(k) - self.positions_ned_m[k].z)
+                + a2 * self.altitude_loop_integrals[k];
+        }
+        let velocities = &self.velocities_ned_mps;
+        for k in 0..np {
+            let (h, z) = input(k);
+            self.altitude_commands_m.push(-z);
+            self.accelerations_ned_mps2.push(Vector3::new(
+                h.x,
+                h.y,
+                (velocities[k + 1].z - velocities[k].z) / cfg.step_s,
+            ));
+        }
+    }
 }
 
 /// The outcome of one solve.
@@ -1036,7 +1080,6 @@ impl FormationQp {
         out: &mut Solution,
     ) -> Result<(), ProblemError> {
         self.check_input(input)?;
-        out.plans.truncate(input.agents.len());
         out.plans
             .resize_with(input.agents.len(), AgentPlan::default);
         if let Some(solver) = self.stage_solver.as_mut() {
@@ -1102,45 +1145,22 @@ impl FormationQp {
         }
         let x = &sol.x;
         let np = self.config.horizon;
-        let (a1, a2) = altitude_loop_coefficients(
-            self.config.altitude_loop_natural_frequency_rps,
-            self.config.altitude_loop_damping,
-        );
         for ((a, ag), plan) in input.agents.iter().enumerate().zip(out.plans.iter_mut()) {
-            plan.clear();
-            plan.positions_ned_m.push(ag.position_ned_m);
-            plan.velocities_ned_mps.push(ag.velocity_ned_mps);
-            for k in 1..=np {
-                plan.positions_ned_m
-                    .push(Vector3::from_fn(|c, _| x[self.state_var(a, k, c)]));
-                plan.velocities_ned_mps
-                    .push(Vector3::from_fn(|c, _| x[self.state_var(a, k, 3 + c)]));
-            }
-            let z_cmd = |k: usize| x[self.input_var(a, k.min(np - 1), 2)];
-            let xi = |k: usize| {
-                if k == 0 {
-                    self.vertical_start(ag).1
-                } else {
-                    x[self.state_var(a, k, 5)]
-                }
-            };
-            // The vertical velocity slot holds the integral state in the QP; the plan gets the
-            // climb rate it implies.
-            for k in 0..=np {
-                let z = plan.positions_ned_m[k].z;
-                plan.velocities_ned_mps[k].z = a1 * (z_cmd(k) - z) + a2 * xi(k);
-            }
-            plan.altitude_commands_m.extend((0..np).map(|k| -z_cmd(k)));
-            plan.altitude_loop_integrals.extend((0..=np).map(xi));
-            let velocities = &plan.velocities_ned_mps;
-            plan.accelerations_ned_mps2.extend((0..np).map(|k| {
-                let vertical = (velocities[k + 1].z - velocities[k].z) / self.config.step_s;
-                Vector3::new(
-                    x[self.input_var(a, k, 0)],
-                    x[self.input_var(a, k, 1)],
-                    vertical,
-                )
-            }));
+            let var = |k: usize, c: usize| x[self.state_var(a, k, c)];
+            let u = |k: usize, c: usize| x[self.input_var(a, k, c)];
+            plan.write(
+                &self.config,
+                ag,
+                // The vertical velocity slot holds the altitude loop's integral state in the QP.
+                |k| {
+                    (
+                        Vector3::from_fn(|c, _| var(k, c)),
+                        Vector2::new(var(k, 3), var(k, 4)),
+                        var(k, 5),
+                    )
+                },
+                |k| (Vector2::new(u(k, 0), u(k, 1)), u(k, 2)),
+            );
         }
         let state_slacks = self.n_vars - self.shape.agents * np;
         let max_slack_m = x[self.slack_base()..state_slacks]

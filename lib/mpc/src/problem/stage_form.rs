@@ -427,44 +427,22 @@ impl StageForm {
         slacks: impl Fn(usize) -> &'a [f64],
         plans: &mut [AgentPlan],
     ) -> (f64, f64) {
-        let cfg = &self.config;
-        let (np, dt) = (cfg.horizon, cfg.step_s);
-        let (a1, a2) = altitude_loop_coefficients(
-            cfg.altitude_loop_natural_frequency_rps,
-            cfg.altitude_loop_damping,
-        );
+        let np = self.config.horizon;
         for ((a, ag), plan) in input.agents.iter().enumerate().zip(plans.iter_mut()) {
-            let (_, xi0) = vertical_start(cfg, ag);
             let state = |k: usize, c: usize| stage(k)[self.x(k, a, c)];
-            let command = |k: usize| {
-                let k = k.min(np - 1);
-                stage(k)[self.input(k, a, 2)]
-            };
-            let xi = |k: usize| if k == 0 { xi0 } else { state(k, XI) };
-            plan.clear();
-            plan.positions_ned_m.push(ag.position_ned_m);
-            plan.velocities_ned_mps.push(ag.velocity_ned_mps);
-            for k in 1..=np {
-                plan.positions_ned_m
-                    .push(Vector3::from_fn(|c, _| state(k, c)));
-                plan.velocities_ned_mps
-                    .push(Vector3::new(state(k, 3), state(k, 4), 0.0));
-            }
-            // The plan's climb rate is the one the altitude loop gives under the command.
-            for (k, v) in plan.velocities_ned_mps.iter_mut().enumerate() {
-                v.z = a1 * (command(k) - plan.positions_ned_m[k].z) + a2 * xi(k);
-            }
-            let velocities = &plan.velocities_ned_mps;
-            plan.accelerations_ned_mps2.extend((0..np).map(|k| {
-                Vector3::new(
-                    stage(k)[self.input(k, a, 0)],
-                    stage(k)[self.input(k, a, 1)],
-                    (velocities[k + 1].z - velocities[k].z) / dt,
-                )
-            }));
-            plan.altitude_commands_m
-                .extend((0..np).map(|k| -command(k)));
-            plan.altitude_loop_integrals.extend((0..=np).map(xi));
+            let u = |k: usize, c: usize| stage(k)[self.input(k, a, c)];
+            plan.write(
+                &self.config,
+                ag,
+                |k| {
+                    (
+                        Vector3::from_fn(|c, _| state(k, c)),
+                        Vector2::new(state(k, 3), state(k, 4)),
+                        state(k, XI),
+                    )
+                },
+                |k| (Vector2::new(u(k, 0), u(k, 1)), u(k, 2)),
+            );
         }
         let agents = self.shape.agents;
         let (mut keep_out, mut state) = (0.0f64, 0.0f64);
