@@ -280,15 +280,23 @@ fn sigterm_stops(clock: &str) {
         stdout.push_str(&line);
     }
     assert_eq!(orphans(pid).len(), 5, "sim, three autopilots and the MPC");
+    let mut progress = std::io::BufReader::new(child.stderr.take().expect("piped stderr"));
     if clock == "realtime" {
         // Flying: the first progress line (off a terminal, one at each tenth of the run).
-        let mut progress = std::io::BufReader::new(child.stderr.take().expect("piped stderr"));
         let mut line = String::new();
         while !line.starts_with("sim ") {
             line.clear();
             assert!(progress.read_line(&mut line).unwrap() > 0, "no progress");
         }
     }
+    // The rest of stderr is read as it comes, on its own thread: the processes share the
+    // launcher's stderr, and one that writes more than a pipe holds (an iceoryx2 warning can
+    // print a whole port) must not block while stdout is read to its end.
+    let stderr = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = progress.read_to_string(&mut text);
+        text
+    });
     // SAFETY: kill sends a signal to the child we started; it cannot affect this process.
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(pid as i32),
@@ -296,12 +304,9 @@ fn sigterm_stops(clock: &str) {
     )
     .expect("the launcher takes SIGTERM");
     lines.read_to_string(&mut stdout).unwrap();
-    let out = child.wait_with_output().expect("formation exits");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let status = child.wait().expect("formation exits");
+    let stderr = stderr.join().expect("stderr read");
+    assert!(status.success(), "{stderr}");
     assert!(stdout.contains("interrupted by a signal"), "{stdout}");
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&report).expect("report written")).unwrap();
