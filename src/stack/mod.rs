@@ -347,16 +347,14 @@ fn plan_processes(scenario: &Scenario, autopilots: Autopilots) -> Vec<Planned> {
 fn open_inboxes(
     ipc: &RunIpc,
     scenario: &Scenario,
-    clock: ClockArg,
     plan: &[Planned],
 ) -> Result<Inboxes, TransportError> {
     let vehicles = || 0..scenario.vehicles.len() as u32;
     Ok(Inboxes {
-        // The recorder sleeps on aircraft 0's states in lockstep (its flow control) and polls
-        // in realtime: a listener costs the sim one notification per state it publishes.
+        // The recorder polls, in both clocks (its passes are timed, `supervise::Supervisor::
+        // pass`): a listener would cost the sim one notification per state it publishes.
         states: vehicles()
-            .map(Topic::state)
-            .map(|t| ipc.subscriber(t, t == Topic::state(0) && clock == ClockArg::Lockstep))
+            .map(|i| ipc.subscriber(Topic::state(i), false))
             .collect::<Result<_, _>>()?,
         cycles: plan
             .iter()
@@ -447,7 +445,7 @@ fn fly(
     let ipc = RunIpc::open(namespace, "launcher", scenario.vehicles.len())?;
     let mut control: Outbox<ControlSample> = ipc.publisher(Topic::control(), true)?;
     let plan = plan_processes(scenario, spec.autopilots);
-    let mut inboxes = open_inboxes(&ipc, scenario, spec.clock, &plan)?;
+    let mut inboxes = open_inboxes(&ipc, scenario, &plan)?;
     let exe = std::env::current_exe().map_err(|source| StackError::Spawn {
         name: "formation".into(),
         source,

@@ -25,6 +25,10 @@ const ATTACH_READY_TIMEOUT_S: f64 = 600.0;
 /// Recorded ticks between two progress reports (0.1 s at 200 Hz).
 const PROGRESS_EVERY_TICKS: usize = 20;
 
+/// How often the lockstep recorder takes what came (its pace: the sim waits for it only when
+/// [`shared::schedule::RECORD_WINDOW`] ticks ahead).
+const LOCKSTEP_PASS: Duration = Duration::from_millis(1);
+
 /// How far after the start command the first realtime release is (ns).
 const START_MARGIN_NS: u64 = 200_000_000;
 
@@ -208,14 +212,12 @@ impl Supervisor<'_> {
             return Err(StackError::Timeout("the processes to make progress".into()));
         }
         match self.spec.clock {
-            // The sim's states wake the recorder once a tick, whether or not this pass took
-            // anything: a pass per sample that came (the recorder looked again at once after
-            // progress) spent a tenth of the 2 CPUs' time on passes and child polls that the
-            // processes of the 200 Hz path were waiting for. A notification still pending
-            // returns at once.
-            ClockArg::Lockstep => {
-                self.inboxes.states[0].wait(Duration::from_millis(5))?;
-            }
+            // A pass every millisecond, whatever it took: at 25x real time five ticks, well
+            // inside the RECORD_WINDOW ticks the sim may run ahead of the recording. A pass per
+            // tick (woken by aircraft 0's state) spent the 2 CPUs' time on passes, child
+            // polls and the sim's notifications that the 200 Hz path was waiting for: a 60 s
+            // triangle took 8-10 % longer (docs/ARCHITECTURE.md, "The transport").
+            ClockArg::Lockstep => std::thread::sleep(LOCKSTEP_PASS),
             // Nothing on the 200 Hz path wakes the recorder: it looks every 5 ms (its queues
             // hold SUBSCRIBER_BUFFER samples, 1.28 s of states).
             ClockArg::Realtime if !progressed => std::thread::sleep(Duration::from_millis(5)),
