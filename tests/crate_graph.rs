@@ -103,13 +103,14 @@ fn assert_links_none(graph: &Graph, package: &str, forbidden: &[&str]) {
 }
 
 /// The pure libraries: math and data, no IO layer.
-const LAWS: [&str; 6] = [
+const LAWS: [&str; 7] = [
     "shared",
     "aircraft_model",
     "plant",
     "autopilot",
     "stage_qp",
     "mpc",
+    "links",
 ];
 
 #[test]
