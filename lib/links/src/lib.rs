@@ -234,7 +234,9 @@ enum Purpose {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Link {
     params: LinkParams,
-    seed: u64,
+    /// The run's seed, spread: a pseudo-random function of it, so that two seeds never give
+    /// two links the same streams by a pattern in their bits.
+    run_key: u64,
     from: u32,
     to: u32,
     /// The burst chain: the last sequence number it was stepped to, and whether it is bad.
@@ -246,7 +248,7 @@ impl Link {
     pub fn new(params: LinkParams, seed: u64, from: u32, to: u32) -> Self {
         Self {
             params,
-            seed,
+            run_key: Pcg64Mcg::seed_from_u64(seed).random::<u64>(),
             from,
             to,
             chain: None,
@@ -266,7 +268,7 @@ impl Link {
             | (u64::from(self.to & 0x3ff) << 44)
             | ((purpose as u64) << 40)
             | (seq & ((1 << 40) - 1));
-        Pcg64Mcg::seed_from_u64(self.seed ^ key)
+        Pcg64Mcg::seed_from_u64(self.run_key ^ key)
     }
 
     /// Whether the burst chain is bad at `seq`, stepping it there.
