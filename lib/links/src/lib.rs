@@ -102,8 +102,13 @@ impl Burst {
     /// The share of samples the chain loses in the long run: the stationary probability of each
     /// state times its loss.
     pub fn stationary_loss(&self) -> f64 {
-        let bad = self.p_good_to_bad / (self.p_good_to_bad + self.p_bad_to_good);
+        let bad = self.stationary_bad();
         (1.0 - bad) * self.loss_good + bad * self.loss_bad
+    }
+
+    /// The long-run probability of the bad state.
+    pub fn stationary_bad(&self) -> f64 {
+        self.p_good_to_bad / (self.p_good_to_bad + self.p_bad_to_good)
     }
 
     /// The mean length of a bad spell, in samples.
@@ -279,8 +284,8 @@ impl Link {
             // First in this block (or behind the chain: a sender that restarted its count):
             // the block's start, drawn from the stationary distribution.
             _ => {
-                let p = burst.p_good_to_bad / (burst.p_good_to_bad + burst.p_bad_to_good);
-                (block, self.rng(block, Purpose::Chain).random::<f64>() < p)
+                let u = self.rng(block, Purpose::Chain).random::<f64>();
+                (block, u < burst.stationary_bad())
             }
         };
         while at < seq {
@@ -302,8 +307,8 @@ impl Link {
     /// order of the sequence numbers walks the burst chain once, other orders walk it again
     /// (at most [`CHAIN_BLOCK`] steps).
     pub fn judge(&mut self, seq: u64, distance_m: f64) -> Fate {
-        // The chain steps with every sample, whatever else befalls it: time passes on the
-        // channel whether or not the receiver is in range.
+        // The chain's state is a function of the sequence number alone, out of range or not;
+        // walking it here keeps the next judgement's walk short.
         let bad = self.params.burst.map(|b| (b, self.bad_at(b, seq)));
         if self
             .params

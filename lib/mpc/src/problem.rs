@@ -171,17 +171,18 @@ impl AgentPlan {
         self.altitude_loop_integrals.clear();
     }
 
-    /// Writes aircraft `ag`'s plan from its solved variables, its storage reused: `state(k)` is
-    /// step k's position, horizontal velocity and altitude-loop integral (k in 1..=Np), `input(k)`
-    /// step k's horizontal acceleration and altitude command, down (k in 0..Np). The plan's climb
-    /// rate is the one the altitude loop gives under the command. Both solvers' answers are read
-    /// through this.
+    /// Writes aircraft `ag`'s plan from its solved variables, its storage reused. `state(k, c)`
+    /// is component c of step k's state (k in 1..=Np): 0-2 the position, 3-4 the horizontal
+    /// velocity, [`XI_COMPONENT`] the altitude loop's integral; `input(k, c)` component c of step
+    /// k's input (k in 0..Np): 0-1 the horizontal acceleration, 2 the altitude command, down.
+    /// Both solvers lay their variables out so. The plan's climb rate is the one the altitude
+    /// loop gives under the command.
     fn write(
         &mut self,
         cfg: &MpcConfig,
         ag: &AgentInput,
-        state: impl Fn(usize) -> (Vector3<f64>, Vector2<f64>, f64),
-        input: impl Fn(usize) -> (Vector2<f64>, f64),
+        state: impl Fn(usize, usize) -> f64,
+        input: impl Fn(usize, usize) -> f64,
     ) {
         let np = cfg.horizon;
         let (a1, a2) = altitude_loop_coefficients(
@@ -193,23 +194,23 @@ impl AgentPlan {
         self.velocities_ned_mps.push(ag.velocity_ned_mps);
         self.altitude_loop_integrals.push(vertical_start(cfg, ag).1);
         for k in 1..=np {
-            let (p, v, xi) = state(k);
-            self.positions_ned_m.push(p);
-            self.velocities_ned_mps.push(Vector3::new(v.x, v.y, 0.0));
-            self.altitude_loop_integrals.push(xi);
+            self.positions_ned_m
+                .push(Vector3::from_fn(|c, _| state(k, c)));
+            self.velocities_ned_mps
+                .push(Vector3::new(state(k, 3), state(k, 4), 0.0));
+            self.altitude_loop_integrals.push(state(k, XI_COMPONENT));
         }
-        let z_command = |k: usize| input(k.min(np - 1)).1;
+        let z_command = |k: usize| input(k.min(np - 1), 2);
         for (k, v) in self.velocities_ned_mps.iter_mut().enumerate() {
             v.z = a1 * (z_command(k) - self.positions_ned_m[k].z)
                 + a2 * self.altitude_loop_integrals[k];
         }
         let velocities = &self.velocities_ned_mps;
         for k in 0..np {
-            let (h, z) = input(k);
-            self.altitude_commands_m.push(-z);
+            self.altitude_commands_m.push(-input(k, 2));
             self.accelerations_ned_mps2.push(Vector3::new(
-                h.x,
-                h.y,
+                input(k, 0),
+                input(k, 1),
                 (velocities[k + 1].z - velocities[k].z) / cfg.step_s,
             ));
         }
@@ -309,6 +310,9 @@ impl std::error::Error for SolverFault {
 }
 
 const STATE: usize = 6;
+/// The state component holding the altitude loop's integral, in both solvers' layouts (the
+/// sparse QP's sixth state slot; the stage form's too).
+const XI_COMPONENT: usize = 5;
 const INPUT: usize = 3;
 
 /// Exact zero-order-hold discretisation over `dt` of the autopilot's closed altitude loop, in
@@ -1146,20 +1150,11 @@ impl FormationQp {
         let x = &sol.x;
         let np = self.config.horizon;
         for ((a, ag), plan) in input.agents.iter().enumerate().zip(out.plans.iter_mut()) {
-            let var = |k: usize, c: usize| x[self.state_var(a, k, c)];
-            let u = |k: usize, c: usize| x[self.input_var(a, k, c)];
             plan.write(
                 &self.config,
                 ag,
-                // The vertical velocity slot holds the altitude loop's integral state in the QP.
-                |k| {
-                    (
-                        Vector3::from_fn(|c, _| var(k, c)),
-                        Vector2::new(var(k, 3), var(k, 4)),
-                        var(k, 5),
-                    )
-                },
-                |k| (Vector2::new(u(k, 0), u(k, 1)), u(k, 2)),
+                |k, c| x[self.state_var(a, k, c)],
+                |k, c| x[self.input_var(a, k, c)],
             );
         }
         let state_slacks = self.n_vars - self.shape.agents * np;

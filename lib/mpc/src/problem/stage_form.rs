@@ -17,8 +17,8 @@
 
 use super::{
     ALTITUDE_COMMAND_WEIGHT, AgentPlan, MpcConfig, ProblemInput, ProblemShape, Tracking,
-    altitude_loop_coefficients, altitude_loop_discrete, obstacle_row, separation_normal,
-    state_weight, vertical_start,
+    XI_COMPONENT, altitude_loop_coefficients, altitude_loop_discrete, obstacle_row,
+    separation_normal, state_weight, vertical_start,
 };
 use nalgebra::{Vector2, Vector3};
 use stage_qp::{Entry, Row, Slack, Stage, StageQp};
@@ -36,7 +36,7 @@ const HORIZONTAL: usize = 2;
 const BASE_STATE: usize = 8;
 const HELD_STATE: usize = 11;
 const INPUT: usize = 3;
-const XI: usize = 5;
+const XI: usize = XI_COMPONENT;
 const RATE: usize = 6;
 const PREVIOUS_RATE: usize = 7;
 const HELD: usize = 8;
@@ -429,19 +429,11 @@ impl StageForm {
     ) -> (f64, f64) {
         let np = self.config.horizon;
         for ((a, ag), plan) in input.agents.iter().enumerate().zip(plans.iter_mut()) {
-            let state = |k: usize, c: usize| stage(k)[self.x(k, a, c)];
-            let u = |k: usize, c: usize| stage(k)[self.input(k, a, c)];
             plan.write(
                 &self.config,
                 ag,
-                |k| {
-                    (
-                        Vector3::from_fn(|c, _| state(k, c)),
-                        Vector2::new(state(k, 3), state(k, 4)),
-                        state(k, XI),
-                    )
-                },
-                |k| (Vector2::new(u(k, 0), u(k, 1)), u(k, 2)),
+                |k, c| stage(k)[self.x(k, a, c)],
+                |k, c| stage(k)[self.input(k, a, c)],
             );
         }
         let agents = self.shape.agents;
