@@ -10,15 +10,18 @@
 //! process; then every aircraft's autopilot and plant advance one period.
 
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
+use crate::exchange_record::ExchangeRecord;
 use crate::progress::RunProgress;
 use crate::recorder::{NoRecorder, Recorder};
 use autopilot::{AutopilotNode, DesignError, DesignParams, GuidanceInput};
 use hdrhistogram::Histogram;
+use mpc::exchange::PlanLinks;
 use mpc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
 use plant::{Controls, Fleet, FleetError, start_plant};
 use runtime::process::untraced_stamp;
 use shared::SimTime;
 use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample};
+use shared::scenario::MpcMode;
 use shared::scenario::Scenario;
 use shared::schedule::Timeline;
 use shared::{GuidanceCommand, VehicleState};
@@ -75,6 +78,9 @@ pub struct Recording {
     /// Wall time of one aircraft's autopilot period: its autopilot step and the period's physics
     /// steps (ns).
     pub vehicle_period_ns: Histogram<u64>,
+    /// Decentralized: what the MPCs knew of each other (the links, with a link model, and the
+    /// neighbours each QP held).
+    pub exchange: Option<ExchangeRecord>,
 }
 
 /// An empty [`Recording::vehicle_period_ns`]: 1 ns to 60 s at 3 significant digits.
@@ -202,11 +208,18 @@ fn fly(
     let n = fleet.len();
     // The latest MPC cycle's tick and its commands, until they take effect.
     let mut pending: Option<(u64, Vec<GuidanceCommand>)> = None;
+    // Decentralized with a link model: every plan goes over its links to the other aircraft.
+    let mut plan_links = scenario
+        .links
+        .as_ref()
+        .map(|table| PlanLinks::new(table, n, mpc.owned()));
+    let decentralized = scenario.mpc.mode == MpcMode::Decentralized;
     let mut recording = Recording {
         sample_period_s: period,
         states: Vec::with_capacity(timeline.ticks() as usize),
         mpc_cycles: Vec::new(),
         vehicle_period_ns: vehicle_period_histogram(),
+        exchange: decentralized.then(|| ExchangeRecord::new(n, plan_links.is_some())),
     };
     let period_ns = timeline.period_ns();
     let mut overruns = 0u64;
@@ -221,8 +234,32 @@ fn fly(
         }
         if timeline.mpc_runs_at(cycle) {
             let started = Instant::now();
+            if let Some(links) = plan_links.as_mut() {
+                links.deliver_due(cycle, &mut mpc)?;
+            }
             let out = mpc.step(t, &states)?;
             let compute_s = started.elapsed().as_secs_f64();
+            if let Some(links) = plan_links.as_mut() {
+                let sent_at = timeline.effective_tick(cycle);
+                let cd = scenario.mpc.compute_delay_s;
+                let sent_s = PlanLinks::sent_time_s(&timeline, cd, cycle);
+                for &j in mpc.owned() {
+                    if let Some(plan) = &mpc.plans()[j] {
+                        let mut exchange = recording.exchange.as_mut();
+                        let mut note = |to: usize, fate: links::Fate| {
+                            if let Some(x) = exchange.as_deref_mut() {
+                                x.note_fate(j, to, sent_s, &fate);
+                            }
+                        };
+                        links.offer(
+                            &timeline, cd, j, cycle, plan, &mpc, sent_at, period, &mut note,
+                        );
+                    }
+                }
+            }
+            if let Some(x) = recording.exchange.as_mut() {
+                x.note_cycle(t, mpc.owned(), &out.neighbours);
+            }
             after_mpc(&mpc);
             overruns += u64::from(compute_s > mpc_period_s);
             on_progress(&RunProgress {
@@ -276,8 +313,14 @@ fn fly(
         recording.states.push(states);
         debug_assert_eq!(recording.states.last().map(Vec::len), Some(n));
     }
+    let end_s = timeline.time_s(timeline.ticks());
+    if let Some(x) = recording.exchange.as_mut() {
+        x.finish(end_s, |from, to| {
+            plan_links.as_ref().and_then(|l| l.count(from, to))
+        });
+    }
     on_progress(&RunProgress {
-        sim_time_s: timeline.time_s(timeline.ticks()),
+        sim_time_s: end_s,
         deadline_misses: overruns,
         wall_s: None,
     });

@@ -8,6 +8,7 @@
 
 pub mod closed_loop;
 pub mod demo;
+pub mod exchange_record;
 pub mod faults;
 pub mod formation_run;
 pub mod inspect;
@@ -21,4 +22,5 @@ pub mod scenario_files;
 pub mod soak;
 pub mod stack;
 pub mod step_response;
+pub mod sweep;
 pub mod trim_report;

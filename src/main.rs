@@ -145,6 +145,36 @@ enum Command {
     },
     /// List the shipped scenarios (each usable by name in place of a file).
     Scenarios,
+    /// Fly a scenario decentralized in process over a grid of link models between the
+    /// aircraft, latency by loss, and print what the formation did at each point (collisions,
+    /// smallest separation, formation error) as a markdown table. Exit status 1 if any point
+    /// had a collision.
+    Sweep {
+        /// A shipped scenario's name or a scenario file (default: triangle).
+        scenario: Option<String>,
+        /// The latencies (ms).
+        #[arg(long, value_delimiter = ',', default_value = "0,100,200,500")]
+        latency_ms: Vec<f64>,
+        /// The independent losses (%).
+        #[arg(long, value_delimiter = ',', default_value = "0,10,30")]
+        loss_pct: Vec<f64>,
+        /// The losses in Gilbert-Elliott bursts (%: the long-run share; each bad spell four
+        /// plans, 0.4 s, on average); none with an empty list.
+        #[arg(long, value_delimiter = ',', default_value = "30")]
+        burst_pct: Vec<f64>,
+        /// The jitter on top of each latency (ms).
+        #[arg(long, default_value_t = 20.0)]
+        jitter_ms: f64,
+        /// The link model's seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write the points as JSON here.
+        #[arg(long)]
+        report: Option<std::path::PathBuf>,
+        /// Draw the sweep (sweep.png, sweep.svg) into this directory.
+        #[arg(long, value_name = "DIR")]
+        plot: Option<std::path::PathBuf>,
+    },
     /// Make a run's report again from its log (`--log FILE.mcap`): the summary, the deadline
     /// table of a stack run, and with --report the JSON report.
     Report {
@@ -348,6 +378,35 @@ fn main() -> ExitCode {
                 ExitCode::FAILURE
             }
         },
+        Command::Sweep {
+            scenario,
+            latency_ms,
+            loss_pct,
+            burst_pct,
+            jitter_ms,
+            seed,
+            report,
+            plot,
+        } => {
+            let losses = loss_pct
+                .iter()
+                .map(|&p| formation::sweep::Loss::Independent(p / 100.0))
+                .chain(
+                    burst_pct
+                        .iter()
+                        .map(|&p| formation::sweep::Loss::Bursts(p / 100.0)),
+                )
+                .collect::<Vec<_>>();
+            run_sweep(
+                scenario.as_deref().unwrap_or("triangle"),
+                &latency_ms.iter().map(|l| l / 1e3).collect::<Vec<_>>(),
+                &losses,
+                jitter_ms / 1e3,
+                seed,
+                report.as_deref(),
+                plot.as_deref(),
+            )
+        }
         Command::Demo => run_demo(),
         Command::Trim {
             airspeed,
@@ -427,6 +486,9 @@ fn run_scenario(
     let outcome = (|| -> Result<bool, Stop> {
         let mut scenario = scenario_files::load(name).map_err(Stop::usage)?;
         runtime::process::apply_overrides(&mut scenario, mode, architecture);
+        scenario
+            .check_mode()
+            .map_err(|e| Stop::usage(format!("{name}: {e}")))?;
         let duration_s = check_run(&scenario, &rt, duration, outputs)?;
         let mut log = open_log(name, &scenario, clock, duration_s, outputs)?;
         let mut no_recorder = NoRecorder;
@@ -826,6 +888,89 @@ fn report_from_log(
         }
     }
     ExitCode::SUCCESS
+}
+
+fn run_sweep(
+    name: &str,
+    latencies_s: &[f64],
+    losses: &[formation::sweep::Loss],
+    jitter_s: f64,
+    seed: u64,
+    report: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
+) -> ExitCode {
+    use formation::sweep;
+    let scenario = match scenario_files::load(name) {
+        Ok(s) => s,
+        Err(e) => return usage_error(e),
+    };
+    // Every link of the grid is checked before anything flies.
+    for &l in latencies_s {
+        for loss in losses {
+            if let Err(e) = loss.params(l, jitter_s) {
+                return usage_error(format!("formation sweep: {e}"));
+            }
+        }
+    }
+    if latencies_s.is_empty() || losses.is_empty() {
+        return usage_error("formation sweep: no latency or no loss to sweep");
+    }
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let total = latencies_s.len() * losses.len();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let points = match sweep::sweep(
+        &scenario,
+        latencies_s,
+        losses,
+        jitter_s,
+        seed,
+        threads,
+        |p| {
+            let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            eprintln!(
+                "[{k}/{total}] {} ms, loss {}: {} collisions, separation {:.1} m, formation rms {:.2} m",
+                (p.latency_s * 1e3).round(),
+                p.loss.label(),
+                p.collisions,
+                p.min_separation_m,
+                p.formation_error_rms_m
+            );
+        },
+    ) {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("formation sweep: {}", error_line(&e));
+            return ExitCode::FAILURE;
+        }
+    };
+    println!(
+        "{} decentralized over links of {} ms jitter, seed {seed}: collisions / smallest \
+         separation / formation rms",
+        scenario.name,
+        jitter_s * 1e3
+    );
+    print!("{}", sweep::markdown(&points));
+    if let Some(path) = report {
+        let text = serde_json::to_string_pretty(&points).unwrap_or_default();
+        if let Err(e) = std::fs::write(path, text + "\n") {
+            return usage_error(format!("cannot write {}: {e}", path.display()));
+        }
+    }
+    if let Some(dir) = plot {
+        match formation::plots::write_sweep(dir, &scenario, &points) {
+            Ok(files) => {
+                for f in files {
+                    eprintln!("wrote {}", f.display());
+                }
+            }
+            Err(e) => return usage_error(e),
+        }
+    }
+    if points.iter().any(|p| p.collisions > 0) {
+        ExitCode::FAILURE
+    } else {
+        ExitCode::SUCCESS
+    }
 }
 
 fn run_check(name: &str) -> ExitCode {

@@ -179,6 +179,8 @@ struct Figures<'a> {
     /// MPC cycles: time (s) and compute time (ms).
     mpc_ms: Vec<(f64, f64)>,
     loops: &'a [LoopTimes],
+    /// Spells in which a link between two aircraft was down (s), merged over the links.
+    link_down_s: Vec<(f64, f64)>,
 }
 
 /// Writes every figure into `dir` (made if missing) as PNG and SVG; returns the files written.
@@ -198,24 +200,173 @@ pub fn write_all(
     let figures = Figures::new(scenario, recording, loops, run);
     let mut written = Vec::new();
     for stem in FIGURES {
-        let size = figures.size(stem);
-        for ext in ["png", "svg"] {
-            let path = dir.join(format!("{stem}.{ext}"));
-            let drawn = if ext == "png" {
-                let root = BitMapBackend::new(&path, size).into_drawing_area();
-                figures.draw(stem, &root)
-            } else {
-                let root = SVGBackend::new(&path, size).into_drawing_area();
-                figures.draw(stem, &root)
-            };
-            drawn.map_err(|e| PlotError::Draw {
-                path: path.display().to_string(),
-                detail: e.to_string(),
-            })?;
-            written.push(path);
-        }
+        write_formats(dir, stem, figures.size(stem), &figures, &mut written)?;
     }
     Ok(written)
+}
+
+/// A figure that draws on either backend.
+trait Drawing {
+    fn draw_on<DB: DrawingBackend>(&self, stem: &str, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static;
+}
+
+impl Drawing for Figures<'_> {
+    fn draw_on<DB: DrawingBackend>(&self, stem: &str, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        self.draw(stem, root)
+    }
+}
+
+/// Writes figure `stem` of `drawing` into `dir` as PNG and SVG of `size`, adding the files to
+/// `written`.
+fn write_formats(
+    dir: &Path,
+    stem: &str,
+    size: (u32, u32),
+    drawing: &impl Drawing,
+    written: &mut Vec<PathBuf>,
+) -> Result<(), PlotError> {
+    for ext in ["png", "svg"] {
+        let path = dir.join(format!("{stem}.{ext}"));
+        let drawn = if ext == "png" {
+            drawing.draw_on(stem, &BitMapBackend::new(&path, size).into_drawing_area())
+        } else {
+            drawing.draw_on(stem, &SVGBackend::new(&path, size).into_drawing_area())
+        };
+        drawn.map_err(|e| PlotError::Draw {
+            path: path.display().to_string(),
+            detail: e.to_string(),
+        })?;
+        written.push(path);
+    }
+    Ok(())
+}
+
+/// Draws a link sweep of `scenario` into `dir` as `sweep.png` and `sweep.svg`: the smallest
+/// separation and the formation error against the latency, a line per loss. Returns the files.
+pub fn write_sweep(
+    dir: &Path,
+    scenario: &Scenario,
+    points: &[crate::sweep::SweepPoint],
+) -> Result<Vec<PathBuf>, PlotError> {
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::Dir {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    register_font();
+    let mut written = Vec::new();
+    let sweep = SweepFigure { scenario, points };
+    write_formats(dir, "sweep", (1200, 500), &sweep, &mut written)?;
+    Ok(written)
+}
+
+struct SweepFigure<'a> {
+    scenario: &'a Scenario,
+    points: &'a [crate::sweep::SweepPoint],
+}
+
+impl Drawing for SweepFigure<'_> {
+    fn draw_on<DB: DrawingBackend>(&self, _: &str, root: &DrawingArea<DB, Shift>) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        draw_sweep(root, self.scenario, self.points)
+    }
+}
+
+fn draw_sweep<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    scenario: &Scenario,
+    points: &[crate::sweep::SweepPoint],
+) -> Drawn
+where
+    DB::ErrorType: 'static,
+{
+    root.fill(&WHITE)?;
+    let panels = root.split_evenly((1, 2));
+    let mut losses: Vec<crate::sweep::Loss> = Vec::new();
+    for p in points {
+        if !losses.contains(&p.loss) {
+            losses.push(p.loss);
+        }
+    }
+    let latency_ms = extent(points.iter().map(|p| p.latency_s * 1e3), (0.0, 1.0));
+    let x = latency_ms.0..latency_ms.1.max(latency_ms.0 + 1.0);
+    let d_min = scenario.mpc.d_min_m;
+    type Pick = fn(&crate::sweep::SweepPoint) -> f64;
+    let panels_of: [(&str, &str, Pick, Option<f64>); 2] = [
+        (
+            "smallest separation",
+            "separation (m)",
+            |p| p.min_separation_m,
+            Some(d_min),
+        ),
+        (
+            "formation error, rms",
+            "formation error (m)",
+            |p| p.formation_error_rms_m,
+            None,
+        ),
+    ];
+    for (panel, (what, unit, pick, line)) in panels.iter().zip(panels_of) {
+        let (_, hi) = extent(points.iter().map(pick), (0.0, 1.0));
+        let top = (hi.max(line.unwrap_or(0.0)) * 1.15).max(1.0);
+        let mut chart = ChartBuilder::on(panel)
+            .caption(
+                format!("{}, decentralized: {what}", scenario.name),
+                ("sans-serif", 20),
+            )
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(x.clone(), 0.0..top)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 16))
+            .x_desc("link latency (ms)")
+            .y_desc(unit)
+            .draw()?;
+        for (k, loss) in losses.iter().enumerate() {
+            let series: Vec<(f64, f64)> = points
+                .iter()
+                .filter(|p| p.loss == *loss)
+                .map(|p| (p.latency_s * 1e3, pick(p)))
+                .collect();
+            let c = color(k);
+            chart
+                .draw_series(LineSeries::new(series.clone(), c.stroke_width(2)))?
+                .label(format!("loss {}", loss.label()))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                });
+            chart.draw_series(series.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+        }
+        if let Some(v) = line {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(x.start, v), (x.end, v)],
+                    8,
+                    5,
+                    RED.stroke_width(2),
+                ))?
+                .label(format!("d_min {v} m"))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
 }
 
 fn register_font() {
@@ -347,6 +498,11 @@ impl<'a> Figures<'a> {
             route,
             mpc_ms,
             loops,
+            link_down_s: recording
+                .exchange
+                .as_ref()
+                .map(|x| x.down_spells())
+                .unwrap_or_default(),
         }
     }
 
@@ -674,6 +830,23 @@ impl<'a> Figures<'a> {
             .x_desc("time (s)")
             .y_desc("separation (m)")
             .draw()?;
+        // The spells a link was down, shaded under the curve.
+        let shade = RGBColor(255, 190, 120).mix(0.45);
+        let spells = self
+            .link_down_s
+            .iter()
+            .map(|&(a, b)| Rectangle::new([(a.min(end), 0.0), (b.min(end), cap)], shade.filled()));
+        let drawn = chart.draw_series(spells)?;
+        if !self.link_down_s.is_empty() {
+            drawn
+                .label(format!(
+                    "a link down ({}+ plans dropped in a row)",
+                    crate::exchange_record::DOWN_SPELL_MIN
+                ))
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled())
+                });
+        }
         for segment in finite_segments(&s.time_s, &s.min_separation_m, cap) {
             chart.draw_series(LineSeries::new(segment, color(0).stroke_width(2)))?;
         }

@@ -102,6 +102,53 @@ pub struct Report {
     /// `formation soak` only: the invariants and what was measured for them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub soak: Option<crate::soak::SoakReport>,
+    /// Decentralized: the neighbours each aircraft's QP held, one entry per aircraft.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub neighbours: Option<Vec<NeighboursReport>>,
+    /// With a link model: what each directed link did with the plans sent over it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub links: Option<Vec<LinkReport>>,
+}
+
+/// The neighbours one aircraft's QP held (decentralized).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NeighboursReport {
+    /// The aircraft.
+    pub aircraft: usize,
+    /// Fewest in one cycle.
+    pub min: usize,
+    /// Mean over the cycles.
+    pub mean: f64,
+    /// Most in one cycle.
+    pub max: usize,
+    /// Each change: from `time_s` on, these aircraft (the first entry is the first cycle's).
+    pub changes: Vec<NeighbourChange>,
+}
+
+/// From a time on, the aircraft a QP held.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct NeighbourChange {
+    /// The cycle's time (s).
+    pub time_s: f64,
+    /// The aircraft held, ascending.
+    pub neighbours: Vec<usize>,
+}
+
+/// One directed link of the link model.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LinkReport {
+    /// The sender.
+    pub from: usize,
+    /// The receiver.
+    pub to: usize,
+    /// Plans sent, delivered, dropped by the model (by cause), superseded, lost.
+    #[serde(flatten)]
+    pub count: links::LinkCount,
+    /// The age of the sender's plan each time the receiver's QP held it (ms): one MPC period
+    /// over a perfect link.
+    pub age_ms: Option<Percentiles>,
+    /// Spells of at least `DOWN_SPELL_MIN` (3) plans dropped in a row (s): [from, to].
+    pub down_s: Vec<(f64, f64)>,
 }
 
 /// A distribution in us: min, p50, p90, p99, p99.9, max.
@@ -437,7 +484,50 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         ipc: None,
         faults: None,
         soak: None,
+        neighbours: recording.exchange.as_ref().map(neighbours_report),
+        links: recording
+            .exchange
+            .as_ref()
+            .filter(|x| !x.links.is_empty())
+            .map(|x| {
+                x.links
+                    .iter()
+                    .map(|l| LinkReport {
+                        from: l.from,
+                        to: l.to,
+                        count: l.count,
+                        age_ms: (!l.age_us.is_empty())
+                            .then(|| Percentiles::of_histogram(&l.age_us, 1e-3)),
+                        down_s: l.down_s.clone(),
+                    })
+                    .collect()
+            }),
     }
+}
+
+fn neighbours_report(x: &crate::exchange_record::ExchangeRecord) -> Vec<NeighboursReport> {
+    x.neighbours
+        .iter()
+        .enumerate()
+        .map(|(aircraft, t)| NeighboursReport {
+            aircraft,
+            min: t.min,
+            mean: if t.cycles == 0 {
+                0.0
+            } else {
+                t.sum as f64 / t.cycles as f64
+            },
+            max: t.max,
+            changes: t
+                .changes
+                .iter()
+                .map(|(time_s, n)| NeighbourChange {
+                    time_s: *time_s,
+                    neighbours: n.clone(),
+                })
+                .collect(),
+        })
+        .collect()
 }
 
 /// The summary printed at the end of a run.

@@ -957,6 +957,8 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
             states,
             mpc_cycles: cycles,
             vehicle_period_ns,
+            // The log does not carry what the MPCs knew of each other yet.
+            exchange: None,
         },
         info,
         loops,

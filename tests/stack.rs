@@ -111,6 +111,64 @@ fn assert_allocation_free(report: &serde_json::Value, what: &str) {
     }
 }
 
+/// The triangle, decentralized, over a link model of 200 ms (plus up to 20 ms of jitter) and
+/// 10 % loss, as a scenario file.
+fn triangle_over_links(name: &str) -> String {
+    let text = include_str!("../scenarios/triangle.toml")
+        .replace("mode = \"centralized\"", "mode = \"decentralized\"");
+    assert!(text.contains("mode = \"decentralized\""));
+    let path = scratch(name);
+    std::fs::write(
+        &path,
+        format!("{text}\n[links]\nseed = 11\nlatency_s = 0.2\njitter_s = 0.02\nloss = 0.1\n"),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn lockstep_processes_over_a_link_model_fly_the_in_process_trajectory() {
+    let scenario = triangle_over_links("triangle-links.toml");
+    let (_, out, reference) = fly_scenario(
+        &scenario,
+        "60",
+        &["--inprocess"],
+        &scratch("inprocess-links.json"),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The model did act: every link dropped some plans and delayed the rest.
+    let links = reference["links"].as_array().expect("a links report");
+    assert_eq!(links.len(), 6);
+    for l in links {
+        assert_eq!(l["sent"], 600, "{l}");
+        assert!(l["dropped_loss"].as_u64().unwrap() > 20, "{l}");
+        assert!(l["age_ms"]["p50"].as_f64().unwrap() >= 300.0, "{l}");
+    }
+    let (_, out, stack) = fly_scenario(
+        &scenario,
+        "60",
+        &["--clock", "lockstep"],
+        &scratch("lockstep-links.json"),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let digest = |r: &serde_json::Value| r["trajectory_digest"].as_str().map(str::to_string);
+    assert!(digest(&reference).is_some());
+    assert_eq!(
+        digest(&stack),
+        digest(&reference),
+        "lockstep over links differs"
+    );
+    assert_eq!(stack["collisions"], reference["collisions"]);
+}
+
 #[test]
 fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
     for mode in ["centralized", "decentralized"] {

@@ -13,6 +13,7 @@
 //! does not plan (its fail-safe, counted). A restarted MPC (`--join-at-ns`) joins at the first
 //! release still ahead.
 
+use mpc::exchange::PlanLinks;
 use mpc::published::{path_sample, plan_from_sample_into};
 use mpc::{AltitudeLoopModel, FormationMpc, MpcOutput, TimedPlan};
 use runtime::executor::{
@@ -52,6 +53,10 @@ pub struct MpcProcess<X: Transport> {
     /// The cycle's output and the last plan received, kept so that a cycle makes no heap call.
     out: MpcOutput,
     received_plan: TimedPlan,
+    /// With the scenario's link model: the links into the aircraft planned here, which every
+    /// plan received goes through before the MPC sees it.
+    plan_links: Option<PlanLinks>,
+    compute_delay_s: f64,
 }
 
 impl<X: Transport> MpcProcess<X> {
@@ -65,6 +70,7 @@ impl<X: Transport> MpcProcess<X> {
         vehicle: Option<u32>,
         timeline: Timeline,
         waking: Waking,
+        scenario: &shared::Scenario,
     ) -> Result<Self, ProcessError> {
         let waits = waking.scheduled;
         let n = mpc.plans().len() as u32;
@@ -95,6 +101,12 @@ impl<X: Transport> MpcProcess<X> {
             stamps: Vec::with_capacity(n as usize),
             out: MpcOutput::default(),
             received_plan: TimedPlan::default(),
+            plan_links: scenario
+                .links
+                .as_ref()
+                .filter(|_| vehicle.is_some())
+                .map(|table| PlanLinks::new(table, n as usize, mpc.owned())),
+            compute_delay_s: scenario.mpc.compute_delay_s,
             instance: vehicle.unwrap_or(0),
             owned,
             mpc,
@@ -253,10 +265,37 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
                 && p.steps > 0
             {
                 plan_from_sample_into(&p, &mut self.received_plan);
-                self.mpc
-                    .set_published_plan(j, &self.received_plan)
-                    .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?;
+                match self.plan_links.as_mut() {
+                    // Over the link model: judged, and held until due (below).
+                    Some(links) => {
+                        let planned_at = p.stamp.source_seq;
+                        let sent_at = clock
+                            .link_time(self.timeline.effective_tick(planned_at), p.stamp.published);
+                        let unit_s = clock.link_unit_s(self.timeline.period_s());
+                        links.offer(
+                            &self.timeline,
+                            self.compute_delay_s,
+                            j,
+                            planned_at,
+                            &self.received_plan,
+                            &self.mpc,
+                            sent_at,
+                            unit_s,
+                            |_, _| {},
+                        );
+                    }
+                    None => self
+                        .mpc
+                        .set_published_plan(j, &self.received_plan)
+                        .map_err(|e| ProcessError::failed(format!("vehicle {j}'s plan"))(e))?,
+                }
             }
+        }
+        if let Some(links) = self.plan_links.as_mut() {
+            let now_units = clock.link_time(m, now());
+            links
+                .deliver_due(now_units, &mut self.mpc)
+                .map_err(|e| ProcessError::failed("a plan over its link".to_string())(e))?;
         }
         let started = now();
         self.mpc
@@ -331,7 +370,7 @@ pub fn run(
     };
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, &name, n)?;
     executor::launch(args, &scenario, &ipc, |ipc, waking| {
-        MpcProcess::open(ipc, mpc, vehicle, timeline, waking)
+        MpcProcess::open(ipc, mpc, vehicle, timeline, waking, &scenario)
     })
 }
 

@@ -271,6 +271,14 @@ pub trait Clock {
     /// every input is waited for and nothing goes stale.
     fn staleness_watch(&self, bound_ns: u64, start: MonoTime) -> Option<StalenessWatch>;
 
+    /// A time in the units a link model delays samples in on this clock, from a tick of the
+    /// schedule and a monotonic time that stand for the same moment: lockstep counts ticks (so
+    /// that runs stay deterministic), realtime nanoseconds of CLOCK_MONOTONIC.
+    fn link_time(&self, tick: u64, at: MonoTime) -> u64;
+
+    /// The length of one unit of [`Clock::link_time`] (s), on a schedule of `tick_s` ticks.
+    fn link_unit_s(&self, tick_s: f64) -> f64;
+
     /// The input `wanted` accepts: lockstep waits for it (up to the timeout, then an error
     /// naming `what`); realtime waits until `deadline` and returns `None` past it.
     fn input_by<T: Sample>(
@@ -387,6 +395,14 @@ impl Clock for Lockstep {
 
     fn reported_finish(&self, started: MonoTime, own_ns: u64) -> MonoTime {
         started.plus(own_ns)
+    }
+
+    fn link_time(&self, tick: u64, _: MonoTime) -> u64 {
+        tick
+    }
+
+    fn link_unit_s(&self, tick_s: f64) -> f64 {
+        tick_s
     }
 
     fn staleness_watch(&self, _: u64, _: MonoTime) -> Option<StalenessWatch> {
@@ -520,6 +536,14 @@ impl Clock for Realtime {
 
     fn reported_finish(&self, _: MonoTime, _: u64) -> MonoTime {
         now()
+    }
+
+    fn link_time(&self, _: u64, at: MonoTime) -> u64 {
+        at.nanos()
+    }
+
+    fn link_unit_s(&self, _: f64) -> f64 {
+        1e-9
     }
 
     fn staleness_watch(&self, bound_ns: u64, start: MonoTime) -> Option<StalenessWatch> {

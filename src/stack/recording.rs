@@ -137,6 +137,8 @@ impl Collector {
             states: self.states,
             mpc_cycles,
             vehicle_period_ns: vehicle_period_histogram(),
+            // Each mpc_proc knows what it heard; the launcher does not gather it yet.
+            exchange: None,
         }
     }
 }

@@ -27,7 +27,15 @@
 
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
+use serde::Serialize;
 use thiserror::Error;
+
+mod delay_line;
+mod inbound;
+mod table;
+pub use delay_line::{Arrival, DelayLine};
+pub use inbound::Inbound;
+pub use table::{LinkCount, LinkOverride, LinkTable};
 
 /// A parameter of the link model out of its range.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -67,7 +75,7 @@ fn probability(name: &'static str, value: f64) -> Result<f64, LinkError> {
 
 /// Gilbert-Elliott burst loss: a two-state Markov chain (good, bad) stepped once per sample,
 /// each state with its own loss probability.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Burst {
     p_good_to_bad: f64,
     p_bad_to_good: f64,
@@ -118,7 +126,7 @@ impl Burst {
 }
 
 /// One directed link's parameters, validated.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct LinkParams {
     latency_s: f64,
     jitter_s: f64,
@@ -186,7 +194,8 @@ impl LinkParams {
 }
 
 /// Why the model dropped a sample.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum DropCause {
     /// Independent loss.
     Loss,

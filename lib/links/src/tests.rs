@@ -208,3 +208,106 @@ fn delays_round_up_to_whole_ticks() {
     assert_eq!(ticks(0.0049), Some(1));
     assert_eq!(Fate::Dropped(DropCause::Loss).delay_ticks(0.005), None);
 }
+
+#[test]
+fn a_delay_line_gives_the_newest_due_and_never_an_older_one_after_it() {
+    let mut line = DelayLine::default();
+    // Sent in order, arriving out of order (jitter).
+    line.send(10, 1, &1u32);
+    line.send(14, 2, &2);
+    line.send(12, 3, &3);
+    assert_eq!(line.take_due(9), None);
+    assert_eq!(line.take_due(10).map(|a| (a.seq, *a.value)), Some((1, 1)));
+    assert_eq!(line.in_flight(), 2);
+    // At 12 sample 3 is due; at 14 sample 2 arrives, older than 3: superseded.
+    assert_eq!(line.take_due(13).map(|a| a.seq), Some(3));
+    assert_eq!(line.take_due(20), None);
+    assert_eq!(line.superseded(), 1);
+    assert_eq!(line.in_flight(), 0);
+    // Two due at once: the newer is used, the older superseded.
+    line.send(30, 4, &4);
+    line.send(31, 5, &5);
+    assert_eq!(line.take_due(31).map(|a| a.seq), Some(5));
+    assert_eq!(line.superseded(), 2);
+}
+
+#[test]
+fn a_delay_line_reuses_its_storage() {
+    let mut line: DelayLine<Vec<u8>> = DelayLine::default();
+    for seq in 0..100u64 {
+        line.send(seq + 3, seq, &vec![seq as u8; 16]);
+        if let Some(a) = line.take_due(seq) {
+            assert_eq!(a.seq + 3, seq);
+            assert_eq!(a.value[0], a.seq as u8);
+        }
+    }
+    // Three on the way at once, plus the one just taken: never more slots than that.
+    assert!(line.slots_len() <= 4, "{}", line.slots_len());
+}
+
+#[test]
+fn a_table_overrides_link_by_link_and_the_later_override_holds() {
+    let base = LinkParams::new(0.1, 0.0, 0.0, None, None).unwrap();
+    let a = LinkParams::new(0.2, 0.0, 0.0, None, None).unwrap();
+    let b = LinkParams::new(0.3, 0.0, 0.0, None, None).unwrap();
+    let table = LinkTable {
+        seed: 1,
+        default: base,
+        overrides: vec![
+            LinkOverride {
+                from: 0,
+                to: 1,
+                params: a,
+            },
+            LinkOverride {
+                from: 0,
+                to: 1,
+                params: b,
+            },
+        ],
+    };
+    assert_eq!(table.params(0, 1), b);
+    assert_eq!(table.params(1, 0), base);
+    assert_eq!(table.params(2, 1), base);
+}
+
+#[test]
+fn an_inbound_judges_holds_and_counts_what_each_link_did() {
+    let table = LinkTable {
+        seed: 5,
+        default: LinkParams::new(0.2, 0.0, 0.3, None, None).unwrap(),
+        overrides: vec![],
+    };
+    let mut inbound = Inbound::new(&table, 3, 2);
+    let mut alone = table.link(0, 2);
+    let mut used = 0;
+    for seq in 0..1000u64 {
+        let sent_at = seq * 20;
+        let fate = inbound.offer(0, seq, 10.0, sent_at, 0.005, &seq).unwrap();
+        // The same fate as the link judges alone.
+        assert_eq!(fate, alone.judge(seq, 10.0));
+        // 200 ms is 40 ticks: due two sends later.
+        if let Some(a) = inbound.take_due(0, sent_at) {
+            assert_eq!(sent_at - a.seq * 20, 40);
+            used += 1;
+        }
+    }
+    let c = inbound.count(0);
+    assert_eq!(c.sent, 1000);
+    assert_eq!(c.delivered + c.dropped(), 1000);
+    assert_eq!(c.dropped_loss, c.dropped());
+    assert!((250..350).contains(&c.dropped_loss), "{c:?}");
+    // The last two delivered were still on their way at the end.
+    assert!(
+        used >= c.delivered - 2 && used <= c.delivered,
+        "{used} {c:?}"
+    );
+    // A repeat is neither judged nor counted; a gap is counted lost.
+    assert_eq!(inbound.offer(0, 999, 10.0, 0, 0.005, &0), None);
+    inbound.offer(0, 1005, 10.0, 0, 0.005, &0).unwrap();
+    assert_eq!(inbound.count(0).lost, 5);
+    // Itself, and aircraft not in the run, are no senders.
+    assert_eq!(inbound.offer(2, 0, 0.0, 0, 0.005, &0), None);
+    assert_eq!(inbound.offer(7, 0, 0.0, 0, 0.005, &0), None);
+    assert_eq!(inbound.count(1), LinkCount::default());
+}

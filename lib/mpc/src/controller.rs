@@ -12,8 +12,17 @@
 //! - centralized: one QP for the whole formation; in leader-follower the wingmen's errors are
 //!   relative to the leader's decision variables, so leader and wingmen plan together;
 //! - decentralized: one QP per aircraft, as each aircraft's own computer would solve it, with its
-//!   neighbours' latest published plans (the previous cycle's) as moving constraints and, for a
-//!   wingman, the leader's latest published plan as the reference.
+//!   neighbours' latest published plans as moving constraints and, for a wingman, the leader's
+//!   latest published plan as the reference.
+//!
+//! What a decentralized aircraft knows of the others is its own **view**: the newest plan of
+//! each that has reached it. Without a link model every plan reaches every aircraft by the next
+//! cycle (the plans of the cycle before, and an aircraft with none yet is taken straight on from
+//! its state). With one (the scenario's `[links]`), plans reach it only through
+//! [`FormationMpc::deliver_plan`], late or never: an aircraft never heard from is not in its QP,
+//! a plan is used shifted by its age (straight on past its end), and a plan older than one MPC
+//! period is kept clear by a margin that grows with its age ([`staleness_margin_m`]). Either way
+//! the QP holds the aircraft the scenario's `mpc.neighbours` rule picks among those known.
 //!
 //! Every plan starts from the state predicted to the moment its command takes effect (the
 //! compute delay), along the previous plan. A QP that fails leaves the aircraft on its previous
@@ -24,13 +33,13 @@ use crate::guidance::{
     MeasuredSpeeds, TimedPlan, command_from_plan, course_rate, horizontal_direction,
 };
 use crate::problem::{
-    AgentInput, FormationQp, ObstacleInput, ProblemError, ProblemInput, ProblemShape, Solution,
-    Tracking,
+    AgentInput, FormationQp, NeighbourInput, ObstacleInput, ProblemError, ProblemInput,
+    ProblemShape, Solution, Tracking,
 };
 use nalgebra::{Vector2, Vector3};
 pub use shared::AltitudeLoopModel;
 use shared::formation::{Architecture, slot_to_ned};
-use shared::scenario::{MpcMode, Scenario};
+use shared::scenario::{MpcMode, NeighbourRule, Scenario};
 use shared::{GuidanceCommand, VehicleState};
 use thiserror::Error;
 
@@ -72,6 +81,27 @@ pub enum MpcError {
     /// A one-aircraft MPC needs the decentralized mode.
     #[error("an MPC for one aircraft of several needs mpc.mode = decentralized")]
     NotDecentralized,
+    /// A plan was delivered to an aircraft this MPC does not plan for.
+    #[error("aircraft {0} is not planned here; a plan cannot be delivered to it")]
+    NotOwned(usize),
+    /// Settings only the decentralized mode has, in a centralized MPC.
+    #[error(transparent)]
+    NeedsDecentralized(#[from] shared::scenario::NeedsDecentralized),
+}
+
+/// One other aircraft in one aircraft's QP this cycle (decentralized).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NeighbourUse {
+    /// The aircraft planning.
+    pub aircraft: usize,
+    /// The other aircraft kept clear of.
+    pub neighbour: usize,
+    /// How old the plan of it was at the plan's start (s): one MPC period when it is the plan of
+    /// the cycle before; `None` when none has come yet and it is taken straight on from its state
+    /// (no link model only).
+    pub age_s: Option<f64>,
+    /// The margin its age added to the minimum separation (m).
+    pub margin_m: f64,
 }
 
 /// Why a solve gave no usable plan.
@@ -108,6 +138,8 @@ pub struct MpcOutput {
     pub effective_time_s: f64,
     /// One record per QP solved this cycle (one centralized, or one per aircraft).
     pub solves: Vec<SolveRecord>,
+    /// Decentralized: every other aircraft each QP held, by aircraft planning then neighbour.
+    pub neighbours: Vec<NeighbourUse>,
 }
 
 /// The formation MPC, for the whole formation or for one aircraft of it.
@@ -123,11 +155,19 @@ pub struct FormationMpc {
     mode: MpcMode,
     /// The aircraft planned here, ascending.
     owned: Vec<usize>,
-    /// One QP (centralized), or one per owned aircraft (decentralized), built on first use.
-    qps: Vec<Option<FormationQp>>,
-    /// The latest plan of every aircraft: computed here for the owned ones, published by the
-    /// others' MPCs for the rest.
+    /// One QP (centralized), or one per owned aircraft (decentralized), each for every number
+    /// of neighbours it has held (`qps[q][count]`), built on first use.
+    qps: Vec<Vec<Option<FormationQp>>>,
+    /// The latest plan of every owned aircraft, computed here (`None` for the others).
     plans: Vec<Option<TimedPlan>>,
+    /// Decentralized: what each owned aircraft knows of every aircraft's plan (`views[q][j]`;
+    /// its own entry is its own plan, refreshed every cycle).
+    views: Vec<Vec<Option<TimedPlan>>>,
+    /// Plans reach the views only through [`FormationMpc::deliver_plan`] (the scenario has a
+    /// link model); otherwise every plan reaches every view by the next cycle.
+    plans_delivered: bool,
+    /// Which of the aircraft known each QP holds.
+    neighbour_rule: NeighbourRule,
     /// The last command sent to each aircraft: what its autopilot holds when the next plan starts.
     last_commands: Vec<Option<GuidanceCommand>>,
     /// The monotonic clock (s) handed to every QP, for solvers that do not time themselves.
@@ -146,8 +186,8 @@ struct Scratch {
     starts: Vec<(Vector3<f64>, Vector3<f64>)>,
     /// One problem input per QP, rewritten in place.
     inputs: Vec<ProblemInput>,
-    /// The plans of the cycle before, which every aircraft plans against (decentralized).
-    previous: Vec<Option<TimedPlan>>,
+    /// Decentralized: the other aircraft one QP holds, with their distance at the plan's start.
+    candidates: Vec<(f64, usize)>,
     /// The last solve's answer; its plans trade storage with [`FormationMpc::plans`].
     solution: Solution,
 }
@@ -172,6 +212,7 @@ impl FormationMpc {
     /// The MPC of `scenario`, for aircraft whose autopilots answer altitude commands as
     /// `altitude_loop` says.
     pub fn new(scenario: &Scenario, altitude_loop: AltitudeLoopModel) -> Result<Self, MpcError> {
+        scenario.check_mode()?;
         let s = &scenario.mpc;
         let g = scenario.aircraft.gravity_mps2;
         let config = MpcConfig {
@@ -214,8 +255,14 @@ impl FormationMpc {
             config,
             mode: s.mode,
             owned: (0..n).collect(),
-            qps: (0..qp_count).map(|_| None).collect(),
+            qps: (0..qp_count).map(|_| Vec::new()).collect(),
             plans: vec![None; n],
+            views: match s.mode {
+                MpcMode::Centralized => Vec::new(),
+                MpcMode::Decentralized => vec![vec![None; n]; n],
+            },
+            plans_delivered: scenario.links.is_some(),
+            neighbour_rule: s.neighbours,
             last_commands: vec![None; n],
             stopwatch: None,
             keep_stage_forms: false,
@@ -227,7 +274,7 @@ impl FormationMpc {
     /// benchmarks that solve the same QPs with both solvers. It costs a build per solve.
     pub fn keep_stage_forms(&mut self) {
         self.keep_stage_forms = true;
-        for qp in self.qps.iter_mut().flatten() {
+        for qp in self.qps.iter_mut().flatten().flatten() {
             qp.keep_stage_form();
         }
     }
@@ -236,7 +283,7 @@ impl FormationMpc {
     /// does not time itself (`qp_solver = "riccati"`). The controller never reads it otherwise.
     pub fn set_stopwatch(&mut self, now_s: fn() -> f64) {
         self.stopwatch = Some(now_s);
-        for qp in self.qps.iter_mut().flatten() {
+        for qp in self.qps.iter_mut().flatten().flatten() {
             qp.set_stopwatch(now_s);
         }
     }
@@ -255,7 +302,8 @@ impl FormationMpc {
         }
         let mut mpc = Self::new(scenario, altitude_loop)?;
         mpc.owned = vec![vehicle];
-        mpc.qps = vec![None];
+        mpc.qps = vec![Vec::new()];
+        mpc.views.truncate(1);
         Ok(mpc)
     }
 
@@ -264,9 +312,10 @@ impl FormationMpc {
         &self.owned
     }
 
-    /// Takes aircraft `vehicle`'s latest published plan (from its own MPC): the moving constraint
-    /// and, for a wingman of that leader, the reference of the next cycle. The plan is copied
-    /// into the one held before (no heap call in the steady state).
+    /// Takes aircraft `vehicle`'s latest published plan (from its own MPC, planning elsewhere)
+    /// into the view of every aircraft planned here: the moving constraint and, for a wingman of
+    /// that leader, the reference of the next cycle. The plan is copied into the one held before
+    /// (no heap call in the steady state).
     pub fn set_published_plan(&mut self, vehicle: usize, plan: &TimedPlan) -> Result<(), MpcError> {
         if vehicle >= self.plans.len() {
             return Err(MpcError::NoSuchAircraft(vehicle));
@@ -274,11 +323,41 @@ impl FormationMpc {
         if self.owned.contains(&vehicle) {
             return Err(MpcError::OwnAircraft(vehicle));
         }
-        match &mut self.plans[vehicle] {
-            Some(held) => held.clone_from(plan),
-            empty => *empty = Some(plan.clone()),
+        for view in &mut self.views {
+            copy_plan(&mut view[vehicle], plan);
         }
         Ok(())
+    }
+
+    /// Aircraft `from`'s plan has reached aircraft `to` (planned here): it replaces what `to`
+    /// knew of `from` (decentralized; with a link model, the only way plans reach an aircraft).
+    /// No heap call in the steady state.
+    pub fn deliver_plan(
+        &mut self,
+        to: usize,
+        from: usize,
+        plan: &TimedPlan,
+    ) -> Result<(), MpcError> {
+        if from >= self.plans.len() {
+            return Err(MpcError::NoSuchAircraft(from));
+        }
+        let q = self
+            .owned
+            .iter()
+            .position(|&i| i == to)
+            .filter(|_| !self.views.is_empty())
+            .ok_or(MpcError::NotOwned(to))?;
+        if from == to {
+            return Err(MpcError::OwnAircraft(from));
+        }
+        copy_plan(&mut self.views[q][from], plan);
+        Ok(())
+    }
+
+    /// What aircraft `to` (planned here, decentralized) knows of aircraft `from`'s plan.
+    pub fn view_of(&self, to: usize, from: usize) -> Option<&TimedPlan> {
+        let q = self.owned.iter().position(|&i| i == to)?;
+        self.views.get(q)?.get(from)?.as_ref()
     }
 
     /// The QP configuration in force.
@@ -286,12 +365,14 @@ impl FormationMpc {
         &self.config
     }
 
-    /// The QPs built so far: one (centralized) or one per owned aircraft (decentralized).
+    /// The QPs built so far: one (centralized) or one per owned aircraft (decentralized) and
+    /// number of neighbours it has held.
     pub fn qps(&self) -> impl Iterator<Item = &FormationQp> {
-        self.qps.iter().flatten()
+        self.qps.iter().flatten().flatten()
     }
 
-    /// The latest plan of every aircraft (`None` before the first cycle).
+    /// The latest plan of every aircraft planned here (`None` before its first cycle, and for
+    /// every aircraft planned elsewhere).
     pub fn plans(&self) -> &[Option<TimedPlan>] {
         &self.plans
     }
@@ -319,7 +400,10 @@ impl FormationMpc {
                 got: states.len(),
             });
         }
-        if let Some(i) = states.iter().position(|s| !s.is_finite()) {
+        // With a link model an aircraft knows the others only by their plans: their states
+        // are never read, and need not be known.
+        let read = |i: &usize| !self.plans_delivered || self.owned.contains(i);
+        if let Some(i) = (0..n).filter(read).find(|&i| !states[i].is_finite()) {
             return Err(MpcError::BadState(i));
         }
         // The working storage is taken out for the cycle, so that it can be written while the
@@ -341,10 +425,15 @@ impl FormationMpc {
         let t0 = time_s + self.scenario.mpc.compute_delay_s;
         scratch.starts.clear();
         for (i, state) in states.iter().enumerate() {
-            let start = self.predicted_start(i, state, time_s, t0);
+            let start = if self.plans_delivered && !self.owned.contains(&i) {
+                (Vector3::zeros(), Vector3::zeros())
+            } else {
+                self.predicted_start(i, state, time_s, t0)
+            };
             scratch.starts.push(start);
         }
         out.solves.clear();
+        out.neighbours.clear();
         match self.mode {
             MpcMode::Centralized => {
                 scratch.inputs.resize_with(1, ProblemInput::default);
@@ -355,33 +444,27 @@ impl FormationMpc {
                 }
                 input.neighbours.clear();
                 self.fill_environment(input, t0);
-                let record = self.solve_qp(0, input, &mut scratch.solution, t0, 0..n)?;
+                let record = self.solve_qp(0, 0, input, &mut scratch.solution, t0, 0..n)?;
                 out.solves.push(record);
             }
             MpcMode::Decentralized => {
-                // Every aircraft plans against the others' plans of the previous cycle, as
-                // separate computers running at once would: decide all, then publish all.
-                scratch.previous.clone_from(&self.plans);
-                let previous = &scratch.previous;
-                scratch
-                    .inputs
-                    .resize_with(self.owned.len(), ProblemInput::default);
-                for qp_index in 0..self.owned.len() {
-                    let i = self.owned[qp_index];
-                    let input = &mut scratch.inputs[qp_index];
-                    input.agents.resize_with(1, empty_agent);
-                    let start = scratch.starts[i];
-                    self.fill_agent_input(&mut input.agents[0], i, t0, start, false, previous);
-                    input.neighbours.resize_with(n - 1, Vec::new);
-                    let others = (0..n).filter(|&j| j != i);
-                    for (path, j) in input.neighbours.iter_mut().zip(others) {
-                        self.path_into(j, t0, &scratch.starts[j], previous, path);
+                // Every aircraft plans against what it knows of the others, as separate
+                // computers running at once would: decide all, then publish all. Without a link
+                // model, that is every plan of the cycle before.
+                let mut views = std::mem::take(&mut self.views);
+                for (q, view) in views.iter_mut().enumerate() {
+                    for (j, known) in view.iter_mut().enumerate() {
+                        let own = j == self.owned[q];
+                        if (own || !self.plans_delivered)
+                            && let Some(plan) = &self.plans[j]
+                        {
+                            copy_plan(known, plan);
+                        }
                     }
-                    self.fill_environment(input, t0);
-                    let record =
-                        self.solve_qp(qp_index, input, &mut scratch.solution, t0, i..i + 1)?;
-                    out.solves.push(record);
                 }
+                let result = self.plan_each(t0, &views, scratch, out);
+                self.views = views;
+                result?;
             }
         }
         let g = self.scenario.aircraft.gravity_mps2;
@@ -413,8 +496,84 @@ impl FormationMpc {
         Ok(())
     }
 
-    /// The fixed shape of this MPC's QPs (one for all, or one per aircraft).
-    fn shape(&self) -> ProblemShape {
+    /// Decentralized: one QP per owned aircraft, each against its own view of the others.
+    fn plan_each(
+        &mut self,
+        t0: f64,
+        views: &[Vec<Option<TimedPlan>>],
+        scratch: &mut Scratch,
+        out: &mut MpcOutput,
+    ) -> Result<(), MpcError> {
+        let n = self.scenario.vehicles.len();
+        scratch
+            .inputs
+            .resize_with(self.owned.len(), ProblemInput::default);
+        for (q, view) in views.iter().enumerate() {
+            let i = self.owned[q];
+            let input = &mut scratch.inputs[q];
+            input.agents.resize_with(1, empty_agent);
+            let start = scratch.starts[i];
+            self.fill_agent_input(&mut input.agents[0], i, t0, start, false, view);
+            // The others it knows of, as the neighbour rule picks them, in index order.
+            let candidates = &mut scratch.candidates;
+            candidates.clear();
+            for j in (0..n).filter(|&j| j != i) {
+                let at_start = match &view[j] {
+                    Some(plan) => plan.position_at(t0),
+                    None if !self.plans_delivered => scratch.starts[j].0,
+                    // Never heard from.
+                    None => continue,
+                };
+                let distance_m = (at_start - start.0).norm();
+                if self.neighbour_rule.range_m.is_none_or(|r| distance_m <= r) {
+                    candidates.push((distance_m, j));
+                }
+            }
+            if let Some(k) = self.neighbour_rule.nearest
+                && candidates.len() > k
+            {
+                candidates.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                candidates.truncate(k);
+                candidates.sort_unstable_by_key(|c| c.1);
+            }
+            input
+                .neighbours
+                .resize_with(candidates.len(), NeighbourInput::default);
+            for (into, &(_, j)) in input.neighbours.iter_mut().zip(candidates.iter()) {
+                self.path_into(j, t0, &scratch.starts[j], view, &mut into.path);
+                let age_s = view[j].as_ref().map(|p| t0 - p.start_time_s);
+                into.margin_m = match age_s {
+                    Some(age) if self.plans_delivered => self.staleness_margin_m(age),
+                    _ => 0.0,
+                };
+                out.neighbours.push(NeighbourUse {
+                    aircraft: i,
+                    neighbour: j,
+                    age_s,
+                    margin_m: into.margin_m,
+                });
+            }
+            self.fill_environment(input, t0);
+            let count = input.neighbours.len();
+            let record = self.solve_qp(q, count, input, &mut scratch.solution, t0, i..i + 1)?;
+            out.solves.push(record);
+        }
+        Ok(())
+    }
+
+    /// The margin kept from a neighbour whose newest plan known is `age_s` old at the plan's
+    /// start ([`staleness_margin_m`] with this MPC's period and limits).
+    fn staleness_margin_m(&self, age_s: f64) -> f64 {
+        staleness_margin_m(
+            age_s,
+            self.scenario.rates.mpc_period_s,
+            self.config.lateral_accel_max_mps2,
+            2.0 * self.config.airspeed_max_mps,
+        )
+    }
+
+    /// The shape of this MPC's QPs (one for all, or one per aircraft with `neighbours` others).
+    fn shape(&self, neighbours: usize) -> ProblemShape {
         let n = self.scenario.vehicles.len();
         let obstacles = self.scenario.obstacles.len();
         match self.mode {
@@ -427,7 +586,7 @@ impl FormationMpc {
             MpcMode::Decentralized => ProblemShape {
                 agents: 1,
                 leader_of: vec![None],
-                neighbours: n - 1,
+                neighbours,
                 obstacles,
             },
         }
@@ -437,13 +596,17 @@ impl FormationMpc {
     fn solve_qp(
         &mut self,
         qp_index: usize,
+        neighbours: usize,
         input: &ProblemInput,
         solution: &mut Solution,
         t0: f64,
         vehicles: std::ops::Range<usize>,
     ) -> Result<SolveRecord, MpcError> {
-        if self.qps[qp_index].is_none() {
-            let mut qp = FormationQp::new(self.config.clone(), self.shape(), input)
+        if self.qps[qp_index].len() <= neighbours {
+            self.qps[qp_index].resize_with(neighbours + 1, || None);
+        }
+        if self.qps[qp_index][neighbours].is_none() {
+            let mut qp = FormationQp::new(self.config.clone(), self.shape(neighbours), input)
                 .map_err(MpcError::Build)?;
             if let Some(now_s) = self.stopwatch {
                 qp.set_stopwatch(now_s);
@@ -451,9 +614,11 @@ impl FormationMpc {
             if self.keep_stage_forms {
                 qp.keep_stage_form();
             }
-            self.qps[qp_index] = Some(qp);
+            self.qps[qp_index][neighbours] = Some(qp);
         }
-        let qp = self.qps[qp_index].as_mut().expect("built above");
+        let qp = self.qps[qp_index][neighbours]
+            .as_mut()
+            .expect("built above");
         match qp.solve_into(input, solution) {
             Ok(()) => {
                 for (plan, i) in solution.plans.iter_mut().zip(vehicles) {
@@ -676,6 +841,43 @@ impl FormationMpc {
     }
 }
 
+/// `plan` into `held`, reusing its storage.
+fn copy_plan(held: &mut Option<TimedPlan>, plan: &TimedPlan) {
+    match held {
+        Some(h) => h.clone_from(plan),
+        empty => *empty = Some(plan.clone()),
+    }
+}
+
+/// The margin (m) to keep, on top of the minimum separation, from an aircraft whose newest plan
+/// known is `age_s` old, when a fresh one comes every `period_s`: zero up to one period; past
+/// it, how far the aircraft could have gone from that plan in the silence s = age - period,
+/// turning at up to `accel_mps2` across it, a s^2 / 2, and from the speed `speed_max_mps` on
+/// (reached at s = speed / a), at most that speed times s (the rest of the parabola's tangent).
+/// It never shrinks as the silence grows: an aircraft not heard from is never assumed gone.
+///
+/// ```
+/// use mpc::controller::staleness_margin_m;
+/// assert_eq!(staleness_margin_m(0.1, 0.1, 5.0, 70.0), 0.0);
+/// assert!((staleness_margin_m(1.1, 0.1, 5.0, 70.0) - 2.5).abs() < 1e-12);
+/// // Past 14 s of silence, linear at 70 m/s.
+/// let (a, b) = (staleness_margin_m(20.1, 0.1, 5.0, 70.0), staleness_margin_m(21.1, 0.1, 5.0, 70.0));
+/// assert!((b - a - 70.0).abs() < 1e-9);
+/// ```
+pub fn staleness_margin_m(age_s: f64, period_s: f64, accel_mps2: f64, speed_max_mps: f64) -> f64 {
+    // A hair of slack: ages of one period computed from two sums of times differ by rounding.
+    let silence_s = age_s - period_s;
+    if silence_s <= 1e-9 * period_s.max(1.0) {
+        return 0.0;
+    }
+    let knee_s = speed_max_mps / accel_mps2;
+    if silence_s <= knee_s {
+        0.5 * accel_mps2 * silence_s * silence_s
+    } else {
+        speed_max_mps * silence_s - 0.5 * speed_max_mps * knee_s
+    }
+}
+
 /// An aircraft's input before its first cycle (every vector empty).
 fn empty_agent() -> AgentInput {
     AgentInput {
@@ -787,7 +989,7 @@ waypoints = [
     }
 
     fn force_failures(mpc: &mut FormationMpc) {
-        for qp in mpc.qps.iter_mut().flatten() {
+        for qp in mpc.qps.iter_mut().flatten().flatten() {
             qp.set_max_iterations(1);
         }
     }
@@ -931,7 +1133,7 @@ radius_m = 1000.0
         // The same QP without the slack: clarabel finds it infeasible, the failure is recorded,
         // the plan is the last one solved and the command is read from it at the new time.
         let plans = mpc.plans().to_vec();
-        for qp in mpc.qps.iter_mut().flatten() {
+        for qp in mpc.qps.iter_mut().flatten().flatten() {
             qp.set_keep_out_slack(false);
         }
         let out = mpc.step(0.2, &states).unwrap();
@@ -1029,6 +1231,150 @@ radius_m = 1000.0
         assert!(matches!(
             FormationMpc::for_aircraft(&scenario, altitude_loop(), 0),
             Err(MpcError::NotDecentralized)
+        ));
+    }
+
+    /// The unit scenario, decentralized, over a perfect link model.
+    fn over_links() -> Scenario {
+        let mut scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
+        scenario.mpc.mode = MpcMode::Decentralized;
+        scenario.links = Some(links::LinkTable {
+            seed: 1,
+            default: links::LinkParams::PERFECT,
+            overrides: Vec::new(),
+        });
+        scenario
+    }
+
+    #[test]
+    fn over_links_an_aircraft_knows_only_the_plans_delivered_to_it() {
+        let scenario = over_links();
+        let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+        let states = start_states(&scenario);
+        // Nothing delivered: no QP holds a neighbour, whatever the states say.
+        let out = mpc.step(0.0, &states).unwrap();
+        assert!(out.neighbours.is_empty(), "{:?}", out.neighbours);
+        assert!(mpc.view_of(1, 0).is_none());
+        // Deliver aircraft 0's plan to aircraft 1 only.
+        let plan0 = mpc.plans()[0].clone().unwrap();
+        mpc.deliver_plan(1, 0, &plan0).unwrap();
+        let mut later = states.clone();
+        for s in &mut later {
+            s.position_ned_m += s.velocity_ned_mps * 0.1;
+        }
+        let out = mpc.step(0.1, &later).unwrap();
+        assert_eq!(out.neighbours.len(), 1);
+        let u = out.neighbours[0];
+        assert_eq!((u.aircraft, u.neighbour), (1, 0));
+        // One MPC period old: no margin.
+        assert!((u.age_s.unwrap() - 0.1).abs() < 1e-9);
+        assert_eq!(u.margin_m, 0.0);
+        // The others' states are not read: a NaN in them is no error.
+        let mut blind = later.clone();
+        blind[2].position_ned_m.x = f64::NAN;
+        let mut one = FormationMpc::for_aircraft(&scenario, altitude_loop(), 1).unwrap();
+        assert!(one.step(0.0, &blind).is_ok());
+        blind[1].position_ned_m.x = f64::NAN;
+        assert_eq!(one.step(0.1, &blind), Err(MpcError::BadState(1)));
+        // Deliveries to aircraft planned elsewhere, or from itself, are refused.
+        assert_eq!(one.deliver_plan(0, 2, &plan0), Err(MpcError::NotOwned(0)));
+        assert_eq!(
+            one.deliver_plan(1, 1, &plan0),
+            Err(MpcError::OwnAircraft(1))
+        );
+        assert_eq!(
+            one.deliver_plan(1, 7, &plan0),
+            Err(MpcError::NoSuchAircraft(7))
+        );
+    }
+
+    #[test]
+    fn an_old_plan_is_kept_clear_by_a_margin_that_grows_with_its_age() {
+        let scenario = over_links();
+        let mut mpc = FormationMpc::new(&scenario, altitude_loop()).unwrap();
+        let states = start_states(&scenario);
+        mpc.step(0.0, &states).unwrap();
+        let plan0 = mpc.plans()[0].clone().unwrap();
+        mpc.deliver_plan(2, 0, &plan0).unwrap();
+        let mut margins = Vec::new();
+        for cycle in 1..=30 {
+            let t = 0.1 * f64::from(cycle);
+            let now: Vec<VehicleState> = states
+                .iter()
+                .map(|s| {
+                    let mut s = *s;
+                    s.position_ned_m += s.velocity_ned_mps * t;
+                    s
+                })
+                .collect();
+            let out = mpc.step(t, &now).unwrap();
+            // Aircraft 2 still holds 0, heard from once at t = 0.
+            let u = out
+                .neighbours
+                .iter()
+                .find(|u| u.aircraft == 2 && u.neighbour == 0)
+                .expect("an aircraft once heard from is never dropped");
+            margins.push(u.margin_m);
+            let expected = staleness_margin_m(
+                u.age_s.unwrap(),
+                0.1,
+                mpc.config().lateral_accel_max_mps2,
+                2.0 * mpc.config().airspeed_max_mps,
+            );
+            assert_eq!(u.margin_m, expected);
+        }
+        assert_eq!(margins[0], 0.0);
+        assert!(
+            margins.windows(2).all(|w| w[1] > w[0] || w[0] == 0.0),
+            "{margins:?}"
+        );
+        assert!(margins[29] > 10.0, "{margins:?}");
+    }
+
+    #[test]
+    fn the_neighbour_rule_keeps_the_nearest_within_range() {
+        let mut scenario = Scenario::from_toml_str(SCENARIO, "unit.toml").unwrap();
+        scenario.mpc.mode = MpcMode::Decentralized;
+        let states = start_states(&scenario);
+        let held = |rule: NeighbourRule| {
+            let mut s = scenario.clone();
+            s.mpc.neighbours = rule;
+            let mut mpc = FormationMpc::new(&s, altitude_loop()).unwrap();
+            let out = mpc.step(0.0, &states).unwrap();
+            let sizes: Vec<usize> = mpc.qps().map(|q| q.constraints()).collect();
+            let pairs: Vec<(usize, usize)> = out
+                .neighbours
+                .iter()
+                .map(|u| (u.aircraft, u.neighbour))
+                .collect();
+            (pairs, sizes)
+        };
+        // The triangle: wingmen 35 m behind the leader on each side, 2 x 24.7 m apart.
+        let (all, big) = held(NeighbourRule::ALL);
+        assert_eq!(all, vec![(0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)]);
+        let (one, small) = held(NeighbourRule {
+            range_m: None,
+            nearest: Some(1),
+        });
+        // Each keeps its nearest; the leader's two are equally near: the lower index.
+        assert_eq!(one.len(), 3);
+        assert!(one.contains(&(0, 1)));
+        assert!(
+            small.iter().zip(&big).all(|(s, b)| s < b),
+            "{small:?} {big:?}"
+        );
+        let (none, _) = held(NeighbourRule {
+            range_m: Some(1.0),
+            nearest: None,
+        });
+        assert!(none.is_empty());
+        // A centralized MPC refuses the rule.
+        let mut centralized = scenario.clone();
+        centralized.mpc.mode = MpcMode::Centralized;
+        centralized.mpc.neighbours.nearest = Some(1);
+        assert!(matches!(
+            FormationMpc::new(&centralized, altitude_loop()),
+            Err(MpcError::NeedsDecentralized(_))
         ));
     }
 

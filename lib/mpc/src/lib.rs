@@ -10,6 +10,7 @@
 
 pub mod config;
 pub mod controller;
+pub mod exchange;
 pub mod guidance;
 pub mod problem;
 pub mod published;
@@ -17,11 +18,12 @@ pub mod sparse;
 
 pub use config::{ConfigError, MpcConfig};
 pub use controller::{
-    AltitudeLoopModel, FormationMpc, MpcError, MpcOutput, SolveFailure, SolveRecord,
+    AltitudeLoopModel, FormationMpc, MpcError, MpcOutput, NeighbourUse, SolveFailure, SolveRecord,
+    staleness_margin_m,
 };
 pub use guidance::{TimedPlan, command_from_plan};
 pub use problem::{
-    AgentInput, AgentPlan, FormationQp, LINEAR_SOLVERS, LinearSolver, ObstacleInput, ProblemError,
-    ProblemInput, ProblemShape, QpData, Solution, SolverFault, Tracking, clarabel_method,
-    solver_settings,
+    AgentInput, AgentPlan, FormationQp, LINEAR_SOLVERS, LinearSolver, NeighbourInput,
+    ObstacleInput, ProblemError, ProblemInput, ProblemShape, QpData, Solution, SolverFault,
+    Tracking, clarabel_method, solver_settings,
 };

@@ -99,12 +99,23 @@ pub struct ObstacleInput {
 pub struct ProblemInput {
     /// The QP's aircraft.
     pub agents: Vec<AgentInput>,
-    /// Other aircraft's published paths (steps 1..=Np, NED) to keep clear of (decentralized).
-    pub neighbours: Vec<Vec<Vector3<f64>>>,
+    /// Other aircraft to keep clear of (decentralized): their published paths, and the margin
+    /// their age calls for.
+    pub neighbours: Vec<NeighbourInput>,
     /// Obstacles.
     pub obstacles: Vec<ObstacleInput>,
     /// Steady wind, NED (m/s): the airspeed band applies to velocity minus wind.
     pub wind_ned_mps: Vector3<f64>,
+}
+
+/// Another aircraft to keep clear of, as known to the one planning (decentralized).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct NeighbourInput {
+    /// Its positions at steps 1..=Np, NED (m): its published plan carried to this cycle.
+    pub path: Vec<Vector3<f64>>,
+    /// Added to the minimum separation from it at every step (m): how far it may be off that
+    /// path because what is known of it is old. Zero for a plan of the cycle before.
+    pub margin_m: f64,
 }
 
 /// The fixed shape of a problem.
@@ -641,7 +652,7 @@ impl FormationQp {
             return Err(ProblemError::Shape("one AgentInput per agent"));
         }
         if input.neighbours.len() != self.shape.neighbours
-            || input.neighbours.iter().any(|n| n.len() != np)
+            || input.neighbours.iter().any(|n| n.path.len() != np)
         {
             return Err(ProblemError::Shape("one path of Np points per neighbour"));
         }
@@ -698,7 +709,10 @@ impl FormationQp {
                 return Err(ProblemError::NotFinite);
             }
         }
-        let ok = input.neighbours.iter().flatten().all(finite3)
+        let ok = input
+            .neighbours
+            .iter()
+            .all(|n| n.path.iter().all(finite3) && n.margin_m.is_finite() && n.margin_m >= 0.0)
             && input
                 .obstacles
                 .iter()
@@ -956,17 +970,18 @@ impl FormationQp {
             }
         }
         for a in 0..self.shape.agents {
-            for path in &input.neighbours {
+            for neighbour in &input.neighbours {
+                let d_min = cfg.separation_min_m + neighbour.margin_m;
                 for k in 1..=nc {
                     let pa = input.agents[a].linearisation_positions[k - 1];
-                    let pn = path[k - 1];
-                    let n = separation_normal(&(pa - pn), activation);
+                    let pn = neighbour.path[k - 1];
+                    let n = separation_normal(&(pa - pn), activation + neighbour.margin_m);
                     for c in 0..3 {
                         let coef = n.map_or(0.0, |n| n[c]);
                         t.push(row, self.state_var(a, k, c), -coef);
                     }
                     t.push(row, slack, self.keep_out_slack_coefficient);
-                    b.push(n.map_or(0.0, |n| -cfg.separation_min_m - n.dot(&pn)));
+                    b.push(n.map_or(0.0, |n| -d_min - n.dot(&pn)));
                     row += 1;
                     slack += 1;
                 }

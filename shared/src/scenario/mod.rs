@@ -92,6 +92,10 @@
 //! qp_solver = "riccati"        # riccati (the stage-structured interior point) | clarabel
 //! linear_solver = "qdldl"      # qdldl | faer: clarabel's KKT solver (see bench/)
 //! # compute_delay_s = 0.005    # default one autopilot period; less than one MPC period
+//! # neighbours = { range_m = 400.0, nearest = 4 }
+//! #                            # decentralized: the aircraft each QP holds, those heard from
+//! #                            # within range_m (> 0) at the plan's start, at most the nearest
+//! #                            # `nearest` (1..=16); either or both. Default: every other one
 //!
 //! [mpc.weights]                # all >= 0, acceleration > 0
 //! position = 1.0               # Q, position part
@@ -114,7 +118,26 @@
 //! [realtime]                   # the process stack's real-time setup (`formation run --rt`)
 //! priorities = { sim = 70, autopilot = 80, mpc = 60 }   # SCHED_FIFO 1..=99 (these defaults)
 //! # pin = { sim = 0, autopilot = 1, mpc = 1 }          # a CPU per process kind; none: unpinned
+//!
+//! # [links]                    # optional, decentralized only: the link model between the
+//! #                            # aircraft's own computers, applied to the plans they exchange
+//! #                            # (not to the sim's states and commands: sensors and servos)
+//! # seed = 1                   # of every draw of the model
+//! # latency_s = 0.0            # >= 0, plus a uniform jitter in [0, jitter_s)
+//! # jitter_s = 0.0             # >= 0
+//! # loss = 0.0                 # independent loss, in [0, 1]
+//! # burst = { p_good_to_bad = 0.02, p_bad_to_good = 0.25, loss_good = 0.0, loss_bad = 1.0 }
+//! #                            # Gilbert-Elliott, stepped once per sample: loss_good defaults
+//! #                            # to 0, loss_bad to 1; p_bad_to_good > 0
+//! # range_m = 1000.0           # nothing arrives from farther than this (> 0); none: no limit
+//! #
+//! # [[links.overrides]]        # optional, any number; a key left out keeps the table's value
+//! # between = [0, 2]           # both ways; or `from = 0` and `to = 2`, one way
+//! # latency_s = 0.3
 //! ```
+//!
+//! Without `[links]`, every plan reaches every other aircraft by the next MPC cycle (the
+//! shared-memory stack on one machine).
 //!
 //! # What validation checks
 //!
@@ -145,6 +168,8 @@ use crate::formation::{
     slot_to_ned,
 };
 use crate::route::{Route, RouteError};
+pub use links::LinkTable;
+use links::{Burst, LinkError, LinkOverride, LinkParams};
 use locate::{Locator, line_col};
 use nalgebra::{Vector2, Vector3};
 use raw::{
@@ -188,7 +213,40 @@ pub struct Scenario {
     pub mpc: MpcSettings,
     /// Real-time setup of the process stack.
     pub realtime: RealtimeSpec,
+    /// The link model between the aircraft's own computers (decentralized); `None`: every
+    /// plan reaches every aircraft by the next MPC cycle, as over shared memory.
+    pub links: Option<LinkTable>,
 }
+
+/// Which other aircraft each aircraft's QP holds (decentralized, `mpc.neighbours`): every one it
+/// knows of, or those within a range, or the nearest few, or the nearest few within a range.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct NeighbourRule {
+    /// Only aircraft at most this far away (m) at the plan's start.
+    pub range_m: Option<f64>,
+    /// At most this many, the nearest first (ties to the lower index).
+    pub nearest: Option<usize>,
+}
+
+impl NeighbourRule {
+    /// Every aircraft: the rule without a range or a count.
+    pub const ALL: Self = Self {
+        range_m: None,
+        nearest: None,
+    };
+
+    /// Whether it holds every aircraft.
+    pub fn is_all(&self) -> bool {
+        self.range_m.is_none() && self.nearest.is_none()
+    }
+}
+
+/// A run whose settings ask for what only the decentralized mode has: names the setting.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error(
+    "{0} models what each aircraft's own computer hears, which needs mpc.mode = \"decentralized\"; this run is centralized"
+)]
+pub struct NeedsDecentralized(pub &'static str);
 
 /// One value per process kind of the stack.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -464,6 +522,8 @@ pub struct MpcSettings {
     pub qp_solver: QpSolver,
     /// The MPC plans from the state predicted this far ahead, when its command takes effect (s).
     pub compute_delay_s: f64,
+    /// Which other aircraft each aircraft's QP holds (decentralized).
+    pub neighbours: NeighbourRule,
 }
 
 /// A scenario that cannot be loaded.
@@ -858,6 +918,20 @@ impl Scenario {
     pub fn vehicle_count(&self) -> usize {
         self.vehicles.len()
     }
+
+    /// Whether the settings that only the decentralized mode has (`[links]`, `mpc.neighbours`)
+    /// fit the mode: check it again after a `--mode` that overrides the file's.
+    pub fn check_mode(&self) -> std::result::Result<(), NeedsDecentralized> {
+        if self.mpc.mode == MpcMode::Decentralized {
+            Ok(())
+        } else if self.links.is_some() {
+            Err(NeedsDecentralized("[links]"))
+        } else if !self.mpc.neighbours.is_all() {
+            Err(NeedsDecentralized("mpc.neighbours"))
+        } else {
+            Ok(())
+        }
+    }
 }
 
 fn parse_error(text: &str, file: &str, e: &toml::de::Error) -> ScenarioError {
@@ -1000,6 +1074,24 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
         rates,
         mpc,
         realtime: realtime(cx, &raw.realtime)?,
+        links: links(cx, raw.links.as_ref(), count)?,
+    })
+    .and_then(|s| match s.check_mode() {
+        // The file's own mode must allow its decentralized settings (a `--mode` given later is
+        // checked again by `Scenario::check_mode`).
+        Err(NeedsDecentralized(what)) => Err(cx.err(
+            if what == "[links]" {
+                "links"
+            } else {
+                "mpc.neighbours"
+            },
+            Problem::NotApplicable {
+                context: "to mpc.mode = \"centralized\": it models what each aircraft's own \
+                          computer hears (decentralized)"
+                    .into(),
+            },
+        )),
+        Ok(()) => Ok(s),
     })
 }
 
@@ -1212,7 +1304,165 @@ fn mpc(cx: &Ctx<'_>, raw: &RawMpc, raw_rates: &RawRates, rates: &Rates) -> Resul
         linear_solver: raw.linear_solver,
         qp_solver: raw.qp_solver,
         compute_delay_s,
+        neighbours: neighbours(cx, raw.neighbours)?,
     })
+}
+
+fn neighbours(cx: &Ctx<'_>, raw: Option<raw::RawNeighbours>) -> Result<NeighbourRule> {
+    let Some(raw) = raw else {
+        return Ok(NeighbourRule::ALL);
+    };
+    let range_m = raw
+        .range_m
+        .map(|r| cx.positive("mpc.neighbours.range_m", r))
+        .transpose()?;
+    let nearest = match raw.nearest {
+        Some(k) if (1..=MAX_VEHICLES as i64).contains(&k) => Some(k as usize),
+        Some(k) => {
+            return Err(cx.err(
+                "mpc.neighbours.nearest",
+                Problem::OutOfRange {
+                    value: k as f64,
+                    allowed: format!("a whole number in 1..={MAX_VEHICLES}"),
+                },
+            ));
+        }
+        None => None,
+    };
+    if range_m.is_none() && nearest.is_none() {
+        return Err(cx.err(
+            "mpc.neighbours",
+            Problem::Required {
+                context: "to say range_m, nearest or both (leave the key out for every aircraft)"
+                    .into(),
+            },
+        ));
+    }
+    Ok(NeighbourRule { range_m, nearest })
+}
+
+/// `[links]`: the table's parameters, each override's over them.
+fn links(cx: &Ctx<'_>, raw: Option<&raw::RawLinks>, count: usize) -> Result<Option<LinkTable>> {
+    let Some(raw) = raw else {
+        return Ok(None);
+    };
+    let params = |base: &str, over: &LinkParams, p: LinkFields<'_>| -> Result<LinkParams> {
+        let burst = match p.burst {
+            Some(b) => Some(
+                Burst::new(b.p_good_to_bad, b.p_bad_to_good, b.loss_good, b.loss_bad)
+                    .map_err(|e| link_error(cx, base, e))?,
+            ),
+            None => over.burst().copied(),
+        };
+        LinkParams::new(
+            p.latency_s.unwrap_or(over.latency_s()),
+            p.jitter_s.unwrap_or(over.jitter_s()),
+            p.loss.unwrap_or(over.loss()),
+            burst,
+            p.range_m.or(over.range_m()),
+        )
+        .map_err(|e| link_error(cx, base, e))
+    };
+    let default = params(
+        "links",
+        &LinkParams::PERFECT,
+        LinkFields {
+            latency_s: raw.latency_s,
+            jitter_s: raw.jitter_s,
+            loss: raw.loss,
+            burst: raw.burst.as_ref(),
+            range_m: raw.range_m,
+        },
+    )?;
+    let mut overrides = Vec::new();
+    for (k, o) in raw.overrides.iter().enumerate() {
+        let base = format!("links.overrides[{k}]");
+        let index = |key: &str, v: i64| -> Result<u32> {
+            if (0..count as i64).contains(&v) {
+                Ok(v as u32)
+            } else {
+                Err(cx.err(
+                    &format!("{base}.{key}"),
+                    Problem::OutOfRange {
+                        value: v as f64,
+                        allowed: format!("an aircraft, 0..={}", count - 1),
+                    },
+                ))
+            }
+        };
+        let pairs: Vec<(u32, u32)> = match (o.between, o.from, o.to) {
+            (Some([a, b]), None, None) => {
+                let (a, b) = (index("between", a)?, index("between", b)?);
+                vec![(a, b), (b, a)]
+            }
+            (None, Some(from), Some(to)) => vec![(index("from", from)?, index("to", to)?)],
+            _ => {
+                return Err(cx.err(
+                    &base,
+                    Problem::Required {
+                        context: "to name its link: between = [a, b] (both ways), or from and to \
+                                  (one way), not both"
+                            .into(),
+                    },
+                ));
+            }
+        };
+        if pairs[0].0 == pairs[0].1 {
+            return Err(cx.err(
+                &base,
+                Problem::OutOfRange {
+                    value: f64::from(pairs[0].0),
+                    allowed: "a link between two different aircraft".into(),
+                },
+            ));
+        }
+        let p = params(
+            &base,
+            &default,
+            LinkFields {
+                latency_s: o.latency_s,
+                jitter_s: o.jitter_s,
+                loss: o.loss,
+                burst: o.burst.as_ref(),
+                range_m: o.range_m,
+            },
+        )?;
+        overrides.extend(pairs.into_iter().map(|(from, to)| LinkOverride {
+            from,
+            to,
+            params: p,
+        }));
+    }
+    Ok(Some(LinkTable {
+        seed: raw.seed,
+        default,
+        overrides,
+    }))
+}
+
+/// The parameter keys of `[links]` or of one of its overrides.
+struct LinkFields<'a> {
+    latency_s: Option<f64>,
+    jitter_s: Option<f64>,
+    loss: Option<f64>,
+    burst: Option<&'a raw::RawBurst>,
+    range_m: Option<f64>,
+}
+
+fn link_error(cx: &Ctx<'_>, base: &str, e: LinkError) -> ScenarioError {
+    match e {
+        LinkError::OutOfRange {
+            name,
+            value,
+            allowed,
+        } => cx.err(
+            &format!("{base}.{name}"),
+            Problem::OutOfRange {
+                value,
+                allowed: allowed.to_string(),
+            },
+        ),
+    }
 }
 
 fn bounds(cx: &Ctx<'_>, raw: &RawBounds) -> Result<MpcBounds> {

@@ -29,6 +29,64 @@ pub(super) struct RawScenario {
     pub mpc: RawMpc,
     #[serde(default)]
     pub realtime: RawRealtime,
+    pub links: Option<RawLinks>,
+}
+
+/// `[links]`: the link model between the aircraft's own computers (decentralized).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawLinks {
+    #[serde(default = "default_links_seed")]
+    pub seed: u64,
+    pub latency_s: Option<f64>,
+    pub jitter_s: Option<f64>,
+    pub loss: Option<f64>,
+    pub burst: Option<RawBurst>,
+    pub range_m: Option<f64>,
+    #[serde(default)]
+    pub overrides: Vec<RawLinkOverride>,
+}
+
+fn default_links_seed() -> u64 {
+    1
+}
+
+/// Gilbert-Elliott burst loss.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawBurst {
+    pub p_good_to_bad: f64,
+    pub p_bad_to_good: f64,
+    #[serde(default)]
+    pub loss_good: f64,
+    #[serde(default = "default_loss_bad")]
+    pub loss_bad: f64,
+}
+
+fn default_loss_bad() -> f64 {
+    1.0
+}
+
+/// `[[links.overrides]]`: `between = [a, b]` (both ways) or `from` and `to` (one way).
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawLinkOverride {
+    pub between: Option<[i64; 2]>,
+    pub from: Option<i64>,
+    pub to: Option<i64>,
+    pub latency_s: Option<f64>,
+    pub jitter_s: Option<f64>,
+    pub loss: Option<f64>,
+    pub burst: Option<RawBurst>,
+    pub range_m: Option<f64>,
+}
+
+/// `mpc.neighbours`: which other aircraft each aircraft's QP holds (decentralized).
+#[derive(Debug, Clone, Copy, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawNeighbours {
+    pub range_m: Option<f64>,
+    pub nearest: Option<i64>,
 }
 
 /// `[realtime]`: the process stack's real-time setup (`docs/ARCHITECTURE.md`, "Real-time setup").
@@ -312,6 +370,8 @@ pub(super) struct RawMpc {
     pub qp_solver: QpSolver,
     /// `None`: one autopilot period.
     pub compute_delay_s: Option<f64>,
+    /// `None`: every other aircraft.
+    pub neighbours: Option<RawNeighbours>,
 }
 
 impl Default for RawMpc {
@@ -330,6 +390,7 @@ impl Default for RawMpc {
             linear_solver: LinearSolver::default(),
             qp_solver: QpSolver::default(),
             compute_delay_s: None,
+            neighbours: None,
         }
     }
 }

@@ -2404,3 +2404,131 @@ fn the_linear_solver_defaults_to_qdldl_and_takes_faer() {
     let line = base_line("mode = \"centralized\"") + 1;
     assert_parse_error(&text, line, Some("mpc.linear_solver"), "unknown variant");
 }
+
+// ---- [links] and mpc.neighbours ----
+
+fn decentralized(extra: &str) -> String {
+    format!(
+        "{}\n{extra}",
+        edit("mode = \"centralized\"", "mode = \"decentralized\"")
+    )
+}
+
+#[test]
+fn a_links_table_is_resolved_with_its_overrides_over_its_defaults() {
+    let s = load(&decentralized(
+        "[links]\nseed = 9\nlatency_s = 0.1\njitter_s = 0.02\nloss = 0.05\n\
+         burst = { p_good_to_bad = 0.02, p_bad_to_good = 0.25 }\n\
+         [[links.overrides]]\nbetween = [0, 2]\nlatency_s = 0.4\n\
+         [[links.overrides]]\nfrom = 1\nto = 0\nrange_m = 50.0\n",
+    ))
+    .unwrap();
+    let t = s.links.as_ref().unwrap();
+    assert_eq!(t.seed, 9);
+    let d = t.params(1, 2);
+    assert_eq!((d.latency_s(), d.jitter_s(), d.loss()), (0.1, 0.02, 0.05));
+    let b = d.burst().unwrap();
+    // loss_good and loss_bad default to 0 and 1.
+    assert!((b.stationary_loss() - 0.02 / 0.27).abs() < 1e-12);
+    for (from, to) in [(0, 2), (2, 0)] {
+        let o = t.params(from, to);
+        assert_eq!((o.latency_s(), o.loss()), (0.4, 0.05));
+        assert!(o.burst().is_some());
+    }
+    assert_eq!(t.params(1, 0).range_m(), Some(50.0));
+    assert_eq!(t.params(0, 1).range_m(), None);
+    assert_eq!(s.mpc.neighbours, NeighbourRule::ALL);
+    assert!(s.check_mode().is_ok());
+}
+
+#[test]
+fn bad_links_are_refused_with_the_field() {
+    let bad = |table: &str, field: &str, needle: &str| {
+        assert_invalid(&decentralized(table), field, needle);
+    };
+    bad("[links]\nlatency_s = -0.1\n", "links.latency_s", ">= 0");
+    bad("[links]\nloss = 1.5\n", "links.loss", "in [0, 1]");
+    bad(
+        "[links]\nburst = { p_good_to_bad = 0.1, p_bad_to_good = 0.0 }\n",
+        "links.burst.p_bad_to_good",
+        "(0, 1]",
+    );
+    bad("[links]\nrange_m = 0.0\n", "links.range_m", "> 0");
+    bad(
+        "[links]\n[[links.overrides]]\nbetween = [0, 3]\n",
+        "links.overrides[0].between",
+        "0..=2",
+    );
+    bad(
+        "[links]\n[[links.overrides]]\nfrom = 1\nto = 1\n",
+        "links.overrides[0]",
+        "two different aircraft",
+    );
+    bad(
+        "[links]\n[[links.overrides]]\nfrom = 1\n",
+        "links.overrides[0]",
+        "between = [a, b]",
+    );
+    bad(
+        "[links]\n[[links.overrides]]\nbetween = [0, 1]\njitter_s = nan\n",
+        "links.overrides[0].jitter_s",
+        ">= 0",
+    );
+}
+
+#[test]
+fn the_neighbour_rule_is_a_range_a_count_or_both() {
+    let rule = |text: &str| {
+        load(&edit(
+            "mode = \"centralized\"",
+            &format!("mode = \"decentralized\"\nneighbours = {text}"),
+        ))
+        .map(|s| s.mpc.neighbours)
+    };
+    assert_eq!(
+        rule("{ range_m = 400.0 }").unwrap(),
+        NeighbourRule {
+            range_m: Some(400.0),
+            nearest: None
+        }
+    );
+    assert_eq!(
+        rule("{ nearest = 4, range_m = 300.0 }").unwrap(),
+        NeighbourRule {
+            range_m: Some(300.0),
+            nearest: Some(4)
+        }
+    );
+    let e = rule("{ nearest = 0 }").unwrap_err();
+    assert_eq!(e.field(), Some("mpc.neighbours.nearest"), "{e}");
+    let e = rule("{ range_m = -1.0 }").unwrap_err();
+    assert_eq!(e.field(), Some("mpc.neighbours.range_m"), "{e}");
+    let e = rule("{}").unwrap_err();
+    assert_eq!(e.field(), Some("mpc.neighbours"), "{e}");
+}
+
+#[test]
+fn links_and_neighbours_need_the_decentralized_mode() {
+    let e = assert_invalid(
+        &format!("{BASE}\n[links]\nloss = 0.1\n"),
+        "links",
+        "does not apply to mpc.mode = \"centralized\"",
+    );
+    assert!(e.line().is_some(), "{e}");
+    assert_invalid(
+        &edit(
+            "mode = \"centralized\"",
+            "mode = \"centralized\"\nneighbours = { nearest = 2 }",
+        ),
+        "mpc.neighbours",
+        "decentralized",
+    );
+    // A `--mode` that overrides the file's is checked again.
+    let mut s = load(&decentralized("[links]\nloss = 0.1\n")).unwrap();
+    s.mpc.mode = MpcMode::Centralized;
+    assert_eq!(
+        s.check_mode().unwrap_err().to_string(),
+        "[links] models what each aircraft's own computer hears, which needs mpc.mode = \
+         \"decentralized\"; this run is centralized"
+    );
+}

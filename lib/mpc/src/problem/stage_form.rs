@@ -378,13 +378,14 @@ impl StageForm {
             }
             for a in 0..self.shape.agents {
                 let pa = input.agents[a].linearisation_positions[k - 1];
-                for path in &input.neighbours {
-                    let pn: Vector3<f64> = path[k - 1];
-                    let n = separation_normal(&(pa - pn), activation);
+                for neighbour in &input.neighbours {
+                    let pn: Vector3<f64> = neighbour.path[k - 1];
+                    let n = separation_normal(&(pa - pn), activation + neighbour.margin_m);
                     let coefs: [(usize, f64); 3] =
                         std::array::from_fn(|c| (pos(a, c), -n.map_or(0.0, |n| n[c])));
                     s.slacks.push(slack);
-                    let bound = n.map_or(0.0, |n| -cfg.separation_min_m - n.dot(&pn));
+                    let d_min = cfg.separation_min_m + neighbour.margin_m;
+                    let bound = n.map_or(0.0, |n| -d_min - n.dot(&pn));
                     row(s, &coefs, bound, Some(s.slacks.len() - 1));
                 }
                 for obstacle in &input.obstacles {
