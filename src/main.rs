@@ -93,6 +93,15 @@ enum Command {
         /// the live run from another process, as the tests do).
         #[arg(long, conflicts_with_all = ["inprocess", "attach"])]
         namespace: Option<String>,
+        /// Spread the processes over hosts on this machine (root only): `per-aircraft` makes a
+        /// network namespace for the world (the sim) and one for each aircraft (its autopilot
+        /// and MPC, decentralized), joined by veth links, the samples between them over zenoh.
+        #[arg(long, value_enum, conflicts_with_all = ["inprocess", "attach", "namespace"])]
+        hosts: Option<HostsArg>,
+        /// With --hosts: take aircraft A's host off the network at T seconds after the start
+        /// for D seconds (`A@T+D`, e.g. `1@30+2`); may be given several times.
+        #[arg(long, value_name = "A@T+D", requires = "hosts")]
+        cut: Vec<String>,
     },
     /// Fly the process stack in real time for a long time, lap after lap of a closed route,
     /// watching the invariants: no collision, no sample lost outside fault windows, memory and
@@ -270,6 +279,8 @@ fn main() -> ExitCode {
         mode: None,
         architecture: None,
         namespace: None,
+        hosts: None,
+        cut: Vec::new(),
     });
     match command {
         Command::Run {
@@ -287,6 +298,8 @@ fn main() -> ExitCode {
             mode,
             architecture,
             namespace,
+            hosts,
+            cut,
         } => run_scenario(
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
             // The process stack on the realtime clock unless told otherwise.
@@ -302,6 +315,8 @@ fn main() -> ExitCode {
                 faults: None,
                 warmup_s: None,
                 soak: false,
+                hosts,
+                cuts: cut,
             },
             duration,
             &outputs,
@@ -357,6 +372,8 @@ fn main() -> ExitCode {
                     }),
                     warmup_s: Some(warmup_s),
                     soak: true,
+                    hosts: None,
+                    cuts: Vec::new(),
                 },
                 Some(duration),
                 &outputs,
@@ -442,6 +459,45 @@ struct StackSetup {
     warmup_s: Option<f64>,
     /// Judge the soak's invariants at the end (and exit 1 if one failed).
     soak: bool,
+    /// `--hosts`.
+    hosts: Option<HostsArg>,
+    /// `--cut`, as given.
+    cuts: Vec<String>,
+}
+
+/// How the processes are spread over hosts (`--hosts`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum HostsArg {
+    /// A network namespace for the world and one per aircraft, on this machine.
+    PerAircraft,
+}
+
+/// `A@T+D`: aircraft A's host cut off at T s for D s.
+fn parse_cut(text: &str, vehicles: usize) -> Result<stack::LinkCut, String> {
+    let bad = || {
+        format!(
+            "--cut {text}: expected A@T+D (aircraft, seconds after the start, seconds down), e.g. 1@30+2"
+        )
+    };
+    let (a, rest) = text.split_once('@').ok_or_else(bad)?;
+    let (t, d) = rest.split_once('+').ok_or_else(bad)?;
+    let aircraft: u32 = a.trim().parse().map_err(|_| bad())?;
+    let at_s: f64 = t.trim().parse().map_err(|_| bad())?;
+    let for_s: f64 = d.trim().parse().map_err(|_| bad())?;
+    if aircraft as usize >= vehicles {
+        return Err(format!(
+            "--cut {text}: no aircraft {aircraft} (the scenario has 0..={})",
+            vehicles.saturating_sub(1)
+        ));
+    }
+    if !(at_s.is_finite() && at_s >= 0.0 && for_s.is_finite() && for_s > 0.0) {
+        return Err(format!("--cut {text}: T must be >= 0 and D > 0 seconds"));
+    }
+    Ok(stack::LinkCut {
+        aircraft,
+        at_s,
+        for_s,
+    })
 }
 
 /// Why `run` or `soak` stopped before its end: a user's mistake (one line, exit 2) or a failure
@@ -663,6 +719,38 @@ fn stack_spec(
         restart: Some(RestartPolicy::default()),
         faults: rt.faults.clone(),
         warmup_s: rt.warmup_s.unwrap_or(20.0),
+        hosts: match rt.hosts {
+            None => None,
+            Some(HostsArg::PerAircraft) => {
+                if scenario.mpc.mode != shared::scenario::MpcMode::Decentralized {
+                    return Err(Stop::usage(
+                        "--hosts per-aircraft puts each aircraft's MPC on its own host: it needs \
+                         the decentralized mode (--mode decentralized)",
+                    ));
+                }
+                if rt.autopilots != Autopilots::PerAircraft {
+                    return Err(Stop::usage(
+                        "--hosts per-aircraft runs each aircraft's autopilot on its host: it \
+                         cannot be combined with --autopilots one-process",
+                    ));
+                }
+                if let Err(e) = bridge::netns::check_root() {
+                    return Err(Stop::usage(format!("--hosts per-aircraft: {e}")));
+                }
+                let cuts = rt
+                    .cuts
+                    .iter()
+                    .map(|c| parse_cut(c, scenario.vehicles.len()))
+                    .collect::<Result<Vec<_>, _>>()
+                    .map_err(Stop::usage)?;
+                if !cuts.is_empty() && clock != ClockArg::Realtime {
+                    return Err(Stop::usage(
+                        "--cut takes a link down for wall seconds: it needs --clock realtime",
+                    ));
+                }
+                Some(stack::HostsSpec { cuts })
+            }
+        },
     })
 }
 
@@ -731,6 +819,30 @@ fn build_report(
     if let Some(loops) = &flown.loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
         report::add_faults(&mut report, &loops.faults, rt.soak);
+        if rt.hosts.is_some() {
+            let t0 = loops.started;
+            report.hosts = Some(report::HostsReport {
+                clock: "one CLOCK_MONOTONIC: every host is a network namespace of this machine"
+                    .into(),
+                bridges: loops
+                    .hosts
+                    .iter()
+                    .map(|h| report::BridgeReport {
+                        host: h.host.clone(),
+                        traffic: h.stats,
+                    })
+                    .collect(),
+                cuts: loops
+                    .cuts
+                    .iter()
+                    .map(|c| report::CutReport {
+                        aircraft: c.cut.aircraft,
+                        down_s: c.down.secs_since(t0),
+                        up_s: c.up.map(|u| u.secs_since(t0)),
+                    })
+                    .collect(),
+            });
+        }
         if rt.soak {
             report.soak = Some(soak::judge(soak::SoakFacts {
                 collisions: metrics.collisions,

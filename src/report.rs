@@ -108,6 +108,41 @@ pub struct Report {
     /// With a link model: what each directed link did with the plans sent over it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub links: Option<Vec<LinkReport>>,
+    /// Over several hosts: what each host's bridge carried over zenoh, and the link cuts made.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub hosts: Option<HostsReport>,
+}
+
+/// A run over several hosts.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HostsReport {
+    /// How cross-host latencies are measured: every host is a namespace of this machine, so
+    /// the stamps of all of them are on one CLOCK_MONOTONIC.
+    pub clock: String,
+    /// One per host: its bridge's samples and bytes over zenoh, both ways, and what it dropped.
+    pub bridges: Vec<BridgeReport>,
+    /// The link cuts: aircraft, seconds after the start it went down and came back.
+    pub cuts: Vec<CutReport>,
+}
+
+/// One host's bridge.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BridgeReport {
+    /// The host.
+    pub host: String,
+    /// What the bridge said it carried; null if it died without saying.
+    pub traffic: Option<bridge::bridge::BridgeStats>,
+}
+
+/// One link cut.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CutReport {
+    /// The aircraft whose host was cut off.
+    pub aircraft: u32,
+    /// When its link went down (s after the start).
+    pub down_s: f64,
+    /// When it came back (s after the start); null if it did not.
+    pub up_s: Option<f64>,
 }
 
 /// The neighbours one aircraft's QP held (decentralized).
@@ -484,6 +519,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         ipc: None,
         faults: None,
         soak: None,
+        hosts: None,
         neighbours: recording.exchange.as_ref().map(neighbours_report),
         links: recording
             .exchange

@@ -150,6 +150,8 @@ impl<X: Transport> Autopilot1<X> {
 pub struct AutopilotProcess<X: Transport> {
     aircraft: Vec<Autopilot1<X>>,
     timeline: Timeline,
+    /// Realtime: how long after its state's publication a command may reach the sim (ns).
+    window_ns: u64,
 }
 
 impl<X: Transport> AutopilotProcess<X> {
@@ -183,7 +185,17 @@ impl<X: Transport> AutopilotProcess<X> {
                 "an autopilot process needs at least one aircraft".into(),
             ));
         }
-        Ok(Self { aircraft, timeline })
+        Ok(Self {
+            aircraft,
+            window_ns: timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR,
+            timeline,
+        })
+    }
+
+    /// The process with an actuator window of `window_ns` (`--actuator-window-us`).
+    pub fn with_window(mut self, window_ns: u64) -> Self {
+        self.window_ns = window_ns;
+        self
     }
 }
 
@@ -197,7 +209,7 @@ impl<X: Transport> ProcessNode for AutopilotProcess<X> {
             instance: self.aircraft[0].vehicle,
             period_s,
             // Released by its state's publication, it must answer within the sim's window.
-            realtime_deadline_ns: self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR,
+            realtime_deadline_ns: self.window_ns,
             release: Release::OnInput,
             // Its state is due at the sim's release of its tick.
             wake: Wake::SleepThenPoll,
@@ -241,9 +253,7 @@ impl<X: Transport> ProcessNode for AutopilotProcess<X> {
         } = cx;
         // Polled for until the sim's actuator window closes: past it the answer is late anyway.
         // Overdue (the sim catching up), the window runs from now.
-        let window = due
-            .max(now())
-            .plus(self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR);
+        let window = due.max(now()).plus(self.window_ns);
         let mut done: Option<Answered> = None;
         for a in &mut self.aircraft {
             let this = a.answer(clock, link, account, &self.timeline, next, window)?;
@@ -306,9 +316,10 @@ pub fn run(args: &ProcessArgs, vehicles: &[u32]) -> Result<(), ProcessError> {
     let node = AutopilotNode::design(&scenario.aircraft, timeline.period_s())
         .map_err(ProcessError::failed("designing the autopilot"))?;
     let nodes = vehicles.iter().map(|&v| (v, node.clone())).collect();
+    let window_ns = args.actuator_window_ns(&timeline)?;
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, &process_name(vehicles), n)?;
     executor::launch(args, &scenario, &ipc, |ipc, waking| {
-        AutopilotProcess::open(ipc, nodes, timeline, waking)
+        AutopilotProcess::open(ipc, nodes, timeline, waking).map(|p| p.with_window(window_ns))
     })
 }
 

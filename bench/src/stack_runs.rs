@@ -184,6 +184,7 @@ pub fn fly(
         restart: None,
         faults: None,
         warmup_s: 20.0,
+        hosts: None,
     };
     let started = Instant::now();
     let (recording, loops) = stack::run(

@@ -12,6 +12,7 @@ use shared::samples::{
     ControlCode, ControlSample, LoopKind, LoopStatsSample, ProcessState, Stamp, StatusSample,
 };
 use shared::scenario::{MpcMode, RealtimeSpec, Scenario};
+use shared::schedule::{ACTUATOR_WINDOW_DIVISOR, Timeline};
 use shared::shipped::{self, LoadError};
 use shared::time::{MonoTime, SimTime};
 use shared::topic::{Sample, Topic};
@@ -69,6 +70,26 @@ pub struct ProcessArgs {
     /// the run's current release without waiting for a start.
     #[arg(long)]
     pub join_at_ns: Option<u64>,
+    /// Realtime: how long after the states' publication an autopilot's command may reach the
+    /// sim and still be flown over that period (us): the autopilot's deadline, and how long the
+    /// sim waits for it. Default a fifth of the period (one host); a run over several hosts
+    /// gives the network its time here.
+    #[arg(long)]
+    pub actuator_window_us: Option<u64>,
+}
+
+impl ProcessArgs {
+    /// The actuator window of `timeline` (ns): `--actuator-window-us`, or a fifth of the period.
+    pub fn actuator_window_ns(&self, timeline: &Timeline) -> Result<u64, ProcessError> {
+        match self.actuator_window_us {
+            None => Ok(timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR),
+            Some(us) if us > 0 && us.saturating_mul(1000) < timeline.period_ns() => Ok(us * 1000),
+            Some(us) => Err(ProcessError::Argument(format!(
+                "--actuator-window-us {us}: must be above 0 and below the period ({} us)",
+                timeline.period_ns() / 1000
+            ))),
+        }
+    }
 }
 
 /// How often every process publishes its loop statistics, which are also its heartbeat: the

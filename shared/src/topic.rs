@@ -122,7 +122,12 @@ impl<T> Topic<T> {
 /// A sample type that crosses processes: its names, its stamp and its validation. Every sample
 /// type is `#[repr(C)]` of plain numbers and fixed-size arrays (no pointer, no heap), so its bytes
 /// mean the same in every process; the transports rely on that.
-pub trait Sample: Debug + Copy + Send + 'static {
+///
+/// Sealed: only the fixed-layout samples of [`crate::samples`] implement it (the `streams!`
+/// table below), each `#[repr(C)]` of `u32`, `u64` and `f64` with no padding (their size
+/// asserts), so that a transport may carry one as its bytes ([`Sample::as_bytes`],
+/// [`Sample::from_bytes`]).
+pub trait Sample: sealed::Sealed + Debug + Copy + Send + 'static {
     /// A short name for counters and messages.
     const KIND: &'static str;
     /// The name every binary gives the type on the wire (a transport checks it when it opens a
@@ -138,6 +143,31 @@ pub trait Sample: Debug + Copy + Send + 'static {
     }
     /// Checks a received sample for a run of `vehicle_count` aircraft.
     fn validate(&self, vehicle_count: usize) -> Result<(), SampleError>;
+
+    /// The sample's bytes as it lies in memory: its wire form between hosts (both ends are
+    /// builds of the same layout, which the wire name checks; x86-64 and aarch64 are both
+    /// little-endian).
+    fn as_bytes(&self) -> &[u8] {
+        let size = std::mem::size_of::<Self>();
+        // SAFETY: `Self` is one of the sealed fixed-layout samples: `#[repr(C)]` plain numbers
+        // with no padding, so every one of its `size` bytes is initialised.
+        unsafe { std::slice::from_raw_parts((self as *const Self).cast::<u8>(), size) }
+    }
+
+    /// A sample from its wire form; `None` unless `bytes` is exactly one sample long. The
+    /// value is not checked: a receiver checks it as it checks any ([`Sample::validate`]).
+    fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        (bytes.len() == std::mem::size_of::<Self>()).then(|| {
+            // SAFETY: the length is the sample's; every bit pattern is a valid value of a
+            // sample (plain u32, u64 and f64 fields); the read does not need alignment.
+            unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<Self>()) }
+        })
+    }
+}
+
+mod sealed {
+    /// Implemented by the fixed-layout samples only.
+    pub trait Sealed {}
 }
 
 /// Each sample type's stream constructor and its [`Sample`] impl, from one line each: its
@@ -156,6 +186,8 @@ macro_rules! streams {
                 Self::of($stream)
             }
         }
+
+        impl sealed::Sealed for $sample {}
 
         impl Sample for $sample {
             const KIND: &'static str = $kind;

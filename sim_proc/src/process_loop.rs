@@ -34,9 +34,17 @@ pub struct SimNode<X: Transport> {
     watches: Vec<StalenessWatch>,
     /// This tick's controls, one per aircraft.
     controls: Vec<Controls>,
+    /// Realtime: how long after the states' publication a command may come (ns).
+    window_ns: u64,
 }
 
 impl<X: Transport> SimNode<X> {
+    /// The node with an actuator window of `window_ns` (`--actuator-window-us`).
+    pub fn with_window(mut self, window_ns: u64) -> Self {
+        self.window_ns = window_ns;
+        self
+    }
+
     /// Opens the node's ports on `transport`: a state publisher and an actuator subscriber
     /// per aircraft, waking the autopilots when `waking.states` and woken by their commands when
     /// `waking.commands`.
@@ -56,6 +64,7 @@ impl<X: Transport> SimNode<X> {
                 .collect::<Result<_, _>>()?,
             watches: Vec::new(),
             controls: vec![Controls::Hold; fleet.len()],
+            window_ns: timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR,
             fleet,
             timeline,
         })
@@ -121,9 +130,7 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         let mut oldest_input: Option<MonoTime> = None;
         // The autopilots get their window from the states' publication: a sim that woke late
         // (or catches up after a stall) does not take its own lateness out of their time.
-        let window = started
-            .max(release)
-            .plus(self.timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR);
+        let window = started.max(release).plus(self.window_ns);
         // Every command is taken before any aircraft is flown, so that no command waits on
         // another aircraft's physics.
         for (i, inbox) in self.actuators.iter_mut().enumerate() {
@@ -210,9 +217,10 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
         ));
     }
     let fleet = Fleet::start(&scenario).map_err(ProcessError::failed("building the plants"))?;
+    let window_ns = args.actuator_window_ns(&timeline)?;
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, "sim_proc", fleet.len())?;
     executor::launch(args, &scenario, &ipc, |ipc, waking| {
-        SimNode::open(ipc, fleet, timeline, waking)
+        SimNode::open(ipc, fleet, timeline, waking).map(|node| node.with_window(window_ns))
     })
 }
 

@@ -11,11 +11,13 @@
 //! hand.
 
 mod fault_book;
+mod hosts;
 mod procs;
 mod recording;
 mod supervise;
 mod tables;
 
+pub use hosts::{CutDone, HostTraffic, HostsSpec, LinkCut};
 pub use tables::{faults_table, loops_table};
 
 use crate::faults::{FaultRecord, FaultSpec, RestartPolicy};
@@ -74,6 +76,9 @@ pub enum StackError {
     /// A recorded stream has a hole.
     #[error("the recording lost {0}")]
     Lost(String),
+    /// The hosts (namespaces, bridges) could not be set up.
+    #[error("hosts: {0}")]
+    Hosts(String),
 }
 
 /// How the launcher names the run's settings to its processes.
@@ -114,6 +119,9 @@ pub struct StackSpec {
     pub faults: Option<FaultSpec>,
     /// Wall seconds a process runs before its memory and descriptors are watched.
     pub warmup_s: f64,
+    /// Spread the run over hosts on this machine: a network namespace for the world (the sim)
+    /// and one per aircraft (its autopilot and MPC), bridged over zenoh (root only).
+    pub hosts: Option<HostsSpec>,
 }
 
 /// How the autopilots run as processes.
@@ -140,6 +148,7 @@ pub fn run_as_named_process() -> Option<std::process::ExitCode> {
         Some("sim_proc") => Some(sim_proc::process_loop::process_main()),
         Some("autopilot_proc") => Some(autopilot_proc::process_loop::process_main()),
         Some("mpc_proc") => Some(mpc_proc::process_loop::process_main()),
+        Some("bridge_proc") => Some(bridge::process::process_main()),
         _ => None,
     }
 }
@@ -167,6 +176,12 @@ pub struct StackStats {
     pub interrupted: bool,
     /// The launcher's own receiving, per sample kind ([`shared::samples::IPC_KINDS`] order).
     pub launcher_ipc: [IpcCounts; 4],
+    /// Over several hosts: what each host's bridge carried over zenoh.
+    pub hosts: Vec<HostTraffic>,
+    /// Over several hosts: the link cuts made, with when each went down and came back.
+    pub cuts: Vec<CutDone>,
+    /// The run's start (its first release), on CLOCK_MONOTONIC.
+    pub started: shared::time::MonoTime,
 }
 
 /// Routes SIGINT and SIGTERM to the flag the launcher polls, so that it stops its processes and
@@ -268,12 +283,53 @@ pub fn run(
     } else {
         None
     };
-    let result = fly(scenario, spec, &namespace, on_progress, recorder);
-    // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now).
-    let cleaned = remove_run_files(&namespace);
+    let mut hosts = match &spec.hosts {
+        Some(_) => Some(
+            hosts::Hosts::create(scenario.vehicles.len())
+                .map_err(|e| StackError::Hosts(e.to_string()))?,
+        ),
+        None => None,
+    };
+    let result = fly(
+        scenario,
+        spec,
+        &namespace,
+        hosts.as_mut(),
+        on_progress,
+        recorder,
+    );
+    let traffic = hosts.as_mut().map(|h| h.stop_bridges()).unwrap_or_default();
+    let cuts = hosts
+        .as_ref()
+        .and_then(|h| h.cuts.lock().ok().map(|c| c.clone()))
+        .unwrap_or_default();
+    // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now),
+    // on any host, nor any namespace or link.
+    let host_count = if hosts.is_some() {
+        scenario.vehicles.len() + 1
+    } else {
+        1
+    };
+    let namespaces: Vec<String> = (0..host_count)
+        .map(|k| hosts::host_namespace(&namespace, k))
+        .collect();
+    let mut cleaned = Ok(0);
+    for ns in &namespaces {
+        let c = remove_run_files(ns);
+        if cleaned.is_ok() {
+            cleaned = c;
+        }
+    }
+    drop(hosts);
     let (recording, mut stats) = result?;
     cleaned?;
-    stats.files_left = runtime::ipc::run_files(&namespace);
+    stats.files_left = namespaces
+        .iter()
+        .flat_map(|ns| runtime::ipc::run_files(ns))
+        .chain(bridge::netns::left_behind(std::process::id()))
+        .collect();
+    stats.hosts = traffic;
+    stats.cuts = cuts;
     Ok((recording, stats))
 }
 
@@ -396,8 +452,8 @@ fn start_processes(
     spec: &StackSpec,
     namespace: &str,
     exe: &std::path::Path,
+    hosts: Option<&hosts::Hosts>,
 ) -> Result<(Vec<Proc>, Option<StackError>), StackError> {
-    let common = spec.args(namespace);
     let mpc_args = mpc_args(scenario)?;
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
     if spec.attach.is_some() {
@@ -405,6 +461,9 @@ fn start_processes(
     }
     for planned in plan {
         let kind = planned.kind;
+        // Over hosts, each process runs in its host's namespace and iceoryx2 run.
+        let host = hosts.map(|_| hosts::host_of(kind, planned.instance));
+        let common = spec.args(&hosts::host_namespace(namespace, host.unwrap_or(0)));
         let args: Vec<String> = planned
             .own
             .iter()
@@ -412,6 +471,17 @@ fn start_processes(
             .cloned()
             .chain(spec.rt_args(kind))
             .chain(mpc_args.iter().filter(|_| kind == LoopKind::Mpc).cloned())
+            .chain(
+                hosts
+                    .map(|_| {
+                        [
+                            "--actuator-window-us".to_string(),
+                            hosts::actuator_window_us(scenario).to_string(),
+                        ]
+                    })
+                    .into_iter()
+                    .flatten(),
+            )
             .collect();
         let mut proc = Proc::new(
             planned.name(),
@@ -427,6 +497,9 @@ fn start_processes(
             procs.push(proc);
             continue;
         }
+        if let (Some(h), Some(k)) = (hosts, host) {
+            proc.netns = Some(std::sync::Arc::clone(&h.netns[k]));
+        }
         match proc.spawn(exe, &[]) {
             Ok(()) => procs.push(proc),
             Err(e) => return Ok((procs, Some(e))),
@@ -439,6 +512,7 @@ fn fly(
     scenario: &Scenario,
     spec: &StackSpec,
     namespace: &str,
+    mut hosts: Option<&mut hosts::Hosts>,
     on_progress: &mut dyn FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
 ) -> Result<(Recording, StackStats), StackError> {
@@ -450,12 +524,37 @@ fn fly(
         name: "formation".into(),
         source,
     })?;
-    let (mut procs, spawn_error) = start_processes(plan, &ipc, scenario, spec, namespace, &exe)?;
-    // Restarts and faults are for the realtime stack the launcher started itself.
+    if let Some(h) = hosts.as_deref_mut() {
+        let block = spec.clock == ClockArg::Lockstep;
+        h.start_bridges(
+            &exe,
+            namespace,
+            scenario.vehicles.len(),
+            spec.timeout_s,
+            block,
+        )
+        .map_err(StackError::Hosts)?;
+    }
+    let (mut procs, spawn_error) = start_processes(
+        plan,
+        &ipc,
+        scenario,
+        spec,
+        namespace,
+        &exe,
+        hosts.as_deref(),
+    )?;
+    // Restarts and faults are for the realtime stack the launcher started itself, on one host.
     let restart = spec
         .restart
         .as_ref()
-        .filter(|_| spec.clock == ClockArg::Realtime && spec.attach.is_none());
+        .filter(|_| spec.clock == ClockArg::Realtime && spec.attach.is_none() && hosts.is_none());
+    let cuts = spec.hosts.as_ref().zip(hosts.as_deref());
+    let mut on_start = |t0: shared::time::MonoTime| {
+        if let Some((spec, h)) = cuts {
+            h.schedule_cuts(spec, t0);
+        }
+    };
     let outcome = match spawn_error {
         Some(e) => Err(e),
         None => Supervisor {
@@ -472,6 +571,7 @@ fn fly(
             }),
             on_progress,
             recorder,
+            on_start: &mut on_start,
         }
         .run(),
     };

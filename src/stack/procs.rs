@@ -37,6 +37,8 @@ pub(super) struct Proc {
     /// None for a process started by hand (`--attach`): its pid comes with its status.
     pub(super) child: Option<Child>,
     pub(super) pid: Option<u32>,
+    /// Over several hosts: the network namespace it runs in.
+    pub(super) netns: Option<std::sync::Arc<std::fs::File>>,
     pub(super) status: Checked<StatusSample>,
     pub(super) stats: Checked<LoopStatsSample>,
     pub(super) ready: bool,
@@ -98,6 +100,7 @@ impl Proc {
             args,
             child: None,
             pid: None,
+            netns: None,
             status,
             stats,
             ready: false,
@@ -167,17 +170,23 @@ impl Proc {
         exe: &std::path::Path,
         extra: &[String],
     ) -> Result<(), StackError> {
-        let child = Command::new(exe)
+        let mut command = Command::new(exe);
+        command
             .arg0(&self.argv0)
             .args(&self.args)
             .args(extra)
             .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .spawn()
-            .map_err(|source| StackError::Spawn {
-                name: self.name.clone(),
-                source,
-            })?;
+            .stdout(Stdio::null());
+        if let Some(ns) = self.netns.clone() {
+            // SAFETY: between fork and exec the child only makes the setns system call.
+            unsafe {
+                command.pre_exec(move || bridge::netns::enter(&ns));
+            }
+        }
+        let child = command.spawn().map_err(|source| StackError::Spawn {
+            name: self.name.clone(),
+            source,
+        })?;
         self.pid = Some(child.id());
         self.child = Some(child);
         self.started = now();

@@ -44,6 +44,8 @@ pub(super) struct Supervisor<'a> {
     pub(super) restarter: Option<Restarter<'a>>,
     pub(super) on_progress: &'a mut dyn FnMut(&RunProgress),
     pub(super) recorder: &'a mut dyn Recorder,
+    /// Told the run's start time once every process is released.
+    pub(super) on_start: &'a mut dyn FnMut(MonoTime),
 }
 
 /// The state of a run while it is recorded.
@@ -147,6 +149,7 @@ impl Supervisor<'_> {
             end: t0.plus((self.spec.duration_s * 1e9) as u64),
         };
         send_control(self.control, ControlCode::Start, t0.nanos())?;
+        (self.on_start)(t0);
         use std::io::Write;
         let names: Vec<&str> = self.procs.iter().map(|p| p.name.as_str()).collect();
         let mut out = std::io::stdout().lock();
@@ -353,6 +356,9 @@ impl Supervisor<'_> {
                 lost_inside_faults: book.lost_inside,
                 resources,
                 files_left: Vec::new(),
+                hosts: Vec::new(),
+                cuts: Vec::new(),
+                started: flight.clock.t0,
             },
         ))
     }

@@ -20,9 +20,10 @@
 //! cycle (the plans of the cycle before, and an aircraft with none yet is taken straight on from
 //! its state). With one (the scenario's `[links]`), plans reach it only through
 //! [`FormationMpc::deliver_plan`], late or never: an aircraft never heard from is not in its QP,
-//! a plan is used shifted by its age (straight on past its end), and a plan older than one MPC
-//! period is kept clear by a margin that grows with its age ([`staleness_margin_m`]). Either way
-//! the QP holds the aircraft the scenario's `mpc.neighbours` rule picks among those known.
+//! a plan is used shifted by its age (straight on past its end). Either way a plan older than
+//! one MPC period (a neighbour not heard from, or whose solve failed) is kept clear by a margin
+//! that grows with its age ([`staleness_margin_m`]), and the QP holds the aircraft the
+//! scenario's `mpc.neighbours` rule picks among those known.
 //!
 //! Every plan starts from the state predicted to the moment its command takes effect (the
 //! compute delay), along the previous plan. A QP that fails leaves the aircraft on its previous
@@ -542,10 +543,7 @@ impl FormationMpc {
             for (into, &(_, j)) in input.neighbours.iter_mut().zip(candidates.iter()) {
                 self.path_into(j, t0, &scratch.starts[j], view, &mut into.path);
                 let age_s = view[j].as_ref().map(|p| t0 - p.start_time_s);
-                into.margin_m = match age_s {
-                    Some(age) if self.plans_delivered => self.staleness_margin_m(age),
-                    _ => 0.0,
-                };
+                into.margin_m = age_s.map_or(0.0, |age| self.staleness_margin_m(age));
                 out.neighbours.push(NeighbourUse {
                     aircraft: i,
                     neighbour: j,
