@@ -1,6 +1,7 @@
 //! Cross-process ping-pong of the real [`VehicleStateSample`] over iceoryx2 (polled and
 //! event-driven, through the stack's own `runtime::ipc` ports), a Unix domain socket and a pipe
-//! carrying the same bytes, and a hardware floor: two threads bouncing one cache line.
+//! carrying the same bytes, zenoh between two network namespaces joined by veth links (as the
+//! stack's hosts are; root only), and a hardware floor: two threads bouncing one cache line.
 //!
 //! The parent (this process) times each round trip; one-way latency is half of it. The peer is
 //! this same executable started again as `bench ipc-peer`, which echoes every sample back.
@@ -11,7 +12,7 @@ use nix::unistd::Pid;
 use runtime::ipc::{Checked, Outbox, RunIpc, remove_run_files};
 use serde::Serialize;
 use shared::samples::VehicleStateSample;
-use shared::topic::Topic;
+use shared::topic::{Sample, Topic};
 use shared::vehicle::VehicleState;
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -34,15 +35,20 @@ pub enum Transport {
     UnixSocket,
     /// A pair of blocking anonymous pipes (the peer's stdin and stdout).
     Pipe,
+    /// zenoh (peer mode, TCP, the bridge's settings) between two network namespaces over veth
+    /// links on a Linux bridge: the stack's path between two hosts, without its bridges.
+    #[value(name = "zenoh-netns")]
+    ZenohNetns,
 }
 
 impl Transport {
     /// Every cross-process transport, in report order.
-    pub const ALL: [Transport; 4] = [
+    pub const ALL: [Transport; 5] = [
         Transport::IceoryxPolled,
         Transport::IceoryxEvent,
         Transport::UnixSocket,
         Transport::Pipe,
+        Transport::ZenohNetns,
     ];
 
     /// The name used on the command line and in reports.
@@ -52,6 +58,7 @@ impl Transport {
             Transport::IceoryxEvent => "iceoryx2-event",
             Transport::UnixSocket => "unix-socket",
             Transport::Pipe => "pipe",
+            Transport::ZenohNetns => "zenoh-netns",
         }
     }
 }
@@ -83,6 +90,12 @@ pub enum IpcBenchError {
     /// Pinning was asked for on a machine with fewer than two CPUs.
     #[error("pinning needs two CPUs; this machine has {0}")]
     NotEnoughCpus(usize),
+    /// The namespaces could not be made (root is needed).
+    #[error("zenoh-netns: NOT RUN: {0}")]
+    Namespaces(#[from] bridge::netns::NetError),
+    /// zenoh refused its configuration or session.
+    #[error("zenoh-netns: {0}")]
+    Zenoh(String),
 }
 
 /// One ping-pong's result.
@@ -112,17 +125,12 @@ pub fn warm_up_round_trips(round_trips: u64) -> u64 {
 /// How long either end waits for the other before giving up.
 const PEER_TIMEOUT: Duration = Duration::from_secs(20);
 
-fn as_bytes(sample: &VehicleStateSample) -> &[u8; SAMPLE_BYTES] {
-    // SAFETY: VehicleStateSample is #[repr(C)] plain old data of f64, u64 and u32 fields with its
-    // padding spelled out as a field, so every byte is initialised; the reference lives as long
-    // as `sample`.
-    unsafe { &*(sample as *const VehicleStateSample).cast::<[u8; SAMPLE_BYTES]>() }
+fn as_bytes(sample: &VehicleStateSample) -> &[u8] {
+    sample.as_bytes()
 }
 
-fn from_bytes(bytes: &[u8; SAMPLE_BYTES]) -> VehicleStateSample {
-    // SAFETY: every bit pattern is a valid VehicleStateSample (integers and floats only); the
-    // read is unaligned because the byte buffer need not be 8-aligned.
-    unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<VehicleStateSample>()) }
+fn from_bytes(bytes: &[u8]) -> Option<VehicleStateSample> {
+    VehicleStateSample::from_bytes(bytes)
 }
 
 /// The sample bounced: a real aircraft state, vehicle `vehicle`, sequence `seq`.
@@ -161,6 +169,9 @@ pub fn ping_pong(
         return Err(IpcBenchError::NotEnoughCpus(cpus));
     }
     let namespace = format!("bench_{}_{}", std::process::id(), name.replace('-', "_"));
+    if transport == Transport::ZenohNetns {
+        return zenoh_ping_pong(exe, pinned, round_trips, state);
+    }
     let socket_path = std::env::temp_dir().join(format!("{namespace}.sock"));
     let mut cmd = Command::new(exe);
     cmd.arg("ipc-peer")
@@ -203,36 +214,121 @@ pub fn ping_pong(
                 let stdout: ChildStdout = child.stdout.take().expect("piped above");
                 End::Stream(Box::new(stdout), Box::new(stdin))
             }
+            Transport::ZenohNetns => unreachable!("measured by zenoh_ping_pong"),
         };
-        let warm = warm_up_round_trips(round_trips);
-        let mut h = histogram_ns();
-        let mut seq = 0u64;
-        end.connect(state, &mut seq, name)?;
-        for i in 0..warm + round_trips {
-            seq += 1;
-            let ping = sample(state, 0, seq);
-            let started = Instant::now();
-            end.send(&ping, name)?;
-            end.receive_echo(seq, name)?;
-            let rtt = started.elapsed().as_nanos() as u64;
-            if i >= warm {
-                h.saturating_record((rtt / 2).max(1));
-            }
-        }
-        // Tell the peer to leave: a sample with seq u64::MAX - 1, or end of stream.
-        end.send(&sample(state, 0, u64::MAX - 1), name)?;
-        Ok(PingPong {
-            transport: name.to_string(),
-            pinned,
-            cpus_held_awake: false,
-            round_trips,
-            one_way_us: percentiles(&h),
-        })
+        measure(&mut end, state, round_trips, name, pinned)
     })();
     finish_child(&mut child);
     saved.restore();
     let _ = std::fs::remove_file(&socket_path);
     let _ = remove_run_files(&namespace);
+    result
+}
+
+/// The round trips of one ping-pong over `end`, after a warm-up; then tells the peer to leave.
+fn measure(
+    end: &mut End,
+    state: &VehicleState,
+    round_trips: u64,
+    name: &'static str,
+    pinned: bool,
+) -> Result<PingPong, IpcBenchError> {
+    let warm = warm_up_round_trips(round_trips);
+    let mut h = histogram_ns();
+    let mut seq = 0u64;
+    end.connect(state, &mut seq, name)?;
+    for i in 0..warm + round_trips {
+        seq += 1;
+        let ping = sample(state, 0, seq);
+        let started = Instant::now();
+        end.send(&ping, name)?;
+        end.receive_echo(seq, name)?;
+        let rtt = started.elapsed().as_nanos() as u64;
+        if i >= warm {
+            h.saturating_record((rtt / 2).max(1));
+        }
+    }
+    // Tell the peer to leave: a sample with seq u64::MAX - 1, or end of stream.
+    end.send(&sample(state, 0, u64::MAX - 1), name)?;
+    Ok(PingPong {
+        transport: name.to_string(),
+        pinned,
+        cpus_held_awake: false,
+        round_trips,
+        one_way_us: percentiles(&h),
+    })
+}
+
+/// The zenoh port of the ping-pong's peer.
+const ZENOH_PORT: u16 = 7448;
+
+/// zenoh between two namespaces: this end on a thread moved into the first (so that zenoh's
+/// threads, started from it, live there too), the peer started in the second.
+fn zenoh_ping_pong(
+    exe: &std::path::Path,
+    pinned: bool,
+    round_trips: u64,
+    state: &VehicleState,
+) -> Result<PingPong, IpcBenchError> {
+    use std::os::unix::process::CommandExt;
+    let name = Transport::ZenohNetns.name();
+    let namespaces =
+        bridge::netns::Namespaces::create(std::process::id(), &["zpa".into(), "zpb".into()])?;
+    let hosts = namespaces.hosts();
+    let (here, there) = (hosts[0].clone(), hosts[1].clone());
+    let peer_endpoint = format!("tcp/{}:{ZENOH_PORT}", there.address);
+    let key = format!("bench/{}", std::process::id());
+    let there_ns = bridge::netns::open(&there.ns)?;
+    let mut cmd = Command::new(exe);
+    cmd.args([
+        "ipc-peer",
+        "--transport",
+        name,
+        "--namespace",
+        &key,
+        "--socket",
+    ])
+    .arg(&peer_endpoint)
+    .stdin(Stdio::null())
+    .stdout(Stdio::null());
+    if pinned {
+        cmd.arg("--cpu").arg("1");
+    }
+    // SAFETY: between fork and exec the child only makes the setns system call.
+    unsafe {
+        cmd.pre_exec(move || bridge::netns::enter(&there_ns));
+    }
+    let mut child = cmd.spawn().map_err(|source| IpcBenchError::Io {
+        transport: name,
+        what: "starting the peer",
+        source,
+    })?;
+    let here_ns = bridge::netns::open(&here.ns)?;
+    let result = std::thread::scope(|scope| {
+        scope
+            .spawn(|| {
+                bridge::netns::enter(&here_ns).map_err(|source| IpcBenchError::Io {
+                    transport: name,
+                    what: "entering the namespace",
+                    source,
+                })?;
+                if pinned {
+                    pin(0);
+                }
+                let mut end = End::zenoh(
+                    &key,
+                    &[],
+                    std::slice::from_ref(&peer_endpoint),
+                    "ping",
+                    "pong",
+                )?;
+                measure(&mut end, state, round_trips, name, pinned)
+            })
+            .join()
+            .unwrap_or_else(|_| Err(IpcBenchError::Zenoh("the measuring thread panicked".into())))
+    });
+    finish_child(&mut child);
+    drop(namespaces);
     result
 }
 
@@ -276,6 +372,12 @@ enum End {
         _ipc: RunIpc,
     },
     Stream(Box<dyn Read>, Box<dyn Write>),
+    Zenoh {
+        publisher: zenoh::pubsub::Publisher<'static>,
+        arrived: std::sync::mpsc::Receiver<Vec<u8>>,
+        _subscriber: zenoh::pubsub::Subscriber<()>,
+        _session: zenoh::Session,
+    },
 }
 
 impl End {
@@ -298,8 +400,53 @@ impl End {
         })
     }
 
+    /// A zenoh end listening on `listen`, connecting to `connect`, putting on `<key>/<out>`
+    /// and taking `<key>/<inward>` (the bridge's settings: peer mode, no scouting, real-time
+    /// priority, express, reliable).
+    fn zenoh(
+        key: &str,
+        listen: &[String],
+        connect: &[String],
+        out: &str,
+        inward: &str,
+    ) -> Result<Self, IpcBenchError> {
+        use zenoh::Wait;
+        let z = |e: zenoh::Error| IpcBenchError::Zenoh(e.to_string());
+        let c = bridge::bridge::peer_config(listen, connect)
+            .map_err(|e| IpcBenchError::Zenoh(e.to_string()))?;
+        let session = zenoh::open(c).wait().map_err(z)?;
+        let publisher = session
+            .declare_publisher(format!("{key}/{out}"))
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .priority(zenoh::qos::Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(z)?;
+        let (tx, rx) = std::sync::mpsc::channel();
+        let subscriber = session
+            .declare_subscriber(format!("{key}/{inward}"))
+            .callback(move |s: zenoh::sample::Sample| {
+                let _ = tx.send(s.payload().to_bytes().into_owned());
+            })
+            .wait()
+            .map_err(z)?;
+        Ok(End::Zenoh {
+            publisher,
+            arrived: rx,
+            _subscriber: subscriber,
+            _session: session,
+        })
+    }
+
     fn send(&mut self, s: &VehicleStateSample, name: &'static str) -> Result<(), IpcBenchError> {
         match self {
+            End::Zenoh { publisher, .. } => {
+                use zenoh::Wait;
+                publisher
+                    .put(as_bytes(s).to_vec())
+                    .wait()
+                    .map_err(|e| IpcBenchError::Zenoh(e.to_string()))
+            }
             End::Iceoryx { outbox, .. } => Ok(outbox.publish(*s)?),
             End::Stream(_, w) => w
                 .write_all(as_bytes(s))
@@ -335,10 +482,14 @@ impl End {
                     }
                 }
             }
+            End::Zenoh { arrived, .. } => match arrived.recv_timeout(timeout) {
+                Ok(bytes) => Ok(from_bytes(&bytes)),
+                Err(_) => Ok(None),
+            },
             End::Stream(r, _) => {
                 let mut buf = [0u8; SAMPLE_BYTES];
                 match r.read_exact(&mut buf) {
-                    Ok(()) => Ok(Some(from_bytes(&buf))),
+                    Ok(()) => Ok(from_bytes(&buf)),
                     Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Ok(None),
                     Err(source) => Err(IpcBenchError::Io {
                         transport: name,
@@ -430,6 +581,14 @@ pub fn peer(
             Box::new(std::io::stdin().lock()),
             Box::new(std::io::stdout().lock()),
         ),
+        // The namespace names the key, the socket the endpoint to listen on.
+        Transport::ZenohNetns => End::zenoh(
+            namespace,
+            &[socket.display().to_string()],
+            &[],
+            "pong",
+            "ping",
+        )?,
     };
     let mut seq = 0u64;
     while let Some(ping) = end.receive(PEER_TIMEOUT, name)? {

@@ -24,6 +24,8 @@ pub struct Deployment {
     pub pins: Option<PerProcess<usize>>,
     /// SCHED_FIFO priorities with `--rt` (`None`: the scenario's).
     pub priorities: Option<PerProcess<i32>>,
+    /// Each aircraft on its own namespace host, over zenoh (`--hosts per-aircraft`; root).
+    pub hosts: bool,
 }
 
 impl Deployment {
@@ -44,6 +46,15 @@ impl Deployment {
                 autopilot: 70,
                 mpc: 60,
             }),
+            hosts: false,
+        }
+    }
+
+    /// Every aircraft on its own namespace host, the world on another, bridged over zenoh.
+    pub fn hosts() -> Self {
+        Self {
+            hosts: true,
+            ..Self::default()
         }
     }
 
@@ -60,6 +71,9 @@ impl Deployment {
         }
         if let Some(p) = self.pins {
             o.push(format!("--pin {},{},{}", p.sim, p.autopilot, p.mpc));
+        }
+        if self.hosts {
+            o.push("--hosts per-aircraft".into());
         }
         if rt && let Some(p) = self.priorities {
             o.push(format!("--priorities {},{},{}", p.sim, p.autopilot, p.mpc));
@@ -184,7 +198,7 @@ pub fn fly(
         restart: None,
         faults: None,
         warmup_s: 20.0,
-        hosts: None,
+        hosts: deployment.hosts.then(stack::HostsSpec::default),
     };
     let started = Instant::now();
     let (recording, loops) = stack::run(

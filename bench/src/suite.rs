@@ -286,6 +286,12 @@ fn ipc_section(
             Err(e) => report.skipped.push(format!("cache-line floor: {e}")),
         }
         for transport in Transport::ALL {
+            // zenoh's runtime threads are the process's, made once by the thread that first
+            // opens a session: they take its namespace and its CPU mask for the rest of the
+            // run. So zenoh is measured once, unpinned, with the CPUs held awake.
+            if transport == Transport::ZenohNetns && (pinned || !held_awake) {
+                continue;
+            }
             progress(
                 started,
                 &format!(
@@ -359,7 +365,7 @@ type StackCase = (
 fn stack_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
     let (events, polled) = (Deployment::default(), Deployment::polled());
     let rt = sizes.realtime_s;
-    let runs: [StackCase; 7] = [
+    let runs: [StackCase; 8] = [
         ("triangle", ClockArg::Realtime, false, None, events, rt),
         ("triangle", ClockArg::Realtime, true, None, events, rt),
         ("triangle", ClockArg::Realtime, false, None, polled, rt),
@@ -370,6 +376,14 @@ fn stack_section(report: &mut SuiteReport, sizes: &Sizes, started: Instant) {
             false,
             Some(ModeArg::Decentralized),
             events,
+            rt,
+        ),
+        (
+            "triangle",
+            ClockArg::Realtime,
+            false,
+            Some(ModeArg::Decentralized),
+            Deployment::hosts(),
             rt,
         ),
         (

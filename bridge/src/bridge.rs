@@ -540,8 +540,10 @@ fn declare_publisher(
         .map_err(zerr(format!("declaring a publisher on {key}")))
 }
 
-/// The host's zenoh session: peer mode, its endpoints, no scouting.
-fn open_session(config: &BridgeConfig) -> Result<zenoh::Session, BridgeError> {
+/// A zenoh configuration in peer mode that listens on `listen` and connects to `connect`
+/// (explicit endpoints such as `tcp/10.77.0.1:7447`), with multicast and gossip scouting off:
+/// the stack's settings between hosts (the bench's zenoh ping-pong uses them too).
+pub fn peer_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, BridgeError> {
     let mut c = zenoh::Config::default();
     let json = |v: &[String]| {
         format!(
@@ -554,8 +556,8 @@ fn open_session(config: &BridgeConfig) -> Result<zenoh::Session, BridgeError> {
     };
     for (key, value) in [
         ("mode", "\"peer\"".to_string()),
-        ("listen/endpoints", json(&config.listen)),
-        ("connect/endpoints", json(&config.connect)),
+        ("listen/endpoints", json(listen)),
+        ("connect/endpoints", json(connect)),
         ("scouting/multicast/enabled", "false".into()),
         ("scouting/gossip/enabled", "false".into()),
         // Room for a burst (a tick's states to every host) at the real-time priority: with the
@@ -566,5 +568,12 @@ fn open_session(config: &BridgeConfig) -> Result<zenoh::Session, BridgeError> {
         c.insert_json5(key, &value)
             .map_err(zerr(format!("configuration {key} = {value}")))?;
     }
-    zenoh::open(c).wait().map_err(zerr("opening the session"))
+    Ok(c)
+}
+
+/// The host's zenoh session: peer mode, its endpoints, no scouting.
+fn open_session(config: &BridgeConfig) -> Result<zenoh::Session, BridgeError> {
+    zenoh::open(peer_config(&config.listen, &config.connect)?)
+        .wait()
+        .map_err(zerr("opening the session"))
 }
