@@ -9,6 +9,14 @@
 //! checks only that the run is refused with exit status 2 before anything starts.
 
 use std::process::Command;
+use std::sync::{Mutex, MutexGuard};
+
+/// One run over hosts at a time: a lockstep run takes both cores, and a realtime run beside it
+/// would measure the contention, not the stack.
+fn one_at_a_time() -> MutexGuard<'static, ()> {
+    static RUNS: Mutex<()> = Mutex::new(());
+    RUNS.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
 
 fn root() -> bool {
     nix::unistd::geteuid().is_root()
@@ -157,6 +165,7 @@ fn lockstep_over_hosts_flies_the_in_process_trajectory_with_and_without_links() 
     if !needs_root("lockstep_over_hosts") {
         return;
     }
+    let _one = one_at_a_time();
     for (name, extra) in [
         ("plain", ""),
         (
@@ -200,6 +209,7 @@ fn realtime_over_hosts_keeps_the_formation_for_120_s_and_loses_nothing() {
     if !needs_root("realtime_over_hosts") {
         return;
     }
+    let _one = one_at_a_time();
     let (pid, out, r) = fly(
         "triangle",
         "120",
@@ -235,6 +245,7 @@ fn a_host_cut_off_for_2_s_is_kept_clear_of_and_rejoins_within_15_s() {
     if !needs_root("host_cut") {
         return;
     }
+    let _one = one_at_a_time();
     let log = scratch("cut.mcap");
     let (pid, out, r) = fly(
         "triangle",
