@@ -192,11 +192,7 @@ pub fn write_all(
     loops: &[LoopTimes],
     run: &str,
 ) -> Result<Vec<PathBuf>, PlotError> {
-    std::fs::create_dir_all(dir).map_err(|source| PlotError::Dir {
-        path: dir.display().to_string(),
-        source,
-    })?;
-    register_font();
+    prepare(dir)?;
     let figures = Figures::new(scenario, recording, loops, run);
     let mut written = Vec::new();
     for stem in FIGURES {
@@ -253,11 +249,7 @@ pub fn write_sweep(
     scenario: &Scenario,
     points: &[crate::sweep::SweepPoint],
 ) -> Result<Vec<PathBuf>, PlotError> {
-    std::fs::create_dir_all(dir).map_err(|source| PlotError::Dir {
-        path: dir.display().to_string(),
-        source,
-    })?;
-    register_font();
+    prepare(dir)?;
     let mut written = Vec::new();
     let sweep = SweepFigure { scenario, points };
     write_formats(dir, "sweep", (1200, 500), &sweep, &mut written)?;
@@ -360,6 +352,16 @@ where
         legend_at(&mut chart, SeriesLabelPosition::LowerLeft)?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// Makes `dir` if it is missing, and the figures' font ready.
+fn prepare(dir: &Path) -> Result<(), PlotError> {
+    std::fs::create_dir_all(dir).map_err(|source| PlotError::Dir {
+        path: dir.display().to_string(),
+        source,
+    })?;
+    register_font();
     Ok(())
 }
 

@@ -125,14 +125,6 @@ pub fn warm_up_round_trips(round_trips: u64) -> u64 {
 /// How long either end waits for the other before giving up.
 const PEER_TIMEOUT: Duration = Duration::from_secs(20);
 
-fn as_bytes(sample: &VehicleStateSample) -> &[u8] {
-    sample.as_bytes()
-}
-
-fn from_bytes(bytes: &[u8]) -> Option<VehicleStateSample> {
-    VehicleStateSample::from_bytes(bytes)
-}
-
 /// The sample bounced: a real aircraft state, vehicle `vehicle`, sequence `seq`.
 fn sample(state: &VehicleState, vehicle: u32, seq: u64) -> VehicleStateSample {
     VehicleStateSample::new(
@@ -443,13 +435,13 @@ impl End {
             End::Zenoh { publisher, .. } => {
                 use zenoh::Wait;
                 publisher
-                    .put(as_bytes(s).to_vec())
+                    .put(s.as_bytes().to_vec())
                     .wait()
                     .map_err(|e| IpcBenchError::Zenoh(e.to_string()))
             }
             End::Iceoryx { outbox, .. } => Ok(outbox.publish(*s)?),
             End::Stream(_, w) => w
-                .write_all(as_bytes(s))
+                .write_all(s.as_bytes())
                 .map_err(|source| IpcBenchError::Io {
                     transport: name,
                     what: "writing",
@@ -483,13 +475,13 @@ impl End {
                 }
             }
             End::Zenoh { arrived, .. } => match arrived.recv_timeout(timeout) {
-                Ok(bytes) => Ok(from_bytes(&bytes)),
+                Ok(bytes) => Ok(VehicleStateSample::from_bytes(&bytes)),
                 Err(_) => Ok(None),
             },
             End::Stream(r, _) => {
                 let mut buf = [0u8; SAMPLE_BYTES];
                 match r.read_exact(&mut buf) {
-                    Ok(()) => Ok(from_bytes(&buf)),
+                    Ok(()) => Ok(VehicleStateSample::from_bytes(&buf)),
                     Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Ok(None),
                     Err(source) => Err(IpcBenchError::Io {
                         transport: name,

@@ -205,74 +205,51 @@ fn owner(name: &str) -> Option<u32> {
         .flatten()
 }
 
-/// Removes the namespaces, veths and bridges that launchers no longer alive left behind (a
-/// crash, a kill -9); returns their names.
-pub fn remove_stale() -> Vec<String> {
-    let mut removed = Vec::new();
-    let list = |args: &[&str]| -> Vec<String> {
+/// The network namespaces present (`netns`) and the links (`link`), by name.
+fn present() -> (Vec<String>, Vec<String>) {
+    let out = |args: &[&str]| {
         Command::new("ip")
             .args(args)
             .output()
             .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
             .unwrap_or_default()
-            .lines()
-            .filter_map(|l| l.split_whitespace().next().map(str::to_string))
-            .collect()
     };
-    for ns in list(&["netns", "list"]) {
-        if owner(&ns).is_some_and(|pid| !alive(pid)) && ip(&["netns", "del", &ns]).is_ok() {
-            removed.push(ns);
-        }
-    }
-    let links = Command::new("ip")
-        .args(["-o", "link", "show"])
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
-        .unwrap_or_default();
-    for l in links.lines() {
-        let Some(name) = l
-            .split(':')
-            .nth(1)
-            .map(|n| n.trim().split('@').next().unwrap_or(""))
-        else {
-            continue;
-        };
-        if owner(name).is_some_and(|pid| !alive(pid)) && ip(&["link", "del", name]).is_ok() {
-            removed.push(name.to_string());
-        }
-    }
-    removed
+    // "fm12-world (id: 3)" -> "fm12-world"; "12: fm12v0@if11: <...>" -> "fm12v0".
+    let namespaces = out(&["netns", "list"])
+        .lines()
+        .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+        .collect();
+    let links = out(&["-o", "link", "show"])
+        .lines()
+        .filter_map(|l| l.split(':').nth(1))
+        .map(|n| n.trim().split('@').next().unwrap_or("").to_string())
+        .collect();
+    (namespaces, links)
+}
+
+/// Removes the namespaces, veths and bridges that launchers no longer alive left behind (a
+/// crash, a kill -9); returns their names.
+pub fn remove_stale() -> Vec<String> {
+    let stale = |name: &String| owner(name).is_some_and(|pid| !alive(pid));
+    let (namespaces, links) = present();
+    let gone_ns = namespaces
+        .into_iter()
+        .filter(|n| stale(n) && ip(&["netns", "del", n]).is_ok());
+    let gone_links = links
+        .into_iter()
+        .filter(|n| stale(n) && ip(&["link", "del", n]).is_ok());
+    gone_ns.chain(gone_links).collect()
 }
 
 /// Every name of this module's still present for the launcher of `pid` (for the tests that
 /// prove nothing is left).
 pub fn left_behind(pid: u32) -> Vec<String> {
-    let prefix = prefix_of(pid);
-    let mut names = Vec::new();
-    for (args, field) in [
-        (vec!["netns", "list"], 0usize),
-        (vec!["-o", "link", "show"], 1),
-    ] {
-        let out = Command::new("ip")
-            .args(&args)
-            .output()
-            .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
-            .unwrap_or_default();
-        for l in out.lines() {
-            let name = if field == 0 {
-                l.split_whitespace().next().unwrap_or("")
-            } else {
-                l.split(':')
-                    .nth(1)
-                    .map(|n| n.trim().split('@').next().unwrap_or(""))
-                    .unwrap_or("")
-            };
-            if owner(name) == Some(pid) && name.starts_with(&prefix) {
-                names.push(name.to_string());
-            }
-        }
-    }
-    names
+    let (namespaces, links) = present();
+    namespaces
+        .into_iter()
+        .chain(links)
+        .filter(|n| owner(n) == Some(pid))
+        .collect()
 }
 
 /// Opens host `ns`'s namespace, for a child to enter before it runs ([`enter`]).

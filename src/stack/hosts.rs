@@ -260,25 +260,14 @@ impl Hosts {
                 nix::unistd::Pid::from_raw(child.id() as i32),
                 nix::sys::signal::Signal::SIGTERM,
             );
+            // Its last line is its counts: read until it has exited (at most 5 s).
             let deadline = std::time::Instant::now() + Duration::from_secs(5);
             let mut stats = None;
             while std::time::Instant::now() < deadline {
                 match rx.recv_timeout(Duration::from_millis(100)) {
-                    Ok(line) => {
-                        if let Ok(s) = serde_json::from_str::<BridgeStats>(&line) {
-                            stats = Some(s);
-                        }
-                    }
-                    Err(mpsc::RecvTimeoutError::Timeout) => {
-                        if matches!(child.try_wait(), Ok(Some(_))) {
-                            while let Ok(line) = rx.try_recv() {
-                                if let Ok(s) = serde_json::from_str::<BridgeStats>(&line) {
-                                    stats = Some(s);
-                                }
-                            }
-                            break;
-                        }
-                    }
+                    Ok(line) => stats = serde_json::from_str::<BridgeStats>(&line).ok().or(stats),
+                    Err(mpsc::RecvTimeoutError::Timeout) => {}
+                    // The pipe closed: the bridge is gone and every line was read.
                     Err(mpsc::RecvTimeoutError::Disconnected) => break,
                 }
             }

@@ -401,10 +401,7 @@ impl FormationMpc {
                 got: states.len(),
             });
         }
-        // With a link model an aircraft knows the others only by their plans: their states
-        // are never read, and need not be known.
-        let read = |i: &usize| !self.plans_delivered || self.owned.contains(i);
-        if let Some(i) = (0..n).filter(read).find(|&i| !states[i].is_finite()) {
+        if let Some(i) = (0..n).find(|&i| self.reads_state(i) && !states[i].is_finite()) {
             return Err(MpcError::BadState(i));
         }
         // The working storage is taken out for the cycle, so that it can be written while the
@@ -426,10 +423,10 @@ impl FormationMpc {
         let t0 = time_s + self.scenario.mpc.compute_delay_s;
         scratch.starts.clear();
         for (i, state) in states.iter().enumerate() {
-            let start = if self.plans_delivered && !self.owned.contains(&i) {
-                (Vector3::zeros(), Vector3::zeros())
-            } else {
+            let start = if self.reads_state(i) {
                 self.predicted_start(i, state, time_s, t0)
+            } else {
+                (Vector3::zeros(), Vector3::zeros())
             };
             scratch.starts.push(start);
         }
@@ -557,6 +554,13 @@ impl FormationMpc {
             out.solves.push(record);
         }
         Ok(())
+    }
+
+    /// Whether aircraft `i`'s state is read: with a link model an aircraft knows the others
+    /// only by their plans, so only the owned aircraft's states are (the others need not be
+    /// known).
+    fn reads_state(&self, i: usize) -> bool {
+        !self.plans_delivered || self.owned.contains(&i)
     }
 
     /// The margin kept from a neighbour whose newest plan known is `age_s` old at the plan's
