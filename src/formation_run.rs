@@ -239,7 +239,11 @@ fn fly(
             }
             let out = mpc.step(t, &states)?;
             let compute_s = started.elapsed().as_secs_f64();
-            if let Some(links) = plan_links.as_mut() {
+            // A plan goes over the links only if a later cycle can take it in: the last
+            // cycle's plans would arrive after the run (the processes' receivers never see
+            // them, so neither count them).
+            let taken_in = cycle + timeline.ticks_per_mpc_cycle() < timeline.ticks();
+            if let Some(links) = plan_links.as_mut().filter(|_| taken_in) {
                 let sent_at = timeline.effective_tick(cycle);
                 let cd = scenario.mpc.compute_delay_s;
                 let sent_s = PlanLinks::sent_time_s(&timeline, cd, cycle);

@@ -98,6 +98,14 @@ enum Command {
         /// and MPC, decentralized), joined by veth links, the samples between them over zenoh.
         #[arg(long, value_enum, conflicts_with_all = ["inprocess", "attach", "namespace"])]
         hosts: Option<HostsArg>,
+        /// Run as the world host of a deployment over several machines (the sim and the
+        /// launcher here; every other host started with `formation host NAME --deploy FILE`).
+        #[arg(
+            long,
+            value_name = "FILE",
+            conflicts_with_all = ["inprocess", "attach", "namespace", "hosts"]
+        )]
+        deploy: Option<std::path::PathBuf>,
         /// With --hosts: take aircraft A's host off the network at T seconds after the start
         /// for D seconds (`A@T+D`, e.g. `1@30+2`); may be given several times.
         #[arg(long, value_name = "A@T+D", requires = "hosts")]
@@ -196,6 +204,19 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         plot: Option<std::path::PathBuf>,
     },
+    /// Run one aircraft host's part of a deployment over several machines: wait for the other
+    /// hosts and the world's plan, run the processes the deployment puts here until the world
+    /// stops them, and exit 0 if they all ended well.
+    Host {
+        /// The host's name in the deployment.
+        name: String,
+        /// The deployment file (the same on every host).
+        #[arg(long, value_name = "FILE")]
+        deploy: std::path::PathBuf,
+        /// The iceoryx2 namespace of the host's processes (default `fh<pid>`).
+        #[arg(long)]
+        namespace: Option<String>,
+    },
     /// Fly the autopilot flight demo: one aircraft through course, altitude and airspeed steps.
     Demo,
     /// Trim the Aerosonde for a straight or turning, level, climbing or descending flight.
@@ -280,6 +301,7 @@ fn main() -> ExitCode {
         architecture: None,
         namespace: None,
         hosts: None,
+        deploy: None,
         cut: Vec::new(),
     });
     match command {
@@ -299,6 +321,7 @@ fn main() -> ExitCode {
             architecture,
             namespace,
             hosts,
+            deploy,
             cut,
         } => run_scenario(
             scenario.as_deref().unwrap_or(scenario_files::DEFAULT),
@@ -316,6 +339,7 @@ fn main() -> ExitCode {
                 warmup_s: None,
                 soak: false,
                 hosts,
+                deploy,
                 cuts: cut,
             },
             duration,
@@ -373,6 +397,7 @@ fn main() -> ExitCode {
                     warmup_s: Some(warmup_s),
                     soak: true,
                     hosts: None,
+                    deploy: None,
                     cuts: Vec::new(),
                 },
                 Some(duration),
@@ -424,6 +449,11 @@ fn main() -> ExitCode {
                 plot.as_deref(),
             )
         }
+        Command::Host {
+            name,
+            deploy,
+            namespace,
+        } => run_host(&name, &deploy.display().to_string(), namespace),
         Command::Demo => run_demo(),
         Command::Trim {
             airspeed,
@@ -461,6 +491,8 @@ struct StackSetup {
     soak: bool,
     /// `--hosts`.
     hosts: Option<HostsArg>,
+    /// `--deploy`.
+    deploy: Option<std::path::PathBuf>,
     /// `--cut`, as given.
     cuts: Vec<String>,
 }
@@ -719,9 +751,37 @@ fn stack_spec(
         restart: Some(RestartPolicy::default()),
         faults: rt.faults.clone(),
         warmup_s: rt.warmup_s.unwrap_or(20.0),
-        hosts: match rt.hosts {
-            None => None,
-            Some(HostsArg::PerAircraft) => {
+        hosts: match (rt.hosts, &rt.deploy) {
+            (None, None) => None,
+            (_, Some(file)) => {
+                let d = bridge::deploy::Deployment::load(&file.display().to_string())
+                    .map_err(Stop::usage)?;
+                d.check_scenario(
+                    scenario.vehicles.len(),
+                    scenario.mpc.mode == shared::scenario::MpcMode::Decentralized,
+                )
+                .map_err(Stop::usage)?;
+                if rt.autopilots != Autopilots::PerAircraft {
+                    return Err(Stop::usage(
+                        "--deploy runs each aircraft's autopilot on its host: it cannot be \
+                         combined with --autopilots one-process",
+                    ));
+                }
+                if !rt.cuts.is_empty() {
+                    return Err(Stop::usage(
+                        "--cut takes a host's veth down: it needs --hosts per-aircraft",
+                    ));
+                }
+                d.world()
+                    .endpoint
+                    .try_bind(&d.world().name)
+                    .map_err(Stop::usage)?;
+                Some(stack::HostsSpec {
+                    placement: stack::Placement::Deploy(d),
+                    cuts: Vec::new(),
+                })
+            }
+            (Some(HostsArg::PerAircraft), None) => {
                 if scenario.mpc.mode != shared::scenario::MpcMode::Decentralized {
                     return Err(Stop::usage(
                         "--hosts per-aircraft puts each aircraft's MPC on its own host: it needs \
@@ -748,7 +808,10 @@ fn stack_spec(
                         "--cut takes a link down for wall seconds: it needs --clock realtime",
                     ));
                 }
-                Some(stack::HostsSpec { cuts })
+                Some(stack::HostsSpec {
+                    placement: stack::Placement::PerAircraft,
+                    cuts,
+                })
             }
         },
     })
@@ -819,17 +882,23 @@ fn build_report(
     if let Some(loops) = &flown.loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
         report::add_faults(&mut report, &loops.faults, rt.soak);
-        if rt.hosts.is_some() {
+        if rt.hosts.is_some() || rt.deploy.is_some() {
             let t0 = loops.started;
             report.hosts = Some(report::HostsReport {
-                clock: "one CLOCK_MONOTONIC: every host is a network namespace of this machine"
-                    .into(),
+                clock: if rt.deploy.is_some() {
+                    "each host its own CLOCK_MONOTONIC: the latencies the sim measures (state -> \
+                     actuator) are on the world's clock alone; the others cross hosts, so each \
+                     bridge gives its peers' clock offsets and round trips from its hellos"
+                } else {
+                    "one CLOCK_MONOTONIC: every host is a network namespace of this machine"
+                }
+                .into(),
                 bridges: loops
                     .hosts
                     .iter()
                     .map(|h| report::BridgeReport {
                         host: h.host.clone(),
-                        traffic: h.stats,
+                        traffic: h.stats.clone(),
                     })
                     .collect(),
                 cuts: loops
@@ -868,6 +937,7 @@ fn print_outcome(report: &report::Report, flown: &Flown, metrics: &metrics::Metr
     if let Some(loops) = &flown.loops {
         print!("{}", stack::loops_table(loops, report));
         print!("{}", stack::faults_table(&loops.faults));
+        print!("{}", stack::hosts_table(&loops.hosts));
         if let Some(s) = &report.soak {
             print!("{}", soak::summary(s));
         }
@@ -1128,6 +1198,61 @@ fn run_trim(airspeed: f64, gamma_deg: f64, radius: Option<f64>, json: bool) -> E
         Err(e) if e.is_request_error() => usage_error(format!("no trim: {e}")),
         Err(e) => {
             eprintln!("formation: trim failed: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `formation host NAME --deploy FILE`: checks the host (a mistake exits 2 before anything
+/// starts), runs its part, prints how it went; exit 0 if every process ended well.
+fn run_host(name: &str, deploy: &str, namespace: Option<String>) -> ExitCode {
+    let d = match stack::check_host(name, deploy) {
+        Ok(d) => d,
+        Err(e) => return usage_error(error_line(&e)),
+    };
+    let namespace =
+        namespace.unwrap_or_else(|| stack::host_namespace(&format!("{}", std::process::id())));
+    if let Err(e) = runtime::ipc::run_config(&namespace) {
+        return usage_error(format!("--namespace: {}", error_line(&e)));
+    }
+    match stack::run_host(name, &d, &namespace) {
+        Ok(outcome) => {
+            for (process, ended) in &outcome.processes {
+                println!("host {name}: {process}: {ended}");
+            }
+            if let Some(s) = &outcome.stats {
+                println!(
+                    "host {name}: over zenoh sent {} samples ({} B), received {} ({} B), \
+                     dropped {} invalid, {} lost",
+                    s.sent.samples,
+                    s.sent.bytes,
+                    s.received.samples,
+                    s.received.bytes,
+                    s.dropped_invalid,
+                    s.lost
+                );
+                for p in &s.peers {
+                    println!(
+                        "host {name}: to {}: {} round trips, {:.0}/{:.0}/{:.0} us \
+                         (min/mean/max), its clock {:+.0} us from this one",
+                        p.host,
+                        p.round_trips,
+                        p.rtt_min_us,
+                        p.rtt_mean_us,
+                        p.rtt_max_us,
+                        p.offset_us
+                    );
+                }
+            }
+            if outcome.code == 0 {
+                ExitCode::SUCCESS
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+        Err(e) if e.is_usage() => usage_error(error_line(&e)),
+        Err(e) => {
+            eprintln!("formation: host {name}: {}", error_line(&e));
             ExitCode::FAILURE
         }
     }

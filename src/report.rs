@@ -116,8 +116,8 @@ pub struct Report {
 /// A run over several hosts.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct HostsReport {
-    /// How cross-host latencies are measured: every host is a namespace of this machine, so
-    /// the stamps of all of them are on one CLOCK_MONOTONIC.
+    /// How cross-host latencies are measured: on one machine every host's stamps are on one
+    /// CLOCK_MONOTONIC; across machines each has its own, and the bridges measure round trips.
     pub clock: String,
     /// One per host: its bridge's samples and bytes over zenoh, both ways, and what it dropped.
     pub bridges: Vec<BridgeReport>,

@@ -5,8 +5,13 @@
 //! sample lost; a host cut off for 2 s kept clear of and back in formation; after every run
 //! nothing left: no process, namespace, veth or iceoryx2 file.
 //!
-//! Making namespaces needs root. Without it every test here says so on stderr, loudly, and
-//! checks only that the run is refused with exit status 2 before anything starts.
+//! A deployment file over namespaces the test makes itself, each host started by its own
+//! `formation host NAME --deploy FILE` as on a machine of its own: the in-process trajectory
+//! again, and every host ending well. A deployment's mistakes (an unknown host or process, an
+//! endpoint this machine cannot listen on) exit 2 with one line before anything starts.
+//!
+//! Making namespaces needs root. Without it every test here that makes them says so on stderr,
+//! loudly, and checks only that the run is refused with exit status 2 before anything starts.
 
 use std::process::Command;
 use std::sync::{Mutex, MutexGuard};
@@ -196,6 +201,9 @@ fn lockstep_over_hosts_flies_the_in_process_trajectory_with_and_without_links() 
         );
         assert_bridges_clean(&hosts, name);
         assert_eq!(hosts["ipc"]["vehicle_state"]["lost"], 0, "{name}");
+        // Each host's MPC's record of its links and neighbours reached the world's report.
+        assert_eq!(hosts["links"], reference["links"], "{name}");
+        assert_eq!(hosts["neighbours"], reference["neighbours"], "{name}");
         assert!(
             left_behind(pid).is_empty(),
             "{name}: {:?}",
@@ -295,4 +303,247 @@ fn a_host_cut_off_for_2_s_is_kept_clear_of_and_rejoins_within_15_s() {
         "aircraft 1 after the return: rms {rms}, max {max}"
     );
     assert!(left_behind(pid).is_empty(), "{:?}", left_behind(pid));
+}
+
+/// A deployment of the triangle's three aircraft, each on a host of its own, at `addresses`
+/// (the world's first), written to `name`; `edit` changes its text first.
+fn deployment_file(name: &str, addresses: &[&str], edit: &dyn Fn(String) -> String) -> String {
+    let mut text = format!("run = \"{}\"\nwait_s = 60\n", name.replace('.', "_"));
+    for (k, address) in addresses.iter().enumerate() {
+        let (host, runs) = match k {
+            0 => ("world".to_string(), "\"sim\"".to_string()),
+            k => (
+                format!("a{}", k - 1),
+                format!("\"autopilot {0}\", \"mpc {0}\"", k - 1),
+            ),
+        };
+        text += &format!(
+            "\n[[host]]\nname = \"{host}\"\nendpoint = \"tcp/{address}:7447\"\nruns = [{runs}]\n"
+        );
+    }
+    let path = scratch(name);
+    std::fs::write(&path, edit(text)).unwrap();
+    path
+}
+
+/// `formation ARGS...`: exits 2 with one line on stderr that contains `expect`.
+fn refused(args: &[&str], expect: &str) {
+    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(args)
+        .output()
+        .expect("start formation");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+    assert!(err.contains(expect), "{args:?}: {err}");
+}
+
+#[test]
+fn a_deployment_s_mistakes_exit_2_with_one_line_before_anything_starts() {
+    let local = ["127.0.0.1", "127.0.0.2", "127.0.0.3", "127.0.0.4"];
+    let good = deployment_file("deploy-good.toml", &local, &|t| t);
+    let radar = deployment_file("deploy-radar.toml", &local, &|t| {
+        t.replace("\"mpc 1\"", "\"radar 1\"")
+    });
+    // TEST-NET-1 (RFC 5737) is on no interface of this machine.
+    let elsewhere = ["192.0.2.1", "192.0.2.2", "192.0.2.3", "192.0.2.4"];
+    let far = deployment_file("deploy-far.toml", &elsewhere, &|t| t);
+    let radar_line = format!("{radar}:17: unknown process \"radar 1\"");
+    let cases: [(&[&str], &str); 8] = [
+        (
+            &["host", "a7", "--deploy", &good],
+            "no host named a7 (the hosts: world, a0, a1, a2)",
+        ),
+        (
+            &["host", "world", "--deploy", &good],
+            "it is the world host",
+        ),
+        (
+            &["host", "a0", "--deploy", "/no/such/deploy.toml"],
+            "cannot read deployment file /no/such/deploy.toml",
+        ),
+        (
+            &[
+                "run",
+                "triangle",
+                "--mode",
+                "decentralized",
+                "--deploy",
+                &radar,
+            ],
+            &radar_line,
+        ),
+        (
+            &["run", "triangle", "--deploy", &good],
+            "it needs the decentralized mode",
+        ),
+        (
+            &[
+                "run",
+                "swarm9",
+                "--mode",
+                "decentralized",
+                "--deploy",
+                &good,
+            ],
+            "it places aircraft 0..2 but the scenario has 9",
+        ),
+        (
+            &["host", "a1", "--deploy", &far],
+            "host a1: cannot listen on tcp/192.0.2.3:7447",
+        ),
+        (
+            &[
+                "run",
+                "triangle",
+                "--mode",
+                "decentralized",
+                "--deploy",
+                &far,
+            ],
+            "host world: cannot listen on tcp/192.0.2.1:7447",
+        ),
+    ];
+    for (args, expect) in cases {
+        refused(args, expect);
+    }
+}
+
+#[test]
+fn a_deployment_file_flies_the_in_process_trajectory_with_each_host_started_by_hand() {
+    if !needs_root("deployment_file") {
+        return;
+    }
+    let _one = one_at_a_time();
+    // Four "machines": namespaces made here, as an operator would have four computers.
+    let names: Vec<String> = ["world", "a0", "a1", "a2"].map(String::from).to_vec();
+    let net = bridge::netns::Namespaces::create(std::process::id(), &names).expect("namespaces");
+    let addresses: Vec<&str> = net.hosts().iter().map(|h| h.address.as_str()).collect();
+    let deploy = deployment_file("deploy-netns.toml", &addresses, &|t| t);
+    let scenario = triangle_file("deploy-triangle.toml", "");
+    let (_, out, reference) = fly(
+        &scenario,
+        "20",
+        &["--inprocess"],
+        &scratch("deploy-inprocess.json"),
+    );
+    ok(&out, "in process");
+    let r = fly_deployment(
+        &net,
+        &names,
+        &deploy,
+        &scenario,
+        "lockstep",
+        "deploy-world.json",
+    );
+    assert!(digest(&reference).is_some());
+    assert_eq!(digest(&r), digest(&reference), "the digest moved");
+    assert_bridges_clean(&r, "deployment");
+    assert!(r["hosts"]["clock"].as_str().unwrap().contains("its own"));
+    // In realtime, with each host on a clock of its own as far as the bridges know: every
+    // start time and stamp moved by a measured offset. On one machine the true offset is 0,
+    // so each estimate must lie within half its shortest round trip.
+    let r = fly_deployment(
+        &net,
+        &names,
+        &deploy,
+        &scenario,
+        "realtime",
+        "deploy-rt.json",
+    );
+    assert_eq!(r["collisions"], 0);
+    assert_bridges_clean(&r, "deployment, realtime");
+    for b in r["hosts"]["bridges"].as_array().unwrap() {
+        for p in b["traffic"]["peers"].as_array().unwrap() {
+            let (offset, rtt) = (
+                p["offset_us"].as_f64().unwrap(),
+                p["rtt_min_us"].as_f64().unwrap(),
+            );
+            assert!(offset.abs() <= rtt / 2.0 + 1.0, "{b}");
+        }
+    }
+    let mpc_misses: u64 = r["loops"]["mpc"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l["deadline_misses"].as_u64().unwrap())
+        .sum();
+    assert_eq!(mpc_misses, 0, "{}", r["loops"]["mpc"]);
+    assert_eq!(r["ipc"]["vehicle_state"]["lost"], 0);
+    drop(net);
+    assert!(bridge::netns::left_behind(std::process::id()).is_empty());
+}
+
+/// Flies `scenario` for 20 s on `clock` from deployment `deploy` over namespaces `net`: each
+/// aircraft host by its own `formation host`, in its namespace, started before the world, and
+/// the world by `formation run --deploy`. Checks that every host ended well, said what it
+/// carried, and left no iceoryx2 file; returns the world's report.
+fn fly_deployment(
+    net: &bridge::netns::Namespaces,
+    names: &[String],
+    deploy: &str,
+    scenario: &str,
+    clock: &str,
+    report: &str,
+) -> serde_json::Value {
+    let hosts: Vec<std::process::Child> = (1..4)
+        .map(|k| {
+            Command::new("ip")
+                .args(["netns", "exec", &net.hosts()[k].ns])
+                .arg(env!("CARGO_BIN_EXE_formation"))
+                .args(["host", &names[k], "--deploy", deploy])
+                .stdout(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .expect("start formation host")
+        })
+        .collect();
+    let report = scratch(report);
+    let _ = std::fs::remove_file(&report);
+    let world = Command::new("ip")
+        .args(["netns", "exec", &net.hosts()[0].ns])
+        .arg(env!("CARGO_BIN_EXE_formation"))
+        .args([
+            "run",
+            scenario,
+            "--clock",
+            clock,
+            "--deploy",
+            deploy,
+            "--duration",
+            "20",
+            "--report",
+            &report,
+            "-q",
+        ])
+        .output()
+        .expect("run the world");
+    ok(&world, clock);
+    let pids: Vec<u32> = hosts.iter().map(|h| h.id()).collect();
+    for (k, h) in hosts.into_iter().enumerate() {
+        let out = h.wait_with_output().expect("host");
+        ok(&out, &names[k + 1]);
+        let said = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            said.contains("autopilot_proc") && said.contains("mpc_proc"),
+            "{said}"
+        );
+        assert!(said.contains("dropped 0 invalid, 0 lost"), "{said}");
+    }
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    // Each bridge measured its round trips to the other three.
+    for b in r["hosts"]["bridges"].as_array().unwrap() {
+        let peers = b["traffic"]["peers"].as_array().unwrap();
+        assert_eq!(peers.len(), 3, "{b}");
+        for p in peers {
+            assert!(p["round_trips"].as_u64().unwrap() > 0, "{b}");
+            assert!(p["rtt_min_us"].as_f64().unwrap() > 0.0, "{b}");
+        }
+    }
+    for pid in pids {
+        let ns = formation::stack::host_namespace(&pid.to_string());
+        assert!(runtime::ipc::run_files(&ns).is_empty(), "{ns} left files");
+    }
+    r
 }

@@ -144,7 +144,8 @@ fn lockstep_processes_over_a_link_model_fly_the_in_process_trajectory() {
     let links = reference["links"].as_array().expect("a links report");
     assert_eq!(links.len(), 6);
     for l in links {
-        assert_eq!(l["sent"], 600, "{l}");
+        // 600 cycles in 60 s; the last one's plans would arrive after the run.
+        assert_eq!(l["sent"], 599, "{l}");
         assert!(l["dropped_loss"].as_u64().unwrap() > 20, "{l}");
         assert!(l["age_ms"]["p50"].as_f64().unwrap() >= 300.0, "{l}");
     }
@@ -167,6 +168,10 @@ fn lockstep_processes_over_a_link_model_fly_the_in_process_trajectory() {
         "lockstep over links differs"
     );
     assert_eq!(stack["collisions"], reference["collisions"]);
+    // The launcher keeps the same record of the links and the neighbours from the MPCs' cycle
+    // records as the in-process run keeps: counts, plan ages, down spells, neighbours over time.
+    assert_eq!(stack["links"], reference["links"]);
+    assert_eq!(stack["neighbours"], reference["neighbours"]);
 }
 
 #[test]

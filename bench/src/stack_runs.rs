@@ -198,7 +198,10 @@ pub fn fly(
         restart: None,
         faults: None,
         warmup_s: 20.0,
-        hosts: deployment.hosts.then(stack::HostsSpec::default),
+        hosts: deployment.hosts.then(|| stack::HostsSpec {
+            placement: stack::Placement::PerAircraft,
+            cuts: Vec::new(),
+        }),
     };
     let started = Instant::now();
     let (recording, loops) = stack::run(

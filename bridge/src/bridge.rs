@@ -17,9 +17,10 @@
 
 use runtime::ipc::{Checked, Outbox, RunIpc};
 use runtime::transport::{Receipts, TransportError};
+use shared::MonoTime;
 use shared::samples::{
-    ActuatorSample, GuidanceSample, LoopKind, LoopStatsSample, MpcCycleSample, PredictedPathSample,
-    StatusSample,
+    ActuatorSample, ControlCode, ControlSample, GuidanceSample, LoopKind, LoopStatsSample,
+    MpcCycleSample, PredictedPathSample, StatusSample,
 };
 use shared::topic::{Sample, Topic};
 use std::sync::Arc;
@@ -45,6 +46,9 @@ pub enum BridgeError {
     /// The local transport failed.
     #[error(transparent)]
     Local(#[from] TransportError),
+    /// The plan could not be read.
+    #[error("{0}")]
+    Plan(String),
     /// Peers did not answer in time.
     #[error("no word from host(s) {missing} within {waited_s} s")]
     PeersSilent {
@@ -90,6 +94,137 @@ pub struct BridgeConfig {
     /// otherwise a sample that cannot go now is dropped (realtime: the next one is newer, and a
     /// blocked put would stall the bridge while a link is down).
     pub block: bool,
+    /// The world host's: the run's plan (what each host starts, as JSON), handed to every
+    /// peer in its hellos until the peer says it has it.
+    pub plan: Option<String>,
+    /// Whether the hosts share one CLOCK_MONOTONIC (namespaces of one machine) or each has its
+    /// own (machines): then every monotonic time in a sample that comes in (its stamp's
+    /// publish times, a start's release time) is moved onto this host's clock by the offset
+    /// the hellos' round trips measure to its sender.
+    pub clocks: Clocks,
+    /// The world host's name: the sender of the states and the control.
+    pub world: String,
+    /// The host of each aircraft (index: aircraft): the sender of its samples.
+    pub aircraft_hosts: Vec<String>,
+    /// An aircraft host's: wait for the world's plan before saying ready
+    /// ([`BridgeEvent::Plan`]), and take the world's `block` with it (lockstep or realtime is
+    /// the world's choice).
+    pub fetch_plan: bool,
+}
+
+/// Whether the hosts of a run share a clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Clocks {
+    /// One CLOCK_MONOTONIC for every host (namespaces of one machine).
+    Shared,
+    /// Each host its own (separate machines): times are moved across by measured offsets.
+    #[default]
+    Own,
+}
+
+/// What a bridge tells whoever runs it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BridgeEvent {
+    /// Every peer has said hello (and, fetching, the plan has come): samples flow.
+    Ready,
+    /// The world's plan, as it sent it (comes before `Ready`).
+    Plan(String),
+    /// A peer host has finished: its processes ended, with this exit code (0: all well), and
+    /// its bridge's counts then.
+    PeerFinished {
+        /// The host.
+        host: String,
+        /// Its exit code.
+        code: i32,
+        /// What its bridge had carried.
+        stats: Option<BridgeStats>,
+    },
+}
+
+/// What whoever runs a bridge tells it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BridgeCommand {
+    /// This host's processes have ended with this exit code: say so to the peers for
+    /// [`FINISHED_HELLOS`] hellos, then stop.
+    Finished(i32),
+}
+
+/// How many hellos a finished host says before its bridge stops (a second at [`HELLO_EVERY`]).
+pub const FINISHED_HELLOS: u32 = 10;
+
+/// One peer's clock as the hellos' round trips measure it (each hello echoes the last one heard
+/// from every peer, with how long it was held): the hosts need not share a clock.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct PeerClock {
+    /// The peer.
+    pub host: String,
+    /// Round trips measured.
+    pub round_trips: u64,
+    /// The shortest, mean and longest round trip (us).
+    pub rtt_min_us: f64,
+    /// See `rtt_min_us`.
+    pub rtt_mean_us: f64,
+    /// See `rtt_min_us`.
+    pub rtt_max_us: f64,
+    /// The peer's clock minus this host's (us), from the round trip with the shortest time
+    /// (NTP's estimate: the error is at most half that round trip).
+    pub offset_us: f64,
+}
+
+impl PeerClock {
+    fn note(&mut self, rtt_ns: u64, offset_ns: i64) {
+        let rtt_us = rtt_ns as f64 / 1e3;
+        if self.round_trips == 0 || rtt_us < self.rtt_min_us {
+            self.rtt_min_us = rtt_us;
+            self.offset_us = offset_ns as f64 / 1e3;
+        }
+        self.rtt_max_us = self.rtt_max_us.max(rtt_us);
+        self.rtt_mean_us =
+            (self.rtt_mean_us * self.round_trips as f64 + rtt_us) / (self.round_trips + 1) as f64;
+        self.round_trips += 1;
+    }
+}
+
+/// A hello, as JSON: who says it and when (its monotonic clock), the last hello it heard from
+/// each peer (for round trips), whether it has the plan, and once finished its exit code and
+/// counts. What a peer sends is not trusted: a hello that does not read is a bare hello.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+struct Hello {
+    t_ns: u64,
+    #[serde(default)]
+    echoes: Vec<Echo>,
+    #[serde(default)]
+    has_plan: bool,
+    #[serde(default)]
+    plan: Option<String>,
+    #[serde(default)]
+    block: Option<bool>,
+    #[serde(default)]
+    finished: Option<i32>,
+    #[serde(default)]
+    stats: Option<BridgeStats>,
+}
+
+/// The last hello heard from `host`: its time on the peer's clock, and how long ago (ns).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Echo {
+    host: String,
+    t_ns: u64,
+    hold_ns: u64,
+}
+
+/// What this bridge knows of one peer.
+#[derive(Debug, Clone, Default)]
+struct Peer {
+    heard: bool,
+    /// The peer's clock minus this host's (ns), once a round trip has measured it.
+    offset_ns: Option<i64>,
+    has_plan: bool,
+    finished: bool,
+    /// Its last hello: its time, and when it came (this host's clock).
+    last: Option<(u64, u64)>,
+    clock: PeerClock,
 }
 
 /// What one direction of a bridge carried.
@@ -102,7 +237,7 @@ pub struct Traffic {
 }
 
 /// What a bridge did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct BridgeStats {
     /// Put on zenoh.
     pub sent: Traffic,
@@ -113,6 +248,9 @@ pub struct BridgeStats {
     pub dropped_invalid: u64,
     /// Sequence numbers skipped between two samples taken (lost on the way).
     pub lost: u64,
+    /// Each peer's clock, from the hellos' round trips.
+    #[serde(default)]
+    pub peers: Vec<PeerClock>,
 }
 
 /// The zenoh key of `topic` in run `run`.
@@ -125,11 +263,19 @@ fn hello_key(run: &str, host: &str) -> String {
     format!("fm/{run}/hello/{host}")
 }
 
-/// One topic to carry out, before its local end is open: its zenoh publisher (which may move
-/// to the outbound thread; the local subscriber may not, so it is opened there).
+/// One topic to carry out, before its ends are open: its zenoh key (its publisher is declared
+/// once the bridge knows whether puts block, and moves to the outbound thread; the local
+/// subscriber may not move, so it is opened there).
 trait OutRoute: Send {
+    /// The zenoh key.
+    fn key(&self) -> &str;
     /// Opens the local subscriber on the calling thread; a `hot` one can sleep on its event.
-    fn open(self: Box<Self>, ipc: &RunIpc, hot: bool) -> Result<Box<dyn Out>, BridgeError>;
+    fn open(
+        self: Box<Self>,
+        ipc: &RunIpc,
+        hot: bool,
+        remote: zenoh::pubsub::Publisher<'static>,
+    ) -> Result<Box<dyn Out>, BridgeError>;
 }
 
 /// One topic carried out: the local subscriber and its zenoh publisher.
@@ -142,14 +288,23 @@ trait Out {
 
 struct OutRecipe<T: Sample> {
     topic: Topic<T>,
-    remote: zenoh::pubsub::Publisher<'static>,
+    key: String,
 }
 
 impl<T: Sample> OutRoute for OutRecipe<T> {
-    fn open(self: Box<Self>, ipc: &RunIpc, hot: bool) -> Result<Box<dyn Out>, BridgeError> {
+    fn key(&self) -> &str {
+        &self.key
+    }
+
+    fn open(
+        self: Box<Self>,
+        ipc: &RunIpc,
+        hot: bool,
+        remote: zenoh::pubsub::Publisher<'static>,
+    ) -> Result<Box<dyn Out>, BridgeError> {
         Ok(Box::new(OutTopic {
             local: ipc.subscriber(self.topic, hot)?,
-            remote: self.remote,
+            remote,
         }))
     }
 }
@@ -185,24 +340,54 @@ impl<T: Sample> Out for OutTopic<T> {
 
 /// One topic carried in: the checks and the local publisher.
 trait In {
-    /// Checks `bytes` and publishes the sample locally; false if it was dropped.
-    fn deliver(&mut self, bytes: &[u8]) -> Result<bool, BridgeError>;
+    /// Checks `bytes` and publishes the sample locally, its times moved by `-offset_ns` onto
+    /// this host's clock; false if it was dropped.
+    fn deliver(&mut self, bytes: &[u8], offset_ns: i64) -> Result<bool, BridgeError>;
     /// Sequence numbers skipped.
     fn lost(&self) -> u64;
+    /// The peer that sends it (index into the peers), if known.
+    fn from(&self) -> Option<usize>;
 }
 
 struct InTopic<T: Sample> {
     receipts: Receipts,
     local: Outbox<T>,
+    from: Option<usize>,
+    shift: fn(&mut T, i64),
+}
+
+/// `t` on a clock `by` ns behind (a zero time stays zero: it means none).
+fn shifted(t: MonoTime, by: i64) -> MonoTime {
+    if t == MonoTime::ZERO || by == 0 {
+        t
+    } else {
+        MonoTime::from_nanos((t.nanos() as i64 - by).max(1) as u64)
+    }
+}
+
+/// Moves a sample's publish times by `-by` ns (its epoch is an identity, kept as sent).
+fn shift_stamp<T: Sample>(s: &mut T, by: i64) {
+    let stamp = s.stamp_mut();
+    stamp.published = shifted(stamp.published, by);
+    stamp.source_published = shifted(stamp.source_published, by);
+}
+
+/// As [`shift_stamp`], and a start's release time too.
+fn shift_control(s: &mut ControlSample, by: i64) {
+    shift_stamp(s, by);
+    if s.code() == Ok(ControlCode::Start) {
+        s.value = shifted(MonoTime::from_nanos(s.value), by).nanos();
+    }
 }
 
 impl<T: Sample> In for InTopic<T> {
-    fn deliver(&mut self, bytes: &[u8]) -> Result<bool, BridgeError> {
+    fn deliver(&mut self, bytes: &[u8], offset_ns: i64) -> Result<bool, BridgeError> {
         let Some(sample) = T::from_bytes(bytes) else {
             return Ok(false);
         };
         match self.receipts.accept(sample) {
-            Some(s) => {
+            Some(mut s) => {
+                (self.shift)(&mut s, offset_ns);
                 self.local.publish_as_given(s)?;
                 Ok(true)
             }
@@ -213,12 +398,17 @@ impl<T: Sample> In for InTopic<T> {
     fn lost(&self) -> u64 {
         self.receipts.counts().lost
     }
+
+    fn from(&self) -> Option<usize> {
+        self.from
+    }
 }
 
-/// A message from zenoh's threads: which inbound route (or a hello) and its bytes.
+/// A message from zenoh's threads: which inbound route (or a hello: its host, its bytes and
+/// when it came) and its bytes.
 enum Arrived {
     Sample(usize, Vec<u8>),
-    Hello(String),
+    Hello(String, Vec<u8>, u64),
 }
 
 /// How often a bridge says hello: the peers' readiness, and a sign of life for the run.
@@ -242,9 +432,15 @@ pub struct Bridge {
     /// Kept so that the subscriptions live as long as the bridge.
     _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
     hello: zenoh::pubsub::Publisher<'static>,
-    heard: Vec<bool>,
+    peers: Vec<Peer>,
     last_hello: Instant,
     stats: BridgeStats,
+    /// The plan, once it has come (or, on the world, from the start).
+    plan: Option<String>,
+    /// This host's exit code once its processes have ended, and hellos said since.
+    finished: Option<(i32, u32)>,
+    /// What the outbound side has sent so far (samples, bytes).
+    sent: Arc<[std::sync::atomic::AtomicU64; 2]>,
 }
 
 impl Bridge {
@@ -256,7 +452,20 @@ impl Bridge {
         let (tx, rx) = channel();
         let mut bridge = Self {
             hello: declare_publisher(&session, hello_key(&config.run, &config.host), false)?,
-            heard: vec![false; config.peers.len()],
+            peers: config
+                .peers
+                .iter()
+                .map(|h| Peer {
+                    clock: PeerClock {
+                        host: h.clone(),
+                        ..PeerClock::default()
+                    },
+                    ..Peer::default()
+                })
+                .collect(),
+            plan: config.plan.clone(),
+            finished: None,
+            sent: Arc::default(),
             config,
             session,
             outs: Vec::new(),
@@ -281,7 +490,8 @@ impl Bridge {
                     .strip_prefix(&prefix)
                     .map(str::to_string);
                 if let Some(h) = host {
-                    let _ = hello_tx.send(Arrived::Hello(h));
+                    let bytes = s.payload().to_bytes().into_owned();
+                    let _ = hello_tx.send(Arrived::Hello(h, bytes, runtime::clock::now().nanos()));
                 }
             })
             .wait()
@@ -302,7 +512,8 @@ impl Bridge {
                 }
                 self.out(Topic::control())?;
                 for j in all {
-                    self.aircraft_in(ipc, tx, j)?;
+                    let from = self.host_of_aircraft(j);
+                    self.aircraft_in(ipc, tx, j, &from)?;
                 }
             }
             HostRole::Aircraft(mine) => {
@@ -316,57 +527,83 @@ impl Bridge {
                         self.out(Topic::loop_stats(kind, i))?;
                     }
                 }
+                let world = self.config.world.clone();
                 for j in all {
-                    self.inward(ipc, tx, Topic::state(j))?;
+                    self.stamped_in(ipc, tx, Topic::state(j), &world)?;
                     if !mine.contains(&j) {
-                        self.inward(ipc, tx, Topic::path(j))?;
+                        let from = self.host_of_aircraft(j);
+                        self.stamped_in(ipc, tx, Topic::path(j), &from)?;
                     }
                 }
-                self.inward(ipc, tx, Topic::control())?;
+                self.inward(ipc, tx, Topic::control(), &world, shift_control)?;
             }
         }
         Ok(())
     }
 
-    /// What the world takes from aircraft `j`'s host.
+    /// The host of aircraft `j` (empty if the configuration does not say).
+    fn host_of_aircraft(&self, j: u32) -> String {
+        self.config
+            .aircraft_hosts
+            .get(j as usize)
+            .cloned()
+            .unwrap_or_default()
+    }
+
+    /// What the world takes from aircraft `j`'s host, `from`.
     fn aircraft_in(
         &mut self,
         ipc: &RunIpc,
         tx: &Sender<Arrived>,
         j: u32,
+        from: &str,
     ) -> Result<(), BridgeError> {
-        self.inward(ipc, tx, Topic::<ActuatorSample>::actuator(j))?;
-        self.inward(ipc, tx, Topic::<GuidanceSample>::guidance(j))?;
-        self.inward(ipc, tx, Topic::<PredictedPathSample>::path(j))?;
-        self.inward(ipc, tx, Topic::<MpcCycleSample>::mpc_cycles(j))?;
+        self.stamped_in(ipc, tx, Topic::<ActuatorSample>::actuator(j), from)?;
+        self.stamped_in(ipc, tx, Topic::<GuidanceSample>::guidance(j), from)?;
+        self.stamped_in(ipc, tx, Topic::<PredictedPathSample>::path(j), from)?;
+        self.stamped_in(ipc, tx, Topic::<MpcCycleSample>::mpc_cycles(j), from)?;
         for kind in [LoopKind::Autopilot, LoopKind::Mpc] {
-            self.inward(ipc, tx, Topic::<StatusSample>::status(kind, j))?;
-            self.inward(ipc, tx, Topic::<LoopStatsSample>::loop_stats(kind, j))?;
+            self.stamped_in(ipc, tx, Topic::<StatusSample>::status(kind, j), from)?;
+            self.stamped_in(ipc, tx, Topic::<LoopStatsSample>::loop_stats(kind, j), from)?;
         }
         Ok(())
     }
 
     fn out<T: Sample>(&mut self, topic: Topic<T>) -> Result<(), BridgeError> {
-        let remote = declare_publisher(
-            &self.session,
-            key_of(&self.config.run, topic),
-            self.config.block,
-        )?;
-        self.outs.push(Box::new(OutRecipe { topic, remote }));
+        self.outs.push(Box::new(OutRecipe {
+            topic,
+            key: key_of(&self.config.run, topic),
+        }));
         Ok(())
     }
 
+    /// Carries `topic` in from host `from`, its stamp's times moved onto this host's clock.
+    fn stamped_in<T: Sample>(
+        &mut self,
+        ipc: &RunIpc,
+        tx: &Sender<Arrived>,
+        topic: Topic<T>,
+        from: &str,
+    ) -> Result<(), BridgeError> {
+        self.inward(ipc, tx, topic, from, shift_stamp)
+    }
+
+    /// Carries `topic` in from host `from`, its times moved onto this host's clock by `shift`.
     fn inward<T: Sample>(
         &mut self,
         ipc: &RunIpc,
         tx: &Sender<Arrived>,
         topic: Topic<T>,
+        from: &str,
+        shift: fn(&mut T, i64),
     ) -> Result<(), BridgeError> {
         let index = self.ins.len();
         // Local subscribers sleep on these (lockstep): every publish wakes them.
         self.ins.push(Box::new(InTopic {
             receipts: Receipts::new(topic, self.config.vehicles),
             local: ipc.publisher(topic, true)?,
+            from: self.config.peers.iter().position(|p| p == from),
+            shift,
         }));
         let tx = tx.clone();
         let key = key_of(&self.config.run, topic);
@@ -382,50 +619,149 @@ impl Bridge {
         Ok(())
     }
 
-    /// Says hello if it is time (every [`HELLO_EVERY`]).
+    /// Says hello if it is time (every [`HELLO_EVERY`]): the echoes of the peers' last hellos,
+    /// the plan while a peer lacks it, and once finished the exit code and counts.
     fn say_hello(&mut self) -> Result<(), BridgeError> {
-        if self.last_hello.elapsed() >= HELLO_EVERY {
-            self.hello
-                .put(self.config.host.as_bytes().to_vec())
-                .wait()
-                .map_err(zerr("saying hello"))?;
-            self.last_hello = Instant::now();
+        if self.last_hello.elapsed() < HELLO_EVERY {
+            return Ok(());
+        }
+        let now = runtime::clock::now().nanos();
+        let hello = Hello {
+            t_ns: now,
+            echoes: self
+                .peers
+                .iter()
+                .filter_map(|p| {
+                    p.last.map(|(t_ns, at)| Echo {
+                        host: p.clock.host.clone(),
+                        t_ns,
+                        hold_ns: now.saturating_sub(at),
+                    })
+                })
+                .collect(),
+            has_plan: self.plan.is_some(),
+            plan: self
+                .config
+                .plan
+                .clone()
+                .filter(|_| self.peers.iter().any(|p| !p.has_plan)),
+            block: self.config.plan.as_ref().map(|_| self.config.block),
+            finished: self.finished.map(|(code, _)| code),
+            stats: self.finished.map(|_| self.stats_now()),
+        };
+        let bytes = serde_json::to_vec(&hello).unwrap_or_default();
+        self.hello.put(bytes).wait().map_err(zerr("saying hello"))?;
+        self.last_hello = Instant::now();
+        if let Some((_, said)) = &mut self.finished {
+            *said += 1;
         }
         Ok(())
     }
 
-    fn take(&mut self, arrived: Arrived) -> Result<(), BridgeError> {
+    /// The counts so far.
+    fn stats_now(&self) -> BridgeStats {
+        BridgeStats {
+            sent: Traffic {
+                samples: self.sent[0].load(Ordering::Relaxed),
+                bytes: self.sent[1].load(Ordering::Relaxed),
+            },
+            lost: self.ins.iter().map(|i| i.lost()).sum(),
+            peers: self.peers.iter().map(|p| p.clock.clone()).collect(),
+            ..self.stats.clone()
+        }
+    }
+
+    /// Takes a peer's hello: it has been heard; its echo of this host's hello is a round trip.
+    fn hear(&mut self, host: &str, bytes: &[u8], at: u64, events: &mut dyn FnMut(BridgeEvent)) {
+        let Some(k) = self.config.peers.iter().position(|p| p == host) else {
+            return;
+        };
+        // A hello that does not read (an older or foreign peer) still says the peer is there.
+        let hello: Hello = serde_json::from_slice(bytes).unwrap_or_default();
+        let me = self.config.host.clone();
+        let peer = &mut self.peers[k];
+        peer.heard = true;
+        peer.has_plan |= hello.has_plan;
+        if hello.t_ns != 0 {
+            peer.last = Some((hello.t_ns, at));
+        }
+        if let Some(echo) = hello.echoes.iter().find(|e| e.host == me) {
+            // t1: this host sent; t2 = t3 - hold: the peer took it; t3: the peer sent; t4: now.
+            let (t1, t3, t4) = (echo.t_ns as i64, hello.t_ns as i64, at as i64);
+            let t2 = t3 - echo.hold_ns as i64;
+            let rtt = (t4 - t1) - (t3 - t2);
+            if rtt >= 0 && t1 > 0 {
+                peer.clock.note(rtt as u64, ((t2 - t1) + (t3 - t4)) / 2);
+                peer.offset_ns = Some((peer.clock.offset_us * 1e3).round() as i64);
+            }
+        }
+        if let (Some(code), false) = (hello.finished, peer.finished) {
+            peer.finished = true;
+            events(BridgeEvent::PeerFinished {
+                host: host.to_string(),
+                code,
+                stats: hello.stats,
+            });
+        }
+        if self.config.fetch_plan
+            && self.plan.is_none()
+            && let Some(plan) = hello.plan
+        {
+            events(BridgeEvent::Plan(plan.clone()));
+            self.plan = Some(plan);
+            self.config.block = hello.block.unwrap_or(self.config.block);
+        }
+    }
+
+    fn take(
+        &mut self,
+        arrived: Arrived,
+        events: &mut dyn FnMut(BridgeEvent),
+    ) -> Result<(), BridgeError> {
         match arrived {
             Arrived::Sample(index, bytes) => {
-                if self.ins[index].deliver(&bytes)? {
+                let offset_ns = match (self.config.clocks, self.ins[index].from()) {
+                    (Clocks::Own, Some(k)) => self.peers[k].offset_ns.unwrap_or(0),
+                    _ => 0,
+                };
+                if self.ins[index].deliver(&bytes, offset_ns)? {
                     self.stats.received.samples += 1;
                     self.stats.received.bytes += bytes.len() as u64;
                 } else {
                     self.stats.dropped_invalid += 1;
                 }
             }
-            Arrived::Hello(host) => {
-                if let Some(k) = self.config.peers.iter().position(|p| *p == host) {
-                    self.heard[k] = true;
-                }
-            }
+            Arrived::Hello(host, bytes, at) => self.hear(&host, &bytes, at, events),
         }
         Ok(())
     }
 
-    /// Waits (saying hello) until every peer has said hello, or `timeout` passes.
-    fn wait_for_peers(&mut self, timeout: Duration) -> Result<(), BridgeError> {
+    /// Waits (saying hello) until every peer has said hello and, fetching, the plan has come,
+    /// or `timeout` passes.
+    fn wait_for_peers(
+        &mut self,
+        timeout: Duration,
+        events: &mut dyn FnMut(BridgeEvent),
+    ) -> Result<(), BridgeError> {
         let start = Instant::now();
-        while !self.heard.iter().all(|&h| h) {
+        // With clocks of their own, every peer's offset is measured before samples flow.
+        let own = self.config.clocks == Clocks::Own;
+        while !self
+            .peers
+            .iter()
+            .all(|p| p.heard && (!own || p.offset_ns.is_some()))
+            || (self.config.fetch_plan && self.plan.is_none())
+        {
             if start.elapsed() > timeout {
-                let missing: Vec<&str> = self
-                    .config
+                let mut missing: Vec<String> = self
                     .peers
                     .iter()
-                    .zip(&self.heard)
-                    .filter(|(_, h)| !**h)
-                    .map(|(p, _)| p.as_str())
+                    .filter(|p| !p.heard)
+                    .map(|p| p.clock.host.clone())
                     .collect();
+                if missing.is_empty() {
+                    missing.push("the world host (its plan)".into());
+                }
                 return Err(BridgeError::PeersSilent {
                     missing: missing.join(", "),
                     waited_s: timeout.as_secs_f64(),
@@ -433,7 +769,7 @@ impl Bridge {
             }
             self.say_hello()?;
             if let Ok(a) = self.arrived.recv_timeout(Duration::from_millis(10)) {
-                self.take(a)?;
+                self.take(a, events)?;
             }
         }
         Ok(())
@@ -441,15 +777,26 @@ impl Bridge {
 
     /// Runs the bridge: starts the outbound side on its own thread (its local ends opened on
     /// the host's run `namespace` there), waits until every peer has said hello (`timeout`),
-    /// calls `ready`, then carries samples until `stop` is set. Returns what it carried.
+    /// tells `events` it is ready, then carries samples until `stop` is set or, told by
+    /// `commands` that the host has finished, it has said so [`FINISHED_HELLOS`] times.
+    /// Returns what it carried.
     pub fn run(
         mut self,
         namespace: &str,
         timeout: Duration,
-        ready: impl FnOnce(),
+        events: &mut dyn FnMut(BridgeEvent),
+        commands: &Receiver<BridgeCommand>,
         stop: &AtomicBool,
     ) -> Result<BridgeStats, BridgeError> {
-        let routes = std::mem::take(&mut self.outs);
+        self.wait_for_peers(timeout, events)?;
+        // Now that it is known whether puts block: the outbound topics' publishers.
+        let routes = std::mem::take(&mut self.outs)
+            .into_iter()
+            .map(|r| {
+                let key = r.key().to_string();
+                declare_publisher(&self.session, key, self.config.block).map(|p| (r, p))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let (opened_tx, opened_rx) = channel::<Result<(), BridgeError>>();
         let out_stop = Arc::new(AtomicBool::new(false));
         let thread_stop = Arc::clone(&out_stop);
@@ -458,6 +805,7 @@ impl Bridge {
             self.config.vehicles,
             self.config.host.clone(),
         );
+        let counted = Arc::clone(&self.sent);
         let outbound = std::thread::spawn(move || -> Result<Traffic, BridgeError> {
             let opened = (|| {
                 let ipc = RunIpc::open(&ns, &format!("bridge_{host}_out"), vehicles)?;
@@ -465,7 +813,7 @@ impl Bridge {
                 let outs = routes
                     .into_iter()
                     .enumerate()
-                    .map(|(k, r)| r.open(&ipc, k == 0))
+                    .map(|(k, (r, p))| r.open(&ipc, k == 0, p))
                     .collect::<Result<Vec<_>, _>>()?;
                 Ok((ipc, outs))
             })();
@@ -485,6 +833,10 @@ impl Bridge {
                 for out in &mut outs {
                     moved += out.pump(&mut sent)?;
                 }
+                if moved > 0 {
+                    counted[0].store(sent.samples, Ordering::Relaxed);
+                    counted[1].store(sent.bytes, Ordering::Relaxed);
+                }
                 if moved == 0
                     && let Some(hot) = outs.first_mut()
                 {
@@ -495,17 +847,20 @@ impl Bridge {
             Ok(sent)
         });
         let result: Result<(), BridgeError> = (|| {
-            opened_rx
-                .recv()
-                .unwrap_or(Ok(()))
-                .and_then(|()| self.wait_for_peers(timeout))?;
-            ready();
-            while !stop.load(Ordering::Relaxed) {
+            opened_rx.recv().unwrap_or(Ok(()))?;
+            events(BridgeEvent::Ready);
+            while !stop.load(Ordering::Relaxed)
+                && self.finished.is_none_or(|(_, said)| said < FINISHED_HELLOS)
+            {
+                if let Ok(BridgeCommand::Finished(code)) = commands.try_recv() {
+                    self.finished.get_or_insert((code, 0));
+                }
                 self.say_hello()?;
-                if let Ok(a) = self.arrived.recv_timeout(HELLO_EVERY) {
-                    self.take(a)?;
+                let left = HELLO_EVERY.saturating_sub(self.last_hello.elapsed());
+                if let Ok(a) = self.arrived.recv_timeout(left) {
+                    self.take(a, events)?;
                     while let Ok(a) = self.arrived.try_recv() {
-                        self.take(a)?;
+                        self.take(a, events)?;
                     }
                 }
             }
@@ -516,8 +871,7 @@ impl Bridge {
         result?;
         Ok(BridgeStats {
             sent: sent?,
-            lost: self.ins.iter().map(|i| i.lost()).sum(),
-            ..self.stats
+            ..self.stats_now()
         })
     }
 }

@@ -3,5 +3,6 @@
 //! them.
 
 pub mod bridge;
+pub mod deploy;
 pub mod netns;
 pub mod process;

@@ -67,12 +67,23 @@ fn garbage_and_foreign_samples_are_dropped_and_counted_and_good_ones_go_through(
                 connect: vec![],
                 peers: vec!["world".into()],
                 block: true,
+                plan: None,
+                fetch_plan: false,
+                clocks: bridge::bridge::Clocks::Shared,
+                world: "world".into(),
+                aircraft_hosts: vec!["a0".into(), "x1".into(), "x2".into()],
             };
             let b = Bridge::open(config, &ipc).unwrap();
+            let (_commands_tx, commands) = mpsc::channel();
             b.run(
                 &namespace,
                 Duration::from_secs(20),
-                || ready_tx.send(()).unwrap(),
+                &mut |event| {
+                    if event == bridge::bridge::BridgeEvent::Ready {
+                        ready_tx.send(()).unwrap();
+                    }
+                },
+                &commands,
                 &stop,
             )
         })

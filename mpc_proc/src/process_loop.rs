@@ -23,10 +23,11 @@ use runtime::process::{ProcessArgs, ProcessError, now, traced_stamp};
 use runtime::transport::{Publish, Transport, received, sent};
 use shared::VehicleState;
 use shared::failsafe::{Freshness, StalenessWatch};
+use shared::limits::MAX_VEHICLES;
 use shared::loop_stats::{CycleTimes, LoopAccount};
 use shared::samples::{
-    GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, PredictedPathSample, Stamp,
-    VehicleStateSample,
+    GuidanceSample, LoopKind, MAX_SOLVES, MpcCycleSample, NeighbourRecord, PredictedPathSample,
+    Stamp, VehicleStateSample,
 };
 use shared::scenario::MpcMode;
 use shared::schedule::{Schedule, Timeline};
@@ -57,6 +58,9 @@ pub struct MpcProcess<X: Transport> {
     /// plan received goes through before the MPC sees it.
     plan_links: Option<PlanLinks>,
     compute_delay_s: f64,
+    /// Decentralized: this cycle's record of each other aircraft (its cycle record carries it,
+    /// so that the launcher keeps the run's link statistics as the in-process run does).
+    neighbour_records: [NeighbourRecord; MAX_VEHICLES],
 }
 
 impl<X: Transport> MpcProcess<X> {
@@ -107,6 +111,7 @@ impl<X: Transport> MpcProcess<X> {
                 .filter(|_| vehicle.is_some())
                 .map(|table| PlanLinks::new(table, n as usize, mpc.owned())),
             compute_delay_s: scenario.mpc.compute_delay_s,
+            neighbour_records: [NeighbourRecord::default(); MAX_VEHICLES],
             instance: vehicle.unwrap_or(0),
             owned,
             mpc,
@@ -153,6 +158,26 @@ impl<X: Transport> MpcProcess<X> {
             compute_ns,
             ..MpcCycleSample::default()
         };
+        // Decentralized (it takes the others' plans): what it knew of each.
+        if !self.paths_in.is_empty() {
+            let me = self.instance as usize;
+            for (j, r) in self.neighbour_records.iter_mut().enumerate() {
+                r.held = 0;
+                r.aged = 0;
+                r.age_s = 0.0;
+                if let Some(c) = self.plan_links.as_ref().and_then(|l| l.count(j, me)) {
+                    r.count = c;
+                }
+            }
+            for u in out.neighbours.iter().filter(|u| u.aircraft == me) {
+                if let Some(r) = self.neighbour_records.get_mut(u.neighbour) {
+                    r.held = 1;
+                    r.aged = u32::from(u.age_s.is_some());
+                    r.age_s = u.age_s.unwrap_or(0.0);
+                }
+            }
+            record.neighbours = self.neighbour_records;
+        }
         let (mut failures, mut iterations_max) = (0, 0);
         for (s, r) in out.solves.iter().take(MAX_SOLVES).enumerate() {
             record.solved[s] = u32::from(r.solved);
@@ -247,6 +272,10 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
         }
         // The others' plans of the cycle before (lockstep), or their newest (realtime).
         let previous = m.checked_sub(self.timeline.ticks_per_mpc_cycle());
+        for r in &mut self.neighbour_records {
+            r.fate = 0;
+        }
+        let records = &mut self.neighbour_records;
         for (j, inbox) in self.paths_in.iter_mut() {
             let j = *j;
             let plan = clock.scheduled_input(
@@ -272,6 +301,11 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
                         let sent_at = clock
                             .link_time(self.timeline.effective_tick(planned_at), p.stamp.published);
                         let unit_s = clock.link_unit_s(self.timeline.period_s());
+                        let sent_s = PlanLinks::sent_time_s(
+                            &self.timeline,
+                            self.compute_delay_s,
+                            planned_at,
+                        );
                         links.offer(
                             &self.timeline,
                             self.compute_delay_s,
@@ -281,7 +315,11 @@ impl<X: Transport> ProcessNode for MpcProcess<X> {
                             &self.mpc,
                             sent_at,
                             unit_s,
-                            |_, _| {},
+                            |_, fate| {
+                                if let Some(r) = records.get_mut(j) {
+                                    r.set_fate(&fate, sent_s);
+                                }
+                            },
                         );
                     }
                     None => self

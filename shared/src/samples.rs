@@ -748,6 +748,60 @@ pub struct MpcCycleSample {
     pub max_slack_m: [f64; MAX_SOLVES],
     /// Per solve: clarabel's solve time (s).
     pub solver_time_s: [f64; MAX_SOLVES],
+    /// Decentralized: what this aircraft knew of each other aircraft (index: the other
+    /// aircraft) in this cycle.
+    pub neighbours: [NeighbourRecord; MAX_VEHICLES],
+}
+
+/// What one decentralized MPC cycle knew of one other aircraft: whether its QP held it (and
+/// its plan's age), the fate of the plan of it that came in this cycle, and the counts of the
+/// link from it so far.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C)]
+pub struct NeighbourRecord {
+    /// 1 if the QP held it.
+    pub held: u32,
+    /// 1 if `age_s` is known (a plan of it has come).
+    pub aged: u32,
+    /// Its plan's age at the plan's start (s).
+    pub age_s: f64,
+    /// The fate of the plan of it that came in this cycle: 0 none came, 1 delivered, 2
+    /// dropped by loss, 3 by the burst chain, 4 out of range.
+    pub fate: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// That plan's send time (simulated s).
+    pub fate_sent_s: f64,
+    /// Delivered: its delay (s).
+    pub fate_delay_s: f64,
+    /// The link from it to here so far.
+    pub count: links::LinkCount,
+}
+
+impl NeighbourRecord {
+    /// Sets the fate of a plan sent at `sent_s`.
+    pub fn set_fate(&mut self, fate: &links::Fate, sent_s: f64) {
+        (self.fate, self.fate_delay_s) = match *fate {
+            links::Fate::Delivered { delay_s } => (1, delay_s),
+            links::Fate::Dropped(links::DropCause::Loss) => (2, 0.0),
+            links::Fate::Dropped(links::DropCause::Burst) => (3, 0.0),
+            links::Fate::Dropped(links::DropCause::OutOfRange) => (4, 0.0),
+        };
+        self.fate_sent_s = sent_s;
+    }
+
+    /// The fate of the plan that came in this cycle, if one did.
+    pub fn fate(&self) -> Option<links::Fate> {
+        Some(match self.fate {
+            1 => links::Fate::Delivered {
+                delay_s: self.fate_delay_s,
+            },
+            2 => links::Fate::Dropped(links::DropCause::Loss),
+            3 => links::Fate::Dropped(links::DropCause::Burst),
+            4 => links::Fate::Dropped(links::DropCause::OutOfRange),
+            _ => return None,
+        })
+    }
 }
 
 impl MpcCycleSample {
@@ -765,7 +819,14 @@ impl MpcCycleSample {
             return Err(SampleError::UnknownCode("solved flag"));
         }
         finite(&self.max_slack_m[..n])?;
-        finite(&self.solver_time_s[..n])
+        finite(&self.solver_time_s[..n])?;
+        for r in &self.neighbours {
+            if r.held > 1 || r.aged > 1 || r.fate > 4 {
+                return Err(SampleError::UnknownCode("neighbour record flag"));
+            }
+            finite(&[r.age_s, r.fate_sent_s, r.fate_delay_s])?;
+        }
+        Ok(())
     }
 }
 
@@ -773,7 +834,12 @@ impl MpcCycleSample {
 // deliberate.
 const _: () = assert!(size_of::<ControlSample>() == 48 + 16);
 const _: () = assert!(size_of::<StatusSample>() == 48 + 16);
-const _: () = assert!(size_of::<MpcCycleSample>() == 48 + 16 + MAX_SOLVES * (4 + 4 + 8 + 8));
+const _: () = assert!(size_of::<links::LinkCount>() == 7 * 8);
+const _: () = assert!(size_of::<NeighbourRecord>() == 4 + 4 + 8 + 4 + 4 + 8 + 8 + 7 * 8);
+const _: () = assert!(
+    size_of::<MpcCycleSample>()
+        == 48 + 16 + MAX_SOLVES * (4 + 4 + 8 + 8) + MAX_VEHICLES * size_of::<NeighbourRecord>()
+);
 const _: () = assert!(size_of::<Stamp>() == 48);
 const _: () = assert!(size_of::<VehicleStateSample>() == 48 + 8 + 8 + 8 * 18);
 const _: () = assert!(size_of::<ActuatorSample>() == 48 + 8 + 32);

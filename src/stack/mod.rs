@@ -11,14 +11,16 @@
 //! hand.
 
 mod fault_book;
+mod host_part;
 mod hosts;
 mod procs;
 mod recording;
 mod supervise;
 mod tables;
 
-pub use hosts::{CutDone, HostTraffic, HostsSpec, LinkCut};
-pub use tables::{faults_table, loops_table};
+pub use host_part::{HostError, HostOutcome, check_host, run_host};
+pub use hosts::{CutDone, HostTraffic, HostsSpec, LinkCut, Placement, RunPlan, host_namespace};
+pub use tables::{faults_table, hosts_table, loops_table};
 
 use crate::faults::{FaultRecord, FaultSpec, RestartPolicy};
 use crate::formation_run::Recording;
@@ -119,8 +121,9 @@ pub struct StackSpec {
     pub faults: Option<FaultSpec>,
     /// Wall seconds a process runs before its memory and descriptors are watched.
     pub warmup_s: f64,
-    /// Spread the run over hosts on this machine: a network namespace for the world (the sim)
-    /// and one per aircraft (its autopilot and MPC), bridged over zenoh (root only).
+    /// Spread the run over hosts: on this machine a network namespace for the world (the sim)
+    /// and one per aircraft (its autopilot and MPC), bridged over zenoh (root only), or the
+    /// machines of a deployment file.
     pub hosts: Option<HostsSpec>,
 }
 
@@ -209,11 +212,11 @@ fn unique_namespace() -> String {
 }
 
 impl StackSpec {
-    /// The command line every process gets.
-    fn args(&self, namespace: &str) -> Vec<String> {
+    /// The command line every process gets, reading `scenario` on iceoryx2 run `namespace`.
+    fn args(&self, scenario: &str, namespace: &str) -> Vec<String> {
         let mut a = vec![
             "--scenario".to_string(),
-            self.scenario.clone(),
+            scenario.to_string(),
             "--namespace".into(),
             namespace.into(),
             "--clock".into(),
@@ -284,8 +287,8 @@ pub fn run(
         None
     };
     let mut hosts = match &spec.hosts {
-        Some(_) => Some(
-            hosts::Hosts::create(scenario.vehicles.len())
+        Some(h) => Some(
+            hosts::Hosts::create(h, &namespace, scenario.vehicles.len(), spec.timeout_s)
                 .map_err(|e| StackError::Hosts(e.to_string()))?,
         ),
         None => None,
@@ -298,20 +301,15 @@ pub fn run(
         on_progress,
         recorder,
     );
-    let traffic = hosts.as_mut().map(|h| h.stop_bridges()).unwrap_or_default();
+    let traffic = hosts.as_mut().map(|h| h.stop()).unwrap_or_default();
     let cuts = hosts
         .as_ref()
         .and_then(|h| h.cuts.lock().ok().map(|c| c.clone()))
         .unwrap_or_default();
     // Whatever happened, leave no iceoryx2 file behind (every process has been reaped by now),
-    // on any host, nor any namespace or link.
-    let host_count = if hosts.is_some() {
-        scenario.vehicles.len() + 1
-    } else {
-        1
-    };
-    let namespaces: Vec<String> = (0..host_count)
-        .map(|k| hosts::host_namespace(&namespace, k))
+    // on any host of this machine, nor any namespace or link.
+    let namespaces: Vec<String> = std::iter::once(namespace.clone())
+        .chain(hosts.iter().flat_map(|h| h.host_namespaces()))
         .collect();
     let mut cleaned = Ok(0);
     for ns in &namespaces {
@@ -443,8 +441,73 @@ fn mpc_args(scenario: &Scenario) -> Result<[String; 2], StackError> {
     ])
 }
 
-/// Starts every planned process (or, attaching, prints the command lines to start them by
-/// hand). On a failed start the processes already started are returned with the error.
+/// The command line of `planned`, reading scenario `scenario_arg` on iceoryx2 run
+/// `namespace`; `over_hosts`: the run crosses hosts.
+fn process_args(
+    planned: &Planned,
+    spec: &StackSpec,
+    (scenario_arg, namespace): (&str, &str),
+    mpc_args: &[String; 2],
+    actuator_window_us: Option<u64>,
+) -> Vec<String> {
+    let kind = planned.kind;
+    planned
+        .own
+        .iter()
+        .cloned()
+        .chain(spec.args(scenario_arg, namespace))
+        .chain(spec.rt_args(kind))
+        .chain(mpc_args.iter().filter(|_| kind == LoopKind::Mpc).cloned())
+        .chain(
+            actuator_window_us
+                .map(|w| ["--actuator-window-us".to_string(), w.to_string()])
+                .into_iter()
+                .flatten(),
+        )
+        .collect()
+}
+
+/// The plan every other host takes from the world: the scenario's text and the command lines
+/// of the processes placed on them.
+fn run_plan(
+    plan: &[Planned],
+    scenario: &Scenario,
+    spec: &StackSpec,
+    hosts: &hosts::Hosts,
+) -> Result<RunPlan, StackError> {
+    let (text, file) =
+        shared::shipped::load_text(&spec.scenario).map_err(|e| StackError::Hosts(e.to_string()))?;
+    let mpc_args = mpc_args(scenario)?;
+    let window = Some(hosts::actuator_window_us(scenario));
+    Ok(RunPlan {
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        scenario_file: file,
+        scenario_text: text,
+        processes: plan
+            .iter()
+            .filter_map(|p| {
+                let host = hosts.remote_host_of(hosts::part_of(p.kind, p.instance))?;
+                Some(hosts::RemoteProcess {
+                    host,
+                    name: p.name(),
+                    argv0: p.argv0.to_string(),
+                    args: process_args(
+                        p,
+                        spec,
+                        (hosts::PLAN_SCENARIO, hosts::PLAN_NAMESPACE),
+                        &mpc_args,
+                        window,
+                    ),
+                })
+            })
+            .collect(),
+    })
+}
+
+/// Starts every planned process of this host (or, attaching, prints the command lines to
+/// start them by hand); over hosts, those of other hosts are their hosts' to start, and are
+/// followed through the bridges. On a failed start the processes already started are returned
+/// with the error.
 fn start_processes(
     plan: Vec<Planned>,
     ipc: &RunIpc,
@@ -452,37 +515,31 @@ fn start_processes(
     spec: &StackSpec,
     namespace: &str,
     exe: &std::path::Path,
-    hosts: Option<&hosts::Hosts>,
+    hosts: Option<&mut hosts::Hosts>,
 ) -> Result<(Vec<Proc>, Option<StackError>), StackError> {
     let mpc_args = mpc_args(scenario)?;
+    let window = hosts.as_ref().map(|_| hosts::actuator_window_us(scenario));
+    let run_plan = match &hosts {
+        Some(h) => Some(run_plan(&plan, scenario, spec, h)?),
+        None => None,
+    };
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
     if spec.attach.is_some() {
         println!("Waiting for these processes, started by hand, to report ready:");
     }
     for planned in plan {
         let kind = planned.kind;
-        // Over hosts, each process runs in its host's namespace and iceoryx2 run.
-        let host = hosts.map(|_| hosts::host_of(kind, planned.instance));
-        let common = spec.args(&hosts::host_namespace(namespace, host.unwrap_or(0)));
-        let args: Vec<String> = planned
-            .own
-            .iter()
-            .chain(&common)
-            .cloned()
-            .chain(spec.rt_args(kind))
-            .chain(mpc_args.iter().filter(|_| kind == LoopKind::Mpc).cloned())
-            .chain(
-                hosts
-                    .map(|_| {
-                        [
-                            "--actuator-window-us".to_string(),
-                            hosts::actuator_window_us(scenario).to_string(),
-                        ]
-                    })
-                    .into_iter()
-                    .flatten(),
-            )
-            .collect();
+        let args = process_args(
+            &planned,
+            spec,
+            (&spec.scenario, namespace),
+            &mpc_args,
+            window,
+        );
+        let remote = hosts.as_ref().and_then(|h| {
+            h.remote_host_of(hosts::part_of(kind, planned.instance))
+                .map(|host| (host, std::sync::Arc::clone(&h.finished)))
+        });
         let mut proc = Proc::new(
             planned.name(),
             (kind, planned.instance),
@@ -494,18 +551,35 @@ fn start_processes(
         );
         if spec.attach.is_some() {
             println!("  {} {}", planned.argv0, proc.args.join(" "));
-            procs.push(proc);
+        }
+        proc.remote = remote;
+        // On this machine's world host: in its network namespace.
+        proc.netns = hosts.as_ref().and_then(|h| h.netns.first().cloned());
+        procs.push(proc);
+    }
+    // The other hosts start their processes once they have the plan: only now that every
+    // status inbox is open, so that no process's word of being ready comes before it.
+    if let (Some(h), Some(plan)) = (hosts, run_plan) {
+        h.start(exe, namespace, &plan, spec.clock == ClockArg::Lockstep)
+            .map_err(StackError::Hosts)?;
+    }
+    let mut started = Vec::with_capacity(procs.len());
+    let mut procs = procs.into_iter();
+    for mut proc in procs.by_ref() {
+        if proc.remote.is_some() || spec.attach.is_some() {
+            started.push(proc);
             continue;
         }
-        if let (Some(h), Some(k)) = (hosts, host) {
-            proc.netns = Some(std::sync::Arc::clone(&h.netns[k]));
-        }
         match proc.spawn(exe, &[]) {
-            Ok(()) => procs.push(proc),
-            Err(e) => return Ok((procs, Some(e))),
+            Ok(()) => started.push(proc),
+            Err(e) => {
+                started.push(proc);
+                started.extend(procs);
+                return Ok((started, Some(e)));
+            }
         }
     }
-    Ok((procs, None))
+    Ok((started, None))
 }
 
 fn fly(
@@ -524,17 +598,6 @@ fn fly(
         name: "formation".into(),
         source,
     })?;
-    if let Some(h) = hosts.as_deref_mut() {
-        let block = spec.clock == ClockArg::Lockstep;
-        h.start_bridges(
-            &exe,
-            namespace,
-            scenario.vehicles.len(),
-            spec.timeout_s,
-            block,
-        )
-        .map_err(StackError::Hosts)?;
-    }
     let (mut procs, spawn_error) = start_processes(
         plan,
         &ipc,
@@ -542,7 +605,7 @@ fn fly(
         spec,
         namespace,
         &exe,
-        hosts.as_deref(),
+        hosts.as_deref_mut(),
     )?;
     // Restarts and faults are for the realtime stack the launcher started itself, on one host.
     let restart = spec
@@ -583,7 +646,13 @@ fn fly(
     for p in &procs {
         match p.exit {
             Some(Exited::Status(s)) if s.success() => {}
-            Some(Exited::Gone) => {}
+            Some(Exited::Gone | Exited::Remote(0)) => {}
+            Some(Exited::Remote(code)) => {
+                return Err(StackError::Process {
+                    name: p.name.clone(),
+                    detail: format!("its host finished with code {code} (see its messages)"),
+                });
+            }
             Some(Exited::Status(s)) => {
                 return Err(StackError::Process {
                     name: p.name.clone(),

@@ -39,6 +39,9 @@ pub(super) struct Proc {
     pub(super) pid: Option<u32>,
     /// Over several hosts: the network namespace it runs in.
     pub(super) netns: Option<std::sync::Arc<std::fs::File>>,
+    /// Run by another host (named): it is not this machine's to signal, and it has ended when
+    /// its host says it has finished.
+    pub(super) remote: Option<(String, super::hosts::FinishedHosts)>,
     pub(super) status: Checked<StatusSample>,
     pub(super) stats: Checked<LoopStatsSample>,
     pub(super) ready: bool,
@@ -72,6 +75,8 @@ pub(super) enum Exited {
     Status(std::process::ExitStatus),
     /// A process started by hand is gone (its exit status goes to whoever started it).
     Gone,
+    /// A process on another host: its host finished with this exit code.
+    Remote(i32),
 }
 
 impl std::fmt::Display for Exited {
@@ -79,6 +84,8 @@ impl std::fmt::Display for Exited {
         match self {
             Self::Status(s) => write!(f, "exited with {s}"),
             Self::Gone => write!(f, "ended"),
+            Self::Remote(0) => write!(f, "ended (its host finished)"),
+            Self::Remote(code) => write!(f, "ended, its host finished with code {code}"),
         }
     }
 }
@@ -101,6 +108,7 @@ impl Proc {
             child: None,
             pid: None,
             netns: None,
+            remote: None,
             status,
             stats,
             ready: false,
@@ -123,7 +131,15 @@ impl Proc {
 
     /// Notices the process's end, if it has ended.
     pub(super) fn check_exit(&mut self) -> Option<Exited> {
-        if self.exit.is_none() {
+        if self.exit.is_none()
+            && let Some((host, finished)) = &self.remote
+        {
+            self.exit = finished.lock().ok().and_then(|f| {
+                f.iter()
+                    .find(|f| f.host == *host)
+                    .map(|f| Exited::Remote(f.code))
+            });
+        } else if self.exit.is_none() {
             self.exit = match (&mut self.child, self.pid) {
                 (Some(child), _) => child.try_wait().ok().flatten().map(Exited::Status),
                 (None, Some(pid)) if !alive(pid) => Some(Exited::Gone),
@@ -229,7 +245,10 @@ impl Proc {
                 Ok(ProcessState::Ready) => {
                     self.ready = true;
                     self.ready_at = Some(now);
-                    self.pid.get_or_insert(s.pid);
+                    // Another host's pid means nothing here.
+                    if self.remote.is_none() {
+                        self.pid.get_or_insert(s.pid);
+                    }
                 }
                 Ok(ProcessState::Done) => self.done = true,
                 Ok(ProcessState::Failed) => {
@@ -261,6 +280,7 @@ impl Proc {
         let died_now = match self.check_exit() {
             Some(Exited::Status(status)) => !self.done || !status.success(),
             Some(Exited::Gone) => !self.done,
+            Some(Exited::Remote(code)) => !self.done || code != 0,
             None => false,
         };
         if self.exit.is_some() {
@@ -306,7 +326,7 @@ pub(super) fn reap(procs: &mut [Proc], grace: Duration) {
         let mut running = false;
         for p in procs.iter_mut() {
             // One started by hand that never reported is nothing to wait for.
-            let unknown = p.child.is_none() && p.pid.is_none();
+            let unknown = p.child.is_none() && p.pid.is_none() && p.remote.is_none();
             if p.check_exit().is_none() && !unknown {
                 running = true;
             }

@@ -2,9 +2,11 @@
 //! cycle; it hands each to the run's recorder, puts the states together tick by tick, and at the
 //! end makes the same [`Recording`] the in-process run makes.
 
+use crate::exchange_record::ExchangeRecord;
 use crate::formation_run::{MpcCycle, Recording, vehicle_period_histogram};
 use crate::recorder::Recorder;
-use mpc::SolveRecord;
+use links::LinkCount;
+use mpc::{NeighbourUse, SolveRecord};
 use runtime::ipc::Checked;
 use runtime::transport::TransportError;
 use runtime::transport::received;
@@ -13,6 +15,7 @@ use shared::samples::{
     ActuatorSample, GuidanceSample, IpcCounts, MpcCycleSample, PredictedPathSample,
     VehicleStateSample,
 };
+use shared::scenario::{MpcMode, Scenario};
 use std::collections::BTreeMap;
 
 /// Everything the launcher subscribes to besides status and statistics: the states and MPC
@@ -70,17 +73,60 @@ pub(super) struct Collector {
     pub(super) states: Vec<Vec<VehicleState>>,
     pending: BTreeMap<u64, Vec<Option<VehicleState>>>,
     cycles: BTreeMap<u64, Vec<MpcCycleSample>>,
+    /// Decentralized: what the MPCs knew of each other, from their cycle records (the same
+    /// record the in-process run keeps).
+    exchange: Option<ExchangeRecord>,
+    /// The newest counts of each link, by receiver then sender.
+    link_counts: Vec<Vec<LinkCount>>,
+    period_s: f64,
+    ticks: usize,
 }
 
 impl Collector {
-    /// An empty recording of `vehicles` aircraft, with room for `ticks`.
-    pub(super) fn new(vehicles: usize, ticks: usize) -> Self {
+    /// An empty recording of `ticks` ticks of `period_s` of the aircraft of `scenario`.
+    pub(super) fn new(scenario: &Scenario, ticks: usize, period_s: f64) -> Self {
+        let vehicles = scenario.vehicles.len();
         Self {
             vehicles,
             states: Vec::with_capacity(ticks),
             pending: BTreeMap::new(),
             cycles: BTreeMap::new(),
+            exchange: (scenario.mpc.mode == MpcMode::Decentralized)
+                .then(|| ExchangeRecord::new(vehicles, scenario.links.is_some())),
+            link_counts: vec![vec![LinkCount::default(); vehicles]; vehicles],
+            period_s,
+            ticks,
         }
+    }
+
+    /// Notes what cycle record `c` says its aircraft knew of the others.
+    fn note_exchange(&mut self, c: &MpcCycleSample) {
+        let Some(x) = self.exchange.as_mut() else {
+            return;
+        };
+        let i = c.instance as usize;
+        if i >= self.vehicles {
+            return;
+        }
+        let mut uses = Vec::new();
+        for (j, r) in c.neighbours.iter().enumerate().take(self.vehicles) {
+            if j == i {
+                continue;
+            }
+            if let Some(fate) = r.fate() {
+                x.note_fate(j, i, r.fate_sent_s, &fate);
+            }
+            if r.held == 1 {
+                uses.push(NeighbourUse {
+                    aircraft: i,
+                    neighbour: j,
+                    age_s: (r.aged == 1).then_some(r.age_s),
+                    margin_m: 0.0,
+                });
+            }
+            self.link_counts[i][j] = r.count;
+        }
+        x.note_cycle(c.stamp.source_seq as f64 * self.period_s, &[i], &uses);
     }
 
     /// Takes every queued sample of `inboxes`, handing each to `recorder`; calls `on_tick` with
@@ -115,6 +161,7 @@ impl Collector {
         progressed |= inboxes.drain_commands(recorder)?;
         for inbox in inboxes.cycles.iter_mut() {
             while let Some(c) = inbox.take()? {
+                self.note_exchange(&c);
                 self.cycles.entry(c.stamp.seq).or_default().push(c);
                 progressed = true;
             }
@@ -124,7 +171,13 @@ impl Collector {
 
     /// The finished recording: the MPC cycles of the recorded ticks, each cycle's parts (one
     /// per MPC process) put together.
-    pub(super) fn into_recording(self, period_s: f64) -> Recording {
+    pub(super) fn into_recording(mut self, period_s: f64) -> Recording {
+        let counts = &self.link_counts;
+        if let Some(x) = self.exchange.as_mut() {
+            x.finish(self.ticks as f64 * self.period_s, |from, to| {
+                counts.get(to).and_then(|c| c.get(from)).copied()
+            });
+        }
         let recorded_ticks = self.states.len() as u64;
         let mpc_cycles = self
             .cycles
@@ -137,8 +190,7 @@ impl Collector {
             states: self.states,
             mpc_cycles,
             vehicle_period_ns: vehicle_period_histogram(),
-            // Each mpc_proc knows what it heard; the launcher does not gather it yet.
-            exchange: None,
+            exchange: self.exchange,
         }
     }
 }

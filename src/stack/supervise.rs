@@ -77,7 +77,7 @@ impl Supervisor<'_> {
         let ticks = self.ticks();
         let mut flight = Flight {
             book,
-            collector: Collector::new(self.scenario.vehicles.len(), ticks),
+            collector: Collector::new(self.scenario, ticks, self.scenario.rates.autopilot_period_s),
             clock,
             launcher_resources: ResourceTrack::default(),
             last_sample: MonoTime::ZERO,

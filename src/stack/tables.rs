@@ -88,3 +88,42 @@ pub fn faults_table(faults: &[FaultRecord]) -> String {
     }
     out
 }
+
+/// Over several hosts: one row per host's bridge (what crossed zenoh, what it refused, what
+/// was lost on the way) and its round trips to each peer.
+pub fn hosts_table(hosts: &[super::HostTraffic]) -> String {
+    if hosts.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "host         sent (samples/kB)   received (samples/kB)  invalid    lost  round trips to peers min/mean/max (us)\n",
+    );
+    for h in hosts {
+        let Some(s) = &h.stats else {
+            out.push_str(&format!("{:<12} (its bridge said nothing)\n", h.host));
+            continue;
+        };
+        let peers: Vec<String> = s
+            .peers
+            .iter()
+            .map(|p| {
+                format!(
+                    "{} {:.0}/{:.0}/{:.0}",
+                    p.host, p.rtt_min_us, p.rtt_mean_us, p.rtt_max_us
+                )
+            })
+            .collect();
+        out.push_str(&format!(
+            "{:<12} {:>9} {:>9.0}   {:>11} {:>9.0}  {:>7} {:>7}  {}\n",
+            h.host,
+            s.sent.samples,
+            s.sent.bytes as f64 / 1e3,
+            s.received.samples,
+            s.received.bytes as f64 / 1e3,
+            s.dropped_invalid,
+            s.lost,
+            peers.join(", ")
+        ));
+    }
+    out
+}

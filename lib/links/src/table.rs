@@ -59,8 +59,10 @@ impl LinkTable {
     }
 }
 
-/// What one directed link did with the samples sent over it.
+/// What one directed link did with the samples sent over it. Plain numbers in a fixed layout:
+/// a decentralized MPC's cycle record carries it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[repr(C)]
 pub struct LinkCount {
     /// Samples sent.
     pub sent: u64,
