@@ -203,11 +203,14 @@ fn interrupted() -> &'static Arc<AtomicBool> {
     })
 }
 
+/// A fresh run namespace, `formation_<pid>_<6 digits of the clock>`: at most 24 characters
+/// with a 7-digit pid (Linux allows pids up to 4194304). iceoryx2's socket paths, which hold
+/// it, must stay under the 108 bytes of a Unix socket address: 27 characters already failed.
 fn unique_namespace() -> String {
     format!(
         "formation_{}_{}",
         std::process::id(),
-        now().nanos() % 1_000_000_000
+        now().nanos() % 1_000_000
     )
 }
 
