@@ -49,6 +49,12 @@ pub enum BridgeError {
     /// The plan could not be read.
     #[error("{0}")]
     Plan(String),
+    /// A bad command-line value.
+    #[error("{0}")]
+    Argument(String),
+    /// Told to stop before every peer was there.
+    #[error("stopped while waiting for the other hosts")]
+    Stopped,
     /// Peers did not answer in time.
     #[error("no word from host(s) {missing} within {waited_s} s")]
     PeersSilent {
@@ -99,7 +105,8 @@ pub struct BridgeConfig {
     pub plan: Option<String>,
     /// Whether the hosts share one CLOCK_MONOTONIC (namespaces of one machine) or each has its
     /// own (machines): then every monotonic time in a sample that comes in (its stamp's
-    /// publish times, a start's release time) is moved onto this host's clock by the offset
+    /// publish times, a start's release time, a heartbeat's fail-safe times) is moved onto this
+    /// host's clock by the offset
     /// the hellos' round trips measure to its sender.
     pub clocks: Clocks,
     /// The world host's name: the sender of the states and the control.
@@ -126,7 +133,8 @@ pub enum Clocks {
 /// What a bridge tells whoever runs it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum BridgeEvent {
-    /// Every peer has said hello (and, fetching, the plan has come): samples flow.
+    /// Every peer has said hello (with clocks of their own, and has an offset measured; and,
+    /// fetching, the plan has come): samples flow.
     Ready,
     /// The world's plan, as it sent it (comes before `Ready`).
     Plan(String),
@@ -361,8 +369,33 @@ fn shifted(t: MonoTime, by: i64) -> MonoTime {
     if t == MonoTime::ZERO || by == 0 {
         t
     } else {
-        MonoTime::from_nanos((t.nanos() as i64 - by).max(1) as u64)
+        // The time comes from a peer: any value, never a panic.
+        let moved = (i128::from(t.nanos()) - i128::from(by)).clamp(1, i128::from(u64::MAX));
+        MonoTime::from_nanos(moved as u64)
     }
+}
+
+/// The longest round trip taken for a clock estimate: anything longer is a peer's nonsense or a
+/// link so slow that its offset would mean nothing.
+pub const ROUND_TRIP_MAX_NS: u64 = 10_000_000_000;
+
+/// A round trip from an echo: this host sent at `t1` (its clock), the peer held it `hold_ns`
+/// and sent its hello at `t3` (its clock), which came here at `t4`. Returns the round trip and
+/// NTP's estimate of the peer's clock minus this one's (ns), or `None` for times that cannot
+/// be (they come from a peer: checked, never trusted).
+pub fn round_trip(t1: u64, hold_ns: u64, t3: u64, t4: u64) -> Option<(u64, i64)> {
+    let (t1, hold, t3, t4) = (
+        i128::from(t1),
+        i128::from(hold_ns),
+        i128::from(t3),
+        i128::from(t4),
+    );
+    let t2 = t3 - hold;
+    let rtt = (t4 - t1) - hold;
+    let offset = ((t2 - t1) + (t3 - t4)) / 2;
+    (t1 > 0 && t1 <= t4 && (0..=i128::from(ROUND_TRIP_MAX_NS)).contains(&rtt))
+        .then(|| i64::try_from(offset).ok().map(|o| (rtt as u64, o)))
+        .flatten()
 }
 
 /// Moves a sample's publish times by `-by` ns (its epoch is an identity, kept as sent).
@@ -370,6 +403,13 @@ fn shift_stamp<T: Sample>(s: &mut T, by: i64) {
     let stamp = s.stamp_mut();
     stamp.published = shifted(stamp.published, by);
     stamp.source_published = shifted(stamp.source_published, by);
+}
+
+/// As [`shift_stamp`], and the fail-safe spell's times too.
+fn shift_loop_stats(s: &mut LoopStatsSample, by: i64) {
+    shift_stamp(s, by);
+    s.failsafe_entered = shifted(s.failsafe_entered, by);
+    s.failsafe_left = shifted(s.failsafe_left, by);
 }
 
 /// As [`shift_stamp`], and a start's release time too.
@@ -564,7 +604,8 @@ impl Bridge {
         self.stamped_in(ipc, tx, Topic::<MpcCycleSample>::mpc_cycles(j), from)?;
         for kind in [LoopKind::Autopilot, LoopKind::Mpc] {
             self.stamped_in(ipc, tx, Topic::<StatusSample>::status(kind, j), from)?;
-            self.stamped_in(ipc, tx, Topic::<LoopStatsSample>::loop_stats(kind, j), from)?;
+            let stats = Topic::<LoopStatsSample>::loop_stats(kind, j);
+            self.inward(ipc, tx, stats, from, shift_loop_stats)?;
         }
         Ok(())
     }
@@ -685,15 +726,11 @@ impl Bridge {
         if hello.t_ns != 0 {
             peer.last = Some((hello.t_ns, at));
         }
-        if let Some(echo) = hello.echoes.iter().find(|e| e.host == me) {
-            // t1: this host sent; t2 = t3 - hold: the peer took it; t3: the peer sent; t4: now.
-            let (t1, t3, t4) = (echo.t_ns as i64, hello.t_ns as i64, at as i64);
-            let t2 = t3 - echo.hold_ns as i64;
-            let rtt = (t4 - t1) - (t3 - t2);
-            if rtt >= 0 && t1 > 0 {
-                peer.clock.note(rtt as u64, ((t2 - t1) + (t3 - t4)) / 2);
-                peer.offset_ns = Some((peer.clock.offset_us * 1e3).round() as i64);
-            }
+        if let Some(echo) = hello.echoes.iter().find(|e| e.host == me)
+            && let Some((rtt_ns, offset_ns)) = round_trip(echo.t_ns, echo.hold_ns, hello.t_ns, at)
+        {
+            peer.clock.note(rtt_ns, offset_ns);
+            peer.offset_ns = Some((peer.clock.offset_us * 1e3).round() as i64);
         }
         if let (Some(code), false) = (hello.finished, peer.finished) {
             peer.finished = true;
@@ -703,9 +740,11 @@ impl Bridge {
                 stats: hello.stats,
             });
         }
+        // The plan is the world's alone to give, and it is one line of JSON.
         if self.config.fetch_plan
             && self.plan.is_none()
-            && let Some(plan) = hello.plan
+            && host == self.config.world
+            && let Some(plan) = hello.plan.filter(|p| !p.contains(['\n', '\r']))
         {
             events(BridgeEvent::Plan(plan.clone()));
             self.plan = Some(plan);
@@ -736,12 +775,14 @@ impl Bridge {
         Ok(())
     }
 
-    /// Waits (saying hello) until every peer has said hello and, fetching, the plan has come,
-    /// or `timeout` passes.
+    /// Waits (saying hello) until every peer has said hello (with clocks of their own, and a
+    /// round trip has measured its offset) and, fetching, the plan has come; or until
+    /// `timeout` passes or `stop` is set.
     fn wait_for_peers(
         &mut self,
         timeout: Duration,
         events: &mut dyn FnMut(BridgeEvent),
+        stop: &AtomicBool,
     ) -> Result<(), BridgeError> {
         let start = Instant::now();
         // With clocks of their own, every peer's offset is measured before samples flow.
@@ -752,6 +793,9 @@ impl Bridge {
             .all(|p| p.heard && (!own || p.offset_ns.is_some()))
             || (self.config.fetch_plan && self.plan.is_none())
         {
+            if stop.load(Ordering::Relaxed) {
+                return Err(BridgeError::Stopped);
+            }
             if start.elapsed() > timeout {
                 let mut missing: Vec<String> = self
                     .peers
@@ -759,8 +803,14 @@ impl Bridge {
                     .filter(|p| !p.heard)
                     .map(|p| p.clock.host.clone())
                     .collect();
+                missing.extend(
+                    self.peers
+                        .iter()
+                        .filter(|p| p.heard && own && p.offset_ns.is_none())
+                        .map(|p| format!("{} (heard, but no round trip)", p.clock.host)),
+                );
                 if missing.is_empty() {
-                    missing.push("the world host (its plan)".into());
+                    missing.push(format!("{} (its plan)", self.config.world));
                 }
                 return Err(BridgeError::PeersSilent {
                     missing: missing.join(", "),
@@ -788,7 +838,7 @@ impl Bridge {
         commands: &Receiver<BridgeCommand>,
         stop: &AtomicBool,
     ) -> Result<BridgeStats, BridgeError> {
-        self.wait_for_peers(timeout, events)?;
+        self.wait_for_peers(timeout, events, stop)?;
         // Now that it is known whether puts block: the outbound topics' publishers.
         let routes = std::mem::take(&mut self.outs)
             .into_iter()
@@ -930,4 +980,48 @@ fn open_session(config: &BridgeConfig) -> Result<zenoh::Session, BridgeError> {
     zenoh::open(peer_config(&config.listen, &config.connect)?)
         .wait()
         .map_err(zerr("opening the session"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_round_trip_gives_its_length_and_the_offset_within_half_of_it() {
+        // The peer's clock is 1 s ahead; 30 us out, 50 us held, 70 us back.
+        let off = 1_000_000_000i64;
+        let t1 = 5_000_000u64;
+        let t2 = t1 + 30_000 + off as u64;
+        let t3 = t2 + 50_000;
+        let t4 = t3 - off as u64 + 70_000;
+        let (rtt, offset) = round_trip(t1, 50_000, t3, t4).unwrap();
+        assert_eq!(rtt, 100_000);
+        // NTP's estimate: the truth less half the asymmetry, (30 - 70) / 2 us.
+        assert_eq!(offset, off - 20_000);
+        assert!((offset - off).unsigned_abs() <= rtt / 2);
+    }
+
+    #[test]
+    fn a_peer_s_nonsense_times_are_refused_and_never_panic() {
+        assert_eq!(round_trip(0, 0, 10, 20), None, "no send time");
+        assert_eq!(round_trip(30, 0, 10, 20), None, "sent after it came back");
+        assert_eq!(
+            round_trip(1, u64::MAX, 10, 20),
+            None,
+            "held longer than it took"
+        );
+        assert_eq!(round_trip(1, 0, u64::MAX, 20_000_000_000), None, "too long");
+        assert_eq!(round_trip(1, 0, u64::MAX, 20), None, "an offset past i64");
+        let t = MonoTime::from_nanos(u64::MAX);
+        assert_eq!(shifted(t, -5), MonoTime::from_nanos(u64::MAX));
+        assert_eq!(
+            shifted(MonoTime::from_nanos(3), i64::MAX),
+            MonoTime::from_nanos(1)
+        );
+        assert_eq!(shifted(MonoTime::ZERO, 7), MonoTime::ZERO);
+        assert_eq!(
+            shifted(MonoTime::from_nanos(100), 30),
+            MonoTime::from_nanos(70)
+        );
+    }
 }

@@ -31,6 +31,9 @@ use toml::Spanned;
 /// How long a host waits for the others when the file does not say.
 pub const DEFAULT_WAIT_S: f64 = 600.0;
 
+/// The longest a host may be told to wait for the others: a day.
+pub const MAX_WAIT_S: f64 = 86_400.0;
+
 /// Why a deployment is not usable.
 #[derive(Debug, Error, PartialEq)]
 pub enum DeployError {
@@ -277,8 +280,11 @@ impl Deployment {
             None => "deploy".to_string(),
         };
         let wait_s = match raw.wait_s {
-            Some(w) if !(w.get_ref().is_finite() && *w.get_ref() > 0.0) => {
-                return Err(at(w.span().start, "wait_s must be > 0 seconds".into()));
+            Some(w) if !(*w.get_ref() > 0.0 && *w.get_ref() <= MAX_WAIT_S) => {
+                return Err(at(
+                    w.span().start,
+                    format!("wait_s must be > 0 and at most {MAX_WAIT_S} seconds"),
+                ));
             }
             Some(w) => w.into_inner(),
             None => DEFAULT_WAIT_S,
@@ -322,6 +328,17 @@ impl Deployment {
                         ),
                     )
                 })?;
+                if let Some(i) = part.aircraft()
+                    && i as usize >= shared::limits::MAX_VEHICLES
+                {
+                    return Err(at(
+                        item.span().start,
+                        format!(
+                            "{part}: aircraft are numbered 0..{}",
+                            shared::limits::MAX_VEHICLES - 1
+                        ),
+                    ));
+                }
                 if let Some((_, other)) = placed.iter().find(|(p, _)| *p == part) {
                     return Err(at(
                         item.span().start,
@@ -604,6 +621,13 @@ runs = ["autopilot 1", "mpc 1"]
         assert!(err(&port).starts_with("d.toml:13: endpoint \"tcp/10.0.0.3\""));
         let udp = GOOD.replace("tcp/10.0.0.3", "udp/10.0.0.3");
         assert!(err(&udp).starts_with("d.toml:13: endpoint"));
+        let big = GOOD.replace("\"mpc 1\"", "\"mpc 4294967295\"");
+        assert_eq!(
+            err(&big),
+            "d.toml:14: mpc 4294967295: aircraft are numbered 0..15"
+        );
+        let wait = format!("wait_s = 1e20\n{GOOD}");
+        assert!(err(&wait).starts_with("d.toml:1: wait_s must be > 0 and at most"));
         let key = GOOD.replace("run = \"trial\"", "runn = \"trial\"");
         assert!(
             err(&key).starts_with("d.toml:2: unknown field `runn`"),

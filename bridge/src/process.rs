@@ -3,6 +3,8 @@
 //! SIGTERM or SIGINT (or, told `finished CODE` on stdin, until it has said so to its peers),
 //! then prints what it carried as one JSON line and exits 0.
 //!
+//! Its stdin closing (its parent gone) stops it too.
+//!
 //! Its stdout, one line each: `plan JSON` (fetching: the world's plan), `ready`, `finished
 //! HOST CODE JSON` (a peer host has finished, with its bridge's counts), and last the counts.
 
@@ -130,9 +132,13 @@ pub fn run(cli: &BridgeCli) -> Result<crate::bridge::BridgeStats, BridgeError> {
         world: cli.world.clone(),
         aircraft_hosts: cli.aircraft_hosts.clone(),
     };
+    let timeout = Duration::try_from_secs_f64(cli.timeout)
+        .map_err(|_| BridgeError::Argument(format!("--timeout {}: not seconds", cli.timeout)))?;
     let bridge = Bridge::open(config, &ipc)?;
-    // `finished CODE` on stdin: this host's processes have ended.
+    // `finished CODE` on stdin: this host's processes have ended. Its end: whoever started the
+    // bridge is gone, and so is the reason to run.
     let (tx, commands) = std::sync::mpsc::channel();
+    let orphaned = Arc::clone(&stop);
     std::thread::spawn(move || {
         use std::io::BufRead;
         for line in std::io::stdin().lock().lines().map_while(Result::ok) {
@@ -141,13 +147,14 @@ pub fn run(cli: &BridgeCli) -> Result<crate::bridge::BridgeStats, BridgeError> {
                 .and_then(|c| c.trim().parse().ok())
                 && tx.send(BridgeCommand::Finished(code)).is_err()
             {
-                break;
+                return;
             }
         }
+        orphaned.store(true, std::sync::atomic::Ordering::Relaxed);
     });
     bridge.run(
         &cli.namespace,
-        Duration::from_secs_f64(cli.timeout),
+        timeout,
         &mut |event| {
             let mut out = std::io::stdout().lock();
             let _ = writeln!(out, "{}", event_line(&event));

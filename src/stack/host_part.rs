@@ -16,6 +16,65 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use thiserror::Error;
 
+/// How long a host's process has to end after SIGTERM before it is killed.
+const KILL_AFTER: Duration = Duration::from_secs(10);
+
+/// The processes a plan may have a host start.
+const REMOTE_PROCESSES: [&str; 2] = ["autopilot_proc", "mpc_proc"];
+
+/// Reads the world's `plan` for `host` of deployment `d`: the same version and deployment,
+/// only the processes `host` runs; writes the scenario it carries. Returns the plan, the
+/// directory holding the scenario, and the scenario's path.
+fn take_plan(
+    plan: &str,
+    d: &Deployment,
+    host: &bridge::deploy::Host,
+) -> Result<(RunPlan, RunDir, String), String> {
+    let plan: RunPlan =
+        serde_json::from_str(plan).map_err(|e| format!("the world's plan does not read: {e}"))?;
+    let version = env!("CARGO_PKG_VERSION");
+    if plan.version != version {
+        return Err(format!(
+            "the world runs version {} of this program and this host {version}: run one \
+             version everywhere",
+            plan.version
+        ));
+    }
+    if plan.deployment != d.to_toml() {
+        return Err(format!(
+            "the world's deployment is not this host's ({}): give every host the same file",
+            d.file
+        ));
+    }
+    for p in plan.processes.iter().filter(|p| p.host == host.name) {
+        let vehicle = p
+            .args
+            .iter()
+            .position(|a| a == "--vehicle")
+            .and_then(|k| p.args.get(k + 1))
+            .and_then(|v| v.parse::<u32>().ok());
+        let here = vehicle.is_some_and(|v| host.aircraft().contains(&v));
+        if !REMOTE_PROCESSES.contains(&p.argv0.as_str()) || !here {
+            return Err(format!(
+                "the world's plan has host {} run {} ({:?}), which the deployment does not put \
+                 here",
+                host.name, p.name, p.argv0
+            ));
+        }
+    }
+    let dir = RunDir::create(&format!("host-{}", host.name))?;
+    let file_name = std::path::Path::new(&plan.scenario_file)
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".toml"))
+        .unwrap_or_else(|| "scenario.toml".into());
+    let scenario = dir
+        .write(&file_name, &plan.scenario_text)?
+        .display()
+        .to_string();
+    Ok((plan, dir, scenario))
+}
+
 /// Why a host's part did not run.
 #[derive(Debug, Error)]
 pub enum HostError {
@@ -86,38 +145,29 @@ pub fn run_host(name: &str, d: &Deployment, namespace: &str) -> Result<HostOutco
             .join(", "),
         d.wait_s
     );
-    let plan = bridge
-        .wait_ready(d.wait_s + 5.0, &mut || {
-            if stop.load(Ordering::Relaxed) {
-                Err("interrupted".to_string())
-            } else {
-                Ok(())
-            }
-        })
-        .map_err(failed)?
-        .ok_or_else(|| failed("the bridge became ready without the world's plan".into()))?;
-    let plan: RunPlan = serde_json::from_str(&plan)
-        .map_err(|e| failed(format!("the world's plan does not read: {e}")))?;
-    let version = env!("CARGO_PKG_VERSION");
-    if plan.version != version {
-        bridge.finish(1);
-        return Err(failed(format!(
-            "the world runs version {} of this program and this host {version}: run one \
-             version everywhere",
-            plan.version
-        )));
-    }
-    let dir = RunDir::create(&format!("host-{name}")).map_err(failed)?;
-    let file_name = std::path::Path::new(&plan.scenario_file)
-        .file_name()
-        .map(|f| f.to_string_lossy().into_owned())
-        .filter(|f| f.ends_with(".toml"))
-        .unwrap_or_else(|| "scenario.toml".into());
-    let scenario = dir
-        .write(&file_name, &plan.scenario_text)
-        .map_err(failed)?
-        .display()
-        .to_string();
+    let ready = bridge.wait_ready(d.wait_s + 5.0, &mut || {
+        if stop.load(Ordering::Relaxed) {
+            Err("interrupted".to_string())
+        } else {
+            Ok(())
+        }
+    });
+    let prepared = ready.as_ref().map_err(Clone::clone).and_then(|plan| {
+        let plan = plan
+            .as_deref()
+            .ok_or("the bridge became ready without the world's plan")?;
+        take_plan(plan, d, &host)
+    });
+    let (plan, dir, scenario) = match prepared {
+        Ok(p) => p,
+        Err(e) => {
+            // Tell the world (once its bridge carries samples), and leave nothing.
+            bridge.finish(1);
+            let _ = bridge.stop(ready.is_err(), HELLO_EVERY * (FINISHED_HELLOS + 30));
+            let _ = runtime::ipc::remove_run_files(&namespace);
+            return Err(failed(e));
+        }
+    };
     let mut children: Vec<(String, Child)> = Vec::new();
     let mut spawn_error = None;
     for p in plan.processes.iter().filter(|p| p.host == name) {
@@ -155,9 +205,10 @@ pub fn run_host(name: &str, d: &Deployment, namespace: &str) -> Result<HostOutco
         );
     }
     // Until every process has ended: they end when the world releases them, or on their own
-    // time-outs if the world is gone. A signal here is passed on to them.
+    // time-outs if the world is gone. A signal here is passed on to them (SIGTERM, and SIGKILL
+    // to what is still there KILL_AFTER later).
     let mut ended: Vec<Option<std::process::ExitStatus>> = vec![None; children.len()];
-    let mut signalled = false;
+    let mut signalled: Option<std::time::Instant> = None;
     while ended.iter().any(Option::is_none) {
         for ((_, c), e) in children.iter_mut().zip(&mut ended) {
             if e.is_none() {
@@ -165,14 +216,23 @@ pub fn run_host(name: &str, d: &Deployment, namespace: &str) -> Result<HostOutco
             }
         }
         let bridge_gone = bridge.exited();
-        if (stop.load(Ordering::Relaxed) || bridge_gone || spawn_error.is_some()) && !signalled {
+        if (stop.load(Ordering::Relaxed) || bridge_gone || spawn_error.is_some())
+            && signalled.is_none()
+        {
             for (_, c) in &children {
                 let _ = nix::sys::signal::kill(
                     nix::unistd::Pid::from_raw(c.id() as i32),
                     nix::sys::signal::Signal::SIGTERM,
                 );
             }
-            signalled = true;
+            signalled = Some(std::time::Instant::now());
+        }
+        if signalled.is_some_and(|at| at.elapsed() > KILL_AFTER) {
+            for ((_, c), e) in children.iter_mut().zip(&ended) {
+                if e.is_none() {
+                    let _ = c.kill();
+                }
+            }
         }
         std::thread::sleep(Duration::from_millis(20));
     }

@@ -105,6 +105,9 @@ pub struct RunPlan {
     /// The world's version of this program: a host of another version refuses the plan (the
     /// samples' layouts may differ).
     pub version: String,
+    /// The world's deployment (as [`Deployment::to_toml`] writes it): a host given another
+    /// file refuses the plan.
+    pub deployment: String,
     /// The scenario file's name (its last path component).
     pub scenario_file: String,
     /// Its text.
@@ -194,8 +197,11 @@ impl BridgeChild {
         finished: FinishedHosts,
     ) -> Result<Self, String> {
         let mut cmd = Command::new(exe);
+        // A process group of its own: a Ctrl-C at the terminal reaches its parent, which stops
+        // the run through it, and not the bridge that must carry the stop.
         cmd.arg0("bridge_proc")
             .args(args)
+            .process_group(0)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped());
         if let Some(ns) = netns {
@@ -269,7 +275,13 @@ impl BridgeChild {
                     }
                     check()?;
                 }
-                Err(_) => {
+                Err(mpsc::RecvTimeoutError::Disconnected) => {
+                    return Err(format!(
+                        "the bridge of host {} ended before it was ready (see its message above)",
+                        self.host
+                    ));
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {
                     return Err(format!(
                         "the bridge of host {} did not become ready within {timeout_s} s",
                         self.host
@@ -458,9 +470,11 @@ impl Hosts {
                 let ns = Arc::clone(&self.netns[k]);
                 let mut cmd = Command::new(exe);
                 let namespace = host_namespace(&format!("{}{}", std::process::id(), host.name));
+                // Its own process group, as on a machine of its own: the launcher stops it.
                 cmd.arg0("formation")
                     .args(["host", &host.name, "--namespace", &namespace, "--deploy"])
                     .arg(&deploy_file)
+                    .process_group(0)
                     .stdin(Stdio::null())
                     .stdout(Stdio::null());
                 // SAFETY: between fork and exec the child only makes the setns system call.
@@ -478,6 +492,9 @@ impl Hosts {
         let host_procs = &mut self.host_procs;
         let world = self.world.as_mut().ok_or("no world bridge")?;
         world.wait_ready(wait_s, &mut || {
+            if super::interrupted().load(std::sync::atomic::Ordering::SeqCst) {
+                return Err("interrupted while waiting for the hosts".into());
+            }
             for (host, child) in host_procs.iter_mut() {
                 if let Ok(Some(status)) = child.try_wait() {
                     return Err(format!("host {host} exited with {status} before the run"));
@@ -538,18 +555,36 @@ impl Hosts {
     }
 
     /// Stops the run's hosts: on this machine waits for each aircraft host to end (it ends
-    /// once its processes have, after saying so), then stops the world's bridge; returns what
-    /// each host's bridge carried (an aircraft host's as it said when it finished).
+    /// once its processes have, after saying so; SIGTERM after 10 s, which it passes on to
+    /// them, SIGKILL 15 s later), then stops the world's bridge; returns what each host's
+    /// bridge carried (an aircraft host's as it said when it finished).
     pub fn stop(&mut self) -> Vec<HostTraffic> {
-        let grace = Duration::from_secs(10);
         let began = std::time::Instant::now();
-        for (_, child) in &mut self.host_procs {
-            while began.elapsed() < grace && matches!(child.try_wait(), Ok(None)) {
+        let running = |c: &mut Child| matches!(c.try_wait(), Ok(None));
+        for (wait, signal) in [(10, Some(nix::sys::signal::Signal::SIGTERM)), (25, None)] {
+            while began.elapsed() < Duration::from_secs(wait)
+                && self.host_procs.iter_mut().any(|(_, c)| running(c))
+            {
                 std::thread::sleep(Duration::from_millis(10));
             }
-            if matches!(child.try_wait(), Ok(None)) {
-                let _ = child.kill();
+            for (_, child) in self.host_procs.iter_mut() {
+                if !running(child) {
+                    continue;
+                }
+                match signal {
+                    Some(s) => {
+                        let _ = nix::sys::signal::kill(
+                            nix::unistd::Pid::from_raw(child.id() as i32),
+                            s,
+                        );
+                    }
+                    None => {
+                        let _ = child.kill();
+                    }
+                }
             }
+        }
+        for (_, child) in &mut self.host_procs {
             let _ = child.wait();
         }
         let world = self

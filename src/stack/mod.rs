@@ -484,6 +484,7 @@ fn run_plan(
     let window = Some(hosts::actuator_window_us(scenario));
     Ok(RunPlan {
         version: env!("CARGO_PKG_VERSION").to_string(),
+        deployment: hosts.deployment.to_toml(),
         scenario_file: file,
         scenario_text: text,
         processes: plan
@@ -665,7 +666,10 @@ fn fly(
             None => {
                 return Err(StackError::Process {
                     name: p.name.clone(),
-                    detail: "did not exit and was killed".into(),
+                    detail: match &p.remote {
+                        Some((host, _)) => format!("its host {host} did not say it finished"),
+                        None => "did not exit and was killed".into(),
+                    },
                 });
             }
         }
