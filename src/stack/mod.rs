@@ -445,7 +445,7 @@ fn mpc_args(scenario: &Scenario) -> Result<[String; 2], StackError> {
 }
 
 /// The command line of `planned`, reading scenario `scenario_arg` on iceoryx2 run
-/// `namespace`; `over_hosts`: the run crosses hosts.
+/// `namespace`; over hosts with the sim's wait for commands `actuator_window_us`.
 fn process_args(
     planned: &Planned,
     spec: &StackSpec,
@@ -474,14 +474,12 @@ fn process_args(
 /// of the processes placed on them.
 fn run_plan(
     plan: &[Planned],
-    scenario: &Scenario,
     spec: &StackSpec,
+    (mpc_args, window): (&[String; 2], Option<u64>),
     hosts: &hosts::Hosts,
 ) -> Result<RunPlan, StackError> {
     let (text, file) =
         shared::shipped::load_text(&spec.scenario).map_err(|e| StackError::Hosts(e.to_string()))?;
-    let mpc_args = mpc_args(scenario)?;
-    let window = Some(hosts::actuator_window_us(scenario));
     Ok(RunPlan {
         version: env!("CARGO_PKG_VERSION").to_string(),
         deployment: hosts.deployment.to_toml(),
@@ -499,7 +497,7 @@ fn run_plan(
                         p,
                         spec,
                         (hosts::PLAN_SCENARIO, hosts::PLAN_NAMESPACE),
-                        &mpc_args,
+                        mpc_args,
                         window,
                     ),
                 })
@@ -524,7 +522,7 @@ fn start_processes(
     let mpc_args = mpc_args(scenario)?;
     let window = hosts.as_ref().map(|_| hosts::actuator_window_us(scenario));
     let run_plan = match &hosts {
-        Some(h) => Some(run_plan(&plan, scenario, spec, h)?),
+        Some(h) => Some(run_plan(&plan, spec, (&mpc_args, window), h)?),
         None => None,
     };
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
