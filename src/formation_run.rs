@@ -10,21 +10,19 @@
 //! process; then every aircraft's autopilot and plant advance one period.
 
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
-use crate::exchange_record::ExchangeRecord;
 use crate::progress::RunProgress;
 use crate::recorder::{NoRecorder, Recorder};
 use autopilot::{AutopilotNode, DesignError, DesignParams, GuidanceInput};
-use hdrhistogram::Histogram;
 use mpc::exchange::PlanLinks;
-use mpc::{AltitudeLoopModel, FormationMpc, MpcError, SolveRecord};
+use mpc::{AltitudeLoopModel, FormationMpc, MpcError};
 use plant::{Controls, Fleet, FleetError, start_plant};
 use runtime::process::untraced_stamp;
 use shared::SimTime;
 use shared::samples::{ActuatorSample, GuidanceSample, VehicleStateSample};
-use shared::scenario::MpcMode;
 use shared::scenario::Scenario;
 use shared::schedule::Timeline;
 use shared::{GuidanceCommand, VehicleState};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -55,38 +53,7 @@ pub enum RunError {
     Rates,
 }
 
-/// One MPC cycle as run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MpcCycle {
-    /// Simulated time of the cycle (s).
-    pub time_s: f64,
-    /// The QP solves of the cycle.
-    pub solves: Vec<SolveRecord>,
-    /// Wall time of the whole cycle (s).
-    pub compute_s: f64,
-}
-
-/// Everything a run recorded: the input of the metrics.
-#[derive(Debug, Clone)]
-pub struct Recording {
-    /// Autopilot period (s): the recording's sample interval.
-    pub sample_period_s: f64,
-    /// `states[k][i]`: vehicle i at sample k (time k * sample_period_s).
-    pub states: Vec<Vec<VehicleState>>,
-    /// Every MPC cycle.
-    pub mpc_cycles: Vec<MpcCycle>,
-    /// Wall time of one aircraft's autopilot period: its autopilot step and the period's physics
-    /// steps (ns).
-    pub vehicle_period_ns: Histogram<u64>,
-    /// Decentralized: what the MPCs knew of each other (the links, with a link model, and the
-    /// neighbours each QP held).
-    pub exchange: Option<ExchangeRecord>,
-}
-
-/// An empty [`Recording::vehicle_period_ns`]: 1 ns to 60 s at 3 significant digits.
-pub fn vehicle_period_histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("static histogram bounds are valid")
-}
+pub use crate::recording::{MpcCycle, Recording, vehicle_period_histogram};
 
 fn whole_ratio(a: f64, b: f64) -> Option<u64> {
     let r = (a / b).round();
@@ -135,6 +102,7 @@ pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> 
         |_| {},
         |_| {},
         &mut NoRecorder,
+        None,
     )
 }
 
@@ -142,13 +110,24 @@ pub fn run(scenario: &Scenario, duration_s: f64) -> Result<Recording, RunError> 
 /// every state, command and plan as the samples the process stack would publish. The deadline
 /// misses it reports are the cycles slower than their period (an MPC cycle than the MPC period,
 /// an aircraft's autopilot period than that period), since nothing here waits for a clock.
+/// Once `stop` is set (by Ctrl-C, say) the run ends after the tick it is in: the recording
+/// holds the ticks flown.
 pub fn run_recorded(
     scenario: &Scenario,
     duration_s: f64,
     on_progress: impl FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
+    stop: &AtomicBool,
 ) -> Result<Recording, RunError> {
-    fly(scenario, duration_s, |_| {}, |_| {}, on_progress, recorder)
+    fly(
+        scenario,
+        duration_s,
+        |_| {},
+        |_| {},
+        on_progress,
+        recorder,
+        Some(stop),
+    )
 }
 
 /// [`run`], calling `after_mpc` after every MPC cycle with the MPC, whose QPs then hold the data
@@ -176,6 +155,7 @@ pub fn run_prepared(
         after_mpc,
         |_| {},
         &mut NoRecorder,
+        None,
     )
 }
 
@@ -186,6 +166,7 @@ fn fly(
     mut after_mpc: impl FnMut(&FormationMpc),
     mut on_progress: impl FnMut(&RunProgress),
     recorder: &mut dyn Recorder,
+    stop: Option<&AtomicBool>,
 ) -> Result<Recording, RunError> {
     // The three nodes the process stack runs, here stepped on one thread by the timeline.
     loop_rates(scenario)?;
@@ -213,17 +194,13 @@ fn fly(
         .links
         .as_ref()
         .map(|table| PlanLinks::new(table, n, mpc.owned()));
-    let decentralized = scenario.mpc.mode == MpcMode::Decentralized;
-    let mut recording = Recording {
-        sample_period_s: period,
-        states: Vec::with_capacity(timeline.ticks() as usize),
-        mpc_cycles: Vec::new(),
-        vehicle_period_ns: vehicle_period_histogram(),
-        exchange: decentralized.then(|| ExchangeRecord::new(n, plan_links.is_some())),
-    };
+    let mut recording = Recording::new(scenario, period, plan_links.is_some());
     let period_ns = timeline.period_ns();
     let mut overruns = 0u64;
     for cycle in 0..timeline.ticks() {
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            break;
+        }
         let t = timeline.time_s(cycle);
         let states: Vec<VehicleState> = (0..n).map(|i| fleet.state(i)).collect();
         let stamp = untraced_stamp(cycle, timeline.sim_time(cycle));
@@ -271,11 +248,13 @@ fn fly(
                 deadline_misses: overruns,
                 wall_s: None,
             });
-            recording.mpc_cycles.push(MpcCycle {
+            let record = MpcCycle {
                 time_s: t,
                 solves: out.solves,
                 compute_s,
-            });
+            };
+            recording.push_cycle(&record);
+            recorder.mpc_cycle(&record);
             if logging {
                 let effective = SimTime::from_secs(out.effective_time_s);
                 for (v, command) in mpc.owned().iter().zip(&out.commands) {
@@ -314,10 +293,9 @@ fn fly(
                 recorder.actuator(&ActuatorSample::new(stamp, i as u32, &actuators));
             }
         }
-        recording.states.push(states);
-        debug_assert_eq!(recording.states.last().map(Vec::len), Some(n));
+        recording.push_row(&states);
     }
-    let end_s = timeline.time_s(timeline.ticks());
+    let end_s = timeline.time_s(recording.ticks() as u64);
     if let Some(x) = recording.exchange.as_mut() {
         x.finish(end_s, |from, to| {
             plan_links.as_ref().and_then(|l| l.count(from, to))

@@ -113,28 +113,27 @@ enum Command {
     },
     /// Fly the process stack in real time for a long time, lap after lap of a closed route,
     /// watching the invariants: no collision, no sample lost outside fault windows, memory and
-    /// descriptors flat, no file left; with --faults, kill and hang processes at random and check
-    /// that the stack recovers. Exit status 0 only if every invariant held.
+    /// descriptors flat, no file left; with --faults, kill and hang processes at random (over
+    /// --hosts, cut aircraft hosts' links) and check that the stack recovers. Exit status 0 only
+    /// if every invariant held.
     Soak {
         /// A shipped scenario's name or a scenario file with a closed route (default: circuit).
         scenario: Option<String>,
         /// Seconds to fly (wall and simulated: the soak runs in real time).
         #[arg(long)]
         duration: f64,
-        /// Inject faults: SIGKILL or SIGSTOP a randomly chosen process at random times.
+        /// Inject faults: SIGKILL or SIGSTOP a randomly chosen process at random times (over
+        /// --hosts: cut a randomly chosen aircraft host's link).
         #[arg(long)]
         faults: bool,
-        /// Seed of the fault plan (which process, which fault, when).
+        /// Seed of the fault plan (which target, which fault, when).
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// The kinds of process --faults may hit.
-        #[arg(
-            long,
-            value_enum,
-            value_delimiter = ',',
-            default_value = "autopilot,mpc"
-        )]
-        targets: Vec<Target>,
+        /// What --faults may hit: kinds of process (default sim,autopilot,mpc), or over --hosts
+        /// the aircraft hosts' links (`link`, the default there: the launcher restarts no
+        /// process on another host).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        targets: Option<Vec<Target>>,
         /// The faults --faults injects.
         #[arg(long, value_enum, value_delimiter = ',', default_value = "kill,hang")]
         fault_kinds: Vec<FaultKind>,
@@ -153,6 +152,10 @@ enum Command {
         /// Override the scenario's MPC mode.
         #[arg(long, value_enum)]
         mode: Option<ModeArg>,
+        /// Spread the processes over hosts on this machine, as for `run` (root only; needs the
+        /// decentralized mode).
+        #[arg(long, value_enum)]
+        hosts: Option<HostsArg>,
     },
     /// Validate a scenario and print what it describes (aircraft, formation, route, obstacles,
     /// wind, rates, MPC sizes) without flying it. Exit status 2 if it is not valid.
@@ -272,6 +275,15 @@ fn main() -> ExitCode {
     if let Some(code) = stack::run_as_named_process() {
         return code;
     }
+    // A file-size limit (ulimit -f) then fails a write with EFBIG, which the log reports and
+    // survives, instead of killing the launcher with SIGXFSZ mid-flight.
+    // SAFETY: setting a signal to be ignored installs no handler; nothing else runs yet.
+    let _ = unsafe {
+        nix::sys::signal::signal(
+            nix::sys::signal::Signal::SIGXFSZ,
+            nix::sys::signal::SigHandler::SigIgn,
+        )
+    };
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => match e.kind() {
@@ -359,7 +371,12 @@ fn main() -> ExitCode {
             outputs,
             rt,
             mode,
+            hosts,
         } => {
+            let targets = match soak_targets(targets, hosts.is_some()) {
+                Ok(t) => t,
+                Err(e) => return usage_error(e),
+            };
             if !duration.is_finite() || duration <= 0.0 {
                 return usage_error(format!(
                     "--duration must be a positive number of seconds, got {duration}"
@@ -396,7 +413,7 @@ fn main() -> ExitCode {
                     }),
                     warmup_s: Some(warmup_s),
                     soak: true,
-                    hosts: None,
+                    hosts,
                     deploy: None,
                     cuts: Vec::new(),
                 },
@@ -504,6 +521,33 @@ enum HostsArg {
     PerAircraft,
 }
 
+/// What a soak's faults may hit: `given`, or the default for where it runs. On one host any
+/// process (the launcher restarts it); over hosts only links (the launcher restarts no process
+/// on another host, and a link is what a host has that one machine does not).
+fn soak_targets(given: Option<Vec<Target>>, over_hosts: bool) -> Result<Vec<Target>, String> {
+    let targets = given.unwrap_or_else(|| {
+        if over_hosts {
+            vec![Target::Link]
+        } else {
+            vec![Target::Sim, Target::Autopilot, Target::Mpc]
+        }
+    });
+    match (
+        over_hosts,
+        targets.iter().find(|t| (**t == Target::Link) != over_hosts),
+    ) {
+        (true, Some(t)) => Err(format!(
+            "--targets {}: over --hosts the launcher restarts no process on another host; \
+             a soak's faults there are link cuts (--targets link)",
+            clap::ValueEnum::to_possible_value(t).map_or("?".into(), |v| v.get_name().to_string())
+        )),
+        (false, Some(_)) => {
+            Err("--targets link cuts an aircraft host's link: it needs --hosts per-aircraft".into())
+        }
+        (_, None) => Ok(targets),
+    }
+}
+
 /// `A@T+D`: aircraft A's host cut off at T s for D s.
 fn parse_cut(text: &str, vehicles: usize) -> Result<stack::LinkCut, String> {
     let bad = || {
@@ -560,6 +604,8 @@ struct Flown {
     recording: formation_run::Recording,
     clock_name: String,
     loops: Option<stack::StackStats>,
+    /// Cut short by Ctrl-C or SIGTERM.
+    interrupted: bool,
 }
 
 fn run_scenario(
@@ -591,17 +637,18 @@ fn run_scenario(
                 fly_stack(&scenario, &spec, outputs.quiet, recorder)?
             }
         };
-        let metrics = metrics::compute(
-            &scenario,
-            &flown.recording.states,
-            flown.recording.sample_period_s,
-        );
+        let metrics = flown.recording.metrics();
         let report = build_report(&scenario, &flown, &metrics, &rt);
         print_outcome(&report, &flown, &metrics);
+        let mut report = report;
         if let Some(log) = log {
-            finish_log(log, &flown, &metrics, rt.soak, outputs)?;
+            report.log = Some(finish_log(log, &flown, &metrics, rt.soak, outputs));
         }
         write_outputs(&scenario, &flown, &report, outputs)?;
+        // A log that ended early fails the run, once everything else is written.
+        if let Some(why) = report.log.as_ref().and_then(|l| l.ended_early.as_ref()) {
+            return Err(Stop::Failed(format!("the log is incomplete: {why}")));
+        }
         Ok(report.soak.as_ref().is_none_or(|s| s.passed))
     })();
     match outcome {
@@ -660,7 +707,12 @@ fn open_log(
         clock: clock.map_or_else(|| "inprocess".to_string(), runtime::process::arg_name),
         duration_s,
     };
-    RunLog::create(path, scenario, &info)
+    // A realtime run never waits for its log; one on simulated time keeps it whole.
+    let when_full = match clock {
+        Some(ClockArg::Realtime) => formation::runlog::WhenFull::Drop,
+        _ => formation::runlog::WhenFull::Wait,
+    };
+    RunLog::create(path, scenario, &info, when_full)
         .map(Some)
         .map_err(|e| Stop::usage(format!("--log: {e}")))
 }
@@ -832,13 +884,24 @@ fn fly_in_process(
         scenario.mpc.mode,
     );
     let mut display = ProgressDisplay::new(ProgressMode::detect(quiet), duration_s);
-    let flown = formation_run::run_recorded(scenario, duration_s, |p| display.update(p), recorder);
+    let stop = formation::signals::interrupted();
+    stop.store(false, std::sync::atomic::Ordering::SeqCst);
+    let flown =
+        formation_run::run_recorded(scenario, duration_s, |p| display.update(p), recorder, stop);
+    let interrupted = stop.load(std::sync::atomic::Ordering::SeqCst);
     display.finish();
     let recording = flown.map_err(|e| Stop::Failed(format!("run failed: {}", error_line(&e))))?;
+    if interrupted {
+        println!(
+            "interrupted by a signal after {:.2} s of simulated time",
+            recording.ticks() as f64 * recording.sample_period_s
+        );
+    }
     Ok(Flown {
         recording,
         clock_name: "inprocess".to_string(),
         loops: None,
+        interrupted,
     })
 }
 
@@ -867,6 +930,7 @@ fn fly_stack(
     Ok(Flown {
         recording,
         clock_name,
+        interrupted: loops.interrupted,
         loops: Some(loops),
     })
 }
@@ -881,6 +945,7 @@ fn build_report(
     let mut report = report::build(scenario, &flown.recording, metrics, &flown.clock_name);
     if let Some(loops) = &flown.loops {
         report::add_stack(&mut report, &loops.loops, loops.launcher_ipc);
+        report.resources = Some(loops.resources.clone());
         report::add_faults(&mut report, &loops.faults, rt.soak);
         if rt.hosts.is_some() || rt.deploy.is_some() {
             let t0 = loops.started;
@@ -950,39 +1015,69 @@ fn print_outcome(report: &report::Report, flown: &Flown, metrics: &metrics::Metr
     }
 }
 
-/// Writes the log's last records and closes it.
+/// Writes the log's last records and closes it; says what it holds. A log that ended early (a
+/// full disk) is told here, and the rest of the run's outputs still follow.
 fn finish_log(
-    mut log: RunLog,
+    log: RunLog,
     flown: &Flown,
     metrics: &metrics::Metrics,
     soak: bool,
     outputs: &OutputArgs,
-) -> Result<(), Stop> {
-    log.mpc_cycles(&flown.recording.mpc_cycles);
+) -> report::LogReport {
     let loops = flown.loops.as_ref();
     let end = RunEnd {
         sim_time_s: metrics.sim_time_s,
-        interrupted: loops.is_some_and(|l| l.interrupted),
+        interrupted: flown.interrupted,
         launcher_ipc: loops.map(|l| l.launcher_ipc),
         vehicle_period_ns: formation::runlog::histogram_pairs(&flown.recording.vehicle_period_ns),
-        faults: loops.map(|l| l.faults.clone()),
+        faults: loops.map(|l| l.faults.records.clone()),
+        fault_tallies: loops.map(|l| l.faults.tallies.clone()),
         soak,
+        log_dropped: 0,
+        resources: loops.map(|l| l.resources.clone()),
     };
     let path = outputs
         .log
         .as_ref()
         .map(|p| p.display().to_string())
         .unwrap_or_default();
-    let messages = log
-        .finish(&end)
-        .map_err(|e| Stop::Failed(format!("the log is incomplete: {}", error_line(&e))))?;
+    let dropped = log.dropped();
+    let written = log.finish(&end);
     let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
-    println!(
-        "log: {path} ({messages} messages, {:.1} MB; open it in Foxglove, or \
-         `formation report {path}`)",
-        bytes as f64 / 1e6
-    );
-    Ok(())
+    let mut out = report::LogReport {
+        path: path.clone(),
+        messages: 0,
+        bytes,
+        dropped,
+        ended_early: None,
+    };
+    match written {
+        Ok(w) => {
+            out.messages = w.messages;
+            let dropped = if w.dropped > 0 {
+                format!(
+                    "; {} samples dropped, the log's queue full (a realtime run never waits \
+                     for its log)",
+                    w.dropped
+                )
+            } else {
+                String::new()
+            };
+            println!(
+                "log: {path} ({} messages, {:.1} MB{dropped}; open it in Foxglove, or \
+                 `formation report {path}`)",
+                w.messages,
+                bytes as f64 / 1e6
+            );
+        }
+        Err(e) => {
+            if let formation::runlog::LogError::Ended { messages, .. } = &e {
+                out.messages = *messages;
+            }
+            out.ended_early = Some(error_line(&e));
+        }
+    }
+    out
 }
 
 /// Writes the figures and the JSON report, where asked.
@@ -1032,19 +1127,35 @@ fn report_from_log(
         Err(e) => return usage_error(format!("{}: its scenario: {e}", path.display())),
     };
     let recording = &contents.recording;
-    let metrics = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let metrics = recording.metrics();
     let mut built = report::build(&scenario, recording, &metrics, &contents.info.clock);
     if let Some(ipc) = contents.end.launcher_ipc {
         report::add_stack(&mut built, &contents.loops, ipc);
-        let faults = contents.end.faults.as_deref().unwrap_or_default();
-        report::add_faults(&mut built, faults, contents.end.soak);
+        let records = contents.end.faults.clone().unwrap_or_default();
+        let faults = match contents.end.fault_tallies.clone() {
+            Some(tallies) => formation::faults::FaultLog { records, tallies },
+            None => formation::faults::FaultLog::from_records(records),
+        };
+        report::add_faults(&mut built, &faults, contents.end.soak);
     }
     println!(
         "From the log {} ({} states of {} aircraft):",
         path.display(),
-        recording.states.len(),
+        recording.ticks(),
         scenario.vehicles.len()
     );
+    built.resources = contents.end.resources.clone();
+    built.log = Some(report::LogReport {
+        path: path.display().to_string(),
+        messages: contents.counts.values().sum(),
+        bytes: std::fs::metadata(path).map_or(0, |m| m.len()),
+        dropped: contents.end.log_dropped,
+        ended_early: None,
+    });
+    if let Some(cut) = &contents.cut {
+        println!("{}: {cut}", path.display());
+        built.log_cut = Some(cut.to_string());
+    }
     print!("{}", report::summary(&built));
     if let Some(dir) = plot {
         let stack_loops = contents

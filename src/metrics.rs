@@ -41,6 +41,9 @@ pub struct WingmanError {
 pub struct Metrics {
     /// Simulated time covered (s).
     pub sim_time_s: f64,
+    /// Of it, the time no state was recorded (s): the sim was down, and its restart flew the
+    /// aircraft on from their checkpoints; no figure covers it.
+    pub unobserved_s: f64,
     /// Collision events.
     pub collisions: usize,
     /// Smallest distance between two aircraft (m); infinite with one aircraft.
@@ -67,6 +70,13 @@ fn rms(sum_sq: f64, n: usize) -> f64 {
     }
 }
 
+/// Drops from the final window `last` the rows before `end` less [`WINDOW_S`].
+fn trim_window(last: &mut std::collections::VecDeque<(f64, Vec<f64>)>, end: f64) {
+    while last.front().is_some_and(|(t0, _)| *t0 < end - WINDOW_S) {
+        last.pop_front();
+    }
+}
+
 /// Where vehicle `i`'s slot is at sample `row`, time `t`.
 fn slot_position(scenario: &Scenario, row: &[VehicleState], i: usize, t: f64) -> Vector3<f64> {
     let offset = scenario.slots_at(t)[i];
@@ -90,59 +100,120 @@ pub fn formation_error_max_m(scenario: &Scenario, row: &[VehicleState], t: f64) 
         .fold(0.0, f64::max)
 }
 
-/// Computes every figure from `states[k][i]` sampled every `sample_period_s`.
+/// Computes every figure from `states[k][i]` sampled every `sample_period_s`: [`Online`] fed
+/// every row.
 pub fn compute(scenario: &Scenario, states: &[Vec<VehicleState>], sample_period_s: f64) -> Metrics {
-    let n = scenario.vehicles.len();
-    let end = states.len() as f64 * sample_period_s;
-    let mut collisions = 0;
-    let mut in_collision = vec![false; n * n + n * scenario.obstacles.len()];
-    let mut min_separation_m = f64::INFINITY;
-    let mut min_clearance = f64::INFINITY;
-    let (mut f_sum, mut f_n, mut f_max) = (0.0, 0usize, 0.0f64);
-    let (mut final_sum, mut final_n) = (0.0, 0usize);
-    let (mut t_sum, mut t_n) = (0.0, 0usize);
-    let mut per = vec![(0.0, 0usize, 0.0f64); n];
-    for (k, row) in states.iter().enumerate() {
-        let t = k as f64 * sample_period_s;
+    let mut online = Online::new(scenario, sample_period_s);
+    for row in states {
+        online.push(row);
+    }
+    online.metrics()
+}
+
+/// The figures computed as the rows arrive, in memory that does not grow with the run: running
+/// sums and extremes, and the formation errors of the last [`WINDOW_S`] (the final window, which
+/// only the run's end places). Fed the rows of [`compute`], it gives the same figures to the bit.
+#[derive(Debug, Clone)]
+pub struct Online {
+    scenario: Scenario,
+    sample_period_s: f64,
+    rows: usize,
+    unobserved: usize,
+    collisions: usize,
+    in_collision: Vec<bool>,
+    min_separation_m: f64,
+    min_clearance_m: f64,
+    formation: (f64, usize, f64),
+    tracking: (f64, usize),
+    /// Per wingman (index 0 unused): sum of squares, count, largest.
+    per: Vec<(f64, usize, f64)>,
+    /// The rows that may still fall in the final window: (time, each wingman's error).
+    last: std::collections::VecDeque<(f64, Vec<f64>)>,
+}
+
+impl Online {
+    /// Nothing recorded yet, of `scenario`'s aircraft sampled every `sample_period_s`.
+    pub fn new(scenario: &Scenario, sample_period_s: f64) -> Self {
+        let n = scenario.vehicles.len();
+        Self {
+            scenario: scenario.clone(),
+            sample_period_s,
+            rows: 0,
+            unobserved: 0,
+            collisions: 0,
+            in_collision: vec![false; n * n + n * scenario.obstacles.len()],
+            min_separation_m: f64::INFINITY,
+            min_clearance_m: f64::INFINITY,
+            formation: (0.0, 0, 0.0),
+            tracking: (0.0, 0),
+            per: vec![(0.0, 0, 0.0); n],
+            last: std::collections::VecDeque::with_capacity(
+                (WINDOW_S / sample_period_s).ceil() as usize + 2,
+            ),
+        }
+    }
+
+    /// Rows taken so far, unobserved ones included.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Takes `rows` rows with no state (the sim was down): time goes on, no figure sees them.
+    pub fn skip(&mut self, rows: u64) {
+        self.rows += rows as usize;
+        self.unobserved += rows as usize;
+        trim_window(&mut self.last, self.rows as f64 * self.sample_period_s);
+    }
+
+    /// Takes the next row: every aircraft's state at time `rows() * sample_period_s`.
+    pub fn push(&mut self, row: &[VehicleState]) {
+        let scenario = &self.scenario;
+        let n = scenario.vehicles.len().min(row.len());
+        let t = self.rows as f64 * self.sample_period_s;
+        self.rows += 1;
         for i in 0..n {
             for j in (i + 1)..n {
                 let d = (row[i].position_ned_m - row[j].position_ned_m).norm();
-                min_separation_m = min_separation_m.min(d);
+                self.min_separation_m = self.min_separation_m.min(d);
                 let now = d < Scenario::COLLISION_DISTANCE_M;
-                let flag = &mut in_collision[i * n + j];
+                let flag = &mut self.in_collision[i * n + j];
                 if now && !*flag {
-                    collisions += 1;
+                    self.collisions += 1;
                 }
                 *flag = now;
             }
             for (o, obstacle) in scenario.obstacles.iter().enumerate() {
                 let c = obstacle.clearance_m(&row[i].position_ned_m, t);
-                min_clearance = min_clearance.min(c);
+                self.min_clearance_m = self.min_clearance_m.min(c);
                 let now = c < 0.0;
-                let flag = &mut in_collision[n * n + i * scenario.obstacles.len() + o];
+                let flag = &mut self.in_collision[n * n + i * scenario.obstacles.len() + o];
                 if now && !*flag {
-                    collisions += 1;
+                    self.collisions += 1;
                 }
                 *flag = now;
             }
         }
         let settled = t >= WINDOW_S;
-        let last = t >= end - WINDOW_S;
+        let mut errors = Vec::with_capacity(n.saturating_sub(1));
         for i in 1..n {
             let e = (row[i].position_ned_m - slot_position(scenario, row, i, t)).norm();
             if settled {
-                f_sum += e * e;
-                f_n += 1;
-                f_max = f_max.max(e);
-                let p = &mut per[i];
+                let f = &mut self.formation;
+                f.0 += e * e;
+                f.1 += 1;
+                f.2 = f.2.max(e);
+                let p = &mut self.per[i];
                 p.0 += e * e;
                 p.1 += 1;
                 p.2 = p.2.max(e);
             }
-            if last {
-                final_sum += e * e;
-                final_n += 1;
-            }
+            errors.push(e);
+        }
+        // The final window as it stands now: rows at or after the end less the window.
+        let end = self.rows as f64 * self.sample_period_s;
+        trim_window(&mut self.last, end);
+        if t >= end - WINDOW_S {
+            self.last.push_back((t, errors));
         }
         if settled {
             let r = scenario.route.at_time(t);
@@ -158,35 +229,54 @@ pub fn compute(scenario: &Scenario, states: &[Vec<VehicleState>], sample_period_
                 }
             };
             let e = (tracked - r.position_ned_m).norm();
-            t_sum += e * e;
-            t_n += 1;
+            self.tracking.0 += e * e;
+            self.tracking.1 += 1;
         }
     }
-    Metrics {
-        sim_time_s: end,
-        collisions,
-        min_separation_m,
-        min_obstacle_clearance_m: (!scenario.obstacles.is_empty()).then_some(min_clearance),
-        formation_error_rms_m: rms(f_sum, f_n),
-        formation_error_max_m: f_max,
-        formation_error_final_rms_m: rms(final_sum, final_n),
-        tracking_error_rms_m: rms(t_sum, t_n),
-        wingmen: (1..n)
-            .map(|i| WingmanError {
-                vehicle: i,
-                rms_m: rms(per[i].0, per[i].1),
-                max_m: per[i].2,
-            })
-            .collect(),
+
+    /// The figures of the rows taken so far.
+    pub fn metrics(&self) -> Metrics {
+        let n = self.scenario.vehicles.len();
+        let (mut final_sum, mut final_n) = (0.0, 0usize);
+        for (_, errors) in &self.last {
+            for e in errors {
+                final_sum += e * e;
+                final_n += 1;
+            }
+        }
+        Metrics {
+            sim_time_s: self.rows as f64 * self.sample_period_s,
+            unobserved_s: self.unobserved as f64 * self.sample_period_s,
+            collisions: self.collisions,
+            min_separation_m: self.min_separation_m,
+            min_obstacle_clearance_m: (!self.scenario.obstacles.is_empty())
+                .then_some(self.min_clearance_m),
+            formation_error_rms_m: rms(self.formation.0, self.formation.1),
+            formation_error_max_m: self.formation.2,
+            formation_error_final_rms_m: rms(final_sum, final_n),
+            tracking_error_rms_m: rms(self.tracking.0, self.tracking.1),
+            wingmen: (1..n)
+                .map(|i| WingmanError {
+                    vehicle: i,
+                    rms_m: rms(self.per[i].0, self.per[i].1),
+                    max_m: self.per[i].2,
+                })
+                .collect(),
+        }
     }
 }
 
-/// The figures of a run against time, one row every `every`-th recorded sample: what the plots
-/// draw.
+/// The figures of a run against time, one row per sample taken: what the plots draw. Rows can
+/// be thinned to every other one ([`Series::keep_every_other`]), which is how a recording keeps
+/// them in bounded memory.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Series {
     /// Simulated time of each row (s).
     pub time_s: Vec<f64>,
+    /// `north_m[i]`, `east_m[i]`: vehicle i's position (m).
+    pub north_m: Vec<Vec<f64>>,
+    /// See [`Series::north_m`].
+    pub east_m: Vec<Vec<f64>>,
     /// `altitude_m[i]`: vehicle i's altitude (m).
     pub altitude_m: Vec<Vec<f64>>,
     /// The route's altitude (m).
@@ -200,31 +290,64 @@ pub struct Series {
     pub min_obstacle_clearance_m: Vec<f64>,
 }
 
-/// The rows of [`Series`] from `states[k][i]` sampled every `sample_period_s`, by the same rules
-/// as [`compute`].
-pub fn series(
-    scenario: &Scenario,
-    states: &[Vec<VehicleState>],
-    sample_period_s: f64,
-    every: usize,
-) -> Series {
-    let n = scenario.vehicles.len();
-    let mut out = Series {
-        altitude_m: vec![Vec::new(); n],
-        formation_error_m: vec![Vec::new(); n.saturating_sub(1)],
-        ..Series::default()
-    };
-    for (k, row) in states.iter().enumerate().step_by(every.max(1)) {
-        let t = k as f64 * sample_period_s;
-        out.time_s.push(t);
-        for (i, s) in row.iter().enumerate().take(n) {
-            out.altitude_m[i].push(s.altitude_m());
+impl Series {
+    /// No rows yet, for `scenario`'s aircraft.
+    pub fn new(scenario: &Scenario) -> Self {
+        Self::with_capacity(scenario, 0)
+    }
+
+    /// No rows yet, with room for `rows` in memory already touched: up to that many, the
+    /// series' resident memory does not grow.
+    pub fn with_capacity(scenario: &Scenario, rows: usize) -> Self {
+        let n = scenario.vehicles.len();
+        let column = || {
+            let mut v = Vec::with_capacity(rows);
+            // Written once, so the pages are resident from the start.
+            v.resize(rows, 0.0);
+            v.clear();
+            v
+        };
+        let columns = |k: usize| (0..k).map(|_| column()).collect();
+        Self {
+            time_s: column(),
+            north_m: columns(n),
+            east_m: columns(n),
+            altitude_m: columns(n),
+            route_altitude_m: column(),
+            formation_error_m: columns(n.saturating_sub(1)),
+            min_separation_m: column(),
+            min_obstacle_clearance_m: if scenario.obstacles.is_empty() {
+                Vec::new()
+            } else {
+                column()
+            },
         }
-        out.route_altitude_m
+    }
+
+    /// Rows held.
+    pub fn len(&self) -> usize {
+        self.time_s.len()
+    }
+
+    /// True with no row.
+    pub fn is_empty(&self) -> bool {
+        self.time_s.is_empty()
+    }
+
+    /// Adds the row of `row`, every aircraft's state at time `t`, by the rules of [`compute`].
+    pub fn push(&mut self, scenario: &Scenario, row: &[VehicleState], t: f64) {
+        let n = self.altitude_m.len().min(row.len());
+        self.time_s.push(t);
+        for (i, s) in row.iter().enumerate().take(n) {
+            self.north_m[i].push(s.position_ned_m.x);
+            self.east_m[i].push(s.position_ned_m.y);
+            self.altitude_m[i].push(s.altitude_m());
+        }
+        self.route_altitude_m
             .push(-scenario.route.at_time(t).position_ned_m.z);
-        for i in 1..n.min(row.len()) {
+        for i in 1..n {
             let e = (row[i].position_ned_m - slot_position(scenario, row, i, t)).norm();
-            out.formation_error_m[i - 1].push(e);
+            self.formation_error_m[i - 1].push(e);
         }
         let mut separation = f64::INFINITY;
         for i in 0..row.len() {
@@ -232,7 +355,7 @@ pub fn series(
                 separation = separation.min((row[i].position_ned_m - row[j].position_ned_m).norm());
             }
         }
-        out.min_separation_m.push(separation);
+        self.min_separation_m.push(separation);
         if !scenario.obstacles.is_empty() {
             let clearance = row
                 .iter()
@@ -243,8 +366,46 @@ pub fn series(
                         .map(move |o| o.clearance_m(&s.position_ned_m, t))
                 })
                 .fold(f64::INFINITY, f64::min);
-            out.min_obstacle_clearance_m.push(clearance);
+            self.min_obstacle_clearance_m.push(clearance);
         }
+    }
+
+    /// Drops every other row, keeping the first.
+    pub fn keep_every_other(&mut self) {
+        fn halve(v: &mut Vec<f64>) {
+            let mut k = 0;
+            v.retain(|_| {
+                k += 1;
+                k % 2 == 1
+            });
+        }
+        halve(&mut self.time_s);
+        halve(&mut self.route_altitude_m);
+        halve(&mut self.min_separation_m);
+        halve(&mut self.min_obstacle_clearance_m);
+        for v in self
+            .north_m
+            .iter_mut()
+            .chain(&mut self.east_m)
+            .chain(&mut self.altitude_m)
+            .chain(&mut self.formation_error_m)
+        {
+            halve(v);
+        }
+    }
+}
+
+/// The rows of [`Series`] from `states[k][i]` sampled every `sample_period_s`, one every
+/// `every`-th sample.
+pub fn series(
+    scenario: &Scenario,
+    states: &[Vec<VehicleState>],
+    sample_period_s: f64,
+    every: usize,
+) -> Series {
+    let mut out = Series::new(scenario);
+    for (k, row) in states.iter().enumerate().step_by(every.max(1)) {
+        out.push(scenario, row, k as f64 * sample_period_s);
     }
     out
 }

@@ -9,12 +9,12 @@
 //! - `mpc_solve_time`: each MPC cycle's compute time against time, with the MPC period;
 //! - `loop_times`: a histogram of execution time per loop, its deadline marked.
 //!
-//! The numbers come from [`crate::metrics::series`] and the run's recording; this module only
-//! draws. Text is set in DejaVu Sans, built into the binary, so a machine without fonts draws
+//! The numbers come from the run's recording (its bounded [`crate::metrics::Series`] and MPC
+//! tally); this module only draws. Text is set in DejaVu Sans, built into the binary, so a machine without fonts draws
 //! the same PNGs.
 
-use crate::formation_run::Recording;
 use crate::metrics::{self, Series};
+use crate::recording::Recording;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
@@ -107,12 +107,11 @@ pub fn loop_times_in_process(scenario: &Scenario, recording: &Recording) -> Vec<
         .count_between(period_ns + 1, u64::MAX);
     let mpc_ns = (scenario.rates.mpc_period_s * 1e9).round() as u64;
     let mut mpc = ExecutionBuckets::default();
-    let mut mpc_over = 0;
-    for c in &recording.mpc_cycles {
-        let ns = (c.compute_s * 1e9) as u64;
-        mpc.record(ns);
-        mpc_over += u64::from(ns > mpc_ns);
+    for v in recording.mpc.cycle_ns.iter_recorded() {
+        let b = ExecutionBuckets::bucket(v.value_iterated_to());
+        mpc.counts[b] += v.count_at_value();
     }
+    let mpc_over = recording.mpc.over_period;
     vec![
         LoopTimes {
             name: "aircraft period (autopilot + physics)".into(),
@@ -161,9 +160,6 @@ pub const FIGURES: [&str; 6] = [
     "mpc_solve_time",
     "loop_times",
 ];
-
-/// Rows of the time series: one every 0.1 s at most.
-const SERIES_STEP_S: f64 = 0.1;
 
 /// What the figures draw, computed once for both formats.
 struct Figures<'a> {
@@ -444,32 +440,36 @@ impl<'a> Figures<'a> {
         loops: &'a [LoopTimes],
         run: &str,
     ) -> Self {
-        let dt = recording.sample_period_s;
-        let every = ((SERIES_STEP_S / dt).round() as usize).max(1);
-        let series = metrics::series(scenario, &recording.states, dt, every);
+        let series = recording.series().clone();
         let n = scenario.vehicles.len();
         let tracks = (0..n)
             .map(|i| {
-                recording
-                    .states
+                series.east_m[i]
                     .iter()
-                    .step_by(every)
-                    .filter_map(|row| row.get(i))
-                    .map(|s| (s.position_ned_m.y, s.position_ned_m.x))
+                    .zip(&series.north_m[i])
+                    .map(|(&e, &n)| (e, n))
                     .collect()
             })
             .collect();
-        let end_s = recording.states.len() as f64 * dt;
+        let end_s = recording.ticks() as f64 * recording.sample_period_s;
         let interval = snapshot_interval_s(end_s);
+        // Each snapshot at the series' row nearest its time.
         let snapshots = (0..)
             .map(|k| k as f64 * interval)
             .take_while(|&t| t < end_s)
             .filter_map(|t| {
-                let row = recording.states.get((t / dt).round() as usize)?;
+                let k = series
+                    .time_s
+                    .partition_point(|&s| s < t)
+                    .min(series.len().checked_sub(1)?);
+                let k = match k.checked_sub(1) {
+                    Some(j) if (series.time_s[j] - t).abs() < (series.time_s[k] - t).abs() => j,
+                    _ => k,
+                };
                 Some((
                     t,
-                    row.iter()
-                        .map(|s| (s.position_ned_m.y, s.position_ned_m.x))
+                    (0..n)
+                        .map(|i| (series.east_m[i][k], series.north_m[i][k]))
                         .collect(),
                 ))
             })
@@ -480,11 +480,7 @@ impl<'a> Figures<'a> {
                 (p.y, p.x)
             })
             .collect();
-        let mpc_ms = recording
-            .mpc_cycles
-            .iter()
-            .map(|c| (c.time_s, c.compute_s * 1e3))
-            .collect();
+        let mpc_ms = recording.mpc.compute_ms.clone();
         Self {
             scenario,
             title: format!("{} ({run})", scenario.name),

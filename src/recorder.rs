@@ -18,6 +18,8 @@ pub trait Recorder {
     fn guidance(&mut self, _sample: &GuidanceSample) {}
     /// An MPC plan.
     fn path(&mut self, _sample: &PredictedPathSample) {}
+    /// An MPC cycle, once every process that ran it has reported it.
+    fn mpc_cycle(&mut self, _cycle: &crate::recording::MpcCycle) {}
     /// A loop's heartbeat, from process `process` (its name in the deadline table).
     fn loop_stats(&mut self, _process: &str, _sample: &LoopStatsSample) {}
 }

@@ -1,11 +1,10 @@
 //! The run report: one JSON object with the scenario, the metrics, the MPC's accounting and
 //! compute times, and a digest of the trajectories; and the summary printed at the end of a run.
 
-use crate::formation_run::Recording;
 use crate::metrics::Metrics;
+use crate::recording::Recording;
 use hdrhistogram::Histogram;
 use serde::Serialize;
-use sha2::{Digest, Sha256};
 use shared::formation::Architecture;
 use shared::samples::{IPC_KINDS, IpcCounts, LoopKind, LoopStatsSample, PercentilesNs};
 use shared::scenario::Scenario;
@@ -95,10 +94,14 @@ pub struct Report {
     /// summed over every process (the launcher's recording included).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ipc: Option<std::collections::BTreeMap<String, IpcCounts>>,
-    /// Process stack only: every fault (injected, or a death or hang the launcher noticed): what,
-    /// when, detection, time in fail-safe, recovery.
+    /// Process stack only: the newest [`crate::faults::FAULTS_KEPT`] faults (injected, or a death
+    /// or hang the launcher noticed): what, when, detection, time in fail-safe, recovery.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub faults: Option<Vec<crate::faults::FaultRecord>>,
+    /// Process stack only: every fault, tallied by kind of target and fault: how many, how many
+    /// recovered, the span of each measured time.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault_tallies: Option<Vec<crate::faults::FaultTally>>,
     /// `formation soak` only: the invariants and what was measured for them.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub soak: Option<crate::soak::SoakReport>,
@@ -111,6 +114,31 @@ pub struct Report {
     /// Over several hosts: what each host's bridge carried over zenoh, and the link cuts made.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hosts: Option<HostsReport>,
+    /// With `--log`: what the log holds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log: Option<LogReport>,
+    /// Process stack only: every process incarnation's resident memory and descriptors after
+    /// its warm-up, the launcher's last (its warm-up in simulated seconds recorded).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub resources: Option<Vec<crate::soak::ResourceReport>>,
+    /// Made again from a log cut off (SIGKILL, a crash, a full disk): where the cut is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub log_cut: Option<String>,
+}
+
+/// The run's log, as written.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LogReport {
+    /// The file.
+    pub path: String,
+    /// Messages written.
+    pub messages: u64,
+    /// Bytes of the file.
+    pub bytes: u64,
+    /// Samples dropped because the log's queue was full (realtime runs never wait for it).
+    pub dropped: u64,
+    /// Why the log ended before the run did (a full disk, say); null if it is whole.
+    pub ended_early: Option<String>,
 }
 
 /// A run over several hosts.
@@ -325,9 +353,10 @@ fn latency(p: &PercentilesNs) -> LatencyPercentiles {
 
 /// Adds a stack run's faults: listed in a soak's report even when there were none, in another
 /// run's only if there were any.
-pub fn add_faults(report: &mut Report, faults: &[crate::faults::FaultRecord], soak: bool) {
-    if soak || !faults.is_empty() {
-        report.faults = Some(faults.to_vec());
+pub fn add_faults(report: &mut Report, faults: &crate::faults::FaultLog, soak: bool) {
+    if soak || !faults.records.is_empty() {
+        report.faults = Some(faults.records.clone());
+        report.fault_tallies = Some(faults.tallies.clone());
     }
 }
 
@@ -431,60 +460,10 @@ pub fn add_stack(
     );
 }
 
-/// SHA-256 over every recorded state's numbers, in order.
-pub fn trajectory_digest(recording: &Recording) -> String {
-    let mut h = Sha256::new();
-    for row in &recording.states {
-        for s in row {
-            let numbers = [
-                s.time_s,
-                s.position_ned_m.x,
-                s.position_ned_m.y,
-                s.position_ned_m.z,
-                s.velocity_ned_mps.x,
-                s.velocity_ned_mps.y,
-                s.velocity_ned_mps.z,
-                s.roll_rad,
-                s.pitch_rad,
-                s.yaw_rad,
-                s.omega_body_rps.x,
-                s.omega_body_rps.y,
-                s.omega_body_rps.z,
-                s.airspeed_mps,
-            ];
-            for v in numbers {
-                h.update(v.to_le_bytes());
-            }
-        }
-    }
-    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
-}
-
 /// The report of a run.
 pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, clock: &str) -> Report {
-    let mut iterations = Histogram::<u64>::new(3).expect("static histogram precision is valid");
-    let mut solve_us = Histogram::<u64>::new_with_bounds(1, 600_000_000, 3)
-        .expect("static histogram bounds are valid");
-    let mut cycle_us = solve_us.clone();
-    let (mut solves, mut failures, mut slack_used) = (0, 0, 0);
-    let mut slack_max_m = 0.0f64;
-    for c in &recording.mpc_cycles {
-        let _ = cycle_us.record((c.compute_s * 1e6).round().max(1.0) as u64);
-        for s in &c.solves {
-            solves += 1;
-            if s.solved {
-                let _ = iterations.record(u64::from(s.iterations));
-                let _ = solve_us.record((s.solver_time_s * 1e6).round().max(1.0) as u64);
-                if s.max_slack_m > mpc::controller::SLACK_USED_M {
-                    slack_used += 1;
-                    slack_max_m = slack_max_m.max(s.max_slack_m);
-                }
-            } else {
-                failures += 1;
-            }
-        }
-    }
-    let cycle_ms = Percentiles::of_histogram(&cycle_us, 1e-3);
+    let m = &recording.mpc;
+    let cycle_ms = Percentiles::of_histogram(&m.cycle_us, 1e-3);
     let period_ms = scenario.rates.mpc_period_s * 1e3;
     Report {
         scenario: scenario.name.clone(),
@@ -499,27 +478,31 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         d_min_m: scenario.mpc.d_min_m,
         metrics: metrics.clone(),
         mpc: MpcReport {
-            cycles: recording.mpc_cycles.len(),
-            solves,
-            failures,
-            slack_used,
-            slack_max_m,
-            iterations_p50: iterations.value_at_quantile(0.5),
-            iterations_max: iterations.max(),
-            solve_ms: Percentiles::of_histogram(&solve_us, 1e-3),
+            cycles: m.cycles,
+            solves: m.solves,
+            failures: m.failures,
+            slack_used: m.slack_used,
+            slack_max_m: m.slack_max_m,
+            iterations_p50: m.iterations.value_at_quantile(0.5),
+            iterations_max: m.iterations.max(),
+            solve_ms: Percentiles::of_histogram(&m.solve_us, 1e-3),
             cycle_ms,
             period_ms,
             realtime_ratio: cycle_ms.p99 / period_ms,
         },
         vehicle_period_us: (!recording.vehicle_period_ns.is_empty())
             .then(|| Percentiles::of_histogram(&recording.vehicle_period_ns, 1e-3)),
-        trajectory_digest: trajectory_digest(recording),
+        trajectory_digest: recording.trajectory_digest(),
         loops: None,
         latency_us: None,
         ipc: None,
         faults: None,
+        fault_tallies: None,
         soak: None,
         hosts: None,
+        log: None,
+        resources: None,
+        log_cut: None,
         neighbours: recording.exchange.as_ref().map(neighbours_report),
         links: recording
             .exchange
@@ -594,6 +577,13 @@ pub fn summary(r: &Report) -> String {
         f.formation_error_final_rms_m,
         f.tracking_error_rms_m,
     );
+    if f.unobserved_s > 0.0 {
+        out.push_str(&format!(
+            "unobserved           {:.2} s: no state recorded while the sim was down (its restart \
+             flew the aircraft on from their checkpoints); no figure covers it\n",
+            f.unobserved_s
+        ));
+    }
     let m = &r.mpc;
     out.push_str(&format!(
         "MPC                  {} cycles, {} solves, {} failed, {} used slack (max {:.2} m); iterations p50 {} max {}\n\

@@ -23,8 +23,8 @@
 //! ([`Recorder`]). A write error does not stop the flight: it is kept and returned at the end.
 
 use crate::faults::FaultRecord;
-use crate::formation_run::{MpcCycle, Recording};
 pub use crate::recorder::{NoRecorder, Recorder};
+use crate::recording::{MpcCycle, Recording, Row, RowAssembler};
 use hdrhistogram::Histogram;
 use mpc::SolveRecord;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -59,6 +59,25 @@ pub enum LogError {
         path: String,
         /// Why.
         detail: String,
+    },
+    /// Writing failed part way (a full disk, say): the log ends at its last whole chunk, and
+    /// nothing after the error was written.
+    #[error(
+        "{path}: the log ended early, after {messages} messages (up to {up_to_s:.2} s of \
+         simulated time; {not_written} later samples not written): {detail}; it reads back up \
+         to its last whole chunk"
+    )]
+    Ended {
+        /// The file.
+        path: String,
+        /// The first write error.
+        detail: String,
+        /// Messages handed to the MCAP writer before it.
+        messages: u64,
+        /// Log time of the newest of them (s).
+        up_to_s: f64,
+        /// Samples that came after it.
+        not_written: u64,
     },
     /// The file is MCAP but not a log of this program, or a part of it is missing or bad.
     #[error("{path}: not a formation run log: {detail}")]
@@ -108,11 +127,23 @@ pub struct RunEnd {
     pub launcher_ipc: Option<[IpcCounts; 4]>,
     /// In process: the aircraft-period wall times (ns) as (value, count) pairs of the histogram.
     pub vehicle_period_ns: Vec<(u64, u64)>,
-    /// The stack: every fault.
+    /// The stack: the newest faults in full (every one of a run with at most
+    /// [`crate::faults::FAULTS_KEPT`]).
     pub faults: Option<Vec<FaultRecord>>,
+    /// The stack: every fault, tallied by kind of target and fault (absent in a log from
+    /// before the tallies: its `faults` are every fault).
+    #[serde(default)]
+    pub fault_tallies: Option<Vec<crate::faults::FaultTally>>,
     /// The run was a `formation soak` (its report lists the faults even when there were none).
     #[serde(default)]
     pub soak: bool,
+    /// Samples the log dropped because its queue was full (a realtime run never waits for its
+    /// log).
+    #[serde(default)]
+    pub log_dropped: u64,
+    /// The stack: every process incarnation's memory and descriptors.
+    #[serde(default)]
+    pub resources: Option<Vec<crate::soak::ResourceReport>>,
 }
 
 /// One QP solve as logged.
@@ -172,6 +203,10 @@ struct LogWriter {
     error: Option<String>,
     scenario: Scenario,
     messages: u64,
+    /// Log time of the newest message written (ns).
+    last_ns: u64,
+    /// Entries that came after a write error, not written.
+    after_error: u64,
     next_scene_ns: u64,
     /// The route's points (ENU, one a second over the run or a lap), for the scene.
     route_enu: Vec<Value>,
@@ -444,7 +479,9 @@ impl LogWriter {
                 json!({"sim_time_s": number(), "interrupted": {"type": "boolean"},
                        "launcher_ipc": {"type": ["array", "null"]},
                        "vehicle_period_ns": {"type": "array"},
-                       "faults": {"type": ["array", "null"]}, "soak": {"type": "boolean"}}),
+                       "faults": {"type": ["array", "null"]}, "soak": {"type": "boolean"},
+                       "log_dropped": {"type": "integer"},
+                       "resources": {"type": ["array", "null"]}}),
             ),
         )?;
         let n = scenario.vehicles.len();
@@ -476,6 +513,8 @@ impl LogWriter {
             error: None,
             scenario: scenario.clone(),
             messages: 0,
+            last_ns: 0,
+            after_error: 0,
             next_scene_ns: 0,
             route_enu: {
                 let end = scenario.route.lap_duration_s().max(scenario.duration_s);
@@ -508,8 +547,11 @@ impl LogWriter {
             publish_time: log_time_ns,
         };
         match w.write_to_known_channel(&header, value.to_string().as_bytes()) {
-            Ok(()) => self.messages += 1,
-            Err(e) => self.error = Some(e.to_string()),
+            Ok(()) => {
+                self.messages += 1;
+                self.last_ns = self.last_ns.max(log_time_ns);
+            }
+            Err(e) => self.error = Some(runtime::process::error_line(&e)),
         }
     }
 
@@ -565,10 +607,10 @@ impl LogWriter {
         self.write(scene, ns, &json!({"deletions": [], "entities": entities}));
     }
 
-    /// The MPC cycles of a run.
-    fn mpc_cycles(&mut self, cycles: &[MpcCycle]) {
+    /// An MPC cycle.
+    fn mpc_cycle(&mut self, c: &MpcCycle) {
         let channel = self.channels.mpc;
-        for c in cycles {
+        {
             let m = MpcCycleMessage {
                 time_s: c.time_s,
                 compute_s: c.compute_s,
@@ -591,22 +633,29 @@ impl LogWriter {
         }
     }
 
-    /// Writes `/run/end` and closes the file; returns the messages written, or the first error.
+    /// Writes `/run/end` and closes the file; returns the messages written, or how far the log
+    /// got before its first write error.
     fn finish(mut self, end: &RunEnd) -> Result<u64, LogError> {
         let ns = shared::SimTime::from_secs(end.sim_time_s).nanos();
         let channel = self.channels.end;
         self.write(channel, ns, &json!(end));
         let name = self.path.display().to_string();
-        if let Some(detail) = self.error.take() {
-            return Err(LogError::Mcap { path: name, detail });
+        if self.error.is_none()
+            && let Some(mut w) = self.writer.take()
+            && let Err(e) = w.finish()
+        {
+            self.error = Some(runtime::process::error_line(&e));
         }
-        if let Some(mut w) = self.writer.take() {
-            w.finish().map_err(|e| LogError::Mcap {
+        match self.error.take() {
+            None => Ok(self.messages),
+            Some(detail) => Err(LogError::Ended {
                 path: name,
-                detail: e.to_string(),
-            })?;
+                detail,
+                messages: self.messages,
+                up_to_s: self.last_ns as f64 * 1e-9,
+                not_written: self.after_error,
+            }),
         }
-        Ok(self.messages)
     }
 }
 
@@ -709,15 +758,42 @@ enum Entry {
     Guidance(GuidanceSample),
     Path(Box<PredictedPathSample>),
     LoopStats(String, Box<LoopStatsSample>),
-    Cycles(Vec<MpcCycle>),
+    Cycle(MpcCycle),
 }
 
-/// The log of a run being flown. Samples go to a writing thread in SCHED_IDLE, which encodes,
-/// compresses and writes them only when no loop of the stack wants the CPU: a run's loops never
-/// wait for its log (the samples queue in memory meanwhile).
+/// Entries the log's queue holds: about 4 s of a triangle's samples (3 aircraft: 600 states,
+/// 600 commands a second, the plans and heartbeats), 4 MB at most.
+pub const LOG_QUEUE_ENTRIES: usize = 16_384;
+
+/// What the run does when the log's queue is full.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WhenFull {
+    /// Drop the sample and count it: a realtime run never waits for its log.
+    Drop,
+    /// Wait for the writing thread: a run on simulated time (lockstep, in process) has no
+    /// deadline to miss, and its log stays whole.
+    Wait,
+}
+
+/// What a finished log holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LogWritten {
+    /// Messages written.
+    pub messages: u64,
+    /// Samples dropped because the queue was full ([`WhenFull::Drop`]).
+    pub dropped: u64,
+}
+
+/// The log of a run being flown. Samples go through a bounded queue to a writing thread in
+/// SCHED_IDLE, which encodes, compresses and writes them only when no loop of the stack wants
+/// the CPU. The queue's bound is the log's whole memory: when it is full the sample is dropped
+/// and counted, or the run waits, as [`WhenFull`] says. A write error (a full disk) ends the
+/// log at its last whole chunk; the run goes on, and [`RunLog::finish`] says how far it got.
 pub struct RunLog {
     path: PathBuf,
-    to_writer: Option<std::sync::mpsc::Sender<Entry>>,
+    to_writer: Option<std::sync::mpsc::SyncSender<Entry>>,
+    when_full: WhenFull,
+    dropped: u64,
     /// The writing thread, which hands the writer back when the channel closes.
     writing: Option<std::thread::JoinHandle<LogWriter>>,
 }
@@ -730,22 +806,32 @@ impl std::fmt::Debug for RunLog {
 
 impl RunLog {
     /// Creates the log at `path`, writes `/run/info` and starts the writing thread.
-    pub fn create(path: &Path, scenario: &Scenario, info: &RunInfo) -> Result<Self, LogError> {
+    pub fn create(
+        path: &Path,
+        scenario: &Scenario,
+        info: &RunInfo,
+        when_full: WhenFull,
+    ) -> Result<Self, LogError> {
         let mut writer = LogWriter::create(path, scenario, info)?;
-        let (to_writer, entries) = std::sync::mpsc::channel::<Entry>();
+        let (to_writer, entries) = std::sync::mpsc::sync_channel::<Entry>(LOG_QUEUE_ENTRIES);
         let writing = std::thread::Builder::new()
             .name("run log".into())
             .spawn(move || {
                 // Refused, the thread writes at normal priority: nothing to report.
                 let _ = runtime::process::set_scheduler(runtime::process::Policy::Idle);
                 for entry in entries {
+                    // After a write error the queue is still emptied: a waiting run goes on.
+                    if writer.error.is_some() {
+                        writer.after_error += 1;
+                        continue;
+                    }
                     match entry {
                         Entry::State(s) => writer.state(&s),
                         Entry::Actuator(s) => writer.actuator(&s),
                         Entry::Guidance(s) => writer.guidance(&s),
                         Entry::Path(s) => writer.path(&s),
                         Entry::LoopStats(p, s) => writer.loop_stats(&p, &s),
-                        Entry::Cycles(c) => writer.mpc_cycles(&c),
+                        Entry::Cycle(c) => writer.mpc_cycle(&c),
                     }
                 }
                 writer
@@ -757,25 +843,36 @@ impl RunLog {
         Ok(Self {
             path: path.to_path_buf(),
             to_writer: Some(to_writer),
+            when_full,
+            dropped: 0,
             writing: Some(writing),
         })
     }
 
     fn send(&mut self, entry: Entry) {
+        use std::sync::mpsc::TrySendError;
         // The thread only ends when the channel closes, in `finish`.
-        if let Some(tx) = &self.to_writer {
-            let _ = tx.send(entry);
+        let Some(tx) = &self.to_writer else { return };
+        match self.when_full {
+            WhenFull::Wait => {
+                let _ = tx.send(entry);
+            }
+            WhenFull::Drop => match tx.try_send(entry) {
+                Ok(()) | Err(TrySendError::Disconnected(_)) => {}
+                Err(TrySendError::Full(_)) => self.dropped += 1,
+            },
         }
     }
 
-    /// The MPC cycles of a run (logged once it is over: the stack assembles them then).
-    pub fn mpc_cycles(&mut self, cycles: &[MpcCycle]) {
-        self.send(Entry::Cycles(cycles.to_vec()));
+    /// Samples dropped so far because the queue was full.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
     }
 
-    /// Waits for everything queued to be written, writes `/run/end` and closes the file;
-    /// returns the messages written, or the first error.
-    pub fn finish(mut self, end: &RunEnd) -> Result<u64, LogError> {
+    /// Waits for everything queued to be written, writes `/run/end` (with the count of samples
+    /// dropped) and closes the file. An error says how far the log got: it still reads back up
+    /// to there.
+    pub fn finish(mut self, end: &RunEnd) -> Result<LogWritten, LogError> {
         drop(self.to_writer.take());
         let writer = self
             .writing
@@ -786,7 +883,14 @@ impl RunLog {
                 path: self.path.display().to_string(),
                 detail: "the writing thread failed".into(),
             })?;
-        writer.finish(end)
+        let end = RunEnd {
+            log_dropped: self.dropped,
+            ..end.clone()
+        };
+        writer.finish(&end).map(|messages| LogWritten {
+            messages,
+            dropped: self.dropped,
+        })
     }
 }
 
@@ -807,8 +911,38 @@ impl Recorder for RunLog {
         self.send(Entry::Path(Box::new(*sample)));
     }
 
+    fn mpc_cycle(&mut self, cycle: &MpcCycle) {
+        self.send(Entry::Cycle(cycle.clone()));
+    }
+
     fn loop_stats(&mut self, process: &str, sample: &LoopStatsSample) {
         self.send(Entry::LoopStats(process.to_string(), Box::new(*sample)));
+    }
+}
+
+/// Where a log that did not end properly stops: SIGKILL, a crash or a full disk leave the chunk
+/// being written incomplete and no summary; everything before it reads back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogCut {
+    /// Messages read before the cut.
+    pub messages: u64,
+    /// Simulated time the whole ticks read reach (s).
+    pub sim_time_s: f64,
+    /// Bytes of the file.
+    pub file_bytes: u64,
+    /// What stopped the reading.
+    pub detail: String,
+}
+
+impl std::fmt::Display for LogCut {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "the log is cut off after {} messages, at {:.2} s of simulated time, in a {} byte \
+             file ({}): the run did not finish writing it; what follows covers the flight up \
+             to the cut",
+            self.messages, self.sim_time_s, self.file_bytes, self.detail
+        )
     }
 }
 
@@ -817,45 +951,75 @@ impl Recorder for RunLog {
 pub struct LogContents {
     /// `/run/info`.
     pub info: RunInfo,
-    /// The recording: states by tick, MPC cycles, the in-process aircraft-period histogram.
+    /// The recording, fed the log's ticks and MPC cycles as they were read.
     pub recording: Recording,
     /// Each process's last heartbeat (by its name in the deadline table), in the order the
     /// processes first reported: for the stack, what its report's loop table is made of.
     pub loops: Vec<(String, LoopStatsSample)>,
-    /// `/run/end`.
+    /// `/run/end`; for a cut-off log, what the ticks read say (the rest unknown).
     pub end: RunEnd,
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
+    /// Where the log is cut off, if it is.
+    pub cut: Option<LogCut>,
 }
 
-/// Reads the log at `path`.
+/// Ticks that may wait for a missing aircraft's state while later ones complete: a launcher
+/// hands the log each aircraft's queued states in turn (up to its subscriber buffer).
+const ROWS_IN_FLIGHT: usize = 4096;
+
+/// The largest record a log of this program holds, well above its chunks (1 MiB): a cut chunk's
+/// placeholder length is refused instead of read.
+const RECORD_LIMIT_BYTES: usize = 64 << 20;
+
+/// Reads the log at `path`, streaming: its memory does not grow with the log's length.
 pub fn read(path: &Path) -> Result<LogContents, LogError> {
+    read_visiting(path, |_, _| {})
+}
+
+/// [`read`], handing `on_row` every whole tick's time (s) and states as it is read: how a
+/// check over every sample of a flight reads it without holding it.
+pub fn read_visiting(
+    path: &Path,
+    mut on_row: impl FnMut(f64, &[VehicleState]),
+) -> Result<LogContents, LogError> {
     let name = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| LogError::Io {
+    let file = File::open(path).map_err(|source| LogError::Io {
         path: name.clone(),
         source,
     })?;
+    let file_bytes = file.metadata().map_or(0, |m| m.len());
     let bad = |detail: String| LogError::NotALog {
         path: name.clone(),
         detail,
     };
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| LogError::Mcap {
-        path: name.clone(),
-        detail: e.to_string(),
-    })?;
-    let mut info: Option<RunInfo> = None;
-    // The scenario's aircraft, known from /run/info (written first).
-    let mut vehicles = 0usize;
+    let options =
+        mcap::sans_io::LinearReaderOptions::default().with_record_length_limit(RECORD_LIMIT_BYTES);
+    let stream = mcap::io::MessageReader::new_with_options(std::io::BufReader::new(file), options);
+    let mut info: Option<(RunInfo, Scenario)> = None;
+    let mut recording: Option<Recording> = None;
     let mut end: Option<RunEnd> = None;
-    let mut rows: BTreeMap<u64, Vec<Option<VehicleState>>> = BTreeMap::new();
-    let mut cycles = Vec::new();
+    let mut rows = RowAssembler::new(0);
     let mut loops: Vec<(String, LoopStatsSample)> = Vec::new();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut messages = 0u64;
+    let mut cut = None;
     for message in stream {
-        let message = message.map_err(|e| LogError::Mcap {
-            path: name.clone(),
-            detail: e.to_string(),
-        })?;
+        let message = match message {
+            Ok(m) => m,
+            // Before /run/info it is not a log of this program at all.
+            Err(e) if info.is_none() => {
+                return Err(LogError::Mcap {
+                    path: name.clone(),
+                    detail: e.to_string(),
+                });
+            }
+            Err(e) => {
+                cut = Some(e.to_string());
+                break;
+            }
+        };
+        messages += 1;
         let topic = message.channel.topic.as_str();
         *counts.entry(topic.to_string()).or_default() += 1;
         let parse = |what: &str| {
@@ -867,12 +1031,16 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
             "/run/info" => {
                 let i: RunInfo = serde_json::from_value(parse("run info")?)
                     .map_err(|e| bad(format!("/run/info: {e}")))?;
-                vehicles = i
+                let scenario = i
                     .scenario()
-                    .map_err(|e| bad(format!("its scenario: {e}")))?
-                    .vehicles
-                    .len();
-                info = Some(i);
+                    .map_err(|e| bad(format!("its scenario: {e}")))?;
+                rows = RowAssembler::new(scenario.vehicles.len());
+                recording = Some(Recording::new(
+                    &scenario,
+                    scenario.rates.autopilot_period_s,
+                    scenario.links.is_some(),
+                ));
+                info = Some((i, scenario));
             }
             "/run/end" => {
                 end = Some(
@@ -883,7 +1051,10 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
             "/mpc/cycles" => {
                 let c: MpcCycleMessage = serde_json::from_value(parse("an MPC cycle")?)
                     .map_err(|e| bad(format!("/mpc/cycles: {e}")))?;
-                cycles.push(MpcCycle {
+                let r = recording
+                    .as_mut()
+                    .ok_or_else(|| bad("/mpc/cycles before /run/info".into()))?;
+                r.push_cycle(&MpcCycle {
                     time_s: c.time_s,
                     compute_s: c.compute_s,
                     solves: c
@@ -910,12 +1081,25 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
             t if t.starts_with("/aircraft/") && t.ends_with("/state") => {
                 let m: StateMessage = serde_json::from_value(parse("a state")?)
                     .map_err(|e| bad(format!("{topic}: {e}")))?;
-                let row = rows
-                    .entry(m.stamp.seq)
-                    .or_insert_with(|| vec![None; vehicles]);
-                match row.get_mut(m.vehicle as usize) {
-                    Some(slot) => *slot = Some(m.state),
-                    None => return Err(bad(format!("{topic}: aircraft {}", m.vehicle))),
+                let (Some(r), Some((_, scenario))) = (recording.as_mut(), info.as_ref()) else {
+                    return Err(bad(format!("{topic} before /run/info")));
+                };
+                let sample = shared::samples::VehicleStateSample::new(m.stamp, m.vehicle, &m.state);
+                if m.vehicle as usize >= scenario.vehicles.len() {
+                    return Err(bad(format!("{topic}: aircraft {}", m.vehicle)));
+                }
+                if !rows.push(&sample) {
+                    return Err(bad(format!("{topic}: tick {} again", m.stamp.seq)));
+                }
+                // Whole ticks go to the recording in order.
+                while let Some(row) = rows.pop() {
+                    if let Row::Whole(states) = &row {
+                        on_row(r.ticks() as f64 * r.sample_period_s, states);
+                    }
+                    r.take_row(&row);
+                }
+                if rows.waiting() > ROWS_IN_FLIGHT {
+                    return Err(bad(format!("tick {}: a state is missing", r.ticks())));
                 }
             }
             _ => {}
@@ -933,37 +1117,51 @@ pub fn read(path: &Path) -> Result<LogContents, LogError> {
             loops[k - 1].0.push_str(" (died)");
         }
     }
-    let info = info.ok_or_else(|| bad("no /run/info".into()))?;
-    let end = end.ok_or_else(|| bad("no /run/end (the run did not finish writing)".into()))?;
-    let scenario = info
-        .scenario()
-        .map_err(|e| bad(format!("its scenario: {e}")))?;
-    let mut states = Vec::with_capacity(rows.len());
-    for (k, (tick, row)) in rows.into_iter().enumerate() {
-        if tick != k as u64 || row.iter().any(Option::is_none) {
-            return Err(bad(format!("tick {k}: a state is missing")));
-        }
-        states.push(row.into_iter().flatten().collect());
+    let (Some((info, _)), Some(mut recording)) = (info, recording) else {
+        return Err(bad("no /run/info".into()));
+    };
+    let sim_time_s = recording.ticks() as f64 * recording.sample_period_s;
+    // Without its footer the file ends where the run stopped writing: a cut, even when it
+    // stops between two chunks.
+    let cut = match (cut, &end) {
+        (Some(detail), _) => Some(detail),
+        (None, None) => Some("no /run/end".to_string()),
+        (None, Some(_)) => None,
     }
-    let mut vehicle_period_ns = crate::formation_run::vehicle_period_histogram();
+    .map(|detail| LogCut {
+        messages,
+        sim_time_s,
+        file_bytes,
+        detail,
+    });
+    // A whole log has every tick whole; a cut one may end in a tick half read.
+    if cut.is_none()
+        && let Some(tick) = rows.first_waiting()
+    {
+        return Err(bad(format!("tick {tick}: a state is missing")));
+    }
+    let end = match end {
+        Some(end) => end,
+        None => RunEnd {
+            sim_time_s,
+            ..RunEnd::default()
+        },
+    };
     for &(value, count) in &end.vehicle_period_ns {
-        vehicle_period_ns
+        recording
+            .vehicle_period_ns
             .record_n(value, count)
             .map_err(|e| bad(format!("/run/end: vehicle period {value}: {e}")))?;
     }
+    // The log does not carry what the MPCs knew of each other yet.
+    recording.exchange = None;
     Ok(LogContents {
-        recording: Recording {
-            sample_period_s: scenario.rates.autopilot_period_s,
-            states,
-            mpc_cycles: cycles,
-            vehicle_period_ns,
-            // The log does not carry what the MPCs knew of each other yet.
-            exchange: None,
-        },
+        recording,
         info,
         loops,
         end,
         counts,
+        cut,
     })
 }
 
@@ -977,6 +1175,59 @@ pub fn histogram_pairs(h: &Histogram<u64>) -> Vec<(u64, u64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Writes `ticks` ticks of the triangle's states through a log that `when_full` says what
+    /// to do when full; returns (states in the file, samples the log says it dropped).
+    fn states_through(when_full: WhenFull, ticks: u64, name: &str) -> (u64, u64) {
+        let scenario = crate::scenario_files::load("triangle").unwrap();
+        let (text, file) = crate::scenario_files::load_text("triangle").unwrap();
+        let info = RunInfo {
+            scenario_text: text,
+            scenario_file: file,
+            mode: scenario.mpc.mode,
+            architecture: scenario.formation.architecture,
+            clock: "realtime".into(),
+            duration_s: 1.0,
+        };
+        let path = std::env::temp_dir().join(format!("{name}-{}.mcap", std::process::id()));
+        let mut log = RunLog::create(&path, &scenario, &info, when_full).unwrap();
+        let fleet = plant::Fleet::start(&scenario).unwrap();
+        for k in 0..ticks {
+            let stamp =
+                runtime::process::untraced_stamp(k, shared::SimTime::from_nanos(k * 5_000_000));
+            for i in 0..3 {
+                log.state(&shared::samples::VehicleStateSample::new(
+                    stamp,
+                    i,
+                    &fleet.state(i as usize),
+                ));
+            }
+        }
+        let written = log.finish(&RunEnd::default()).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        let states = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .filter(|m| m.channel.topic.ends_with("/state"))
+            .count() as u64;
+        (states, written.dropped)
+    }
+
+    #[test]
+    fn a_full_queue_drops_and_counts_or_waits_and_loses_nothing() {
+        // Ten queues' worth, sent as fast as the loop goes.
+        let ticks = LOG_QUEUE_ENTRIES as u64 * 10 / 3;
+        let (states, dropped) = states_through(WhenFull::Drop, ticks, "drop");
+        // Every sample is in the file or counted as dropped.
+        assert_eq!(
+            states + dropped,
+            ticks * 3,
+            "{states} written, {dropped} dropped"
+        );
+        let (states, dropped) = states_through(WhenFull::Wait, ticks, "wait");
+        assert_eq!((states, dropped), (ticks * 3, 0));
+    }
 
     fn close(a: &UnitQuaternion<f64>, v: Vector3<f64>, expected: Vector3<f64>) {
         let got = a * v;

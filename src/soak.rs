@@ -2,7 +2,7 @@
 //! descriptors, sampled from `/proc` (the only IO here), and the growth of each after its
 //! warm-up; and the invariants a soak must hold, judged from the run's report (pure).
 
-use crate::faults::{FaultRecord, RECOVERY_LIMIT_S};
+use crate::faults::FaultLog;
 use serde::Serialize;
 
 /// Growth of resident memory after warm-up that a soak tolerates (bytes): the 1 MB.
@@ -65,7 +65,7 @@ impl ResourceTrack {
 }
 
 /// One process incarnation's memory and descriptors, for the report.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct ResourceReport {
     /// The process (its name in the deadline table).
     pub process: String,
@@ -83,6 +83,47 @@ pub struct ResourceReport {
     pub fds_last: u64,
     /// The most open descriptors after warm-up minus the baseline.
     pub fds_growth: u64,
+}
+
+impl ResourceReport {
+    /// Folds another incarnation's report into this one (the row of a process's oldest
+    /// incarnations): measured if either was, and each of memory and descriptors from whichever
+    /// grew more.
+    pub fn fold_in(&mut self, other: &ResourceReport) {
+        if other.measured_after_warmup && !self.measured_after_warmup {
+            self.measured_after_warmup = true;
+            (
+                self.rss_baseline_bytes,
+                self.rss_last_bytes,
+                self.rss_growth_bytes,
+            ) = (
+                other.rss_baseline_bytes,
+                other.rss_last_bytes,
+                other.rss_growth_bytes,
+            );
+            (self.fds_baseline, self.fds_last, self.fds_growth) =
+                (other.fds_baseline, other.fds_last, other.fds_growth);
+            return;
+        }
+        if !other.measured_after_warmup {
+            return;
+        }
+        if other.rss_growth_bytes > self.rss_growth_bytes {
+            (
+                self.rss_baseline_bytes,
+                self.rss_last_bytes,
+                self.rss_growth_bytes,
+            ) = (
+                other.rss_baseline_bytes,
+                other.rss_last_bytes,
+                other.rss_growth_bytes,
+            );
+        }
+        if other.fds_growth > self.fds_growth {
+            (self.fds_baseline, self.fds_last, self.fds_growth) =
+                (other.fds_baseline, other.fds_last, other.fds_growth);
+        }
+    }
 }
 
 /// One invariant of a soak and whether it held.
@@ -132,8 +173,8 @@ pub struct SoakFacts<'a> {
     pub lost_outside: u64,
     /// Samples lost inside them.
     pub lost_inside: u64,
-    /// Every fault.
-    pub faults: &'a [FaultRecord],
+    /// Every fault: the newest in full, all tallied.
+    pub faults: &'a FaultLog,
     /// Restarts made.
     pub restarts: usize,
     /// Deadline misses, all loops.
@@ -171,11 +212,11 @@ pub fn judge(f: SoakFacts<'_>) -> SoakReport {
             f.lost_outside, f.lost_inside
         ),
     );
-    // The launcher records the whole flight in memory by design: its growth is the recording.
+    // The launcher included: its recording streams, in memory that does not grow with the run.
     let processes: Vec<&ResourceReport> = f
         .resources
         .iter()
-        .filter(|r| r.process != "launcher" && r.measured_after_warmup)
+        .filter(|r| r.measured_after_warmup)
         .collect();
     let worst_rss = processes.iter().max_by_key(|r| r.rss_growth_bytes);
     check(
@@ -213,34 +254,28 @@ pub fn judge(f: SoakFacts<'_>) -> SoakReport {
         f.files_left.is_empty(),
         format!("{} files left", f.files_left.len()),
     );
-    let injected = f
-        .faults
-        .iter()
-        .filter(|r| r.what.starts_with("injected"))
-        .count();
-    let recovered = f
-        .faults
-        .iter()
-        .filter(|r| r.recovered_after_s.is_some_and(|t| t <= RECOVERY_LIMIT_S))
-        .count();
+    let injected = f.faults.injected() as usize;
+    let recovered = f.faults.recovered() as usize;
+    let all = f.faults.faults();
     check(
         "every fault recovered: process back, formation re-formed within 15 s",
-        recovered == f.faults.len(),
-        format!("{recovered} of {} faults", f.faults.len()),
+        recovered as u64 == all,
+        format!("{recovered} of {all} faults"),
     );
     let late: Vec<String> = f
         .faults
+        .tallies
         .iter()
-        .filter(|r| r.process.starts_with("mpc_proc"))
-        .flat_map(|r| {
-            r.failsafe
+        .filter(|t| t.target == "mpc_proc")
+        .flat_map(|t| {
+            t.failsafe
                 .iter()
-                .filter(|s| s.process.starts_with("autopilot_proc"))
-                .filter(|s| s.entered_after_s > f.guidance_failsafe_bound_s)
+                .filter(|s| s.process == "autopilot_proc")
+                .filter(|s| s.entered_max_s > f.guidance_failsafe_bound_s)
                 .map(move |s| {
                     format!(
-                        "{} at {:.3} s after {}",
-                        s.process, s.entered_after_s, r.what
+                        "an autopilot at up to {:.3} s after an MPC's {} ({} spells)",
+                        s.entered_max_s, t.what, s.spells
                     )
                 })
         })
@@ -301,7 +336,7 @@ pub fn summary(r: &SoakReport) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::faults::FailSafeSpell;
+    use crate::faults::{FailSafeSpell, FaultRecord};
 
     #[test]
     fn growth_counts_from_the_end_of_the_warm_up() {
@@ -346,7 +381,7 @@ mod tests {
             fds_last: 1,
             fds_growth: fds,
         };
-        let faults = [fault("mpc_proc", Some(3.0), 0.15)];
+        let faults = FaultLog::from_records(vec![fault("mpc_proc", Some(3.0), 0.15)]);
         let good = || SoakFacts {
             collisions: 0,
             lost_outside: 0,
@@ -354,10 +389,9 @@ mod tests {
             faults: &faults,
             restarts: 1,
             deadline_misses: 4,
-            // The launcher's recording grows: not a leak.
             resources: vec![
                 resource("sim_proc", 10_000, 0),
-                resource("launcher", 9_000_000, 0),
+                resource("launcher", 200_000, 0),
             ],
             files_left: vec![],
             warmup_s: 20.0,
@@ -383,21 +417,26 @@ mod tests {
             resources: vec![resource("launcher", 0, 2)],
             ..good()
         }));
+        // The launcher is held to the same bound as every process.
+        assert!(fails(SoakFacts {
+            resources: vec![resource("launcher", 1_000_000, 0)],
+            ..good()
+        }));
         assert!(fails(SoakFacts {
             files_left: vec!["/dev/shm/x".into()],
             ..good()
         }));
-        let slow = [fault("mpc_proc", Some(16.0), 0.15)];
+        let slow = FaultLog::from_records(vec![fault("mpc_proc", Some(16.0), 0.15)]);
         assert!(fails(SoakFacts {
             faults: &slow,
             ..good()
         }));
-        let never = [fault("mpc_proc", None, 0.15)];
+        let never = FaultLog::from_records(vec![fault("mpc_proc", None, 0.15)]);
         assert!(fails(SoakFacts {
             faults: &never,
             ..good()
         }));
-        let late = [fault("mpc_proc", Some(3.0), 0.25)];
+        let late = FaultLog::from_records(vec![fault("mpc_proc", Some(3.0), 0.25)]);
         assert!(fails(SoakFacts {
             faults: &late,
             ..good()

@@ -4,7 +4,7 @@
 //! tests hold every point to its bars.
 
 use crate::formation_run::{self, RunError};
-use crate::metrics::{self, Metrics};
+use crate::metrics::Metrics;
 use links::{Burst, LinkError, LinkParams, LinkTable};
 use serde::Serialize;
 use shared::scenario::{MpcMode, Scenario};
@@ -101,18 +101,13 @@ pub fn fly_point(
 ) -> Result<(SweepPoint, Metrics), SweepError> {
     let scenario = over_links(base, latency_s, jitter_s, loss, seed)?;
     let recording = formation_run::run(&scenario, scenario.duration_s)?;
-    let m = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let m = recording.metrics();
     let (mut sent, mut dropped) = (0u64, 0u64);
     for l in recording.exchange.iter().flat_map(|x| &x.links) {
         sent += l.count.sent;
         dropped += l.count.dropped();
     }
-    let failed_solves = recording
-        .mpc_cycles
-        .iter()
-        .flat_map(|c| &c.solves)
-        .filter(|s| !s.solved)
-        .count();
+    let failed_solves = recording.mpc.failures;
     Ok((
         SweepPoint {
             latency_s,

@@ -2,7 +2,8 @@
 //! namespace for the world and one per aircraft, joined by veth links, the samples between
 //! them over zenoh. In lockstep the in-process trajectory, bit for bit, with and without a link
 //! model; in realtime for 120 s no collision, the formation held, no MPC deadline missed, no
-//! sample lost; a host cut off for 2 s kept clear of and back in formation; after every run
+//! sample lost; a host cut off for 2 s kept clear of and back in formation; a soak whose faults
+//! are link cuts, each detected, rejoined and re-formed within its bound; after every run
 //! nothing left: no process, namespace, veth or iceoryx2 file.
 //!
 //! A deployment file over namespaces the test makes itself, each host started by its own
@@ -82,28 +83,33 @@ fn fly(
     report: &str,
 ) -> (u32, std::process::Output, serde_json::Value) {
     let _ = std::fs::remove_file(report);
+    let run = [
+        "run",
+        scenario,
+        "--duration",
+        duration_s,
+        "--report",
+        report,
+        "-q",
+    ];
+    let (pid, out) = formation(&[&run[..], args].concat());
+    let report = std::fs::read_to_string(report)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    (pid, out, report)
+}
+
+/// `formation ARGS...` to its end: its pid and its output.
+fn formation(args: &[&str]) -> (u32, std::process::Output) {
     let child = Command::new(env!("CARGO_BIN_EXE_formation"))
-        .args([
-            "run",
-            scenario,
-            "--duration",
-            duration_s,
-            "--report",
-            report,
-            "-q",
-        ])
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("start formation");
     let pid = child.id();
-    let out = child.wait_with_output().expect("run formation");
-    let report = std::fs::read_to_string(report)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(serde_json::Value::Null);
-    (pid, out, report)
+    (pid, child.wait_with_output().expect("run formation"))
 }
 
 /// What a launcher of `pid` may have left: iceoryx2 files of any of its hosts' runs,
@@ -289,12 +295,15 @@ fn a_host_cut_off_for_2_s_is_kept_clear_of_and_rejoins_within_15_s() {
     assert!(r["ipc"]["vehicle_state"]["lost"].as_u64().unwrap() > 0);
     // Back in formation within 15 s of the return: from then on, aircraft 1 within the
     // triangle's bars (rms 3 m, max 10 m) of its slot.
-    let contents = formation::runlog::read(std::path::Path::new(&log)).expect("the run's log");
     let scenario = formation::scenario_files::load("triangle").unwrap();
-    let dt = contents.recording.sample_period_s;
-    let series = formation::metrics::series(&scenario, &contents.recording.states, dt, 1);
-    let from = ((up + 15.0) / dt).ceil() as usize;
-    let e: Vec<f64> = series.formation_error_m[0][from..].to_vec();
+    let mut series = formation::metrics::Series::new(&scenario);
+    formation::runlog::read_visiting(std::path::Path::new(&log), |t, row| {
+        if t >= up + 15.0 {
+            series.push(&scenario, row, t);
+        }
+    })
+    .expect("the run's log");
+    let e: Vec<f64> = series.formation_error_m[0].clone();
     assert!(e.len() > 1000, "{} samples after the return", e.len());
     let rms = (e.iter().map(|x| x * x).sum::<f64>() / e.len() as f64).sqrt();
     let max = e.iter().cloned().fold(0.0, f64::max);
@@ -303,6 +312,100 @@ fn a_host_cut_off_for_2_s_is_kept_clear_of_and_rejoins_within_15_s() {
         "aircraft 1 after the return: rms {rms}, max {max}"
     );
     assert!(left_behind(pid).is_empty(), "{:?}", left_behind(pid));
+}
+
+#[test]
+fn a_soak_over_hosts_cuts_links_and_recovers_from_every_cut() {
+    if !needs_root("soak_link_cuts") {
+        return;
+    }
+    let _one = one_at_a_time();
+    let report = scratch("soak_links.json");
+    let _ = std::fs::remove_file(&report);
+    let (pid, out) = formation(&[
+        "soak",
+        "circuit",
+        "--mode",
+        "decentralized",
+        "--hosts",
+        "per-aircraft",
+        "--faults",
+        "--duration",
+        "70",
+        "--warmup",
+        "10",
+        "--fault-gap",
+        "6",
+        "--report",
+        &report,
+        "-q",
+    ]);
+    ok(&out, "soak over hosts with link cuts");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(r["soak"]["passed"], true, "{stdout}");
+    assert_eq!(r["collisions"], 0, "{stdout}");
+    assert_eq!(r["soak"]["lost_outside_fault_windows"], 0, "{stdout}");
+    assert_eq!(r["soak"]["restarts"], 0, "{stdout}");
+    let faults = r["faults"].as_array().expect("faults");
+    assert!(faults.len() >= 3, "{} faults: {stdout}", faults.len());
+    let mut hosts = std::collections::BTreeSet::new();
+    for f in faults {
+        let what = f["what"].as_str().unwrap();
+        let down_s: f64 = what
+            .strip_prefix("injected link cut (")
+            .and_then(|w| w.strip_suffix(" s down)"))
+            .and_then(|d| d.parse().ok())
+            .unwrap_or_else(|| panic!("not a link cut: {f}"));
+        assert!((0.5..=3.0).contains(&down_s), "{f}");
+        hosts.insert(f["process"].as_str().unwrap().to_string());
+        // Noticed by the silence of every process behind the link (heartbeats every 0.1 s),
+        // back once each was heard after the link came up, re-formed within the limit.
+        assert_eq!(f["detection"], "heartbeat", "{f}");
+        let detected = f["detected_after_s"].as_f64().unwrap();
+        assert!(detected > 0.25 && detected < 0.6, "{f}");
+        // How soon after the link's return the backlog flows is TCP's: its retransmission
+        // timer, from 0.2 s and doubling while the link was down, fires up to 1.6 s after a
+        // return within 3 s.
+        let rejoined = f["rejoined_after_s"].as_f64().unwrap();
+        assert!(rejoined > down_s - 0.001 && rejoined < down_s + 2.5, "{f}");
+        let recovered = f["recovered_after_s"].as_f64().unwrap();
+        assert!(recovered >= rejoined && recovered <= 15.0, "{f}");
+        // The sim heard no command for the aircraft cut off: its fail-safe held it.
+        let spells = f["failsafe"].as_array().unwrap();
+        assert!(spells.iter().any(|s| s["process"] == "sim_proc"), "{f}");
+    }
+    assert!(
+        hosts.len() >= 2 && hosts.iter().all(|h| h.starts_with("link a")),
+        "{hosts:?}"
+    );
+    assert!(left_behind(pid).is_empty(), "{:?}", left_behind(pid));
+}
+
+#[test]
+fn a_soak_s_targets_must_fit_where_it_runs() {
+    // Checked before anything starts, root or not.
+    for (args, expect) in [
+        (
+            &["--targets", "link"][..],
+            "--targets link cuts an aircraft host's link: it needs --hosts per-aircraft",
+        ),
+        (
+            &["--hosts", "per-aircraft", "--targets", "link,mpc"][..],
+            "--targets mpc: over --hosts the launcher restarts no process on another host",
+        ),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+            .args(["soak", "--faults", "--duration", "5"])
+            .args(args)
+            .output()
+            .expect("start formation");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.contains(expect), "{args:?}: {err}");
+    }
 }
 
 /// A deployment of the triangle's three aircraft, each on a host of its own, at `addresses`

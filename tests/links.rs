@@ -5,7 +5,7 @@
 //! aircraft's QP smaller than with all 8 others, and still no collision.
 
 use formation::sweep::{self, Loss, SweepPoint};
-use formation::{formation_run, inspect, metrics, scenario_files};
+use formation::{formation_run, inspect, scenario_files};
 use shared::scenario::{MpcMode, NeighbourRule, Scenario};
 
 const LATENCIES_S: [f64; 4] = [0.0, 0.1, 0.2, 0.5];
@@ -91,7 +91,7 @@ fn swarm9_with_neighbours_in_range_solves_smaller_qps_and_keeps_clear() {
         assert!(s.constraints < b.constraints, "{s:?} vs {b:?}");
     }
     let recording = formation_run::run(&near, near.duration_s).unwrap();
-    let m = metrics::compute(&near, &recording.states, recording.sample_period_s);
+    let m = recording.metrics();
     assert_eq!(m.collisions, 0);
     assert!(
         m.min_separation_m >= near.mpc.d_min_m - 0.5,

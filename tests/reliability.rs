@@ -128,8 +128,13 @@ fn a_soak_with_faults_recovers_from_every_fault_and_leaves_nothing() {
         let spells = f["failsafe"].as_array().unwrap();
         if process.starts_with("autopilot_proc") {
             // Its aircraft flew its trim until the autopilot was back (the restart takes longer
-            // than the sim's staleness bound).
-            assert!(spells.iter().any(|s| s["process"] == "sim_proc"), "{f}");
+            // than the sim's staleness bound). The sim may be a restarted one (`sim_proc #2`).
+            assert!(
+                spells
+                    .iter()
+                    .any(|s| s["process"].as_str().unwrap().starts_with("sim_proc")),
+                "{f}"
+            );
         }
         if process.starts_with("mpc_proc") && what.contains("hang") {
             // Hung for a second before it was taken as dead: every autopilot held its own.
@@ -149,6 +154,84 @@ fn a_soak_with_faults_recovers_from_every_fault_and_leaves_nothing() {
         .sum();
     assert_eq!(rows, 5 + faults.len(), "{stdout}");
     assert!(stdout.contains("#2"), "{stdout}");
+}
+
+#[test]
+fn a_killed_sim_is_restarted_and_flies_the_aircraft_on_from_their_checkpoints() {
+    let _serial = one_at_a_time();
+    let report = scratch("sim_kills.json");
+    let _ = std::fs::remove_file(&report);
+    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args([
+            "soak",
+            "--duration",
+            "40",
+            "--faults",
+            "--targets",
+            "sim",
+            "--fault-kinds",
+            "kill",
+            "--fault-gap",
+            "6",
+            "--warmup",
+            "10",
+            "--seed",
+            "3",
+            "--report",
+            &report,
+        ])
+        .output()
+        .expect("run formation soak");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let r = read_report(&report);
+    assert!(
+        r["soak"].is_object(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let faults = r["faults"].as_array().unwrap();
+    assert!(faults.len() >= 2, "{stdout}");
+    let limit_s = formation::faults::RECOVERY_LIMIT_S;
+    let mut down_s = 0.0;
+    for f in faults {
+        assert!(
+            f["process"].as_str().unwrap().starts_with("sim_proc"),
+            "{f}"
+        );
+        assert_eq!(f["detection"], "exit", "{f}");
+        let rejoined = f["rejoined_after_s"].as_f64().expect("the sim back");
+        let recovered = f["recovered_after_s"]
+            .as_f64()
+            .expect("the formation re-formed");
+        assert!(rejoined <= recovered && recovered <= limit_s, "{f}");
+        down_s += rejoined;
+    }
+    // Every fault recovered, nothing lost outside the fault windows, no collision.
+    assert_eq!(
+        r["soak"]["faults_recovered"].as_u64(),
+        Some(faults.len() as u64)
+    );
+    assert_eq!(r["soak"]["lost_outside_fault_windows"], 0, "{stdout}");
+    assert_eq!(r["collisions"], 0);
+    // The aircraft flew on from their checkpoints, not from their start: the flight keeps the
+    // triangle's bars across every restart (a sim restarted from scratch would put them back at
+    // the route's start, kilometres away).
+    assert!(
+        r["formation_error_max_m"].as_f64().unwrap() <= 10.0,
+        "{stdout}"
+    );
+    assert!(
+        r["tracking_error_rms_m"].as_f64().unwrap() <= 5.0,
+        "{stdout}"
+    );
+    // The time no state was recorded is the sims' outages: each from its death to a little
+    // after its successor reported ready (it publishes at the next tick).
+    let unobserved = r["unobserved_s"].as_f64().unwrap();
+    assert!(
+        unobserved > 0.0 && unobserved <= down_s + 0.1 * faults.len() as f64,
+        "unobserved {unobserved} s, down {down_s} s"
+    );
+    assert!(stdout.contains("sim_proc #2"), "{stdout}");
 }
 
 /// Waits (up to 30 s) for a sample on `inbox` (the live run's own) with a sequence number of at

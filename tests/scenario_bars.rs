@@ -2,7 +2,7 @@
 //! decentralized (triangle also as a virtual structure), judged by the metrics module.
 
 use formation::report::Report;
-use formation::{formation_run, metrics, report, scenario_files};
+use formation::{formation_run, report, scenario_files};
 use shared::formation::Architecture;
 use shared::scenario::{MpcMode, QpSolver, Scenario};
 
@@ -23,7 +23,7 @@ fn fly_with(
         scenario.formation.architecture = a;
     }
     let recording = formation_run::run(&scenario, scenario.duration_s).expect("run");
-    let m = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let m = recording.metrics();
     let r = report::build(&scenario, &recording, &m, "inprocess");
     println!("{}", report::summary(&r));
     (scenario, r)
@@ -189,7 +189,7 @@ fn the_same_scenario_gives_bit_identical_trajectories() {
         scenario.mpc.mode = mode;
         let digest = || {
             let rec = formation_run::run(&scenario, 30.0).unwrap();
-            report::trajectory_digest(&rec)
+            rec.trajectory_digest()
         };
         assert_eq!(digest(), digest(), "{mode:?}");
     }

@@ -2,7 +2,6 @@
 //! (state -> actuator, state -> guidance) with and without the real-time setup, and lockstep
 //! speed (simulated seconds per wall second) for the whole multi-process stack.
 
-use formation::metrics;
 use formation::report::{self, LatencyReport, LoopReport};
 use formation::stack::{self, Autopilots, StackSpec};
 use runtime::executor::WakeBy;
@@ -216,7 +215,7 @@ pub fn fly(
         ClockArg::Realtime => "realtime",
         ClockArg::Lockstep => "lockstep",
     };
-    let m = metrics::compute(&scenario, &recording.states, recording.sample_period_s);
+    let m = recording.metrics();
     let mut r = report::build(&scenario, &recording, &m, clock_name);
     report::add_stack(&mut r, &loops.loops, loops.launcher_ipc);
     let by_kind = r.loops.as_ref();

@@ -407,12 +407,29 @@ impl<T: Sample> Checked<T> {
             std::thread::sleep(timeout.min(POLL_INTERVAL));
             return Ok(false);
         };
-        // iceoryx2 0.10's timed wait with a zero timeout was seen to block: never ask for one.
-        let timeout = timeout.max(Duration::from_micros(1));
-        match listener.timed_wait(|_| {}, timeout) {
-            Ok(woken) => Ok(woken > 0),
+        // Not iceoryx2's `timed_wait`: it waits in a socket receive with SO_RCVTIMEO, whose
+        // timeout the kernel counts in jiffies (4 ms at this kernel's HZ 250), so a 0.4 ms wait
+        // for a command that never comes took 4-8 ms, and the sim missed its deadline every
+        // tick an autopilot was dead or hung (docs/ARCHITECTURE.md, "Why faults cost
+        // misses"). `ppoll` on the listener's descriptor sleeps on a high-resolution timer
+        // instead; what woke it is then taken without waiting.
+        // SAFETY: the descriptor is the listener's own, open for as long as the listener, which
+        // outlives this call; it is only polled here, never closed.
+        let fd = unsafe {
+            std::os::fd::BorrowedFd::borrow_raw(listener.file_descriptor().native_handle())
+        };
+        let mut fds = [nix::poll::PollFd::new(fd, nix::poll::PollFlags::POLLIN)];
+        let timeout = nix::sys::time::TimeSpec::from_duration(timeout);
+        match nix::poll::ppoll(&mut fds, Some(timeout), None) {
+            Ok(0) => return Ok(false),
+            Ok(_) => {}
             // A signal (the launcher's Ctrl-C handler, say) cut the wait short: not an error; the
             // caller looks at its inputs and its stop flag again.
+            Err(nix::errno::Errno::EINTR) => return Ok(false),
+            Err(e) => return Err(iox(format!("wait on {}", self.topic.service_name()))(e)),
+        }
+        match listener.try_wait(|_| {}) {
+            Ok(woken) => Ok(woken > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
             Err(e) => Err(iox(format!("wait on {}", self.topic.service_name()))(e)),
         }

@@ -313,6 +313,82 @@ impl LoopAccount {
     }
 }
 
+/// Folds the last statistics of one incarnation of a loop (`s`, the newer) into those of its
+/// earlier incarnations (`into`), so that a process restarted for days is one row, not one per
+/// restart. Counts add up (cycles, misses, skipped releases, solves, late inputs, fail-safe
+/// entries and cycles, traffic, polling, the execution histogram); the steady-state heap calls
+/// add up unless either was not counted; each percentile becomes the worst of the two (no
+/// incarnation's was worse; the folded row's p50 is not the p50 of all their cycles), the
+/// smallest the smaller; the worst cycle is the longer one's; the stamp and the latest fail-safe
+/// spell are the newer's.
+pub fn fold_incarnation(into: &mut LoopStatsSample, s: &LoopStatsSample) {
+    fn worst(a: PercentilesNs, b: PercentilesNs) -> PercentilesNs {
+        // An empty set of percentiles (no such event in that incarnation) is all zero.
+        let empty = |p: &PercentilesNs| p.max == 0;
+        match (empty(&a), empty(&b)) {
+            (true, _) => b,
+            (_, true) => a,
+            _ => PercentilesNs {
+                min: a.min.min(b.min),
+                p50: a.p50.max(b.p50),
+                p90: a.p90.max(b.p90),
+                p99: a.p99.max(b.p99),
+                p999: a.p999.max(b.p999),
+                max: a.max.max(b.max),
+            },
+        }
+    }
+    let counted = |a: u64, b: u64| {
+        if a == u64::MAX || b == u64::MAX {
+            u64::MAX
+        } else {
+            a + b
+        }
+    };
+    into.stamp = s.stamp;
+    into.is_final = 0;
+    into.cycles += s.cycles;
+    into.deadline_misses += s.deadline_misses;
+    into.skipped_releases += s.skipped_releases;
+    into.jitter = worst(into.jitter, s.jitter);
+    into.execution = worst(into.execution, s.execution);
+    into.input_age = worst(into.input_age, s.input_age);
+    if s.worst_cycle_ns > into.worst_cycle_ns {
+        into.worst_cycle = s.worst_cycle;
+        into.worst_cycle_sim_time = s.worst_cycle_sim_time;
+        into.worst_cycle_ns = s.worst_cycle_ns;
+    }
+    into.solves += s.solves;
+    into.solve_failures += s.solve_failures;
+    into.iterations_max = into.iterations_max.max(s.iterations_max);
+    into.latency = worst(into.latency, s.latency);
+    for (a, b) in into.ipc.iter_mut().zip(s.ipc.iter()) {
+        *a = a.plus(b);
+    }
+    into.steady_state_allocations =
+        counted(into.steady_state_allocations, s.steady_state_allocations);
+    into.steady_state_pool_blocks =
+        counted(into.steady_state_pool_blocks, s.steady_state_pool_blocks);
+    into.pool_high_water_blocks = into.pool_high_water_blocks.max(s.pool_high_water_blocks);
+    into.late_inputs += s.late_inputs;
+    into.failsafe_entries += s.failsafe_entries;
+    into.failsafe_cycles += s.failsafe_cycles;
+    into.failsafe_entered = s.failsafe_entered;
+    into.failsafe_left = s.failsafe_left;
+    for (a, b) in into
+        .execution_buckets
+        .counts
+        .iter_mut()
+        .zip(s.execution_buckets.counts.iter())
+    {
+        *a += b;
+    }
+    into.wake = worst(into.wake, s.wake);
+    into.poll = worst(into.poll, s.poll);
+    into.polling_ns += s.polling_ns;
+    into.publish = worst(into.publish, s.publish);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -353,6 +429,55 @@ mod tests {
         );
         assert_eq!((s.solves, s.solve_failures, s.iterations_max), (3, 1, 17));
         assert_eq!(s.validate(), Ok(()));
+    }
+
+    #[test]
+    fn folded_incarnations_add_their_counts_and_keep_the_worst_percentiles() {
+        // Two incarnations of one autopilot: 100 cycles of 1 ms with one 6 ms miss, then 50
+        // cycles of 2 ms with none.
+        let run = |cycles: u64, exec: u64, slow: Option<u64>| {
+            let mut a = LoopAccount::new(LoopKind::Autopilot, 0, 5 * MS, 5 * MS);
+            for k in 0..cycles {
+                let release = MonoTime::from_nanos(k * 5 * MS);
+                let e = if slow == Some(k) { 6 * MS } else { exec };
+                a.record(&CycleTimes {
+                    release,
+                    start: release,
+                    finish: release.plus(e),
+                    sim_time: SimTime::from_nanos(k * 5 * MS),
+                    input_age_ns: None,
+                });
+            }
+            let mut s = a.sample(Stamp::default(), true);
+            s.ipc[0].published = cycles;
+            s.steady_state_allocations = 0;
+            s
+        };
+        let first = run(100, MS, Some(42));
+        let second = run(50, 2 * MS, None);
+        let mut folded = first;
+        fold_incarnation(&mut folded, &second);
+        assert_eq!(
+            (
+                folded.cycles,
+                folded.deadline_misses,
+                folded.ipc[0].published
+            ),
+            (150, 1, 150)
+        );
+        assert_eq!(folded.is_final, 0);
+        let near = |v: u64, want: u64| (v as f64 - want as f64).abs() <= want as f64 * 1e-3;
+        // The worst of each: the second's median, the first's maximum and worst cycle.
+        assert!(near(folded.execution.p50, 2 * MS) && near(folded.execution.max, 6 * MS));
+        assert!(near(folded.execution.min, MS));
+        assert_eq!((folded.worst_cycle, folded.worst_cycle_ns), (42, 6 * MS));
+        let cycles: u64 = folded.execution_buckets.counts.iter().sum();
+        assert_eq!(cycles, 150);
+        // A count one incarnation could not make stays "not counted".
+        let mut uncounted = second;
+        uncounted.steady_state_allocations = u64::MAX;
+        fold_incarnation(&mut folded, &uncounted);
+        assert_eq!(folded.steady_state_allocations, u64::MAX);
     }
 
     #[test]

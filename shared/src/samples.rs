@@ -177,6 +177,56 @@ impl VehicleStateSample {
     }
 }
 
+/// Everything that makes one aircraft's next physics step, from the sim after each period:
+/// what a restarted sim resumes the aircraft from. The launcher keeps the newest; the sim
+/// reads it back on its restart. Its stamp's `seq` is the tick whose state it holds.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[repr(C)]
+pub struct PlantCheckpointSample {
+    /// Stamp; `seq` is the tick of the state it holds.
+    pub stamp: Stamp,
+    /// Aircraft index.
+    pub vehicle: u32,
+    /// Padding (zero).
+    pub reserved: u32,
+    /// Physics steps taken since the run's start.
+    pub steps: u64,
+    /// Position north, east, down (m).
+    pub position_ned_m: [f64; 3],
+    /// Inertial velocity in body axes (m/s).
+    pub velocity_body_mps: [f64; 3],
+    /// Attitude quaternion, scalar first.
+    pub attitude: [f64; 4],
+    /// Body rates (rad/s).
+    pub omega_body_rps: [f64; 3],
+    /// The controls in force: elevator, aileron, rudder (rad), throttle.
+    pub command: [f64; 4],
+    /// The Dryden shaping filters' states, u, v, w.
+    pub gust_filters: [[f64; 2]; 3],
+    /// The gust of the current step (body axes, m/s).
+    pub gust_body_mps: [f64; 3],
+    /// The gust generator's random stream: state and stream, low word first.
+    pub rng: [u64; 4],
+}
+
+impl PlantCheckpointSample {
+    /// Finite numbers, a non-zero attitude and an aircraft of the run's `count`.
+    pub fn validate(&self, count: usize) -> Result<(), SampleError> {
+        in_range(self.vehicle, count)?;
+        finite(&self.position_ned_m)?;
+        finite(&self.velocity_body_mps)?;
+        finite(&self.attitude)?;
+        finite(&self.omega_body_rps)?;
+        finite(&self.command)?;
+        finite(self.gust_filters.as_flattened())?;
+        finite(&self.gust_body_mps)?;
+        if self.attitude.iter().all(|q| *q == 0.0) {
+            return Err(SampleError::NotFinite);
+        }
+        Ok(())
+    }
+}
+
 /// One aircraft's surface and throttle command, from its autopilot to the sim.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[repr(C)]
@@ -843,6 +893,7 @@ const _: () = assert!(
 const _: () = assert!(size_of::<Stamp>() == 48);
 const _: () = assert!(size_of::<VehicleStateSample>() == 48 + 8 + 8 + 8 * 18);
 const _: () = assert!(size_of::<ActuatorSample>() == 48 + 8 + 32);
+const _: () = assert!(size_of::<PlantCheckpointSample>() == 48 + 8 + 8 + 8 * 26 + 4 * 8);
 const _: () = assert!(size_of::<GuidanceSample>() == 48 + 8 + 8 + 40);
 const _: () = assert!(
     size_of::<PredictedPathSample>()

@@ -4,7 +4,8 @@
 
 use crate::samples::{
     ActuatorSample, ControlSample, GuidanceSample, LoopKind, LoopStatsSample, MpcCycleSample,
-    PredictedPathSample, SampleError, Stamp, StatusSample, VehicleStateSample,
+    PlantCheckpointSample, PredictedPathSample, SampleError, Stamp, StatusSample,
+    VehicleStateSample,
 };
 use std::fmt::Debug;
 use std::marker::PhantomData;
@@ -16,6 +17,8 @@ use std::marker::PhantomData;
 pub enum Stream {
     /// [`VehicleStateSample`]s of one aircraft, from the sim.
     State(u32),
+    /// [`PlantCheckpointSample`]s of one aircraft, from the sim to the launcher.
+    Checkpoint(u32),
     /// [`ActuatorSample`]s of one aircraft, from its autopilot.
     Actuator(u32),
     /// [`GuidanceSample`]s of one aircraft, from the MPC.
@@ -36,9 +39,11 @@ impl Stream {
     /// The aircraft whose samples the topic carries, for one aircraft's topics.
     pub fn vehicle(&self) -> Option<u32> {
         match *self {
-            Stream::State(i) | Stream::Actuator(i) | Stream::Guidance(i) | Stream::Path(i) => {
-                Some(i)
-            }
+            Stream::State(i)
+            | Stream::Checkpoint(i)
+            | Stream::Actuator(i)
+            | Stream::Guidance(i)
+            | Stream::Path(i) => Some(i),
             _ => None,
         }
     }
@@ -47,6 +52,7 @@ impl Stream {
     pub fn service_name(&self) -> String {
         match self {
             Stream::State(i) => format!("formation/vehicle/{i}/state"),
+            Stream::Checkpoint(i) => format!("formation/vehicle/{i}/checkpoint"),
             Stream::Actuator(i) => format!("formation/vehicle/{i}/actuator"),
             Stream::Guidance(i) => format!("formation/vehicle/{i}/guidance"),
             Stream::Path(i) => format!("formation/vehicle/{i}/path"),
@@ -217,6 +223,11 @@ streams! {
     /// One aircraft's states, from the sim.
     VehicleStateSample: "vehicle_state", per_vehicle,
     fn state(vehicle: u32) = Stream::State(vehicle),
+    validate |s, n| s.validate(n);
+
+    /// One aircraft's plant checkpoints, from the sim to the launcher.
+    PlantCheckpointSample: "plant_checkpoint", per_vehicle,
+    fn checkpoint(vehicle: u32) = Stream::Checkpoint(vehicle),
     validate |s, n| s.validate(n);
 
     /// One aircraft's actuator commands, from its autopilot.

@@ -19,16 +19,20 @@ use runtime::process::{ProcessArgs, ProcessError, now, untraced_stamp};
 use runtime::transport::{Publish, Receive, Transport, received, sent};
 use shared::failsafe::{Freshness, StalenessWatch};
 use shared::loop_stats::{CycleTimes, LoopAccount};
-use shared::samples::{ActuatorSample, LoopKind, VehicleStateSample};
-use shared::schedule::{ACTUATOR_STALE_PERIODS, ACTUATOR_WINDOW_DIVISOR, Timeline};
+use shared::samples::{ActuatorSample, LoopKind, PlantCheckpointSample, VehicleStateSample};
+use shared::schedule::{ACTUATOR_STALE_PERIODS, ACTUATOR_WINDOW_DIVISOR, Schedule, Timeline};
 use shared::time::MonoTime;
-use shared::topic::Topic;
+use shared::topic::{Sample, Topic};
+use std::io::Read;
 
 /// The plant node behind its ports.
 pub struct SimNode<X: Transport> {
     fleet: Fleet,
     timeline: Timeline,
     states: Vec<X::Publisher<VehicleStateSample>>,
+    /// Each aircraft's plant checkpoint after every period, for the launcher to resume a
+    /// restarted sim from.
+    checkpoints: Vec<X::Publisher<PlantCheckpointSample>>,
     actuators: Vec<X::Subscriber<ActuatorSample>>,
     /// Realtime: one per aircraft, fresh while its commands answer recent states.
     watches: Vec<StalenessWatch>,
@@ -36,12 +40,23 @@ pub struct SimNode<X: Transport> {
     controls: Vec<Controls>,
     /// Realtime: how long after the states' publication a command may come (ns).
     window_ns: u64,
+    /// A restarted sim: the tick its fleet was restored at, until its first cycle flies the
+    /// aircraft on from there to the tick it joins at.
+    resume_tick: Option<u64>,
 }
 
 impl<X: Transport> SimNode<X> {
     /// The node with an actuator window of `window_ns` (`--actuator-window-us`).
     pub fn with_window(mut self, window_ns: u64) -> Self {
         self.window_ns = window_ns;
+        self
+    }
+
+    /// The node of a restarted sim whose fleet holds the state of tick `tick` (restored from
+    /// the checkpoints): its first cycle flies every aircraft on from there, with no command
+    /// (held, then trim: the sim's fail-safe rule), to the tick it joins at.
+    pub fn resumed_at(mut self, tick: u64) -> Self {
+        self.resume_tick = Some(tick);
         self
     }
 
@@ -59,12 +74,16 @@ impl<X: Transport> SimNode<X> {
             states: (0..n)
                 .map(|i| transport.publisher(Topic::state(i), waking.states))
                 .collect::<Result<_, _>>()?,
+            checkpoints: (0..n)
+                .map(|i| transport.publisher(Topic::checkpoint(i), false))
+                .collect::<Result<_, _>>()?,
             actuators: (0..n)
                 .map(|i| transport.subscriber(Topic::actuator(i), waking.commands))
                 .collect::<Result<_, _>>()?,
             watches: Vec::new(),
             controls: vec![Controls::Hold; fleet.len()],
             window_ns: timeline.period_ns() / ACTUATOR_WINDOW_DIVISOR,
+            resume_tick: None,
             fleet,
             timeline,
         })
@@ -96,8 +115,18 @@ impl<X: Transport> ProcessNode for SimNode<X> {
             .collect();
     }
 
+    fn join_cycle(&self, schedule: &Schedule, now: MonoTime) -> u64 {
+        // A restarted sim joins at the first release still ahead, never before its fleet.
+        schedule
+            .first_at_or_after(now)
+            .max(self.resume_tick.unwrap_or(0))
+    }
+
     fn warm(&mut self) {
         for out in &mut self.states {
+            out.warm();
+        }
+        for out in &mut self.checkpoints {
             out.warm();
         }
         for inbox in &self.actuators {
@@ -115,6 +144,15 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         } = cx;
         let started = now();
         let sim_time = self.timeline.sim_time(k);
+        // Restarted: the aircraft flew on while no sim ran them, as a live sim would have
+        // flown them without commands.
+        if let Some(from) = self.resume_tick.take() {
+            for i in 0..self.fleet.len() {
+                self.fleet
+                    .coast(i, k.saturating_sub(from), ACTUATOR_STALE_PERIODS)
+                    .map_err(|e| ProcessError::failed(format!("resuming at tick {k}"))(e))?;
+            }
+        }
         for (i, out) in self.states.iter_mut().enumerate() {
             let state = self.fleet.state(i);
             out.publish(VehicleStateSample::new(
@@ -177,6 +215,11 @@ impl<X: Transport> ProcessNode for SimNode<X> {
                 .fly_period(i, controls)
                 .map_err(|e| ProcessError::failed(format!("tick {k}"))(e))?;
         }
+        // Each aircraft as it now stands, at tick k + 1: what a restart resumes from.
+        let next = untraced_stamp(k + 1, self.timeline.sim_time(k + 1));
+        for (i, out) in self.checkpoints.iter_mut().enumerate() {
+            out.publish(self.fleet.checkpoint(i, next))?;
+        }
         own_ns += now().since(stepping);
         account.note_failsafe(&self.watches);
         Ok(Cycle::Ran {
@@ -205,23 +248,83 @@ impl<X: Transport> ProcessNode for SimNode<X> {
     }
 }
 
-/// Runs the sim process to the end of the run; `Ok` after a clean finish.
-pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
+/// Runs the sim process to the end of the run; `Ok` after a clean finish. A restart
+/// (`--join-at-ns`) must be given every aircraft's checkpoint on `resume` (the launcher writes
+/// them to its stdin): the fleet flies on from them.
+pub fn run(args: &ProcessArgs, resume: Option<&mut dyn std::io::Read>) -> Result<(), ProcessError> {
     let scenario = args.load_scenario()?;
     let timeline = Timeline::new(&scenario, args.duration_s(&scenario)?);
-    if args.join_at_ns.is_some() {
-        return Err(ProcessError::Argument(
-            "sim_proc cannot rejoin a run: it holds the aircraft, and restarting them from \
-             their last published states is not built"
-                .into(),
-        ));
-    }
-    let fleet = Fleet::start(&scenario).map_err(ProcessError::failed("building the plants"))?;
+    let mut fleet = Fleet::start(&scenario).map_err(ProcessError::failed("building the plants"))?;
+    let resumed = match (args.join_at_ns, resume) {
+        (None, None) => None,
+        (Some(_), Some(input)) => Some(restore(&mut fleet, input)?),
+        (Some(_), None) => {
+            return Err(ProcessError::Argument(
+                "sim_proc rejoins a run only with --resume: it holds the aircraft, and needs \
+                 their checkpoints to fly them on"
+                    .into(),
+            ));
+        }
+        (None, Some(_)) => {
+            return Err(ProcessError::Argument(
+                "--resume is for a restart into a run already flying (--join-at-ns)".into(),
+            ));
+        }
+    };
     let window_ns = args.actuator_window_ns(&timeline)?;
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, "sim_proc", fleet.len())?;
     executor::launch(args, &scenario, &ipc, |ipc, waking| {
-        SimNode::open(ipc, fleet, timeline, waking).map(|node| node.with_window(window_ns))
+        SimNode::open(ipc, fleet, timeline, waking).map(|node| {
+            let node = node.with_window(window_ns);
+            match resumed {
+                Some(tick) => node.resumed_at(tick),
+                None => node,
+            }
+        })
     })
+}
+
+/// Reads every aircraft's checkpoint from `input` (their samples' bytes, one after another, as
+/// the launcher writes them), checks them and restores `fleet` from them; returns their tick.
+fn restore(fleet: &mut Fleet, input: &mut dyn std::io::Read) -> Result<u64, ProcessError> {
+    let n = fleet.len();
+    let size = std::mem::size_of::<PlantCheckpointSample>();
+    let mut bytes = Vec::with_capacity(n * size);
+    input
+        .take((n * size + 1) as u64)
+        .read_to_end(&mut bytes)
+        .map_err(|e| ProcessError::Argument(format!("--resume: reading the checkpoints: {e}")))?;
+    if bytes.len() != n * size {
+        return Err(ProcessError::Argument(format!(
+            "--resume: {} bytes of checkpoints, not {n} of {size} bytes",
+            bytes.len()
+        )));
+    }
+    let mut tick = None;
+    let mut seen = vec![false; n];
+    for chunk in bytes.chunks_exact(size) {
+        let c = PlantCheckpointSample::from_bytes(chunk)
+            .ok_or_else(|| ProcessError::Argument("--resume: a short checkpoint".into()))?;
+        c.validate(n)
+            .map_err(|e| ProcessError::Argument(format!("--resume: a checkpoint: {e}")))?;
+        let i = c.vehicle as usize;
+        if std::mem::replace(&mut seen[i], true) {
+            return Err(ProcessError::Argument(format!(
+                "--resume: aircraft {i}'s checkpoint twice"
+            )));
+        }
+        if *tick.get_or_insert(c.stamp.seq) != c.stamp.seq {
+            return Err(ProcessError::Argument(format!(
+                "--resume: checkpoints of ticks {} and {}",
+                tick.unwrap_or(0),
+                c.stamp.seq
+            )));
+        }
+        fleet
+            .restore(&c)
+            .map_err(|e| ProcessError::Argument(format!("--resume: {e}")))?;
+    }
+    tick.ok_or_else(|| ProcessError::Argument("--resume: no checkpoint".into()))
 }
 
 /// The command line of `sim_proc`.
@@ -234,6 +337,10 @@ pub fn run(args: &ProcessArgs) -> Result<(), ProcessError> {
 struct Cli {
     #[command(flatten)]
     args: ProcessArgs,
+    /// With --join-at-ns: read every aircraft's checkpoint from stdin (the launcher writes the
+    /// newest it has) and fly the aircraft on from them.
+    #[arg(long, requires = "join_at_ns")]
+    resume: bool,
 }
 
 /// `sim_proc`'s main: parses its command line, names the process, runs, and maps the outcome to
@@ -241,5 +348,7 @@ struct Cli {
 pub fn process_main() -> std::process::ExitCode {
     let cli = <Cli as clap::Parser>::parse();
     runtime::process::set_process_name("sim_proc");
-    runtime::process::exit_code("sim_proc", run(&cli.args))
+    let mut stdin = std::io::stdin();
+    let resume = cli.resume.then_some(&mut stdin as &mut dyn std::io::Read);
+    runtime::process::exit_code("sim_proc", run(&cli.args, resume))
 }

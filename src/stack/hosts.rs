@@ -514,6 +514,15 @@ impl Hosts {
             .collect()
     }
 
+    /// The aircraft hosts' links a fault plan may cut (namespaces only: none for a deployment
+    /// over real machines).
+    pub(super) fn links(&self) -> Vec<netns::NetHost> {
+        self.namespaces
+            .as_ref()
+            .and_then(|n| n.hosts().get(1..))
+            .map_or_else(Vec::new, <[_]>::to_vec)
+    }
+
     /// Schedules the link cuts of `spec` from the run's start `t0`, each on a thread of its
     /// own (namespaces only: a cut takes a host's veth down).
     pub fn schedule_cuts(&self, spec: &HostsSpec, t0: MonoTime) {

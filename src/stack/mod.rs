@@ -22,10 +22,10 @@ pub use host_part::{HostError, HostOutcome, check_host, run_host};
 pub use hosts::{CutDone, HostTraffic, HostsSpec, LinkCut, Placement, RunPlan, host_namespace};
 pub use tables::{faults_table, hosts_table, loops_table};
 
-use crate::faults::{FaultRecord, FaultSpec, RestartPolicy};
-use crate::formation_run::Recording;
+use crate::faults::{FaultLog, FaultSpec, RestartPolicy};
 use crate::progress::RunProgress;
 use crate::recorder::Recorder;
+use crate::recording::Recording;
 use crate::soak::ResourceReport;
 use fault_book::Restarter;
 use procs::{Exited, Proc, reap};
@@ -37,8 +37,7 @@ use runtime::transport::TransportError;
 use shared::samples::{ControlCode, ControlSample, IpcCounts, LoopKind, LoopStatsSample};
 use shared::scenario::{MpcMode, PerProcess, Scenario};
 use shared::topic::Topic;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 use supervise::Supervisor;
 use thiserror::Error;
@@ -162,8 +161,9 @@ pub struct StackStats {
     /// One per process incarnation: its name and its last LoopStats sample (a restarted
     /// process's earlier incarnations are named with their number and `died`).
     pub loops: Vec<(String, LoopStatsSample)>,
-    /// Every fault: injected, or a death or hang the launcher noticed.
-    pub faults: Vec<FaultRecord>,
+    /// Every fault (injected, or a death or hang the launcher noticed): the newest in full,
+    /// all of them tallied.
+    pub faults: FaultLog,
     /// Restarts made.
     pub restarts: usize,
     /// Samples lost (every subscriber's count) outside and inside fault windows (a fault's
@@ -187,21 +187,7 @@ pub struct StackStats {
     pub started: shared::time::MonoTime,
 }
 
-/// Routes SIGINT and SIGTERM to the flag the launcher polls, so that it stops its processes and
-/// cleans up instead of dying with them running. Registered once per process; every run clears
-/// the flag when it starts.
-fn interrupted() -> &'static Arc<AtomicBool> {
-    static FLAG: OnceLock<Arc<AtomicBool>> = OnceLock::new();
-    FLAG.get_or_init(|| {
-        let flag = Arc::new(AtomicBool::new(false));
-        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-            if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&flag)) {
-                eprintln!("formation: warning: cannot catch signal {signal}: {e}");
-            }
-        }
-        flag
-    })
-}
+use crate::signals::interrupted;
 
 /// A fresh run namespace, `formation_<pid>_<6 digits of the clock>`: at most 24 characters
 /// with a 7-digit pid (Linux allows pids up to 4194304). iceoryx2's socket paths, which hold
@@ -427,6 +413,9 @@ fn open_inboxes(
         paths: vehicles()
             .map(|i| ipc.subscriber(Topic::path(i), false))
             .collect::<Result<_, _>>()?,
+        checkpoints: vehicles()
+            .map(|i| ipc.subscriber(Topic::checkpoint(i), false))
+            .collect::<Result<_, _>>()?,
     })
 }
 
@@ -572,7 +561,7 @@ fn start_processes(
             started.push(proc);
             continue;
         }
-        match proc.spawn(exe, &[]) {
+        match proc.spawn(exe, &[], None) {
             Ok(()) => started.push(proc),
             Err(e) => {
                 started.push(proc);
@@ -614,6 +603,11 @@ fn fly(
         .restart
         .as_ref()
         .filter(|_| spec.clock == ClockArg::Realtime && spec.attach.is_none() && hosts.is_none());
+    // Over hosts on this machine, a realtime fault plan cuts links rather than processes.
+    let links = match (&hosts, spec.clock) {
+        (Some(h), ClockArg::Realtime) if spec.faults.is_some() => h.links(),
+        _ => Vec::new(),
+    };
     let cuts = spec.hosts.as_ref().zip(hosts.as_deref());
     let mut on_start = |t0: shared::time::MonoTime| {
         if let Some((spec, h)) = cuts {
@@ -634,6 +628,7 @@ fn fly(
                 exe: &exe,
                 hang_ns: (runtime::process::HANG_AFTER_S * 1e9) as u64,
             }),
+            links,
             on_progress,
             recorder,
             on_start: &mut on_start,

@@ -12,6 +12,7 @@ use runtime::ipc::Checked;
 use runtime::process::now;
 use shared::MonoTime;
 use shared::samples::{LoopKind, LoopStatsSample, ProcessState, StatusSample};
+use std::collections::VecDeque;
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
@@ -62,10 +63,120 @@ pub(super) struct Proc {
     /// Dead, to be started again at this time.
     pub(super) restart_at: Option<MonoTime>,
     pub(super) history: RestartHistory,
-    /// Earlier incarnations: their names and last statistics.
-    pub(super) retired: Vec<(String, LoopStatsSample)>,
+    /// Its earlier incarnations.
+    pub(super) retired: Retired,
     pub(super) resources: ResourceTrack,
-    pub(super) retired_resources: Vec<ResourceReport>,
+}
+
+/// A process's earlier incarnations: the newest [`RETIRED_KEPT`] one by one (their last
+/// statistics and their memory and descriptors), older ones folded into one row of each.
+#[derive(Default)]
+pub(super) struct Retired {
+    /// Their numbers, names and last statistics (an incarnation that sent none has none).
+    stats: VecDeque<(u32, String, LoopStatsSample)>,
+    /// Their numbers and resources (every one has them).
+    resources: VecDeque<(u32, ResourceReport)>,
+    folded: Option<Folded>,
+}
+
+/// Earlier incarnations a process keeps one by one; older ones are folded into one row of
+/// statistics and one of resources, so that a process restarted for days costs the launcher
+/// the same memory as one restarted a few times.
+pub(super) const RETIRED_KEPT: usize = 8;
+
+/// A process's oldest incarnations, folded: which, their statistics and their resources.
+struct Folded {
+    first: u32,
+    last: u32,
+    stats: Option<LoopStatsSample>,
+    resources: Option<ResourceReport>,
+}
+
+impl Folded {
+    /// The name of the folded row.
+    fn name(&self, process: &str) -> String {
+        format!("{process} #{}-#{} (died)", self.first, self.last)
+    }
+}
+
+impl Retired {
+    /// Files away incarnation `n`, named `name`, with its last statistics (if it sent any) and
+    /// its resources; folds the oldest beyond [`RETIRED_KEPT`].
+    pub(super) fn push(
+        &mut self,
+        n: u32,
+        name: String,
+        stats: Option<LoopStatsSample>,
+        report: ResourceReport,
+    ) {
+        if let Some(s) = stats {
+            self.stats.push_back((n, name, s));
+        }
+        self.resources.push_back((n, report));
+        while self.resources.len() > RETIRED_KEPT {
+            let Some((n, report)) = self.resources.pop_front() else {
+                break;
+            };
+            let f = self.folded.get_or_insert(Folded {
+                first: n,
+                last: n,
+                stats: None,
+                resources: None,
+            });
+            f.last = n;
+            match f.resources.as_mut() {
+                Some(r) => r.fold_in(&report),
+                None => f.resources = Some(report),
+            }
+            // Its statistics, if it sent any (the kept ones are of the same incarnations).
+            if self.stats.front().is_some_and(|r| r.0 == n)
+                && let Some((_, _, stats)) = self.stats.pop_front()
+            {
+                match f.stats.as_mut() {
+                    Some(into) => shared::loop_stats::fold_incarnation(into, &stats),
+                    None => f.stats = Some(stats),
+                }
+            }
+        }
+    }
+
+    /// Their rows of the deadline table, for process `process`: the folded one first.
+    pub(super) fn rows<'a>(
+        &'a self,
+        process: &'a str,
+    ) -> impl Iterator<Item = (String, LoopStatsSample)> + 'a {
+        let folded = self
+            .folded
+            .as_ref()
+            .and_then(|f| f.stats.map(|s| (f.name(process), s)));
+        folded
+            .into_iter()
+            .chain(self.stats.iter().map(|(_, name, s)| (name.clone(), *s)))
+    }
+
+    /// Their memory and descriptors, for process `process`: the folded ones' worst first.
+    pub(super) fn resources<'a>(
+        &'a self,
+        process: &'a str,
+    ) -> impl Iterator<Item = ResourceReport> + 'a {
+        let folded = self.folded.as_ref().and_then(|f| {
+            f.resources.clone().map(|mut r| {
+                r.process = f.name(process);
+                r
+            })
+        });
+        folded
+            .into_iter()
+            .chain(self.resources.iter().map(|(_, r)| r.clone()))
+    }
+
+    /// Their statistics, folded ones included (for sums: misses, losses).
+    pub(super) fn stats(&self) -> impl Iterator<Item = &LoopStatsSample> {
+        self.folded
+            .iter()
+            .flat_map(|f| f.stats.iter())
+            .chain(self.stats.iter().map(|(_, _, s)| s))
+    }
 }
 
 /// How a process ended.
@@ -123,9 +234,8 @@ impl Proc {
             failsafe: None,
             restart_at: None,
             history: RestartHistory::default(),
-            retired: Vec::new(),
+            retired: Retired::default(),
             resources: ResourceTrack::default(),
-            retired_resources: Vec::new(),
         }
     }
 
@@ -180,18 +290,24 @@ impl Proc {
         }
     }
 
-    /// Starts the process (again): this executable under its argv[0], with `extra` arguments.
+    /// Starts the process (again): this executable under its argv[0], with `extra` arguments,
+    /// and `input` on its stdin (a restarted sim's checkpoints; nothing otherwise).
     pub(super) fn spawn(
         &mut self,
         exe: &std::path::Path,
         extra: &[String],
+        input: Option<&[u8]>,
     ) -> Result<(), StackError> {
         let mut command = Command::new(exe);
         command
             .arg0(&self.argv0)
             .args(&self.args)
             .args(extra)
-            .stdin(Stdio::null())
+            .stdin(if input.is_some() {
+                Stdio::piped()
+            } else {
+                Stdio::null()
+            })
             .stdout(Stdio::null());
         if let Some(ns) = self.netns.clone() {
             // SAFETY: between fork and exec the child only makes the setns system call.
@@ -199,10 +315,19 @@ impl Proc {
                 command.pre_exec(move || bridge::netns::enter(&ns));
             }
         }
-        let child = command.spawn().map_err(|source| StackError::Spawn {
+        let mut child = command.spawn().map_err(|source| StackError::Spawn {
             name: self.name.clone(),
             source,
         })?;
+        if let (Some(bytes), Some(mut stdin)) = (input, child.stdin.take()) {
+            // A few kB: the pipe holds them without waiting for the child to read; closing it
+            // ends the child's read.
+            use std::io::Write;
+            stdin.write_all(bytes).map_err(|source| StackError::Spawn {
+                name: self.name.clone(),
+                source,
+            })?;
+        }
         self.pid = Some(child.id());
         self.child = Some(child);
         self.started = now();
@@ -212,10 +337,9 @@ impl Proc {
     /// Files this incarnation away after its death, and makes ready for the next.
     pub(super) fn retire(&mut self) {
         let name = format!("{} (died)", self.incarnation_name());
-        if let Some(s) = self.last_stats {
-            self.retired.push((name.clone(), s));
-        }
-        self.retired_resources.push(self.resources.report(&name));
+        let report = self.resources.report(&name);
+        self.retired
+            .push(self.incarnation, name, self.last_stats, report);
         self.resources = ResourceTrack::default();
         self.incarnation += 1;
         self.child = None;
@@ -229,12 +353,10 @@ impl Proc {
         self.last_stats = None;
     }
 
-    /// Every incarnation's newest statistics: the dead ones' last and the living one's.
+    /// Every incarnation's newest statistics: the folded ones', the dead ones' last and the
+    /// living one's.
     pub(super) fn all_stats(&self) -> impl Iterator<Item = &LoopStatsSample> {
-        self.retired
-            .iter()
-            .map(|(_, s)| s)
-            .chain(self.last_stats.iter())
+        self.retired.stats().chain(self.last_stats.iter())
     }
 
     /// Reads the status and heartbeats that have come, and notices an exit. True if the process
@@ -341,5 +463,83 @@ pub(super) fn reap(procs: &mut [Proc], grace: Duration) {
             return;
         }
         std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(process: &str, growth: u64) -> ResourceReport {
+        ResourceReport {
+            process: process.into(),
+            measured_after_warmup: true,
+            rss_baseline_bytes: 1_000_000,
+            rss_last_bytes: 1_000_000 + growth,
+            rss_growth_bytes: growth,
+            fds_baseline: 10,
+            fds_last: 10,
+            fds_growth: 0,
+        }
+    }
+
+    #[test]
+    fn a_process_restarted_a_thousand_times_keeps_eight_incarnations_and_one_folded_row() {
+        let mut r = Retired::default();
+        for n in 1..=1000u32 {
+            let stats = LoopStatsSample {
+                cycles: 100,
+                deadline_misses: u64::from(n % 2),
+                ..Default::default()
+            };
+            // Incarnation 500 grew the most.
+            let growth = if n == 500 { 700_000 } else { 1_000 };
+            r.push(
+                n,
+                format!("autopilot_proc 0 #{n} (died)"),
+                Some(stats),
+                report("", growth),
+            );
+        }
+        let rows: Vec<(String, LoopStatsSample)> = r.rows("autopilot_proc 0").collect();
+        assert_eq!(rows.len(), 1 + RETIRED_KEPT);
+        assert_eq!(rows[0].0, "autopilot_proc 0 #1-#992 (died)");
+        assert_eq!(rows[1].0, "autopilot_proc 0 #993 (died)");
+        // Nothing counted is lost by the folding.
+        assert_eq!(r.stats().map(|s| s.cycles).sum::<u64>(), 100_000);
+        assert_eq!(r.stats().map(|s| s.deadline_misses).sum::<u64>(), 500);
+        assert_eq!(rows[0].1.cycles, 99_200);
+        // The folded resources keep the worst growth.
+        let resources: Vec<ResourceReport> = r.resources("autopilot_proc 0").collect();
+        assert_eq!(resources.len(), 1 + RETIRED_KEPT);
+        assert_eq!(resources[0].rss_growth_bytes, 700_000);
+        assert_eq!(resources[0].process, rows[0].0);
+        assert_eq!(r.stats.len() + r.resources.len(), 2 * RETIRED_KEPT);
+    }
+
+    #[test]
+    fn an_incarnation_that_sent_no_statistics_folds_its_resources_only() {
+        let mut r = Retired::default();
+        for n in 1..=12u32 {
+            // The odd ones died before their first heartbeat.
+            let stats = (n % 2 == 0).then(|| LoopStatsSample {
+                cycles: u64::from(n),
+                ..Default::default()
+            });
+            r.push(n, format!("mpc_proc #{n} (died)"), stats, report("", 0));
+        }
+        let rows: Vec<String> = r.rows("mpc_proc").map(|(name, _)| name).collect();
+        assert_eq!(
+            rows,
+            [
+                "mpc_proc #1-#4 (died)",
+                "mpc_proc #6 (died)",
+                "mpc_proc #8 (died)",
+                "mpc_proc #10 (died)",
+                "mpc_proc #12 (died)"
+            ]
+        );
+        // 2 + 4 folded, 6 + 8 + 10 + 12 kept.
+        assert_eq!(r.stats().map(|s| s.cycles).sum::<u64>(), 42);
     }
 }

@@ -2,20 +2,19 @@
 //! cycle; it hands each to the run's recorder, puts the states together tick by tick, and at the
 //! end makes the same [`Recording`] the in-process run makes.
 
-use crate::exchange_record::ExchangeRecord;
-use crate::formation_run::{MpcCycle, Recording, vehicle_period_histogram};
 use crate::recorder::Recorder;
+use crate::recording::{MpcCycle, Recording, RowAssembler};
 use links::LinkCount;
 use mpc::{NeighbourUse, SolveRecord};
 use runtime::ipc::Checked;
 use runtime::transport::TransportError;
 use runtime::transport::received;
-use shared::VehicleState;
 use shared::samples::{
-    ActuatorSample, GuidanceSample, IpcCounts, MpcCycleSample, PredictedPathSample,
-    VehicleStateSample,
+    ActuatorSample, GuidanceSample, IpcCounts, MpcCycleSample, PlantCheckpointSample,
+    PredictedPathSample, VehicleStateSample,
 };
-use shared::scenario::{MpcMode, Scenario};
+use shared::scenario::Scenario;
+use shared::topic::Sample;
 use std::collections::BTreeMap;
 
 /// Everything the launcher subscribes to besides status and statistics: the states and MPC
@@ -26,6 +25,8 @@ pub(super) struct Inboxes {
     pub(super) actuators: Vec<Checked<ActuatorSample>>,
     pub(super) guidance: Vec<Checked<GuidanceSample>>,
     pub(super) paths: Vec<Checked<PredictedPathSample>>,
+    /// The sim's plant checkpoints: what a restarted sim resumes from.
+    pub(super) checkpoints: Vec<Checked<PlantCheckpointSample>>,
 }
 
 impl Inboxes {
@@ -65,17 +66,25 @@ impl Inboxes {
     }
 }
 
-/// The recording as it comes in: complete ticks in order, the ticks still missing an
-/// aircraft's state, and the MPC cycles by cycle number.
+/// An MPC cycle still missing a part this long after a newer cycle came (in cycles) will not
+/// get it: the process that ran that part died. It goes to the recording as it is.
+const CYCLE_PARTS_WAIT: u64 = 20;
+
+/// The recording as it comes in: the ticks still missing an aircraft's state, the MPC cycles
+/// still missing a part, and the [`Recording`] that takes the complete ones in order. Its
+/// memory does not grow with the run: only those short queues and the recording's running
+/// figures.
 pub(super) struct Collector {
     vehicles: usize,
-    /// Every aircraft's state, tick by tick, from tick 0 with no gap.
-    pub(super) states: Vec<Vec<VehicleState>>,
-    pending: BTreeMap<u64, Vec<Option<VehicleState>>>,
+    /// Every complete tick, from tick 0 with no gap.
+    pub(super) recording: Recording,
+    rows: RowAssembler,
+    /// Each aircraft's two newest plant checkpoints.
+    checkpoints: Vec<[Option<PlantCheckpointSample>; 2]>,
     cycles: BTreeMap<u64, Vec<MpcCycleSample>>,
-    /// Decentralized: what the MPCs knew of each other, from their cycle records (the same
-    /// record the in-process run keeps).
-    exchange: Option<ExchangeRecord>,
+    /// The first cycle number not yet handed to the recording: an older part is a restarted
+    /// MPC's repeat of a cycle already recorded.
+    next_cycle: u64,
     /// The newest counts of each link, by receiver then sender.
     link_counts: Vec<Vec<LinkCount>>,
     period_s: f64,
@@ -88,20 +97,54 @@ impl Collector {
         let vehicles = scenario.vehicles.len();
         Self {
             vehicles,
-            states: Vec::with_capacity(ticks),
-            pending: BTreeMap::new(),
+            recording: Recording::new(scenario, period_s, scenario.links.is_some()),
+            rows: RowAssembler::new(vehicles),
+            checkpoints: vec![[None; 2]; vehicles],
             cycles: BTreeMap::new(),
-            exchange: (scenario.mpc.mode == MpcMode::Decentralized)
-                .then(|| ExchangeRecord::new(vehicles, scenario.links.is_some())),
+            next_cycle: 0,
             link_counts: vec![vec![LinkCount::default(); vehicles]; vehicles],
             period_s,
             ticks,
         }
     }
 
+    /// Ticks recorded so far.
+    pub(super) fn recorded(&self) -> usize {
+        self.recording.ticks()
+    }
+
+    /// The newest tick every aircraft has a checkpoint of, and those checkpoints' bytes in
+    /// aircraft order: what a restarted sim is given to resume from.
+    pub(super) fn resume_point(&self) -> Option<(u64, Vec<u8>)> {
+        let newest = |tick: u64| {
+            self.checkpoints
+                .iter()
+                .map(|slots| {
+                    slots
+                        .iter()
+                        .flatten()
+                        .find(|c| c.stamp.seq == tick)
+                        .copied()
+                })
+                .collect::<Option<Vec<_>>>()
+        };
+        let ticks = self
+            .checkpoints
+            .first()?
+            .iter()
+            .flatten()
+            .map(|c| c.stamp.seq);
+        let tick = ticks.filter(|&t| newest(t).is_some()).max()?;
+        let bytes = newest(tick)?
+            .iter()
+            .flat_map(|c| c.as_bytes().to_vec())
+            .collect();
+        Some((tick, bytes))
+    }
+
     /// Notes what cycle record `c` says its aircraft knew of the others.
     fn note_exchange(&mut self, c: &MpcCycleSample) {
-        let Some(x) = self.exchange.as_mut() else {
+        let Some(x) = self.recording.exchange.as_mut() else {
             return;
         };
         let i = c.instance as usize;
@@ -138,60 +181,82 @@ impl Collector {
         mut on_tick: impl FnMut(usize),
     ) -> Result<bool, TransportError> {
         let mut progressed = false;
-        for (i, inbox) in inboxes.states.iter_mut().enumerate() {
+        for inbox in inboxes.states.iter_mut() {
             while let Some(s) = inbox.take()? {
-                let row = self
-                    .pending
-                    .entry(s.stamp.seq)
-                    .or_insert_with(|| vec![None; self.vehicles]);
-                row[i] = Some(s.state());
-                recorder.state(&s);
+                // A dead sim's late state is neither recorded nor logged.
+                if self.rows.push(&s) {
+                    recorder.state(&s);
+                }
                 progressed = true;
             }
         }
-        // Complete rows move to the recording in tick order.
-        while let Some(entry) = self.pending.first_entry() {
-            if *entry.key() != self.states.len() as u64 || entry.get().iter().any(Option::is_none) {
-                break;
+        // Whole rows move to the recording in tick order.
+        while let Some(row) = self.rows.pop() {
+            self.recording.take_row(&row);
+            on_tick(self.recording.ticks());
+        }
+        for inbox in inboxes.checkpoints.iter_mut() {
+            while let Some(c) = inbox.take()? {
+                if let Some(slots) = self.checkpoints.get_mut(c.vehicle as usize)
+                    && slots[1].is_none_or(|s| s.stamp.seq < c.stamp.seq)
+                {
+                    *slots = [slots[1], Some(c)];
+                }
             }
-            let row = entry.remove();
-            self.states.push(row.into_iter().flatten().collect());
-            on_tick(self.states.len());
         }
         progressed |= inboxes.drain_commands(recorder)?;
+        let parts = inboxes.cycles.len();
         for inbox in inboxes.cycles.iter_mut() {
             while let Some(c) = inbox.take()? {
                 self.note_exchange(&c);
-                self.cycles.entry(c.stamp.seq).or_default().push(c);
+                if c.stamp.seq >= self.next_cycle {
+                    self.cycles.entry(c.stamp.seq).or_default().push(c);
+                }
                 progressed = true;
             }
         }
+        self.flush_cycles(parts, false, recorder);
         Ok(progressed)
     }
 
-    /// The finished recording: the MPC cycles of the recorded ticks, each cycle's parts (one
-    /// per MPC process) put together.
-    pub(super) fn into_recording(mut self, period_s: f64) -> Recording {
+    /// Hands the recording, in order, every cycle of a recorded tick that has all its `parts`
+    /// (or waited long enough, or `all` at the end).
+    fn flush_cycles(&mut self, parts: usize, all: bool, recorder: &mut dyn Recorder) {
+        let newest = self.cycles.last_key_value().map_or(0, |(k, _)| *k);
+        while let Some(entry) = self.cycles.first_entry() {
+            let seq = *entry.key();
+            let cycle = entry.get();
+            if cycle[0].stamp.source_seq >= self.recording.ticks() as u64 {
+                if all {
+                    // Beyond the recorded ticks: not part of the recording.
+                    entry.remove();
+                    continue;
+                }
+                break;
+            }
+            let mut instances: Vec<u32> = cycle.iter().map(|c| c.instance).collect();
+            instances.sort_unstable();
+            instances.dedup();
+            if !all && instances.len() < parts && newest < seq + CYCLE_PARTS_WAIT {
+                break;
+            }
+            let c = mpc_cycle(entry.remove(), self.period_s);
+            recorder.mpc_cycle(&c);
+            self.recording.push_cycle(&c);
+            self.next_cycle = seq + 1;
+        }
+    }
+
+    /// The finished recording: the MPC cycles of the recorded ticks still waiting go in.
+    pub(super) fn into_recording(mut self, parts: usize, recorder: &mut dyn Recorder) -> Recording {
+        self.flush_cycles(parts, true, recorder);
         let counts = &self.link_counts;
-        if let Some(x) = self.exchange.as_mut() {
+        if let Some(x) = self.recording.exchange.as_mut() {
             x.finish(self.ticks as f64 * self.period_s, |from, to| {
                 counts.get(to).and_then(|c| c.get(from)).copied()
             });
         }
-        let recorded_ticks = self.states.len() as u64;
-        let mpc_cycles = self
-            .cycles
-            .into_values()
-            .filter(|parts| parts[0].stamp.source_seq < recorded_ticks)
-            .map(|parts| mpc_cycle(parts, period_s))
-            .collect();
-        Recording {
-            sample_period_s: period_s,
-            states: self.states,
-            mpc_cycles,
-            vehicle_period_ns: vehicle_period_histogram(),
-            exchange: self.exchange,
-        }
+        self.recording
     }
 }
 

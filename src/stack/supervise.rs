@@ -42,6 +42,8 @@ pub(super) struct Supervisor<'a> {
     pub(super) inboxes: &'a mut Inboxes,
     /// Restarts and faults, for the realtime stack the launcher started itself.
     pub(super) restarter: Option<Restarter<'a>>,
+    /// Over hosts on this machine in realtime: the aircraft hosts' links a fault plan may cut.
+    pub(super) links: Vec<bridge::netns::NetHost>,
     pub(super) on_progress: &'a mut dyn FnMut(&RunProgress),
     pub(super) recorder: &'a mut dyn Recorder,
     /// Told the run's start time once every process is released.
@@ -69,8 +71,9 @@ impl Supervisor<'_> {
             .spec
             .faults
             .clone()
-            .filter(|_| self.restarter.is_some());
-        let mut book = FaultBook::new(faults, self.procs);
+            .filter(|_| self.restarter.is_some() || !self.links.is_empty());
+        let links = std::mem::take(&mut self.links);
+        let mut book = FaultBook::new(faults, self.procs, self.restarter.is_some(), links);
         self.wait_until_ready()?;
         let clock = self.start()?;
         book.start();
@@ -174,31 +177,38 @@ impl Supervisor<'_> {
         let progressed = self.collect(flight)?;
         let died = poll_processes(self.procs, self.recorder)?;
         let now = now();
-        match &self.restarter {
-            None => {
-                if let Some(&i) = died.first() {
-                    return Err(died_error(&self.procs[i]));
-                }
-            }
-            Some(restarter) => {
+        if let (None, Some(&i)) = (&self.restarter, died.first()) {
+            return Err(died_error(&self.procs[i]));
+        }
+        if flight.book.plans() {
+            flight
+                .book
+                .inject(self.procs, flight.clock, (now, flight.stop_sent))?;
+        }
+        if self.restarter.is_some() || flight.book.plans() {
+            if let Some(restarter) = &self.restarter {
+                let collector = &flight.collector;
                 flight.book.supervise(
                     self.procs,
                     restarter,
                     flight.clock,
                     &died,
                     (now, flight.stop_sent),
+                    || collector.resume_point(),
                 )?;
-                flight.book.note_recovery(
-                    self.scenario,
-                    self.procs,
-                    &flight.collector.states,
-                    flight.clock,
-                    now,
-                );
-                flight.book.note_lost(self.lost(), now);
-                self.sample_resources(flight, now);
             }
+            flight.book.note_recovery(
+                self.scenario,
+                self.procs,
+                flight.collector.recording.last_row(),
+                flight.collector.recorded(),
+                flight.clock,
+                now,
+            );
         }
+        // Every run counts what it lost, inside and outside fault windows (none: all outside).
+        flight.book.note_lost(self.lost(), now);
+        self.sample_resources(flight, now);
         if finishing {
             return Ok(true);
         }
@@ -254,7 +264,7 @@ impl Supervisor<'_> {
         // Lockstep flow control only: in realtime nothing waits for the recording, and a
         // notification no one sleeps on would only fill the processes' event queues.
         if self.spec.clock == ClockArg::Lockstep
-            && let Some(last) = (flight.collector.states.len() as u64).checked_sub(1)
+            && let Some(last) = (flight.collector.recorded() as u64).checked_sub(1)
             && flight.recorded_sent.is_none_or(|r| last >= r + 16)
         {
             send_control(self.control, ControlCode::Recorded, last)?;
@@ -288,10 +298,14 @@ impl Supervisor<'_> {
                 p.resources.note(age, warmup_s, rss, fds);
             }
         }
+        // The launcher's age is the flight it has recorded: in lockstep its memory is watched
+        // over the simulated run, however fast that goes.
         if let Some((rss, fds)) = crate::soak::sample_process(std::process::id()) {
+            let recorded_s =
+                flight.collector.recorded() as f64 * self.scenario.rates.autopilot_period_s;
             flight
                 .launcher_resources
-                .note(flight.clock.run_s(now), warmup_s, rss, fds);
+                .note(recorded_s, warmup_s, rss, fds);
         }
     }
 
@@ -312,7 +326,7 @@ impl Supervisor<'_> {
             }
         }
         let ticks = self.ticks();
-        let recorded = flight.collector.states.len();
+        let recorded = flight.collector.recorded();
         if recorded == 0 || (!interrupted && recorded != ticks) {
             return Err(StackError::Lost(format!(
                 "states: {recorded} of {ticks} ticks recorded"
@@ -333,24 +347,24 @@ impl Supervisor<'_> {
         let mut loops = Vec::new();
         let mut resources = Vec::new();
         for p in self.procs.iter() {
-            loops.extend(p.retired.iter().cloned());
+            loops.extend(p.retired.rows(&p.name));
             if let Some(s) = p.final_stats {
                 loops.push((p.incarnation_name(), s));
             }
-            resources.extend(p.retired_resources.iter().cloned());
+            resources.extend(p.retired.resources(&p.name));
             resources.push(p.resources.report(&p.incarnation_name()));
         }
         resources.push(flight.launcher_resources.report("launcher"));
-        let book = flight.book;
+        let mut book = flight.book;
         Ok((
             flight
                 .collector
-                .into_recording(self.scenario.rates.autopilot_period_s),
+                .into_recording(self.inboxes.cycles.len(), self.recorder),
             StackStats {
                 loops,
                 interrupted,
                 launcher_ipc: self.inboxes.traffic(),
-                faults: book.records,
+                faults: std::mem::take(&mut book.records).into_log(),
                 restarts: book.restarts,
                 lost_outside_faults: book.lost_outside,
                 lost_inside_faults: book.lost_inside,

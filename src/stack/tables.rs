@@ -2,7 +2,7 @@
 //! end-to-end latencies and the sample accounting, and the faults.
 
 use super::StackStats;
-use crate::faults::FaultRecord;
+use crate::faults::{FaultLog, Span};
 
 /// The deadline table of a stack run: one row per process loop, then the end-to-end latencies
 /// and the sample accounting.
@@ -57,15 +57,39 @@ pub fn loops_table(stats: &StackStats, report: &crate::report::Report) -> String
 }
 
 /// The faults of a stack run, one line each (empty without faults).
-pub fn faults_table(faults: &[FaultRecord]) -> String {
-    if faults.is_empty() {
+pub fn faults_table(log: &FaultLog) -> String {
+    if log.records.is_empty() {
         return String::new();
     }
-    let secs = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |s| format!("{s:.3}"));
+    let span = |v: Option<Span>| {
+        v.map_or_else(|| "-".to_string(), |s| format!("{:.3}-{:.3}", s.min, s.max))
+    };
     let mut out = String::from(
+        "faults of each kind             faults recovered  detected (s)    back (s)        re-formed (s)\n",
+    );
+    for t in &log.tallies {
+        out.push_str(&format!(
+            "{:<32} {:>6} {:>9}  {:<15} {:<15} {}\n",
+            format!("{} {}", t.target, t.what),
+            t.faults,
+            t.recovered,
+            span(t.detected_s),
+            span(t.rejoined_s),
+            span(t.recovered_s),
+        ));
+    }
+    let all = log.faults();
+    if all > log.records.len() as u64 {
+        out.push_str(&format!(
+            "the newest {} of {all} faults:\n",
+            log.records.len()
+        ));
+    }
+    let secs = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |s| format!("{s:.3}"));
+    out.push_str(
         "fault                    process                 at (s) detected rejoined recovered  fail-safe: process entered/for (s)\n",
     );
-    for f in faults {
+    for f in &log.records {
         let spells: Vec<String> = f
             .failsafe
             .iter()

@@ -196,6 +196,54 @@ impl Aircraft {
     pub fn vehicle_state(&self) -> VehicleState {
         vehicle_state(self.time_s(), &self.state, &self.wind_now)
     }
+
+    /// Everything the next step depends on besides the parameters: state, controls, clock and
+    /// wind. [`Aircraft::restore`] on a plant built the same way continues exactly from it.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            state: self.state,
+            command: self.command,
+            steps: self.steps,
+            gust: self.wind.gust().dynamic_state(),
+        }
+    }
+
+    /// Puts the plant where `checkpoint` says. Refused (and nothing changed) if its state or
+    /// controls are not finite or its attitude is zero.
+    pub fn restore(&mut self, checkpoint: &Checkpoint) -> Result<(), PlantError> {
+        let c = checkpoint;
+        if !c.state.is_finite() || c.state.attitude.norm() == 0.0 {
+            return Err(PlantError::BadInitialState);
+        }
+        if !c.command.is_finite() {
+            return Err(PlantError::NonFiniteCommand(c.command));
+        }
+        let gust_finite = c.gust.filters.as_flattened().iter().all(|v| v.is_finite())
+            && c.gust.gust_body_mps.iter().all(|v| v.is_finite());
+        if !gust_finite {
+            return Err(PlantError::BadInitialState);
+        }
+        self.state = c.state;
+        self.state.attitude = self.state.attitude.normalize();
+        self.command = saturate(&c.command, &self.params.limits);
+        self.steps = c.steps;
+        self.wind.gust_mut().restore(&c.gust);
+        self.wind_now = self.wind.sample();
+        Ok(())
+    }
+}
+
+/// A plant's dynamic state ([`Aircraft::checkpoint`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Checkpoint {
+    /// The rigid-body state.
+    pub state: RigidBodyState,
+    /// The controls in force.
+    pub command: ActuatorCommand,
+    /// Physics steps taken.
+    pub steps: u64,
+    /// The gust generator's state.
+    pub gust: crate::wind::GustState,
 }
 
 #[cfg(test)]

@@ -3,10 +3,12 @@
 //! (seeded by the scenario's seed plus its index). The in-process run and the sim process build
 //! their plants here, so both fly the same aircraft from the same start.
 
-use crate::aircraft::{Aircraft, PlantError};
-use crate::wind::{DrydenGust, DrydenParams, WindError, WindModel};
-use aircraft_model::state::EulerAngles;
+use crate::aircraft::{Aircraft, Checkpoint, PlantError};
+use crate::wind::{DrydenGust, DrydenParams, GustState, WindError, WindModel};
+use aircraft_model::state::{EulerAngles, RigidBodyState};
 use aircraft_model::trim::{TrimError, TrimRequest, trim};
+use nalgebra::{Quaternion, Vector3};
+use shared::samples::{PlantCheckpointSample, Stamp};
 use shared::scenario::{GustLevel, Scenario};
 use shared::{ActuatorCommand, VehicleState};
 use thiserror::Error;
@@ -178,5 +180,152 @@ impl Fleet {
     /// Commands the plant refused so far.
     pub fn refused_commands(&self) -> u64 {
         self.refused
+    }
+
+    /// Aircraft `i`'s checkpoint as a sample stamped `stamp`: everything a restarted sim needs
+    /// to fly it on exactly as this one would ([`Fleet::restore`]).
+    pub fn checkpoint(&self, i: usize, stamp: Stamp) -> PlantCheckpointSample {
+        let c = self.aircraft[i].checkpoint();
+        let words = |v: u128| [v as u64, (v >> 64) as u64];
+        let [s0, s1] = words(c.gust.rng_state);
+        let [t0, t1] = words(c.gust.rng_stream);
+        let q = c.state.attitude;
+        PlantCheckpointSample {
+            stamp,
+            vehicle: i as u32,
+            reserved: 0,
+            steps: c.steps,
+            position_ned_m: c.state.position_ned_m.into(),
+            velocity_body_mps: c.state.velocity_body_mps.into(),
+            attitude: [q.w, q.i, q.j, q.k],
+            omega_body_rps: c.state.omega_body_rps.into(),
+            command: [
+                c.command.elevator_rad,
+                c.command.aileron_rad,
+                c.command.rudder_rad,
+                c.command.throttle,
+            ],
+            gust_filters: c.gust.filters,
+            gust_body_mps: c.gust.gust_body_mps,
+            rng: [s0, s1, t0, t1],
+        }
+    }
+
+    /// Puts the aircraft of `sample` where its checkpoint says (a fleet built from the same
+    /// scenario then flies on exactly as the one that made it would have).
+    pub fn restore(&mut self, sample: &PlantCheckpointSample) -> Result<(), FleetError> {
+        let i = sample.vehicle as usize;
+        let plant = self
+            .aircraft
+            .get_mut(i)
+            .ok_or(FleetError::NoSuchVehicle(i))?;
+        let word = |lo: u64, hi: u64| u128::from(lo) | (u128::from(hi) << 64);
+        let [w, x, y, z] = sample.attitude;
+        let [elevator_rad, aileron_rad, rudder_rad, throttle] = sample.command;
+        let checkpoint = Checkpoint {
+            state: RigidBodyState {
+                position_ned_m: Vector3::from(sample.position_ned_m),
+                velocity_body_mps: Vector3::from(sample.velocity_body_mps),
+                attitude: Quaternion::new(w, x, y, z),
+                omega_body_rps: Vector3::from(sample.omega_body_rps),
+            },
+            command: ActuatorCommand {
+                elevator_rad,
+                aileron_rad,
+                rudder_rad,
+                throttle,
+            },
+            steps: sample.steps,
+            gust: GustState {
+                filters: sample.gust_filters,
+                gust_body_mps: sample.gust_body_mps,
+                rng_state: word(sample.rng[0], sample.rng[1]),
+                rng_stream: word(sample.rng[2], sample.rng[3]),
+            },
+        };
+        plant
+            .restore(&checkpoint)
+            .map_err(|source| FleetError::Plant { vehicle: i, source })
+    }
+
+    /// Flies aircraft `i` `periods` periods with no command coming: the controls in force for
+    /// the first `hold_periods`, then its trim. This is the sim's own rule for an aircraft
+    /// whose commands stop (its fail-safe): how a restarted sim flies the aircraft over the
+    /// time it was down.
+    pub fn coast(&mut self, i: usize, periods: u64, hold_periods: u64) -> Result<(), FleetError> {
+        for p in 0..periods {
+            let controls = if p < hold_periods {
+                Controls::Hold
+            } else {
+                Controls::Trim
+            };
+            self.fly_period(i, controls)?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared::SimTime;
+
+    fn stamp(k: u64) -> Stamp {
+        Stamp {
+            seq: k,
+            sim_time: SimTime::from_nanos(k * 5_000_000),
+            ..Stamp::default()
+        }
+    }
+
+    #[test]
+    fn a_fleet_restored_from_checkpoints_flies_on_bit_for_bit() {
+        // Gusty air, so that the random stream and the filters matter too.
+        let scenario = shared::shipped::load("gusts").unwrap();
+        let mut flying = Fleet::start(&scenario).unwrap();
+        let n = flying.len();
+        let command = Controls::Command(ActuatorCommand {
+            elevator_rad: -0.1,
+            aileron_rad: 0.02,
+            rudder_rad: 0.0,
+            throttle: 0.6,
+        });
+        for _ in 0..300 {
+            for i in 0..n {
+                flying.fly_period(i, command).unwrap();
+            }
+        }
+        let checkpoints: Vec<_> = (0..n).map(|i| flying.checkpoint(i, stamp(300))).collect();
+        let mut resumed = Fleet::start(&scenario).unwrap();
+        for c in &checkpoints {
+            c.validate(n).unwrap();
+            resumed.restore(c).unwrap();
+        }
+        for i in 0..n {
+            assert_eq!(resumed.state(i), flying.state(i));
+            flying.coast(i, 40, 2).unwrap();
+            resumed.coast(i, 40, 2).unwrap();
+            assert_eq!(
+                resumed.state(i),
+                flying.state(i),
+                "aircraft {i} after coasting"
+            );
+        }
+    }
+
+    #[test]
+    fn a_bad_checkpoint_is_refused_and_changes_nothing() {
+        let scenario = shared::shipped::load("triangle").unwrap();
+        let mut fleet = Fleet::start(&scenario).unwrap();
+        let before = fleet.state(0);
+        let mut c = fleet.checkpoint(0, stamp(0));
+        c.position_ned_m[0] = f64::NAN;
+        assert!(fleet.restore(&c).is_err());
+        c.position_ned_m[0] = 0.0;
+        c.attitude = [0.0; 4];
+        assert!(fleet.restore(&c).is_err());
+        c.vehicle = 7;
+        assert_eq!(fleet.restore(&c), Err(FleetError::NoSuchVehicle(7)));
+        assert_eq!(fleet.state(0), before);
     }
 }

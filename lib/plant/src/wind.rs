@@ -211,6 +211,40 @@ impl DrydenGust {
     pub fn step_s(&self) -> f64 {
         self.step_s
     }
+
+    /// What the next step depends on: each filter's state, the current gust and the random
+    /// stream (state and stream).
+    pub fn dynamic_state(&self) -> GustState {
+        GustState {
+            filters: self.filters.each_ref().map(|f| [f.x[0], f.x[1]]),
+            gust_body_mps: self.gust_body_mps.into(),
+            rng_state: self.rng.state(),
+            rng_stream: self.rng.stream(),
+        }
+    }
+
+    /// Puts the generator back where `state` says: the next steps are those it would have
+    /// taken from there.
+    pub fn restore(&mut self, state: &GustState) {
+        for (f, x) in self.filters.iter_mut().zip(state.filters) {
+            f.x = Vector2::from(x);
+        }
+        self.gust_body_mps = Vector3::from(state.gust_body_mps);
+        self.rng = Pcg64::from_state(state.rng_state, state.rng_stream);
+    }
+}
+
+/// A gust generator's dynamic state ([`DrydenGust::dynamic_state`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GustState {
+    /// Each shaping filter's state (u, v, w).
+    pub filters: [[f64; 2]; 3],
+    /// The gust of the current step (body axes, m/s).
+    pub gust_body_mps: [f64; 3],
+    /// The random stream's state.
+    pub rng_state: u128,
+    /// The random stream's stream parameter.
+    pub rng_stream: u128,
 }
 
 /// Steady wind plus Dryden gusts: what the plant flies through.
@@ -249,6 +283,16 @@ impl WindModel {
     /// The step the gusts were discretised for (s); the plant must step at the same rate.
     pub fn step_s(&self) -> f64 {
         self.gust.step_s()
+    }
+
+    /// The gust generator.
+    pub fn gust(&self) -> &DrydenGust {
+        &self.gust
+    }
+
+    /// The gust generator, to restore it.
+    pub fn gust_mut(&mut self) -> &mut DrydenGust {
+        &mut self.gust
     }
 
     /// The wind of the current step.
