@@ -90,38 +90,20 @@ impl ResourceReport {
     /// incarnations): measured if either was, and each of memory and descriptors from whichever
     /// grew more.
     pub fn fold_in(&mut self, other: &ResourceReport) {
-        if other.measured_after_warmup && !self.measured_after_warmup {
-            self.measured_after_warmup = true;
-            (
-                self.rss_baseline_bytes,
-                self.rss_last_bytes,
-                self.rss_growth_bytes,
-            ) = (
-                other.rss_baseline_bytes,
-                other.rss_last_bytes,
-                other.rss_growth_bytes,
-            );
-            (self.fds_baseline, self.fds_last, self.fds_growth) =
-                (other.fds_baseline, other.fds_last, other.fds_growth);
-            return;
-        }
         if !other.measured_after_warmup {
             return;
         }
-        if other.rss_growth_bytes > self.rss_growth_bytes {
-            (
-                self.rss_baseline_bytes,
-                self.rss_last_bytes,
-                self.rss_growth_bytes,
-            ) = (
-                other.rss_baseline_bytes,
-                other.rss_last_bytes,
-                other.rss_growth_bytes,
-            );
+        let first = !self.measured_after_warmup;
+        self.measured_after_warmup = true;
+        if first || other.rss_growth_bytes > self.rss_growth_bytes {
+            self.rss_baseline_bytes = other.rss_baseline_bytes;
+            self.rss_last_bytes = other.rss_last_bytes;
+            self.rss_growth_bytes = other.rss_growth_bytes;
         }
-        if other.fds_growth > self.fds_growth {
-            (self.fds_baseline, self.fds_last, self.fds_growth) =
-                (other.fds_baseline, other.fds_last, other.fds_growth);
+        if first || other.fds_growth > self.fds_growth {
+            self.fds_baseline = other.fds_baseline;
+            self.fds_last = other.fds_last;
+            self.fds_growth = other.fds_growth;
         }
     }
 }

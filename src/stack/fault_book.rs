@@ -789,26 +789,15 @@ mod tests {
             failsafe: Vec::new(),
             recovered_after_s: None,
         };
-        let hung = give_up_detail(
-            &record("hung (heartbeat stopped)", Detection::Heartbeat),
-            5,
-            60.0,
-            1_000_000_000,
-        );
+        let detail = |what: &str, how| give_up_detail(&record(what, how), 5, 60.0, 1_000_000_000);
         assert_eq!(
-            hung,
+            detail("hung (heartbeat stopped)", Detection::Heartbeat),
             "after 5 restarts within 60 s, hung (heartbeat stopped): its heartbeat stopped for \
              over 1.0 s and it was killed (a process starved of CPU by other work on the machine \
              stops its heartbeat too) at 72.0 s of the run; not restarting"
         );
-        let died = give_up_detail(
-            &record("died (exited with signal: 11)", Detection::Exit),
-            5,
-            60.0,
-            1_000_000_000,
-        );
         assert_eq!(
-            died,
+            detail("died (exited with signal: 11)", Detection::Exit),
             "after 5 restarts within 60 s, died (exited with signal: 11) at 72.0 s of the run; \
              not restarting"
         );
