@@ -541,9 +541,9 @@ impl FaultBook {
                 name: p.name.clone(),
                 detail: give_up_detail(
                     &self.records[r],
-                    restarts,
-                    restarter.policy.window_s,
+                    (restarts, restarter.policy.window_s),
                     restarter.hang_ns,
+                    p.args.iter().any(|a| a == "--sched-idle"),
                 ),
             }),
         }
@@ -717,14 +717,25 @@ fn on_host(p: &Proc, host: &str) -> bool {
     p.remote.as_ref().is_some_and(|(h, _)| h == host)
 }
 
-/// Why the launcher gives up on a process: how it ended this last time, and for a process taken
-/// for hung, that a process starved of CPU (a machine busy with other work) stops its heartbeat
-/// too.
-fn give_up_detail(last: &FaultRecord, restarts: usize, window_s: f64, hang_ns: u64) -> String {
+/// Why the launcher gives up on a process: how it ended this last time (`restarts` within
+/// `window_s` before it), and for a process taken for hung, that a process starved of CPU stops
+/// its heartbeat too: above all one in SCHED_IDLE (`idle`, the MPC without `--rt`), which any
+/// other work on the machine starves altogether.
+fn give_up_detail(
+    last: &FaultRecord,
+    (restarts, window_s): (usize, f64),
+    hang_ns: u64,
+    idle: bool,
+) -> String {
+    let starved = if idle {
+        "it runs in SCHED_IDLE without --rt, so any other work on the machine takes all its \
+         CPU: fly on an idle machine, or with --rt"
+    } else {
+        "a process starved of CPU by other work on the machine stops its heartbeat too"
+    };
     let how = match last.detection {
         Some(Detection::Heartbeat) => format!(
-            "{}: its heartbeat stopped for over {:.1} s and it was killed (a process starved of \
-             CPU by other work on the machine stops its heartbeat too)",
+            "{}: its heartbeat stopped for over {:.1} s and it was killed ({starved})",
             last.what,
             hang_ns as f64 * 1e-9
         ),
@@ -789,7 +800,20 @@ mod tests {
             failsafe: Vec::new(),
             recovered_after_s: None,
         };
-        let detail = |what: &str, how| give_up_detail(&record(what, how), 5, 60.0, 1_000_000_000);
+        let detail =
+            |what: &str, how| give_up_detail(&record(what, how), (5, 60.0), 1_000_000_000, false);
+        assert_eq!(
+            give_up_detail(
+                &record("hung (heartbeat stopped)", Detection::Heartbeat),
+                (5, 60.0),
+                1_000_000_000,
+                true
+            ),
+            "after 5 restarts within 60 s, hung (heartbeat stopped): its heartbeat stopped for \
+             over 1.0 s and it was killed (it runs in SCHED_IDLE without --rt, so any other work \
+             on the machine takes all its CPU: fly on an idle machine, or with --rt) at 72.0 s \
+             of the run; not restarting"
+        );
         assert_eq!(
             detail("hung (heartbeat stopped)", Detection::Heartbeat),
             "after 5 restarts within 60 s, hung (heartbeat stopped): its heartbeat stopped for \
