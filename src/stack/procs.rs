@@ -89,7 +89,7 @@ struct Folded {
     first: u32,
     last: u32,
     stats: Option<LoopStatsSample>,
-    resources: Option<ResourceReport>,
+    resources: ResourceReport,
 }
 
 impl Folded {
@@ -117,17 +117,23 @@ impl Retired {
             let Some((n, report)) = self.resources.pop_front() else {
                 break;
             };
-            let f = self.folded.get_or_insert(Folded {
-                first: n,
-                last: n,
-                stats: None,
-                resources: None,
-            });
-            f.last = n;
-            match f.resources.as_mut() {
-                Some(r) => r.fold_in(&report),
-                None => f.resources = Some(report),
+            match self.folded.as_mut() {
+                Some(f) => {
+                    f.last = n;
+                    f.resources.fold_in(&report);
+                }
+                None => {
+                    self.folded = Some(Folded {
+                        first: n,
+                        last: n,
+                        stats: None,
+                        resources: report,
+                    })
+                }
             }
+            let Some(f) = self.folded.as_mut() else {
+                break;
+            };
             // Its statistics, if it sent any (the kept ones are of the same incarnations).
             if self.stats.front().is_some_and(|r| r.0 == n)
                 && let Some((_, _, stats)) = self.stats.pop_front()
@@ -159,11 +165,9 @@ impl Retired {
         &'a self,
         process: &'a str,
     ) -> impl Iterator<Item = ResourceReport> + 'a {
-        let folded = self.folded.as_ref().and_then(|f| {
-            f.resources.clone().map(|mut r| {
-                r.process = f.name(process);
-                r
-            })
+        let folded = self.folded.as_ref().map(|f| ResourceReport {
+            process: f.name(process),
+            ..f.resources.clone()
         });
         folded
             .into_iter()
