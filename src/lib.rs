@@ -1,6 +1,6 @@
 //! The launcher of the formation stack, as a library: the in-process run, the multi-process
-//! stack's launcher, the metrics and report, step-response metrics and the flight demo that
-//! `formation` (the binary) runs.
+//! stack's launcher, the metrics and report, the run's log and live view, step-response metrics
+//! and the flight demo that `formation` (the binary) runs.
 //!
 //! This crate composes the plant, the autopilot and the MPC (the `lib/` crates) and the process
 //! crates (`sim_proc`, `autopilot_proc`, `mpc_proc`); it owns no physics or control law of its
@@ -12,6 +12,8 @@ pub mod exchange_record;
 pub mod faults;
 pub mod formation_run;
 pub mod inspect;
+pub mod live;
+pub mod log_codec;
 pub mod metrics;
 pub mod plots;
 pub mod progress;

@@ -257,6 +257,14 @@ struct OutputArgs {
     /// FILE` makes the report again from it).
     #[arg(long, value_name = "FILE.mcap")]
     log: Option<std::path::PathBuf>,
+    /// Serve the run live to Foxglove (Open connection, Foxglove WebSocket) on this address
+    /// (127.0.0.1:8765 if none; port 0 picks a free one): the log's channels, as it flies.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+          default_missing_value = formation::live::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
+    /// With --live: before flying, wait for a client to subscribe to one of its channels.
+    #[arg(long, requires = "live")]
+    live_wait: bool,
 }
 
 /// A user's mistake: one line on stderr, exit status 2.
@@ -642,7 +650,7 @@ fn run_scenario(
         print_outcome(&report, &flown, &metrics);
         let mut report = report;
         if let Some(log) = log {
-            report.log = Some(finish_log(log, &flown, &metrics, rt.soak, outputs));
+            report.log = finish_log(log, &flown, &metrics, rt.soak, outputs);
         }
         write_outputs(&scenario, &flown, &report, outputs)?;
         // A log that ended early fails the run, once everything else is written.
@@ -695,9 +703,13 @@ fn open_log(
     duration_s: f64,
     outputs: &OutputArgs,
 ) -> Result<Option<RunLog>, Stop> {
-    let Some(path) = &outputs.log else {
-        return Ok(None);
+    let targets = formation::runlog::LogTargets {
+        file: outputs.log.clone(),
+        live: outputs.live,
     };
+    if targets.is_empty() {
+        return Ok(None);
+    }
     let (scenario_text, scenario_file) = scenario_files::load_text(name).map_err(Stop::usage)?;
     let info = RunInfo {
         scenario_text,
@@ -706,15 +718,29 @@ fn open_log(
         architecture: scenario.formation.architecture,
         clock: clock.map_or_else(|| "inprocess".to_string(), runtime::process::arg_name),
         duration_s,
+        log_format: formation::log_codec::LOG_FORMAT,
+        written_by: String::new(),
     };
-    // A realtime run never waits for its log; one on simulated time keeps it whole.
-    let when_full = match clock {
-        Some(ClockArg::Realtime) => formation::runlog::WhenFull::Drop,
+    // A realtime run never waits for its log; one on simulated time keeps its file whole. The
+    // live view alone is never waited for.
+    let when_full = match (clock, &targets.file) {
+        (Some(ClockArg::Realtime), _) | (_, None) => formation::runlog::WhenFull::Drop,
         _ => formation::runlog::WhenFull::Wait,
     };
-    RunLog::create(path, scenario, &info, when_full)
-        .map(Some)
-        .map_err(|e| Stop::usage(format!("--log: {e}")))
+    let log = RunLog::create(&targets, scenario, &info, when_full).map_err(|e| match &e {
+        formation::runlog::LogError::Live(_) => Stop::usage(format!("--live: {e}")),
+        _ => Stop::usage(format!("--log: {e}")),
+    })?;
+    if let Some(addr) = log.live_addr() {
+        println!(
+            "live: ws://{addr} (in Foxglove: Open connection..., Foxglove WebSocket, this URL)"
+        );
+        if outputs.live_wait {
+            println!("live: waiting for a client to subscribe before flying (Ctrl-C to stop)");
+            log.wait_for_live_client();
+        }
+    }
+    Ok(Some(log))
 }
 
 /// The launcher's settings for flying `scenario` as processes on `clock`, every argument checked.
@@ -1015,15 +1041,16 @@ fn print_outcome(report: &report::Report, flown: &Flown, metrics: &metrics::Metr
     }
 }
 
-/// Writes the log's last records and closes it; says what it holds. A log that ended early (a
-/// full disk) is told here, and the rest of the run's outputs still follow.
+/// Writes the log's last records and closes it and the live view; says what the file holds
+/// (`None` without one). A log that ended early (a full disk) is told here, and the rest of the
+/// run's outputs still follow.
 fn finish_log(
     log: RunLog,
     flown: &Flown,
     metrics: &metrics::Metrics,
     soak: bool,
     outputs: &OutputArgs,
-) -> report::LogReport {
+) -> Option<report::LogReport> {
     let loops = flown.loops.as_ref();
     let end = RunEnd {
         sim_time_s: metrics.sim_time_s,
@@ -1036,13 +1063,29 @@ fn finish_log(
         log_dropped: 0,
         resources: loops.map(|l| l.resources.clone()),
     };
-    let path = outputs
-        .log
-        .as_ref()
-        .map(|p| p.display().to_string())
-        .unwrap_or_default();
     let dropped = log.dropped();
+    let live = log.live_addr();
     let written = log.finish(&end);
+    let Some(path) = outputs.log.as_ref().map(|p| p.display().to_string()) else {
+        // The live view alone.
+        match written {
+            Ok(w) => println!(
+                "live: ws://{} closed ({} messages served{})",
+                live.map(|a| a.to_string()).unwrap_or_default(),
+                w.messages,
+                if w.dropped > 0 {
+                    format!(
+                        "; {} samples dropped, the queue full (no loop waits for the live view)",
+                        w.dropped
+                    )
+                } else {
+                    String::new()
+                }
+            ),
+            Err(e) => println!("live: {}", error_line(&e)),
+        }
+        return None;
+    };
     let bytes = std::fs::metadata(&path).map_or(0, |m| m.len());
     let mut out = report::LogReport {
         path: path.clone(),
@@ -1077,7 +1120,7 @@ fn finish_log(
             out.ended_early = Some(error_line(&e));
         }
     }
-    out
+    Some(out)
 }
 
 /// Writes the figures and the JSON report, where asked.

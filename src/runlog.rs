@@ -1,30 +1,40 @@
-//! A run's log (`--log FILE.mcap`): every sample of the run in an MCAP file that Foxglove opens,
-//! and that `formation report FILE.mcap` reads back to make the report again.
+//! A run's log (`--log FILE.mcap`) and live view (`--live`): every sample of the run in an MCAP
+//! file that Foxglove opens, and that `formation report FILE.mcap` reads back to make the report
+//! again; the same messages served to Foxglove as the run flies ([`crate::live`]).
 //!
-//! Messages are JSON, each channel with a JSON Schema. Channels (i is the aircraft):
+//! The samples are protobuf: the project's own by `proto/formation.proto`, whose compiled
+//! descriptors each channel carries as its schema, and Foxglove's own for the 3-D view. The two
+//! documents, `/run/info` and `/run/end`, are JSON. Channels (i is the aircraft):
 //!
 //! | topic | schema | what |
 //! |---|---|---|
-//! | `/run/info` | `formation.RunInfo` | once, first: the scenario's text, mode, clock, duration |
+//! | `/run/info` | `formation.RunInfo` (JSON) | once, first: the scenario's text, mode, clock, duration, the log's format |
 //! | `/aircraft/i/state` | `formation.VehicleState` | every state the sim published (200 Hz) |
 //! | `/aircraft/i/actuators` | `formation.ActuatorCommand` | every autopilot command |
 //! | `/aircraft/i/guidance` | `formation.GuidanceCommand` | every MPC command |
 //! | `/aircraft/i/plan` | `formation.PredictedPath` | every plan over the horizon |
 //! | `/mpc/cycles` | `formation.MpcCycle` | every MPC cycle: compute time and QP solves |
 //! | `/loops` | `formation.LoopStats` | every loop heartbeat: deadline accounting |
-//! | `/tf` | `foxglove.FrameTransform` | each aircraft's pose, frame `aircraft_i` in `world` |
+//! | `/tf` | `foxglove.FrameTransform` | 50 Hz: each aircraft's pose, frame `aircraft_i` in `world` |
 //! | `/scene` | `foxglove.SceneUpdate` | 2 Hz: route, obstacles, aircraft, plans in 3-D |
-//! | `/run/end` | `formation.RunEnd` | once, last: what the run's end adds |
+//! | `/run/end` | `formation.RunEnd` (JSON) | once, last: what the run's end adds |
 //!
 //! Frame `world` is east-north-up (x east, y north, z up, metres from the scenario's origin);
 //! each `aircraft_i` frame is forward-left-up. Log times are simulated time (ns).
 //!
 //! The stack's launcher writes as the samples arrive; the in-process run passes the same samples
 //! ([`Recorder`]). A write error does not stop the flight: it is kept and returned at the end.
+//! A log of format 1 (every message JSON, before the live view) still reads back.
 
 use crate::faults::FaultRecord;
+use crate::live::{ChannelSpec, LiveError, LiveServer, LiveWaiter};
+use crate::log_codec::{FORMATION_DESCRIPTORS, LOG_FORMAT, Own, ProtoSchema, encode_foxglove};
 pub use crate::recorder::{NoRecorder, Recorder};
 use crate::recording::{MpcCycle, Recording, Row, RowAssembler};
+use foxglove::messages::{
+    Color, CubePrimitive, CylinderPrimitive, FrameTransform, LinePrimitive, Point3, Pose,
+    Quaternion, SceneEntity, SceneUpdate, Timestamp,
+};
 use hdrhistogram::Histogram;
 use mpc::SolveRecord;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -35,9 +45,10 @@ use shared::samples::{
     ActuatorSample, GuidanceSample, IpcCounts, LoopStatsSample, PredictedPathSample, Stamp,
 };
 use shared::scenario::Scenario;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::BufWriter;
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -79,6 +90,22 @@ pub enum LogError {
         /// Samples that came after it.
         not_written: u64,
     },
+    /// The live view could not start.
+    #[error(transparent)]
+    Live(#[from] LiveError),
+    /// A log of a format newer than this program reads.
+    #[error(
+        "{path}: written by {written_by} in log format {format}; this formation reads formats \
+         1 to {LOG_FORMAT}: read it with a version as new as the one that wrote it"
+    )]
+    NewerFormat {
+        /// The file.
+        path: String,
+        /// Its format.
+        format: u32,
+        /// The program that wrote it.
+        written_by: String,
+    },
     /// The file is MCAP but not a log of this program, or a part of it is missing or bad.
     #[error("{path}: not a formation run log: {detail}")]
     NotALog {
@@ -104,6 +131,17 @@ pub struct RunInfo {
     pub clock: String,
     /// Simulated seconds asked for.
     pub duration_s: f64,
+    /// The log's format ([`LOG_FORMAT`] when this program writes it; 1 in a log from before
+    /// the field).
+    #[serde(default = "format_1")]
+    pub log_format: u32,
+    /// The program and version that wrote the log (empty in a log of format 1).
+    #[serde(default)]
+    pub written_by: String,
+}
+
+fn format_1() -> u32 {
+    1
 }
 
 impl RunInfo {
@@ -178,49 +216,27 @@ struct LoopStatsMessage {
 /// Scene updates per second of simulated time.
 const SCENE_HZ: u64 = 2;
 
+/// Transforms per second of simulated time and aircraft: the 3-D view's frame rate. Every state
+/// is in `/aircraft/i/state`; `/tf` only moves the aircraft in the view (at 200 Hz it was 7 MB
+/// of the default run's 48).
+pub const TF_HZ: u64 = 50;
+
 /// The aircraft body drawn in the scene: the Aerosonde's span, its length about half of it (m).
 const BODY_SIZE_M: (f64, f64, f64) = (1.5, 2.9, 0.3);
 
+/// The log's channels: each one's index in the list [`channel_specs`] makes, which is the order
+/// of their ids in the file and on the live view.
 struct Channels {
-    info: u16,
-    state: Vec<u16>,
-    actuators: Vec<u16>,
-    guidance: Vec<u16>,
-    plan: Vec<u16>,
-    mpc: u16,
-    loops: u16,
-    tf: u16,
-    scene: u16,
-    end: u16,
-}
-
-/// The log's writer: what the writing thread owns.
-struct LogWriter {
-    path: PathBuf,
-    writer: Option<mcap::Writer<BufWriter<File>>>,
-    channels: Channels,
-    sequence: u32,
-    error: Option<String>,
-    scenario: Scenario,
-    messages: u64,
-    /// Log time of the newest message written (ns).
-    last_ns: u64,
-    /// Entries that came after a write error, not written.
-    after_error: u64,
-    next_scene_ns: u64,
-    /// The route's points (ENU, one a second over the run or a lap), for the scene.
-    route_enu: Vec<Value>,
-    /// Each aircraft's latest plan (ENU points), for the scene.
-    plans: Vec<Vec<Value>>,
-}
-
-impl std::fmt::Debug for LogWriter {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RunLog")
-            .field("path", &self.path)
-            .field("messages", &self.messages)
-            .finish()
-    }
+    info: usize,
+    state: Vec<usize>,
+    actuators: Vec<usize>,
+    guidance: Vec<usize>,
+    plan: Vec<usize>,
+    mpc: usize,
+    loops: usize,
+    tf: usize,
+    scene: usize,
+    end: usize,
 }
 
 fn object(title: &str, properties: Value) -> Vec<u8> {
@@ -233,99 +249,248 @@ fn number() -> Value {
     json!({"type": "number"})
 }
 
-fn time_schema() -> Value {
-    json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}})
+/// Every channel of a log of `n` aircraft.
+fn channel_specs(n: usize) -> (Vec<ChannelSpec>, Channels) {
+    let mut specs = Vec::new();
+    let mut add = |topic: String, spec: &dyn Fn(String) -> ChannelSpec| {
+        specs.push(spec(topic));
+        specs.len() - 1
+    };
+    let json_doc = |name: &'static str, properties: Value| {
+        move |topic: String| ChannelSpec {
+            topic,
+            schema_name: name.to_string(),
+            schema_encoding: "jsonschema",
+            schema_data: object(name, properties.clone()),
+            message_encoding: "json",
+        }
+    };
+    let own = |own: Own| {
+        move |topic: String| ChannelSpec {
+            topic,
+            schema_name: own.schema_name().to_string(),
+            schema_encoding: "protobuf",
+            schema_data: FORMATION_DESCRIPTORS.to_vec(),
+            message_encoding: "protobuf",
+        }
+    };
+    fn foxglove_spec<T: foxglove::Encode>(topic: String) -> ChannelSpec {
+        // Every message type of the foxglove crate has its schema.
+        let schema = T::get_schema().unwrap_or_else(|| panic!("{topic}: a schema"));
+        ChannelSpec {
+            topic,
+            schema_name: schema.name,
+            schema_encoding: "protobuf",
+            schema_data: schema.data.into_owned(),
+            message_encoding: "protobuf",
+        }
+    }
+    let info = add(
+        "/run/info".into(),
+        &json_doc(
+            "formation.RunInfo",
+            json!({"scenario_text": {"type": "string"}, "scenario_file": {"type": "string"},
+                   "mode": {"type": "string"}, "architecture": {"type": "string"},
+                   "clock": {"type": "string"}, "duration_s": number(),
+                   "log_format": {"type": "integer"}, "written_by": {"type": "string"}}),
+        ),
+    );
+    let mut per = |what: &str, kind: Own| -> Vec<usize> {
+        (0..n)
+            .map(|i| add(format!("/aircraft/{i}/{what}"), &own(kind)))
+            .collect()
+    };
+    let state = per("state", Own::VehicleState);
+    let actuators = per("actuators", Own::ActuatorCommand);
+    let guidance = per("guidance", Own::GuidanceCommand);
+    let plan = per("plan", Own::PredictedPath);
+    let channels = Channels {
+        info,
+        state,
+        actuators,
+        guidance,
+        plan,
+        mpc: add("/mpc/cycles".into(), &own(Own::MpcCycle)),
+        loops: add("/loops".into(), &own(Own::LoopStats)),
+        tf: add("/tf".into(), &foxglove_spec::<FrameTransform>),
+        scene: add("/scene".into(), &foxglove_spec::<SceneUpdate>),
+        end: add(
+            "/run/end".into(),
+            &json_doc(
+                "formation.RunEnd",
+                json!({"sim_time_s": number(), "interrupted": {"type": "boolean"},
+                       "launcher_ipc": {"type": ["array", "null"]},
+                       "vehicle_period_ns": {"type": "array"},
+                       "faults": {"type": ["array", "null"]},
+                       "fault_tallies": {"type": ["array", "null"]}, "soak": {"type": "boolean"},
+                       "log_dropped": {"type": "integer"},
+                       "resources": {"type": ["array", "null"]}}),
+            ),
+        ),
+    };
+    (specs, channels)
 }
 
-fn vector3_schema() -> Value {
-    json!({"type": "object", "properties": {"x": number(), "y": number(), "z": number()}})
+/// The project's own schemas, found once.
+struct OwnSchemas {
+    state: ProtoSchema,
+    actuator: ProtoSchema,
+    guidance: ProtoSchema,
+    plan: ProtoSchema,
+    mpc: ProtoSchema,
+    loops: ProtoSchema,
 }
 
-fn pose_schema() -> Value {
-    json!({"type": "object", "properties": {
-        "position": vector3_schema(),
-        "orientation": {"type": "object", "properties": {
-            "x": number(), "y": number(), "z": number(), "w": number()}}}})
+impl OwnSchemas {
+    fn new() -> Self {
+        Self {
+            state: ProtoSchema::own(Own::VehicleState),
+            actuator: ProtoSchema::own(Own::ActuatorCommand),
+            guidance: ProtoSchema::own(Own::GuidanceCommand),
+            plan: ProtoSchema::own(Own::PredictedPath),
+            mpc: ProtoSchema::own(Own::MpcCycle),
+            loops: ProtoSchema::own(Own::LoopStats),
+        }
+    }
 }
 
-fn color_schema() -> Value {
-    json!({"type": "object", "properties": {"r": number(), "g": number(), "b": number(), "a": number()}})
+/// The MCAP file a log writes.
+struct LogFile {
+    path: PathBuf,
+    writer: Option<mcap::Writer<BufWriter<File>>>,
+    /// Each channel's id in the file, by its index.
+    ids: Vec<u16>,
+    sequence: u32,
 }
 
-fn stamp_schema() -> Value {
-    json!({"type": "object", "properties": {
-        "seq": {"type": "integer"}, "sim_time_ns": {"type": "integer"},
-        "publish_ns": {"type": "integer"}, "source_seq": {"type": "integer"},
-        "source_publish_ns": {"type": "integer"}, "epoch_ns": {"type": "integer"}}})
+impl LogFile {
+    /// Creates the file with every channel of `specs`.
+    fn create(path: &Path, specs: &[ChannelSpec]) -> Result<Self, LogError> {
+        let name = path.display().to_string();
+        let mcap_err = |e: mcap::McapError| LogError::Mcap {
+            path: name.clone(),
+            detail: e.to_string(),
+        };
+        let file = File::create(path).map_err(|source| LogError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        // Compressed (zstd) in the writing thread: no compression workers beside the stack.
+        let mut w = mcap::WriteOptions::new()
+            .compression_threads(0)
+            .library(written_by())
+            .create(BufWriter::new(file))
+            .map_err(mcap_err)?;
+        let none = BTreeMap::new();
+        let mut schemas: Vec<(String, u16)> = Vec::new();
+        let mut ids = Vec::with_capacity(specs.len());
+        for s in specs {
+            let schema = match schemas.iter().find(|(n, _)| *n == s.schema_name) {
+                Some(&(_, id)) => id,
+                None => {
+                    let id = w
+                        .add_schema(&s.schema_name, s.schema_encoding, &s.schema_data)
+                        .map_err(mcap_err)?;
+                    schemas.push((s.schema_name.clone(), id));
+                    id
+                }
+            };
+            ids.push(
+                w.add_channel(schema, &s.topic, s.message_encoding, &none)
+                    .map_err(mcap_err)?,
+            );
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            writer: Some(w),
+            ids,
+            sequence: 0,
+        })
+    }
+
+    fn write(&mut self, channel: usize, log_time_ns: u64, bytes: &[u8]) -> Result<(), String> {
+        let (Some(w), Some(&id)) = (self.writer.as_mut(), self.ids.get(channel)) else {
+            return Ok(());
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: self.sequence,
+            log_time: log_time_ns,
+            publish_time: log_time_ns,
+        };
+        w.write_to_known_channel(&header, bytes)
+            .map_err(|e| runtime::process::error_line(&e))
+    }
+
+    fn finish(&mut self) -> Result<(), String> {
+        match self.writer.take() {
+            Some(mut w) => w
+                .finish()
+                .map(|_| ())
+                .map_err(|e| runtime::process::error_line(&e)),
+            None => Ok(()),
+        }
+    }
 }
 
-/// foxglove.FrameTransform, as in Foxglove's JSON schemas.
-fn frame_transform_schema() -> Vec<u8> {
-    object(
-        "foxglove.FrameTransform",
-        json!({
-            "timestamp": time_schema(),
-            "parent_frame_id": {"type": "string"},
-            "child_frame_id": {"type": "string"},
-            "translation": vector3_schema(),
-            "rotation": {"type": "object", "properties": {
-                "x": number(), "y": number(), "z": number(), "w": number()}}
-        }),
-    )
+/// What a log's writing thread owns: the encoding of every message, and where they go.
+struct LogWriter {
+    file: Option<LogFile>,
+    live: Option<LiveServer>,
+    channels: Channels,
+    schemas: OwnSchemas,
+    /// The file's first write error (or a message that would not encode).
+    error: Option<String>,
+    /// Messages written to the file (or, without one, handed to the live view).
+    messages: u64,
+    /// Log time of the newest of them (ns).
+    last_ns: u64,
+    /// Entries that came after a write error, not written.
+    after_error: u64,
+    scenario: Scenario,
+    next_scene_ns: u64,
+    /// Each aircraft's next transform (ns).
+    next_tf_ns: Vec<u64>,
+    /// The route's points (ENU, one a second over the run or a lap), for the scene.
+    route_enu: Vec<Point3>,
+    /// Each aircraft's latest plan (ENU points), for the scene.
+    plans: Vec<Vec<Point3>>,
 }
 
-/// foxglove.SceneUpdate, the parts used here (cubes, cylinders, lines), as in Foxglove's JSON
-/// schemas.
-fn scene_update_schema() -> Vec<u8> {
-    let cube = json!({"type": "object", "properties": {
-        "pose": pose_schema(), "size": vector3_schema(), "color": color_schema()}});
-    let cylinder = json!({"type": "object", "properties": {
-        "pose": pose_schema(), "size": vector3_schema(), "bottom_scale": number(),
-        "top_scale": number(), "color": color_schema()}});
-    let line = json!({"type": "object", "properties": {
-        "type": {"type": "integer"}, "pose": pose_schema(), "thickness": number(),
-        "scale_invariant": {"type": "boolean"},
-        "points": {"type": "array", "items": vector3_schema()},
-        "color": color_schema(),
-        "colors": {"type": "array", "items": color_schema()},
-        "indices": {"type": "array", "items": {"type": "integer"}}}});
-    let entity = json!({"type": "object", "properties": {
-        "timestamp": time_schema(), "frame_id": {"type": "string"}, "id": {"type": "string"},
-        "lifetime": time_schema(), "frame_locked": {"type": "boolean"},
-        "metadata": {"type": "array", "items": {"type": "object", "properties": {
-            "key": {"type": "string"}, "value": {"type": "string"}}}},
-        "arrows": {"type": "array"}, "cubes": {"type": "array", "items": cube},
-        "spheres": {"type": "array"}, "cylinders": {"type": "array", "items": cylinder},
-        "lines": {"type": "array", "items": line}, "triangles": {"type": "array"},
-        "texts": {"type": "array"}, "models": {"type": "array"}}});
-    object(
-        "foxglove.SceneUpdate",
-        json!({"deletions": {"type": "array"}, "entities": {"type": "array", "items": entity}}),
-    )
+impl std::fmt::Debug for LogWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LogWriter")
+            .field("path", &self.file.as_ref().map(|f| &f.path))
+            .field("messages", &self.messages)
+            .finish()
+    }
 }
 
-fn vehicle_state_schema() -> Vec<u8> {
-    let v3 = json!({"type": "array", "items": number(), "minItems": 3, "maxItems": 3});
-    object(
-        "formation.VehicleState",
-        json!({
-            "stamp": stamp_schema(), "vehicle": {"type": "integer"},
-            "state": {"type": "object", "properties": {
-                "time_s": number(), "position_ned_m": v3, "velocity_ned_mps": v3,
-                "roll_rad": number(), "pitch_rad": number(), "yaw_rad": number(),
-                "omega_body_rps": v3, "airspeed_mps": number(), "alpha_rad": number(),
-                "beta_rad": number(), "course_rad": number(), "flight_path_rad": number(),
-                "ground_speed_mps": number()}}
-        }),
-    )
+/// Who wrote a log: this program and its version.
+fn written_by() -> String {
+    format!("formation {}", env!("CARGO_PKG_VERSION"))
 }
 
-fn time_of(ns: u64) -> Value {
-    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+fn time_of(ns: u64) -> Timestamp {
+    let sec = u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX);
+    Timestamp::new(sec, (ns % 1_000_000_000) as u32)
 }
 
-fn enu(p_ned: &Vector3<f64>) -> Value {
-    json!({"x": p_ned.y, "y": p_ned.x, "z": -p_ned.z})
+fn enu(p_ned: &Vector3<f64>) -> Point3 {
+    Point3 {
+        x: p_ned.y,
+        y: p_ned.x,
+        z: -p_ned.z,
+    }
+}
+
+fn vector(p: Point3) -> foxglove::messages::Vector3 {
+    foxglove::messages::Vector3 {
+        x: p.x,
+        y: p.y,
+        z: p.z,
+    }
 }
 
 /// The orientation of an aircraft's forward-left-up body frame in the east-north-up world, from
@@ -339,183 +504,85 @@ pub fn orientation_enu(roll_rad: f64, pitch_rad: f64, yaw_rad: f64) -> UnitQuate
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(m))
 }
 
-fn quaternion(q: &UnitQuaternion<f64>) -> Value {
-    json!({"x": q.i, "y": q.j, "z": q.k, "w": q.w})
-}
-
-fn color(i: usize, alpha: f64) -> Value {
+fn color(i: usize, alpha: f64) -> Color {
     // The plots' colours.
     let (r, g, b) = crate::plots::TAB10[i % crate::plots::TAB10.len()];
-    json!({"r": f64::from(r) / 255.0, "g": f64::from(g) / 255.0, "b": f64::from(b) / 255.0, "a": alpha})
-}
-
-fn identity_pose(position: Value) -> Value {
-    json!({"position": position, "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}})
-}
-
-fn entity(ns: u64, frame: &str, id: &str, frame_locked: bool, parts: Value) -> Value {
-    let mut e = json!({
-        "timestamp": time_of(ns), "frame_id": frame, "id": id,
-        "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": frame_locked, "metadata": [],
-        "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [],
-        "triangles": [], "texts": [], "models": []
-    });
-    if let (Some(e), Some(p)) = (e.as_object_mut(), parts.as_object()) {
-        for (k, v) in p {
-            e.insert(k.clone(), v.clone());
-        }
+    Color {
+        r: f64::from(r) / 255.0,
+        g: f64::from(g) / 255.0,
+        b: f64::from(b) / 255.0,
+        a: alpha,
     }
-    e
 }
 
-fn line(points: Vec<Value>, thickness: f64, c: Value) -> Value {
-    json!({
-        "type": 0, "pose": identity_pose(json!({"x": 0.0, "y": 0.0, "z": 0.0})),
-        "thickness": thickness, "scale_invariant": true, "points": points, "color": c,
-        "colors": [], "indices": []
-    })
+fn identity_pose(position: Point3) -> Pose {
+    Pose {
+        position: Some(vector(position)),
+        orientation: Some(Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }),
+    }
+}
+
+fn origin() -> Point3 {
+    Point3 {
+        x: 0.0,
+        y: 0.0,
+        z: 0.0,
+    }
+}
+
+fn entity(ns: u64, frame: &str, id: &str, frame_locked: bool) -> SceneEntity {
+    SceneEntity {
+        timestamp: Some(time_of(ns)),
+        frame_id: frame.to_string(),
+        id: id.to_string(),
+        lifetime: Some(foxglove::messages::Duration::new(0, 0)),
+        frame_locked,
+        ..SceneEntity::default()
+    }
+}
+
+fn line(points: Vec<Point3>, thickness: f64, c: Color) -> LinePrimitive {
+    LinePrimitive {
+        r#type: foxglove::messages::line_primitive::Type::LineStrip as i32,
+        pose: Some(identity_pose(origin())),
+        thickness,
+        scale_invariant: true,
+        points,
+        color: Some(c),
+        ..LinePrimitive::default()
+    }
 }
 
 impl LogWriter {
-    /// Creates the log at `path` and writes `/run/info`.
-    fn create(path: &Path, scenario: &Scenario, info: &RunInfo) -> Result<Self, LogError> {
-        let name = path.display().to_string();
-        let mcap_err = |e: mcap::McapError| LogError::Mcap {
-            path: name.clone(),
-            detail: e.to_string(),
-        };
-        let file = File::create(path).map_err(|source| LogError::Io {
-            path: name.clone(),
-            source,
-        })?;
-        // Compressed (zstd) in the writing thread: no compression workers beside the stack.
-        let mut w = mcap::WriteOptions::new()
-            .compression_threads(0)
-            .create(BufWriter::new(file))
-            .map_err(mcap_err)?;
-        let none = BTreeMap::new();
-        let channel = |w: &mut mcap::Writer<BufWriter<File>>,
-                       schema: u16,
-                       topic: &str|
-         -> Result<u16, LogError> {
-            w.add_channel(schema, topic, "json", &none)
-                .map_err(mcap_err)
-        };
-        let schema = |w: &mut mcap::Writer<BufWriter<File>>,
-                      name: &str,
-                      data: Vec<u8>|
-         -> Result<u16, LogError> {
-            w.add_schema(name, "jsonschema", &data).map_err(mcap_err)
-        };
-        let s_info = schema(
-            &mut w,
-            "formation.RunInfo",
-            object(
-                "formation.RunInfo",
-                json!({"scenario_text": {"type": "string"}, "scenario_file": {"type": "string"},
-                       "mode": {"type": "string"}, "architecture": {"type": "string"},
-                       "clock": {"type": "string"}, "duration_s": number()}),
-            ),
-        )?;
-        let s_state = schema(&mut w, "formation.VehicleState", vehicle_state_schema())?;
-        let s_act = schema(
-            &mut w,
-            "formation.ActuatorCommand",
-            object(
-                "formation.ActuatorCommand",
-                json!({"stamp": stamp_schema(), "vehicle": {"type": "integer"},
-                       "elevator_rad": number(), "aileron_rad": number(),
-                       "rudder_rad": number(), "throttle": number()}),
-            ),
-        )?;
-        let s_guid = schema(
-            &mut w,
-            "formation.GuidanceCommand",
-            object(
-                "formation.GuidanceCommand",
-                json!({"stamp": stamp_schema(), "vehicle": {"type": "integer"},
-                       "effective_s": number(), "airspeed_mps": number(),
-                       "course_rad": number(), "altitude_m": number(),
-                       "climb_rate_mps": {"type": ["number", "null"]},
-                       "roll_feedforward_rad": {"type": ["number", "null"]}}),
-            ),
-        )?;
-        let s_plan = schema(
-            &mut w,
-            "formation.PredictedPath",
-            object(
-                "formation.PredictedPath",
-                json!({"stamp": stamp_schema(), "vehicle": {"type": "integer"},
-                       "start_time_s": number(), "step_s": number(),
-                       "positions_ned_m": {"type": "array", "items": {"type": "array", "items": number()}}}),
-            ),
-        )?;
-        let s_mpc = schema(
-            &mut w,
-            "formation.MpcCycle",
-            object(
-                "formation.MpcCycle",
-                json!({"time_s": number(), "compute_s": number(),
-                       "solves": {"type": "array", "items": {"type": "object", "properties": {
-                           "solved": {"type": "boolean"}, "iterations": {"type": "integer"},
-                           "max_slack_m": number(), "solver_time_s": number()}}}}),
-            ),
-        )?;
-        let s_loops = schema(
-            &mut w,
-            "formation.LoopStats",
-            object(
-                "formation.LoopStats",
-                json!({"process": {"type": "string"}, "stats": {"type": "object"}}),
-            ),
-        )?;
-        let s_tf = schema(&mut w, "foxglove.FrameTransform", frame_transform_schema())?;
-        let s_scene = schema(&mut w, "foxglove.SceneUpdate", scene_update_schema())?;
-        let s_end = schema(
-            &mut w,
-            "formation.RunEnd",
-            object(
-                "formation.RunEnd",
-                json!({"sim_time_s": number(), "interrupted": {"type": "boolean"},
-                       "launcher_ipc": {"type": ["array", "null"]},
-                       "vehicle_period_ns": {"type": "array"},
-                       "faults": {"type": ["array", "null"]}, "soak": {"type": "boolean"},
-                       "log_dropped": {"type": "integer"},
-                       "resources": {"type": ["array", "null"]}}),
-            ),
-        )?;
+    /// Creates the log's file (if any) and live view (if any) and writes `/run/info`.
+    fn create(targets: &LogTargets, scenario: &Scenario, info: &RunInfo) -> Result<Self, LogError> {
         let n = scenario.vehicles.len();
-        let per = |w: &mut mcap::Writer<BufWriter<File>>,
-                   schema: u16,
-                   what: &str|
-         -> Result<Vec<u16>, LogError> {
-            (0..n)
-                .map(|i| channel(w, schema, &format!("/aircraft/{i}/{what}")))
-                .collect()
+        let (specs, channels) = channel_specs(n);
+        let file = match &targets.file {
+            Some(path) => Some(LogFile::create(path, &specs)?),
+            None => None,
         };
-        let channels = Channels {
-            info: channel(&mut w, s_info, "/run/info")?,
-            state: per(&mut w, s_state, "state")?,
-            actuators: per(&mut w, s_act, "actuators")?,
-            guidance: per(&mut w, s_guid, "guidance")?,
-            plan: per(&mut w, s_plan, "plan")?,
-            mpc: channel(&mut w, s_mpc, "/mpc/cycles")?,
-            loops: channel(&mut w, s_loops, "/loops")?,
-            tf: channel(&mut w, s_tf, "/tf")?,
-            scene: channel(&mut w, s_scene, "/scene")?,
-            end: channel(&mut w, s_end, "/run/end")?,
+        let live = match targets.live {
+            Some(addr) => Some(LiveServer::start(addr, &specs)?),
+            None => None,
         };
         let mut log = Self {
-            path: path.to_path_buf(),
-            writer: Some(w),
+            file,
+            live,
             channels,
-            sequence: 0,
+            schemas: OwnSchemas::new(),
             error: None,
-            scenario: scenario.clone(),
             messages: 0,
             last_ns: 0,
             after_error: 0,
+            scenario: scenario.clone(),
             next_scene_ns: 0,
+            next_tf_ns: vec![0; n],
             route_enu: {
                 let end = scenario.route.lap_duration_s().max(scenario.duration_s);
                 (0..=end.ceil() as usize)
@@ -524,127 +591,163 @@ impl LogWriter {
             },
             plans: vec![Vec::new(); n],
         };
+        let info = RunInfo {
+            log_format: LOG_FORMAT,
+            written_by: written_by(),
+            ..info.clone()
+        };
         let info_channel = log.channels.info;
-        log.write(info_channel, 0, &json!(info));
+        log.put(info_channel, 0, json!(info).to_string().as_bytes());
         match log.error.take() {
-            Some(detail) => Err(LogError::Mcap { path: name, detail }),
+            Some(detail) => Err(LogError::Mcap {
+                path: targets.file_name(),
+                detail,
+            }),
             None => Ok(log),
         }
     }
 
-    fn write(&mut self, channel: u16, log_time_ns: u64, value: &Value) {
+    /// Hands a message to the live view and writes it to the file.
+    fn put(&mut self, channel: usize, log_time_ns: u64, bytes: &[u8]) {
+        if let Some(live) = self.live.as_mut() {
+            live.publish(channel, log_time_ns, bytes);
+        }
         if self.error.is_some() {
             return;
         }
-        let Some(w) = self.writer.as_mut() else {
+        if let Some(file) = self.file.as_mut()
+            && let Err(e) = file.write(channel, log_time_ns, bytes)
+        {
+            self.error = Some(e);
             return;
-        };
-        self.sequence = self.sequence.wrapping_add(1);
-        let header = mcap::records::MessageHeader {
-            channel_id: channel,
-            sequence: self.sequence,
-            log_time: log_time_ns,
-            publish_time: log_time_ns,
-        };
-        match w.write_to_known_channel(&header, value.to_string().as_bytes()) {
-            Ok(()) => {
-                self.messages += 1;
-                self.last_ns = self.last_ns.max(log_time_ns);
+        }
+        self.messages += 1;
+        self.last_ns = self.last_ns.max(log_time_ns);
+    }
+
+    /// Encodes one of the project's own messages with `schema` and puts it.
+    fn put_own(
+        &mut self,
+        which: fn(&OwnSchemas) -> &ProtoSchema,
+        channel: usize,
+        ns: u64,
+        value: &Value,
+    ) {
+        match which(&self.schemas).encode(value) {
+            Ok(bytes) => self.put(channel, ns, &bytes),
+            // A message of this program that its own schema refuses: the log ends, saying so.
+            Err(e) => {
+                if self.error.is_none() {
+                    self.error = Some(e.to_string());
+                }
             }
-            Err(e) => self.error = Some(runtime::process::error_line(&e)),
         }
     }
 
     fn scene(&mut self, ns: u64) {
         let t = ns as f64 * 1e-9;
         let mut entities = Vec::new();
-        entities.push(entity(
-            ns,
-            "world",
-            "route",
-            false,
-            json!({"lines": [line(self.route_enu.clone(), 2.0, json!({"r": 0.2, "g": 0.2, "b": 0.2, "a": 0.8}))]}),
-        ));
+        let grey = Color {
+            r: 0.2,
+            g: 0.2,
+            b: 0.2,
+            a: 0.8,
+        };
+        entities.push(SceneEntity {
+            lines: vec![line(self.route_enu.clone(), 2.0, grey)],
+            ..entity(ns, "world", "route", false)
+        });
         for (k, o) in self.scenario.obstacles.iter().enumerate() {
             let c = o.center_at(t);
             let top = o
                 .top_altitude_m
                 .unwrap_or(self.scenario.mpc.bounds.altitude_max_m + 50.0);
             let d = 2.0 * o.radius_m;
-            entities.push(entity(
-                ns,
-                "world",
-                &format!("obstacle_{k}"),
-                false,
-                json!({"cylinders": [{
-                    "pose": identity_pose(json!({"x": c.y, "y": c.x, "z": 0.5 * top})),
-                    "size": {"x": d, "y": d, "z": top}, "bottom_scale": 1.0, "top_scale": 1.0,
-                    "color": {"r": 0.5, "g": 0.5, "b": 0.5, "a": 0.6}}]}),
-            ));
+            entities.push(SceneEntity {
+                cylinders: vec![CylinderPrimitive {
+                    pose: Some(identity_pose(Point3 {
+                        x: c.y,
+                        y: c.x,
+                        z: 0.5 * top,
+                    })),
+                    size: Some(foxglove::messages::Vector3 { x: d, y: d, z: top }),
+                    bottom_scale: 1.0,
+                    top_scale: 1.0,
+                    color: Some(Color {
+                        r: 0.5,
+                        g: 0.5,
+                        b: 0.5,
+                        a: 0.6,
+                    }),
+                }],
+                ..entity(ns, "world", &format!("obstacle_{k}"), false)
+            });
         }
         for (i, plan) in self.plans.iter().enumerate() {
             let (x, y, z) = BODY_SIZE_M;
-            entities.push(entity(
-                ns,
-                &format!("aircraft_{i}"),
-                &format!("aircraft_{i}"),
-                true,
-                json!({"cubes": [{
-                    "pose": identity_pose(json!({"x": 0.0, "y": 0.0, "z": 0.0})),
-                    "size": {"x": x, "y": y, "z": z}, "color": color(i, 1.0)}]}),
-            ));
+            let frame = format!("aircraft_{i}");
+            entities.push(SceneEntity {
+                cubes: vec![CubePrimitive {
+                    pose: Some(identity_pose(origin())),
+                    size: Some(foxglove::messages::Vector3 { x, y, z }),
+                    color: Some(color(i, 1.0)),
+                }],
+                ..entity(ns, &frame, &frame, true)
+            });
             if !plan.is_empty() {
-                entities.push(entity(
-                    ns,
-                    "world",
-                    &format!("plan_{i}"),
-                    false,
-                    json!({"lines": [line(plan.clone(), 1.5, color(i, 0.7))]}),
-                ));
+                entities.push(SceneEntity {
+                    lines: vec![line(plan.clone(), 1.5, color(i, 0.7))],
+                    ..entity(ns, "world", &format!("plan_{i}"), false)
+                });
             }
         }
         let scene = self.channels.scene;
-        self.write(scene, ns, &json!({"deletions": [], "entities": entities}));
+        let bytes = encode_foxglove(&SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        });
+        self.put(scene, ns, &bytes);
     }
 
     /// An MPC cycle.
     fn mpc_cycle(&mut self, c: &MpcCycle) {
-        let channel = self.channels.mpc;
-        {
-            let m = MpcCycleMessage {
-                time_s: c.time_s,
-                compute_s: c.compute_s,
-                solves: c
-                    .solves
-                    .iter()
-                    .map(|s| SolveMessage {
-                        solved: s.solved,
-                        iterations: s.iterations,
-                        max_slack_m: s.max_slack_m,
-                        solver_time_s: s.solver_time_s,
-                    })
-                    .collect(),
-            };
-            self.write(
-                channel,
-                shared::SimTime::from_secs(c.time_s).nanos(),
-                &json!(m),
-            );
-        }
+        let m = MpcCycleMessage {
+            time_s: c.time_s,
+            compute_s: c.compute_s,
+            solves: c
+                .solves
+                .iter()
+                .map(|s| SolveMessage {
+                    solved: s.solved,
+                    iterations: s.iterations,
+                    max_slack_m: s.max_slack_m,
+                    solver_time_s: s.solver_time_s,
+                })
+                .collect(),
+        };
+        let ns = shared::SimTime::from_secs(c.time_s).nanos();
+        self.put_own(|s| &s.mpc, self.channels.mpc, ns, &json!(m));
     }
 
-    /// Writes `/run/end` and closes the file; returns the messages written, or how far the log
-    /// got before its first write error.
+    /// Writes `/run/end` and closes the file and the live view; returns the messages written,
+    /// or how far the log got before its first write error.
     fn finish(mut self, end: &RunEnd) -> Result<u64, LogError> {
         let ns = shared::SimTime::from_secs(end.sim_time_s).nanos();
         let channel = self.channels.end;
-        self.write(channel, ns, &json!(end));
-        let name = self.path.display().to_string();
+        self.put(channel, ns, json!(end).to_string().as_bytes());
+        if let Some(live) = self.live.take() {
+            live.stop();
+        }
+        let name = self
+            .file
+            .as_ref()
+            .map(|f| f.path.display().to_string())
+            .unwrap_or_default();
         if self.error.is_none()
-            && let Some(mut w) = self.writer.take()
-            && let Err(e) = w.finish()
+            && let Some(file) = self.file.as_mut()
+            && let Err(e) = file.finish()
         {
-            self.error = Some(runtime::process::error_line(&e));
+            self.error = Some(e);
         }
         match self.error.take() {
             None => Ok(self.messages),
@@ -657,9 +760,7 @@ impl LogWriter {
             }),
         }
     }
-}
 
-impl LogWriter {
     fn state(&mut self, sample: &shared::samples::VehicleStateSample) {
         let i = sample.vehicle as usize;
         let Some(&channel) = self.channels.state.get(i) else {
@@ -672,23 +773,38 @@ impl LogWriter {
             vehicle: sample.vehicle,
             state,
         };
-        self.write(channel, ns, &json!(message));
-        let q = orientation_enu(state.roll_rad, state.pitch_rad, state.yaw_rad);
-        let tf = self.channels.tf;
-        self.write(
-            tf,
-            ns,
-            &json!({
-                "timestamp": time_of(ns), "parent_frame_id": "world",
-                "child_frame_id": format!("aircraft_{i}"),
-                "translation": enu(&state.position_ned_m), "rotation": quaternion(&q)
-            }),
-        );
+        self.put_own(|s| &s.state, channel, ns, &json!(message));
+        if let Some(next) = self.next_tf_ns.get_mut(i)
+            && ns >= *next
+        {
+            let period = 1_000_000_000 / TF_HZ;
+            *next = ns - ns % period + period;
+            self.transform(i, ns, &state);
+        }
         // The scene once every aircraft's state of the tick is in (the last aircraft's).
         if i + 1 == self.plans.len() && ns >= self.next_scene_ns {
             self.next_scene_ns = ns + 1_000_000_000 / SCENE_HZ;
             self.scene(ns);
         }
+    }
+
+    /// Aircraft `i`'s pose in the world at `ns`, on `/tf`.
+    fn transform(&mut self, i: usize, ns: u64, state: &VehicleState) {
+        let q = orientation_enu(state.roll_rad, state.pitch_rad, state.yaw_rad);
+        let tf = FrameTransform {
+            timestamp: Some(time_of(ns)),
+            parent_frame_id: "world".into(),
+            child_frame_id: format!("aircraft_{i}"),
+            translation: Some(vector(enu(&state.position_ned_m))),
+            rotation: Some(Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            }),
+        };
+        let tf_channel = self.channels.tf;
+        self.put(tf_channel, ns, &encode_foxglove(&tf));
     }
 
     fn actuator(&mut self, sample: &ActuatorSample) {
@@ -701,7 +817,12 @@ impl LogWriter {
             "elevator_rad": c.elevator_rad, "aileron_rad": c.aileron_rad,
             "rudder_rad": c.rudder_rad, "throttle": c.throttle
         });
-        self.write(channel, sample.stamp.sim_time.nanos(), &value);
+        self.put_own(
+            |s| &s.actuator,
+            channel,
+            sample.stamp.sim_time.nanos(),
+            &value,
+        );
     }
 
     fn guidance(&mut self, sample: &GuidanceSample) {
@@ -716,7 +837,12 @@ impl LogWriter {
             "altitude_m": c.altitude_m, "climb_rate_mps": c.climb_rate_mps,
             "roll_feedforward_rad": c.roll_feedforward_rad
         });
-        self.write(channel, sample.stamp.sim_time.nanos(), &value);
+        self.put_own(
+            |s| &s.guidance,
+            channel,
+            sample.stamp.sim_time.nanos(),
+            &value,
+        );
     }
 
     fn path(&mut self, sample: &PredictedPathSample) {
@@ -736,18 +862,19 @@ impl LogWriter {
         let value = json!({
             "stamp": sample.stamp, "vehicle": sample.vehicle,
             "start_time_s": sample.start_time_s, "step_s": sample.step_s,
-            "positions_ned_m": points
+            "positions_ned_m": points.iter().map(|p| json!({
+                "north_m": p[0], "east_m": p[1], "down_m": p[2]})).collect::<Vec<_>>()
         });
-        self.write(channel, sample.stamp.sim_time.nanos(), &value);
+        self.put_own(|s| &s.plan, channel, sample.stamp.sim_time.nanos(), &value);
     }
 
     fn loop_stats(&mut self, process: &str, sample: &LoopStatsSample) {
-        let channel = self.channels.loops;
         let message = LoopStatsMessage {
             process: process.to_string(),
             stats: *sample,
         };
-        self.write(channel, sample.stamp.sim_time.nanos(), &json!(message));
+        let ns = sample.stamp.sim_time.nanos();
+        self.put_own(|s| &s.loops, self.channels.loops, ns, &json!(message));
     }
 }
 
@@ -784,35 +911,62 @@ pub struct LogWritten {
     pub dropped: u64,
 }
 
+/// Where a run's samples go: a log file, a live view, or both.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LogTargets {
+    /// The MCAP file (`--log`).
+    pub file: Option<PathBuf>,
+    /// The live view's address (`--live`).
+    pub live: Option<SocketAddr>,
+}
+
+impl LogTargets {
+    /// Neither a file nor a live view: nothing to record.
+    pub fn is_empty(&self) -> bool {
+        self.file.is_none() && self.live.is_none()
+    }
+
+    fn file_name(&self) -> String {
+        self.file
+            .as_ref()
+            .map_or_else(|| "live view".to_string(), |p| p.display().to_string())
+    }
+}
+
 /// The log of a run being flown. Samples go through a bounded queue to a writing thread in
-/// SCHED_IDLE, which encodes, compresses and writes them only when no loop of the stack wants
-/// the CPU. The queue's bound is the log's whole memory: when it is full the sample is dropped
-/// and counted, or the run waits, as [`WhenFull`] says. A write error (a full disk) ends the
-/// log at its last whole chunk; the run goes on, and [`RunLog::finish`] says how far it got.
+/// SCHED_IDLE, which encodes each once, hands it to the live view and compresses and writes it
+/// to the file, only when no loop of the stack wants the CPU. The queue's bound is the log's
+/// whole memory: when it is full the sample is dropped and counted, or the run waits, as
+/// [`WhenFull`] says. A write error (a full disk) ends the log at its last whole chunk; the run
+/// and the live view go on, and [`RunLog::finish`] says how far the file got.
 pub struct RunLog {
-    path: PathBuf,
+    name: String,
     to_writer: Option<std::sync::mpsc::SyncSender<Entry>>,
     when_full: WhenFull,
     dropped: u64,
+    /// The live view's address and its first subscription, if it has one.
+    live: Option<(SocketAddr, LiveWaiter)>,
     /// The writing thread, which hands the writer back when the channel closes.
     writing: Option<std::thread::JoinHandle<LogWriter>>,
 }
 
 impl std::fmt::Debug for RunLog {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RunLog").field("path", &self.path).finish()
+        f.debug_struct("RunLog").field("name", &self.name).finish()
     }
 }
 
 impl RunLog {
-    /// Creates the log at `path`, writes `/run/info` and starts the writing thread.
+    /// Creates the log's file and live view (as `targets` has them), writes `/run/info` and
+    /// starts the writing thread.
     pub fn create(
-        path: &Path,
+        targets: &LogTargets,
         scenario: &Scenario,
         info: &RunInfo,
         when_full: WhenFull,
     ) -> Result<Self, LogError> {
-        let mut writer = LogWriter::create(path, scenario, info)?;
+        let mut writer = LogWriter::create(targets, scenario, info)?;
+        let live = writer.live.as_ref().map(|l| (l.addr(), l.waiter()));
         let (to_writer, entries) = std::sync::mpsc::sync_channel::<Entry>(LOG_QUEUE_ENTRIES);
         let writing = std::thread::Builder::new()
             .name("run log".into())
@@ -820,10 +974,10 @@ impl RunLog {
                 // Refused, the thread writes at normal priority: nothing to report.
                 let _ = runtime::process::set_scheduler(runtime::process::Policy::Idle);
                 for entry in entries {
-                    // After a write error the queue is still emptied: a waiting run goes on.
+                    // After a write error the queue is still emptied (a waiting run goes on)
+                    // and the live view still served; the file takes nothing more.
                     if writer.error.is_some() {
                         writer.after_error += 1;
-                        continue;
                     }
                     match entry {
                         Entry::State(s) => writer.state(&s),
@@ -837,16 +991,30 @@ impl RunLog {
                 writer
             })
             .map_err(|source| LogError::Io {
-                path: path.display().to_string(),
+                path: targets.file_name(),
                 source,
             })?;
         Ok(Self {
-            path: path.to_path_buf(),
+            name: targets.file_name(),
             to_writer: Some(to_writer),
             when_full,
             dropped: 0,
+            live,
             writing: Some(writing),
         })
+    }
+
+    /// The live view's address, if the log has one.
+    pub fn live_addr(&self) -> Option<SocketAddr> {
+        self.live.as_ref().map(|(a, _)| *a)
+    }
+
+    /// Blocks until a client has subscribed to a channel of the live view (at once without
+    /// one).
+    pub fn wait_for_live_client(&self) {
+        if let Some((_, waiter)) = &self.live {
+            waiter.wait();
+        }
     }
 
     fn send(&mut self, entry: Entry) {
@@ -880,7 +1048,7 @@ impl RunLog {
             .map(std::thread::JoinHandle::join)
             .and_then(Result::ok)
             .ok_or_else(|| LogError::Mcap {
-                path: self.path.display().to_string(),
+                path: self.name.clone(),
                 detail: "the writing thread failed".into(),
             })?;
         let end = RunEnd {
@@ -1004,6 +1172,7 @@ pub fn read_visiting(
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut messages = 0u64;
     let mut cut = None;
+    let mut decoders: HashMap<u16, ProtoSchema> = HashMap::new();
     for message in stream {
         let message = match message {
             Ok(m) => m,
@@ -1022,15 +1191,21 @@ pub fn read_visiting(
         messages += 1;
         let topic = message.channel.topic.as_str();
         *counts.entry(topic.to_string()).or_default() += 1;
-        let parse = |what: &str| {
-            let text =
-                std::str::from_utf8(&message.data).map_err(|e| bad(format!("{topic}: {e}")))?;
-            serde_json::from_str::<Value>(text).map_err(|e| bad(format!("{what} on {topic}: {e}")))
+        let mut parse = |what: &str| {
+            message_value(&message, &mut decoders)
+                .map_err(|e| bad(format!("{what} on {topic}: {e}")))
         };
         match topic {
             "/run/info" => {
                 let i: RunInfo = serde_json::from_value(parse("run info")?)
                     .map_err(|e| bad(format!("/run/info: {e}")))?;
+                if i.log_format > LOG_FORMAT {
+                    return Err(LogError::NewerFormat {
+                        path: name.clone(),
+                        format: i.log_format,
+                        written_by: i.written_by,
+                    });
+                }
                 let scenario = i
                     .scenario()
                     .map_err(|e| bad(format!("its scenario: {e}")))?;
@@ -1165,6 +1340,36 @@ pub fn read_visiting(
     })
 }
 
+/// A message's value as JSON: a JSON message as it is, a protobuf one decoded by its channel's
+/// schema (the decoder made once per schema).
+fn message_value(
+    message: &mcap::Message<'_>,
+    decoders: &mut HashMap<u16, ProtoSchema>,
+) -> Result<Value, String> {
+    match message.channel.message_encoding.as_str() {
+        "json" => {
+            let text = std::str::from_utf8(&message.data).map_err(|e| e.to_string())?;
+            serde_json::from_str::<Value>(text).map_err(|e| e.to_string())
+        }
+        "protobuf" => {
+            let schema = message
+                .channel
+                .schema
+                .as_ref()
+                .ok_or("a protobuf channel without a schema")?;
+            let decoder = match decoders.entry(schema.id) {
+                std::collections::hash_map::Entry::Occupied(d) => d.into_mut(),
+                std::collections::hash_map::Entry::Vacant(v) => v.insert(
+                    ProtoSchema::from_descriptors(&schema.name, &schema.data)
+                        .map_err(|e| e.to_string())?,
+                ),
+            };
+            decoder.decode(&message.data).map_err(|e| e.to_string())
+        }
+        other => Err(format!("message encoding {other:?}, not json or protobuf")),
+    }
+}
+
 /// The (value, count) pairs of a histogram: how `/run/end` carries one.
 pub fn histogram_pairs(h: &Histogram<u64>) -> Vec<(u64, u64)> {
     h.iter_recorded()
@@ -1188,9 +1393,15 @@ mod tests {
             architecture: scenario.formation.architecture,
             clock: "realtime".into(),
             duration_s: 1.0,
+            log_format: LOG_FORMAT,
+            written_by: String::new(),
         };
         let path = std::env::temp_dir().join(format!("{name}-{}.mcap", std::process::id()));
-        let mut log = RunLog::create(&path, &scenario, &info, when_full).unwrap();
+        let targets = LogTargets {
+            file: Some(path.clone()),
+            live: None,
+        };
+        let mut log = RunLog::create(&targets, &scenario, &info, when_full).unwrap();
         let fleet = plant::Fleet::start(&scenario).unwrap();
         for k in 0..ticks {
             let stamp =

@@ -13,15 +13,18 @@ fn scratch(name: &str) -> PathBuf {
 
 mod common;
 use common::formation_ok as formation;
+use formation::log_codec::ProtoSchema;
 
-/// Per topic: (schema name, schema encoding, message encoding, messages), every message's data
-/// checked to be a JSON object; and the messages of `keep` topics.
+/// Per topic: (schema name, schema encoding, message encoding, messages), every message
+/// decoded by the schema its channel carries (a JSON document checked to be an object); and
+/// the messages of `keep` topics, as JSON.
 type Topics = BTreeMap<String, (String, String, String, u64)>;
 
 fn read(path: &Path, keep: &[&str]) -> (Topics, BTreeMap<String, Vec<serde_json::Value>>) {
     let bytes = std::fs::read(path).unwrap();
     let mut topics: Topics = BTreeMap::new();
     let mut kept: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
+    let mut decoders: BTreeMap<u16, ProtoSchema> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
         let schema = m
@@ -36,15 +39,27 @@ fn read(path: &Path, keep: &[&str]) -> (Topics, BTreeMap<String, Vec<serde_json:
             0,
         ));
         entry.3 += 1;
-        let value: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let value: serde_json::Value = match schema.encoding.as_str() {
+            "jsonschema" => {
+                // The schema itself is a JSON Schema of an object, titled with its name.
+                let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+                assert_eq!(s["title"], schema.name.as_str());
+                assert_eq!(s["type"], "object");
+                serde_json::from_slice(&m.data).unwrap()
+            }
+            "protobuf" => decoders
+                .entry(schema.id)
+                .or_insert_with(|| {
+                    ProtoSchema::from_descriptors(&schema.name, &schema.data).unwrap()
+                })
+                .decode(&m.data)
+                .unwrap(),
+            other => panic!("{}: schema encoding {other}", m.channel.topic),
+        };
         assert!(value.is_object(), "{}", m.channel.topic);
         if keep.contains(&m.channel.topic.as_str()) {
             kept.entry(m.channel.topic.clone()).or_default().push(value);
         }
-        // The schema itself is a JSON Schema of an object, titled with its name.
-        let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
-        assert_eq!(s["title"], schema.name.as_str());
-        assert_eq!(s["type"], "object");
     }
     (topics, kept)
 }
@@ -93,22 +108,50 @@ fn an_in_process_log_holds_every_sample_with_foxglove_schemas_and_makes_the_same
         assert_eq!(count(&topics, &format!("/aircraft/{i}/guidance")), 200);
         assert_eq!(count(&topics, &format!("/aircraft/{i}/plan")), 200);
     }
-    assert_eq!(count(&topics, "/tf"), 3 * 4000);
+    // The 3-D view's transforms at 50 Hz.
+    assert_eq!(count(&topics, "/tf"), 3 * 1000);
     assert_eq!(count(&topics, "/mpc/cycles"), 200);
     assert_eq!(count(&topics, "/scene"), 40);
     assert_eq!(count(&topics, "/run/info"), 1);
     assert_eq!(count(&topics, "/run/end"), 1);
-    // The schemas Foxglove draws in 3-D, as JSON Schema with JSON messages.
-    for (topic, schema) in [
-        ("/tf", "foxglove.FrameTransform"),
-        ("/scene", "foxglove.SceneUpdate"),
-        ("/aircraft/0/state", "formation.VehicleState"),
+    // Foxglove's own schemas for the 3-D view and the project's, all protobuf; the two
+    // documents JSON.
+    for (topic, schema, encoding) in [
+        ("/tf", "foxglove.FrameTransform", "protobuf"),
+        ("/scene", "foxglove.SceneUpdate", "protobuf"),
+        ("/aircraft/0/state", "formation.VehicleState", "protobuf"),
+        ("/aircraft/2/plan", "formation.PredictedPath", "protobuf"),
+        ("/mpc/cycles", "formation.MpcCycle", "protobuf"),
+        ("/run/info", "formation.RunInfo", "json"),
+        ("/run/end", "formation.RunEnd", "json"),
     ] {
         let t = &topics[topic];
+        let schema_encoding = if encoding == "json" {
+            "jsonschema"
+        } else {
+            encoding
+        };
         assert_eq!(
             (t.0.as_str(), t.1.as_str(), t.2.as_str()),
-            (schema, "jsonschema", "json")
+            (schema, schema_encoding, encoding),
+            "{topic}"
         );
+    }
+    // The schemas of Foxglove's messages are the foxglove crate's.
+    let bytes = std::fs::read(&log).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    for (name, expected) in [
+        (
+            "foxglove.FrameTransform",
+            <foxglove::messages::FrameTransform as foxglove::Encode>::get_schema(),
+        ),
+        (
+            "foxglove.SceneUpdate",
+            <foxglove::messages::SceneUpdate as foxglove::Encode>::get_schema(),
+        ),
+    ] {
+        let s = summary.schemas.values().find(|s| s.name == name).unwrap();
+        assert_eq!(s.data, expected.unwrap().data, "{name}");
     }
     // A transform places aircraft_i in the east-north-up world: aircraft 0 starts at the origin,
     // 100 m up, heading north (forward along +y: a yaw of +90 deg about z, w = cos 45 deg).
@@ -245,4 +288,60 @@ fn a_log_that_is_not_one_exits_2_with_one_line() {
         .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--log"));
+}
+
+#[test]
+fn a_log_of_format_1_still_makes_its_report() {
+    // Written by the version before protobuf (every message JSON): a 0.5 s in-process run of
+    // `obstacles`, with the report that run made.
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let log = scratch("format1.mcap");
+    std::fs::copy(fixtures.join("format1-obstacles-0.5s.mcap"), &log).unwrap();
+    let mut expected = json_of(&fixtures.join("format1-obstacles-0.5s.json"));
+    // The report names the file it was made from.
+    expected["log"]["path"] = log.to_str().unwrap().into();
+    assert_eq!(report_again(&log, "format1-again.json"), expected);
+}
+
+#[test]
+fn a_log_of_a_newer_format_is_refused_with_one_line_naming_its_writer() {
+    let path = scratch("format99.mcap");
+    {
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+        let schema = w
+            .add_schema("formation.RunInfo", "jsonschema", br#"{"type":"object"}"#)
+            .unwrap();
+        let channel = w
+            .add_channel(schema, "/run/info", "json", &BTreeMap::new())
+            .unwrap();
+        let (text, file) = formation::scenario_files::load_text("triangle").unwrap();
+        let info = serde_json::json!({
+            "scenario_text": text, "scenario_file": file, "mode": "centralized",
+            "architecture": "leader_follower", "clock": "inprocess", "duration_s": 1.0,
+            "log_format": 99, "written_by": "formation 9.9.9"
+        });
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 1,
+            log_time: 0,
+            publish_time: 0,
+        };
+        w.write_to_known_channel(&header, info.to_string().as_bytes())
+            .unwrap();
+        w.finish().unwrap();
+    }
+    let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(["report", path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(
+        err.contains("formation 9.9.9") && err.contains("log format 99"),
+        "{err}"
+    );
 }
