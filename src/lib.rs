@@ -27,4 +27,6 @@ pub mod soak;
 pub mod stack;
 pub mod step_response;
 pub mod sweep;
+pub mod top;
+pub mod top_screen;
 pub mod trim_report;

@@ -195,6 +195,16 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         plot: Option<std::path::PathBuf>,
     },
+    /// Watch a running stack: every process's deadline accounting, misses, late inputs,
+    /// latencies and fail-safe, and the samples published per second, from the loops'
+    /// heartbeats. Without a namespace, list this user's running runs.
+    Top {
+        /// The run's namespace (a run prints it; `formation top` lists them).
+        namespace: Option<String>,
+        /// Print one plain snapshot and exit, instead of the live screen: for scripts.
+        #[arg(long)]
+        once: bool,
+    },
     /// Make a run's report again from its log (`--log FILE.mcap`): the summary, the deadline
     /// table of a stack run, and with --report the JSON report.
     Report {
@@ -432,6 +442,7 @@ fn main() -> ExitCode {
             )
         }
         Command::Check { scenario } => run_check(&scenario),
+        Command::Top { namespace, once } => top(namespace.as_deref(), once),
         Command::Report { log, report, plot } => {
             report_from_log(&log, report.as_deref(), plot.as_deref())
         }
@@ -1154,6 +1165,30 @@ fn write_outputs(
             .map_err(|e| Stop::usage(format!("cannot write report {}: {e}", path.display())))?;
     }
     Ok(())
+}
+
+/// `formation top`: the runs, a snapshot of one, or one live on the terminal.
+fn top(namespace: Option<&str>, once: bool) -> ExitCode {
+    use formation::top_screen::{self, TopError};
+    let Some(namespace) = namespace else {
+        print!("{}", top_screen::list_text(&runtime::ipc::list_runs()));
+        return ExitCode::SUCCESS;
+    };
+    let outcome = if once {
+        top_screen::once(namespace, top_screen::ONCE_WAIT).map(|text| print!("{text}"))
+    } else if !std::io::IsTerminal::is_terminal(&std::io::stdout()) {
+        return usage_error("top: the live screen needs a terminal; --once prints a snapshot");
+    } else {
+        top_screen::live(namespace)
+    };
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e @ TopError::NoSuchRun { .. }) => usage_error(format!("top: {e}")),
+        Err(e) => {
+            eprintln!("formation: top: {}", error_line(&e));
+            ExitCode::FAILURE
+        }
+    }
 }
 
 fn report_from_log(

@@ -296,6 +296,65 @@ impl RunIpc {
     }
 }
 
+impl RunIpc {
+    /// The names of every service of the run (`formation/vehicle/0/state`, ...), sorted: what
+    /// the run's processes have opened so far.
+    pub fn service_names(&self) -> Result<Vec<String>, TransportError> {
+        let mut names = Vec::new();
+        ipc::Service::list(self.node.config(), |service| {
+            names.push(service.static_details.name().to_string());
+            CallbackProgression::Continue
+        })
+        .map_err(|e| iox("listing the run's services")(e))?;
+        names.sort();
+        names.dedup();
+        Ok(names)
+    }
+}
+
+/// A run found in this user's runs directory.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunListing {
+    /// Its namespace.
+    pub namespace: String,
+    /// Its nodes whose process is alive (the run's processes, its launcher and any watcher).
+    pub alive_nodes: usize,
+    /// Its nodes whose process died without cleaning up.
+    pub dead_nodes: usize,
+}
+
+/// This user's runs: every namespace with a directory under [`runs_dir`], with its nodes, alive
+/// and dead. A run with no node alive has ended (or was killed and not cleaned up).
+pub fn list_runs() -> Vec<RunListing> {
+    let mut runs: Vec<RunListing> = std::fs::read_dir(runs_dir())
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .filter_map(|e| {
+            let namespace = e.file_name().to_string_lossy().into_owned();
+            let config = run_config(&namespace).ok()?;
+            let (mut alive_nodes, mut dead_nodes) = (0, 0);
+            // A run whose nodes cannot be read is listed with none.
+            let _ = Node::<ipc::Service>::list(&config, |node| {
+                match node {
+                    NodeState::Alive(_) => alive_nodes += 1,
+                    NodeState::Dead(_) => dead_nodes += 1,
+                    NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+                }
+                CallbackProgression::Continue
+            });
+            Some(RunListing {
+                namespace,
+                alive_nodes,
+                dead_nodes,
+            })
+        })
+        .collect();
+    runs.sort_by(|a, b| a.namespace.cmp(&b.namespace));
+    runs
+}
+
 /// A publisher of one topic, counting what it sends.
 pub struct Outbox<T: Sample> {
     publisher: Publisher<ipc::Service, Shm<T>, ()>,

@@ -260,6 +260,7 @@ pub fn run(
         .clone()
         .or_else(|| spec.namespace.clone())
         .unwrap_or_else(unique_namespace);
+    println!("namespace {namespace} (`formation top {namespace}` watches the run)");
     // --rt: CPUs kept out of deep idle for the run (released when the file closes).
     let _awake = if spec.rt {
         match runtime::process::hold_cpus_awake() {
