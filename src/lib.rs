@@ -14,6 +14,7 @@ pub mod formation_run;
 pub mod inspect;
 pub mod live;
 pub mod log_codec;
+pub mod map_layout;
 pub mod metrics;
 pub mod plots;
 pub mod progress;

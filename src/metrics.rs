@@ -62,6 +62,32 @@ pub struct Metrics {
     pub wingmen: Vec<WingmanError>,
 }
 
+/// Where and when a run came closest: two aircraft to each other, and any aircraft to each
+/// obstacle. What the figures enlarge and name; not part of the report.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Encounters {
+    /// The closest two aircraft came (`None` with one aircraft).
+    pub closest: Option<Encounter>,
+    /// Per obstacle, the closest any aircraft came to its surface (`None` while every aircraft
+    /// flew above it).
+    pub passes: Vec<Option<Encounter>>,
+}
+
+/// One closest approach.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Encounter {
+    /// When (s).
+    pub time_s: f64,
+    /// The aircraft (of a pair, the lower index).
+    pub aircraft: usize,
+    /// The other aircraft of the pair, or the obstacle.
+    pub other: usize,
+    /// The distance (m): between the two aircraft, or from the obstacle's surface.
+    pub distance_m: f64,
+    /// Where (east, north; m): the pair's midpoint, or the aircraft.
+    pub east_north_m: (f64, f64),
+}
+
 fn rms(sum_sq: f64, n: usize) -> f64 {
     if n == 0 {
         0.0
@@ -129,6 +155,7 @@ pub struct Online {
     per: Vec<(f64, usize, f64)>,
     /// The rows that may still fall in the final window: (time, each wingman's error).
     last: std::collections::VecDeque<(f64, Vec<f64>)>,
+    encounters: Encounters,
 }
 
 impl Online {
@@ -150,7 +177,16 @@ impl Online {
             last: std::collections::VecDeque::with_capacity(
                 (WINDOW_S / sample_period_s).ceil() as usize + 2,
             ),
+            encounters: Encounters {
+                closest: None,
+                passes: vec![None; scenario.obstacles.len()],
+            },
         }
+    }
+
+    /// Where and when the rows so far came closest.
+    pub fn encounters(&self) -> &Encounters {
+        &self.encounters
     }
 
     /// Rows taken so far, unobserved ones included.
@@ -175,6 +211,16 @@ impl Online {
             for j in (i + 1)..n {
                 let d = (row[i].position_ned_m - row[j].position_ned_m).norm();
                 self.min_separation_m = self.min_separation_m.min(d);
+                if self.encounters.closest.is_none_or(|c| d < c.distance_m) {
+                    let mid = 0.5 * (row[i].position_ned_m + row[j].position_ned_m);
+                    self.encounters.closest = Some(Encounter {
+                        time_s: t,
+                        aircraft: i,
+                        other: j,
+                        distance_m: d,
+                        east_north_m: (mid.y, mid.x),
+                    });
+                }
                 let now = d < Scenario::COLLISION_DISTANCE_M;
                 let flag = &mut self.in_collision[i * n + j];
                 if now && !*flag {
@@ -185,6 +231,17 @@ impl Online {
             for (o, obstacle) in scenario.obstacles.iter().enumerate() {
                 let c = obstacle.clearance_m(&row[i].position_ned_m, t);
                 self.min_clearance_m = self.min_clearance_m.min(c);
+                let pass = &mut self.encounters.passes[o];
+                if c.is_finite() && pass.is_none_or(|p| c < p.distance_m) {
+                    let p = row[i].position_ned_m;
+                    *pass = Some(Encounter {
+                        time_s: t,
+                        aircraft: i,
+                        other: o,
+                        distance_m: c,
+                        east_north_m: (p.y, p.x),
+                    });
+                }
                 let now = c < 0.0;
                 let flag = &mut self.in_collision[n * n + i * scenario.obstacles.len() + o];
                 if now && !*flag {

@@ -1,11 +1,14 @@
 //! The figures of a run (`--plot DIR`), each written as PNG and SVG with plotters:
 //!
 //! - `map`: top-down, the route, the obstacles, every aircraft's track and the formation at
-//!   intervals;
+//!   intervals, fitted to the flight at one scale; below it an enlarged panel of the closest
+//!   approach between two aircraft and of each obstacle pass (`crate::map_layout`), framed
+//!   and lettered on the map; labels placed so that none overlaps another;
 //! - `altitude`: every aircraft's altitude and the route's against time;
 //! - `formation_error`: each wingman's distance from its slot against time;
 //! - `separation`: the smallest distance between two aircraft and the smallest obstacle
-//!   clearance against time, with their limits;
+//!   clearance against time, with their limits, each minimum marked with the pair (or the
+//!   aircraft and the obstacle) and when;
 //! - `mpc_solve_time`: each MPC cycle's compute time against time, with the MPC period;
 //! - `loop_times`: a histogram of execution time per loop, its deadline marked.
 //!
@@ -13,7 +16,8 @@
 //! tally); this module only draws. Text is set in DejaVu Sans, built into the binary, so a machine without fonts draws
 //! the same PNGs.
 
-use crate::metrics::{self, Series};
+use crate::map_layout::{LabelBox, MapLayout, Placer, Side, Zoom};
+use crate::metrics::{self, Encounters, Series};
 use crate::recording::Recording;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
@@ -177,6 +181,48 @@ struct Figures<'a> {
     loops: &'a [LoopTimes],
     /// Spells in which a link between two aircraft was down (s), merged over the links.
     link_down_s: Vec<(f64, f64)>,
+    /// Where and when the flight came closest.
+    encounters: Encounters,
+    /// The map's enlarged panels.
+    zooms: Vec<Zoom>,
+}
+
+/// The map's plotting area's width (pixels), in a figure 1200 wide.
+const MAP_PLOT_WIDTH_PX: f64 = 1090.0;
+
+/// The most the map stretches its thin axis to fill the figure (a long thin flight): beyond,
+/// the margins stay empty.
+const MAP_STRETCH_MAX: f64 = 2.0;
+
+/// The map's caption, axis labels and margins (pixels of height).
+const MAP_FRAME_PX: f64 = 140.0;
+
+/// The row of enlarged panels under the map (pixels of height).
+const ZOOM_ROW_PX: f64 = 400.0;
+
+/// Panel `k`'s letter: A, B, ...
+fn zoom_letter(k: usize) -> String {
+    char::from(b'A' + (k % 26) as u8).to_string()
+}
+
+/// Where the map of a run puts its labels and which panels it enlarges: the map drawn as
+/// `--plot` draws it, into memory.
+pub fn map_layout(
+    scenario: &Scenario,
+    recording: &Recording,
+    run: &str,
+) -> Result<MapLayout, PlotError> {
+    register_font();
+    let figures = Figures::new(scenario, recording, &[], run);
+    let (w, h) = figures.map_size();
+    let mut buffer = vec![0u8; (w * h * 3) as usize];
+    let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+    let fail = |e: Box<dyn std::error::Error>| PlotError::Draw {
+        path: "map (in memory)".into(),
+        detail: e.to_string(),
+    };
+    root.fill(&WHITE).map_err(|e| fail(Box::new(e)))?;
+    figures.map(&root).map_err(fail)
 }
 
 /// Writes every figure into `dir` (made if missing) as PNG and SVG; returns the files written.
@@ -481,6 +527,8 @@ impl<'a> Figures<'a> {
             })
             .collect();
         let mpc_ms = recording.mpc.compute_ms.clone();
+        let encounters = recording.encounters().clone();
+        let zooms = crate::map_layout::zooms(scenario, &encounters);
         Self {
             scenario,
             title: format!("{} ({run})", scenario.name),
@@ -495,12 +543,14 @@ impl<'a> Figures<'a> {
                 .as_ref()
                 .map(|x| x.down_spells())
                 .unwrap_or_default(),
+            encounters,
+            zooms,
         }
     }
 
     fn size(&self, stem: &str) -> (u32, u32) {
         match stem {
-            "map" => (1200, 1000),
+            "map" => self.map_size(),
             "separation" => (1200, 800),
             "loop_times" => (1200, 60 + 300 * self.loops.len().max(1) as u32),
             _ => (1200, 600),
@@ -517,7 +567,9 @@ impl<'a> Figures<'a> {
     {
         root.fill(&WHITE)?;
         match stem {
-            "map" => self.map(root)?,
+            "map" => {
+                self.map(root)?;
+            }
             "altitude" => self.altitude(root)?,
             "formation_error" => self.formation_error(root)?,
             "separation" => self.separation(root)?,
@@ -528,10 +580,8 @@ impl<'a> Figures<'a> {
         Ok(())
     }
 
-    fn map<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
-    where
-        DB::ErrorType: 'static,
-    {
+    /// The map's extent (east, north; m): the flight, the route and the obstacles, padded.
+    fn map_extent(&self) -> ((f64, f64), (f64, f64)) {
         let end_s = self.end_s();
         let obstacle_points = self.scenario.obstacles.iter().flat_map(|o| {
             [0.0, end_s].into_iter().flat_map(move |t| {
@@ -560,19 +610,72 @@ impl<'a> Figures<'a> {
             0.05,
             200.0,
         );
-        // Equal scales: the plotting area is about 1090 x 860 pixels.
-        let aspect = 1090.0 / 860.0;
-        let (w, h) = (east.1 - east.0, north.1 - north.0);
-        let (east, north) = if w / h < aspect {
-            (padded(east, 0.0, h * aspect), north)
+        (east, north)
+    }
+
+    /// The map's plotting area (pixels): as wide as the figure allows, as high as the flight's
+    /// shape asks at one scale for both axes, within bounds.
+    fn map_plot_px(&self) -> (f64, f64) {
+        let (east, north) = self.map_extent();
+        let w = MAP_PLOT_WIDTH_PX;
+        let h = (w * (north.1 - north.0) / (east.1 - east.0)).clamp(320.0, 1100.0);
+        (w, h)
+    }
+
+    /// The map figure's size: the map fitted to the flight, and the row of enlarged panels.
+    fn map_size(&self) -> (u32, u32) {
+        let (_, h) = self.map_plot_px();
+        let zooms = if self.zooms.is_empty() {
+            0.0
         } else {
-            (east, padded(north, 0.0, w / aspect))
+            ZOOM_ROW_PX
         };
-        let mut chart = ChartBuilder::on(root)
+        (1200, (h + MAP_FRAME_PX + zooms).round() as u32)
+    }
+
+    /// Draws the map: the whole flight at one scale, fitted to it, and below it an enlarged
+    /// panel of each moment [`crate::map_layout::zooms`] picks, framed and lettered on the map.
+    /// Returns where its labels went and its panels.
+    fn map<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+    ) -> Result<MapLayout, Box<dyn std::error::Error>>
+    where
+        DB::ErrorType: 'static,
+    {
+        let end_s = self.end_s();
+        let (east, north) = self.map_extent();
+        // Fitted to the flight: at one scale where the figure's shape allows, else the thin
+        // axis stretched, at most MAP_STRETCH_MAX times, and said so.
+        let (pw, ph) = self.map_plot_px();
+        let aspect = pw / ph;
+        let (w, h) = (east.1 - east.0, north.1 - north.0);
+        let (east, north, stretch) = if w / h < aspect {
+            let span = (h * aspect / MAP_STRETCH_MAX).max(w);
+            (padded(east, 0.0, span), north, ("east", h * aspect / span))
+        } else {
+            let span = (w / aspect / MAP_STRETCH_MAX).max(h);
+            (east, padded(north, 0.0, span), ("north", w / aspect / span))
+        };
+        let stretched = if stretch.1 > 1.05 {
+            format!(", {} stretched {:.1}x", stretch.0, stretch.1)
+        } else {
+            String::new()
+        };
+        let (main, below) = if self.zooms.is_empty() {
+            (root.clone(), None)
+        } else {
+            let (_, total_h) = root.dim_in_pixel();
+            let (a, b) = root.split_vertically(total_h - ZOOM_ROW_PX as u32);
+            (a, Some(b))
+        };
+        let mut chart = ChartBuilder::on(&main)
             .caption(
-                format!("{}: top view, formation every {:.0} s", self.title, {
+                format!(
+                    "{}: top view, formation every {:.0} s{stretched}",
+                    self.title,
                     snapshot_interval_s(end_s)
-                }),
+                ),
                 ("sans-serif", 24),
             )
             .margin(20)
@@ -587,52 +690,7 @@ impl<'a> Figures<'a> {
             .y_desc("north (m)")
             .light_line_style(WHITE)
             .draw()?;
-        for (k, o) in self.scenario.obstacles.iter().enumerate() {
-            let circle = |t: f64, r: f64| -> Vec<(f64, f64)> {
-                let c = o.center_at(t);
-                (0..=64)
-                    .map(|j| {
-                        let a = j as f64 / 64.0 * std::f64::consts::TAU;
-                        (c.y + r * a.sin(), c.x + r * a.cos())
-                    })
-                    .collect()
-            };
-            let drifts = o.velocity_ne_mps.norm() > 0.0;
-            let times: &[f64] = if drifts { &[0.0, end_s] } else { &[0.0] };
-            for (j, &t) in times.iter().enumerate() {
-                let fill = if j == 0 && drifts { 0.15 } else { 0.35 };
-                let s = chart.draw_series(std::iter::once(Polygon::new(
-                    circle(t, o.radius_m),
-                    BLACK.mix(fill).filled(),
-                )))?;
-                if k == 0 && j == 0 {
-                    s.label("obstacle (with its margin dashed)")
-                        .legend(|(x, y)| {
-                            Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLACK.mix(0.35).filled())
-                        });
-                }
-                chart.draw_series(DashedLineSeries::new(
-                    circle(t, o.radius_m + self.scenario.mpc.obstacle_margin_m),
-                    6,
-                    4,
-                    BLACK.mix(0.6).stroke_width(1),
-                ))?;
-            }
-            let c = o.center_at(0.0);
-            let top = o
-                .top_altitude_m
-                .map_or_else(String::new, |t| format!(", top {t:.0} m"));
-            let drift = if drifts {
-                format!(", drifting to {:.0} s", end_s)
-            } else {
-                String::new()
-            };
-            chart.draw_series(std::iter::once(Text::new(
-                format!("obstacle {k}{top}{drift}"),
-                (c.y + o.radius_m, c.x + o.radius_m),
-                ("sans-serif", 15),
-            )))?;
-        }
+        self.draw_obstacles(&mut chart, end_s, None)?;
         chart
             .draw_series(DashedLineSeries::new(
                 self.route.iter().copied(),
@@ -651,24 +709,109 @@ impl<'a> Figures<'a> {
                     PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
                 });
         }
-        for (t, row) in &self.snapshots {
+        for (_, row) in &self.snapshots {
             if let Some(&leader) = row.first() {
                 for &p in row.iter().skip(1) {
                     chart.draw_series(LineSeries::new([leader, p], BLACK.mix(0.5)))?;
                 }
-                // 12 pixels right of the leader, clear of its marker.
-                let dx = 12.0 * (east.1 - east.0) / 1090.0;
-                chart.draw_series(std::iter::once(Text::new(
-                    format!("{t:.0} s"),
-                    (leader.0 + dx, leader.1),
-                    ("sans-serif", 14),
-                )))?;
             }
             chart.draw_series(
                 row.iter()
                     .enumerate()
                     .map(|(i, &p)| Circle::new(p, 4, color(i).filled())),
             )?;
+        }
+        // Each enlarged panel's frame on the map, lettered.
+        for z in &self.zooms {
+            let (e, n) = z.center_en_m;
+            let r = z.half_m;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(e - r, n - r), (e + r, n + r)],
+                RED.stroke_width(2),
+            )))?;
+        }
+        // The legend's corner is kept clear of labels.
+        let (x0, y0) = chart.backend_coord(&(east.0, north.1));
+        let (x1, y1) = chart.backend_coord(&(east.1, north.0));
+        let mut placer = Placer::new((x0, y0, x1, y1));
+        let legend_rows = 2 + self.tracks.len() as i32;
+        placer.reserve(LabelBox {
+            text: "legend".into(),
+            x0,
+            y0,
+            x1: x0 + 330,
+            y1: y0 + 10 + 22 * legend_rows,
+        });
+        let px_to_data = |(x, y): (i32, i32)| -> (f64, f64) {
+            (
+                east.0 + (x - x0) as f64 / (x1 - x0) as f64 * (east.1 - east.0),
+                north.1 - (y - y0) as f64 / (y1 - y0) as f64 * (north.1 - north.0),
+            )
+        };
+        let label = |chart: &mut Chart<'_, DB>,
+                     placer: &mut Placer,
+                     texts: &[String],
+                     (at, side): ((f64, f64), Side),
+                     size: i32|
+         -> Result<bool, Box<dyn std::error::Error>> {
+            let anchor = chart.backend_coord(&at);
+            for text in texts {
+                let (w, h) =
+                    main.estimate_text_size(text, &("sans-serif", size).into_text_style(&main))?;
+                if let Some(corner) =
+                    placer.place_preferring(text, anchor, (w as i32, h as i32), side)
+                {
+                    chart.draw_series(std::iter::once(Text::new(
+                        text.clone(),
+                        px_to_data(corner),
+                        ("sans-serif", size),
+                    )))?;
+                    return Ok(true);
+                }
+            }
+            Ok(false)
+        };
+        // The panels' letters first, then the obstacles' names (in full, or their number where
+        // the full name has no room), then the snapshots' times where there is room.
+        for (k, z) in self.zooms.iter().enumerate() {
+            let (e, n) = z.center_en_m;
+            let letter = zoom_letter(k);
+            label(
+                &mut chart,
+                &mut placer,
+                &[letter],
+                ((e + z.half_m, n + z.half_m), Side::Right),
+                18,
+            )?;
+        }
+        for (k, o) in self.scenario.obstacles.iter().enumerate() {
+            let c = o.center_at(0.0);
+            let top = o
+                .top_altitude_m
+                .map_or_else(String::new, |t| format!(", top {t:.0} m"));
+            let drift = if o.velocity_ne_mps.norm() > 0.0 {
+                format!(", drifting to {end_s:.0} s")
+            } else {
+                String::new()
+            };
+            label(
+                &mut chart,
+                &mut placer,
+                &[format!("obstacle {k}{top}{drift}"), format!("{k}")],
+                ((c.y, c.x + o.radius_m), Side::Above),
+                15,
+            )?;
+        }
+        for (t, row) in &self.snapshots {
+            if let Some(&leader) = row.first() {
+                label(
+                    &mut chart,
+                    &mut placer,
+                    &[format!("{t:.0} s")],
+                    (leader, Side::Right),
+                    14,
+                )?;
+            }
         }
         chart
             .configure_series_labels()
@@ -677,7 +820,182 @@ impl<'a> Figures<'a> {
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
             .draw()?;
+        let mut labels: Vec<LabelBox> = placer
+            .boxes()
+            .iter()
+            .filter(|b| b.text != "legend")
+            .cloned()
+            .collect();
+        if let Some(below) = below {
+            let panels = below.split_evenly((1, self.zooms.len()));
+            for (k, (z, panel)) in self.zooms.iter().zip(&panels).enumerate() {
+                labels.extend(self.zoom_panel(panel, k, z)?);
+            }
+        }
+        Ok(MapLayout {
+            labels,
+            zooms: self.zooms.clone(),
+        })
+    }
+
+    /// The obstacles, filled, with their margins dashed: a drifting one where it began, faint,
+    /// and where it ended; or, `at` a moment, where each was then.
+    fn draw_obstacles<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        end_s: f64,
+        at: Option<f64>,
+    ) -> Drawn
+    where
+        DB::ErrorType: 'static,
+    {
+        for (k, o) in self.scenario.obstacles.iter().enumerate() {
+            let circle = |t: f64, r: f64| -> Vec<(f64, f64)> {
+                let c = o.center_at(t);
+                (0..=64)
+                    .map(|j| {
+                        let a = j as f64 / 64.0 * std::f64::consts::TAU;
+                        (c.y + r * a.sin(), c.x + r * a.cos())
+                    })
+                    .collect()
+            };
+            let drifts = o.velocity_ne_mps.norm() > 0.0;
+            let times: Vec<f64> = match at {
+                Some(t) => vec![t],
+                None if drifts => vec![0.0, end_s],
+                None => vec![0.0],
+            };
+            for (j, &t) in times.iter().enumerate() {
+                let fill = if j == 0 && times.len() > 1 {
+                    0.15
+                } else {
+                    0.35
+                };
+                let s = chart.draw_series(std::iter::once(Polygon::new(
+                    circle(t, o.radius_m),
+                    BLACK.mix(fill).filled(),
+                )))?;
+                if k == 0 && j == 0 {
+                    s.label("obstacle (with its margin dashed)")
+                        .legend(|(x, y)| {
+                            Rectangle::new([(x, y - 5), (x + 20, y + 5)], BLACK.mix(0.35).filled())
+                        });
+                }
+                chart.draw_series(DashedLineSeries::new(
+                    circle(t, o.radius_m + self.scenario.mpc.obstacle_margin_m),
+                    6,
+                    4,
+                    BLACK.mix(0.6).stroke_width(1),
+                ))?;
+            }
+        }
         Ok(())
+    }
+
+    /// Enlarged panel `k`: the tracks of the 20 s around its moment at one scale, the
+    /// obstacles, where every aircraft was at the moment; for the closest approach, the line
+    /// between the pair. Returns its labels' boxes.
+    fn zoom_panel<DB: DrawingBackend>(
+        &self,
+        panel: &DrawingArea<DB, Shift>,
+        k: usize,
+        z: &Zoom,
+    ) -> Result<Vec<LabelBox>, Box<dyn std::error::Error>>
+    where
+        DB::ErrorType: 'static,
+    {
+        let (e, n) = z.center_en_m;
+        let r = z.half_m;
+        let (pw, ph) = panel.dim_in_pixel();
+        // The panel's plotting area is about (pw - 75) x (ph - 95): one scale for both axes.
+        let aspect = (pw as f64 - 75.0) / (ph as f64 - 95.0);
+        let (east, north) = if aspect >= 1.0 {
+            ((e - r * aspect, e + r * aspect), (n - r, n + r))
+        } else {
+            ((e - r, e + r), (n - r / aspect, n + r / aspect))
+        };
+        // Its title, a line for each thing it shows, left-aligned over it.
+        let mut boxes = Vec::new();
+        let (bx, by) = panel.get_base_pixel();
+        for (j, line) in z.lines.iter().enumerate() {
+            let text = if j == 0 {
+                format!("{}: {line}", zoom_letter(k))
+            } else {
+                line.clone()
+            };
+            let font = ("sans-serif", 14).into_text_style(panel);
+            let (w, h) = panel.estimate_text_size(&text, &font)?;
+            let (x, y) = (10, 6 + 18 * j as i32);
+            panel.draw(&Text::new(text.clone(), (x, y), font))?;
+            boxes.push(LabelBox {
+                text,
+                x0: bx + x,
+                y0: by + y,
+                x1: bx + x + w as i32,
+                y1: by + y + h as i32,
+            });
+        }
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .margin_top(14 + 18 * z.lines.len() as u32)
+            .x_label_area_size(35)
+            .y_label_area_size(55)
+            .build_cartesian_2d(east.0..east.1, north.0..north.1)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 12))
+            .x_labels(4)
+            .y_labels(4)
+            .light_line_style(WHITE)
+            .draw()?;
+        self.draw_obstacles(&mut chart, self.end_s(), Some(z.time_s))?;
+        let s = &self.series;
+        let window = |t: f64| (t - z.time_s).abs() <= 10.0;
+        let at = s
+            .time_s
+            .partition_point(|&t| t < z.time_s)
+            .min(s.len().saturating_sub(1));
+        let inside =
+            |p: &(f64, f64)| p.0 >= east.0 && p.0 <= east.1 && p.1 >= north.0 && p.1 <= north.1;
+        for (i, track) in self.tracks.iter().enumerate() {
+            let points: Vec<(f64, f64)> = track
+                .iter()
+                .zip(&s.time_s)
+                .filter(|(p, t)| window(**t) && inside(p))
+                .map(|(p, _)| *p)
+                .collect();
+            chart.draw_series(LineSeries::new(points, color(i).stroke_width(2)))?;
+            if let Some(&p) = track.get(at) {
+                chart.draw_series(std::iter::once(Circle::new(p, 5, color(i).filled())))?;
+            }
+        }
+        let mut placer = {
+            let (x0, y0) = chart.backend_coord(&(east.0, north.1));
+            let (x1, y1) = chart.backend_coord(&(east.1, north.0));
+            Placer::new((x0, y0, x1, y1))
+        };
+        if let Some((a, b)) = z.pair
+            && let (Some(&pa), Some(&pb)) = (self.tracks[a].get(at), self.tracks[b].get(at))
+        {
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![pa, pb],
+                BLACK.stroke_width(1),
+            )))?;
+            let text = format!("{:.1} m", z.distance_m);
+            let anchor = chart.backend_coord(&z.center_en_m);
+            let (w, h) =
+                panel.estimate_text_size(&text, &("sans-serif", 13).into_text_style(panel))?;
+            if let Some(corner) = placer.place(&text, anchor, (w as i32, h as i32)) {
+                let (ox, oy) = panel.get_base_pixel();
+                panel.draw(&Text::new(
+                    text,
+                    (corner.0 - ox, corner.1 - oy),
+                    ("sans-serif", 13),
+                ))?;
+            }
+        }
+        boxes.extend(placer.boxes().iter().cloned());
+        Ok(boxes)
     }
 
     fn altitude<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Drawn
@@ -803,10 +1121,16 @@ impl<'a> Figures<'a> {
         // 20 d_min, whichever is lower (what is above is drawn at the top).
         let (lowest, highest) = extent(s.min_separation_m.iter().copied(), (0.0, d_min));
         let cap = (highest * 1.1).min(20.0 * d_min).max(2.0 * d_min);
+        let who = self.encounters.closest.map_or_else(String::new, |c| {
+            format!(
+                ": aircraft {} and {} at {:.1} s",
+                c.aircraft, c.other, c.time_s
+            )
+        });
         let mut chart = ChartBuilder::on(&panels[0])
             .caption(
                 format!(
-                    "{}: smallest distance between two aircraft (lowest {:.1} m)",
+                    "{}: smallest distance between two aircraft (lowest {:.1} m{who})",
                     self.title, lowest
                 ),
                 ("sans-serif", 22),
@@ -842,6 +1166,17 @@ impl<'a> Figures<'a> {
         for segment in finite_segments(&s.time_s, &s.min_separation_m, cap) {
             chart.draw_series(LineSeries::new(segment, color(0).stroke_width(2)))?;
         }
+        if let Some(c) = self.encounters.closest {
+            minimum(
+                &mut chart,
+                (c.time_s, c.distance_m.min(cap)),
+                format!(
+                    "aircraft {} and {}: {:.1} m at {:.1} s",
+                    c.aircraft, c.other, c.distance_m, c.time_s
+                ),
+                end,
+            )?;
+        }
         limit(
             &mut chart,
             end,
@@ -873,8 +1208,17 @@ impl<'a> Figures<'a> {
         let mut chart = ChartBuilder::on(&panels[1])
             .caption(
                 format!(
-                    "smallest clearance from an obstacle's surface (lowest {lowest:.1} m; \
-                     gaps: above every obstacle)"
+                    "smallest clearance from an obstacle's surface (lowest {lowest:.1} m{}; \
+                     gaps: above every obstacle)",
+                    self.encounters
+                        .passes
+                        .iter()
+                        .flatten()
+                        .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+                        .map_or_else(String::new, |p| format!(
+                            ": aircraft {} at obstacle {}, {:.1} s",
+                            p.aircraft, p.other, p.time_s
+                        ))
                 ),
                 ("sans-serif", 22),
             )
@@ -891,6 +1235,24 @@ impl<'a> Figures<'a> {
             .draw()?;
         for segment in finite_segments(&s.time_s, &s.min_obstacle_clearance_m, cap) {
             chart.draw_series(LineSeries::new(segment, color(2).stroke_width(2)))?;
+        }
+        // Each obstacle's closest pass; the closest of all named.
+        let closest = self
+            .encounters
+            .passes
+            .iter()
+            .flatten()
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m));
+        if let Some(p) = closest {
+            minimum(
+                &mut chart,
+                (p.time_s, p.distance_m.min(cap)),
+                format!(
+                    "aircraft {} at obstacle {}: {:.1} m at {:.1} s",
+                    p.aircraft, p.other, p.distance_m, p.time_s
+                ),
+                end,
+            )?;
         }
         limit(
             &mut chart,
@@ -1082,6 +1444,39 @@ where
         ))?
         .label(label)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    Ok(())
+}
+
+/// A minimum marked on a chart: a ring at `at` and what it was, beside it (on the side of the
+/// chart with room).
+fn minimum<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    at: (f64, f64),
+    text: String,
+    end_s: f64,
+) -> Drawn
+where
+    DB::ErrorType: 'static,
+{
+    chart.draw_series(std::iter::once(Circle::new(at, 7, BLACK.stroke_width(2))))?;
+    let right = at.0 < 0.6 * end_s;
+    let style =
+        ("sans-serif", 15)
+            .into_font()
+            .color(&BLACK)
+            .pos(plotters::style::text_anchor::Pos::new(
+                if right {
+                    plotters::style::text_anchor::HPos::Left
+                } else {
+                    plotters::style::text_anchor::HPos::Right
+                },
+                plotters::style::text_anchor::VPos::Bottom,
+            ));
+    let (x, y) = chart.backend_coord(&at);
+    let dx = if right { 10 } else { -10 };
+    let area = chart.plotting_area().strip_coord_spec();
+    let (bx, by) = area.get_base_pixel();
+    area.draw(&Text::new(text, (x + dx - bx, y - 8 - by), style))?;
     Ok(())
 }
 

@@ -246,6 +246,11 @@ impl Recording {
         self.metrics.metrics()
     }
 
+    /// Where and when the flight came closest, to another aircraft and to each obstacle.
+    pub fn encounters(&self) -> &crate::metrics::Encounters {
+        self.metrics.encounters()
+    }
+
     /// SHA-256 over every recorded state's numbers, in order (hex).
     pub fn trajectory_digest(&self) -> String {
         self.digest

@@ -159,3 +159,54 @@ fn a_plot_directory_that_cannot_be_made_exits_2_before_flying() {
     assert!(err.contains("--plot") && err.lines().count() == 1, "{err}");
     assert!(!String::from_utf8_lossy(&out.stdout).contains("Flying"));
 }
+
+#[test]
+fn the_map_of_a_run_through_a_gap_enlarges_the_pass_and_no_labels_overlap() {
+    // A wall of eight cylinders across the route, with a gap narrower than the formation
+    // between obstacles 3 and 4 (tests/fixtures/narrow_gap.toml).
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/narrow_gap.toml"
+    );
+    let scenario = formation::scenario_files::load(file).unwrap();
+    let recording = formation::formation_run::run(&scenario, scenario.duration_s).unwrap();
+    let metrics = recording.metrics();
+    assert_eq!(metrics.collisions, 0, "{metrics:?}");
+    let layout = formation::plots::map_layout(&scenario, &recording, "in process").unwrap();
+    // Every aircraft crossed the wall's line inside one panel: that of the gap's obstacles.
+    let wall_north = scenario.obstacles[0].center_at(0.0).x;
+    let series = recording.series();
+    let gap = layout
+        .zooms
+        .iter()
+        .find(|z| z.obstacles.contains(&3) && z.obstacles.contains(&4))
+        .unwrap_or_else(|| panic!("no panel of the gap: {:#?}", layout.zooms));
+    for i in 0..scenario.vehicles.len() {
+        let k = series.north_m[i]
+            .iter()
+            .position(|&n| n >= wall_north)
+            .unwrap_or_else(|| panic!("aircraft {i} never reached the wall"));
+        let at = (series.east_m[i][k], series.north_m[i][k]);
+        assert!(
+            gap.contains(at),
+            "aircraft {i} crossed at {at:?}, outside {gap:?}"
+        );
+    }
+    // And the closest approach between two aircraft has its own.
+    let closest = recording.encounters().closest.unwrap();
+    assert!(
+        layout
+            .zooms
+            .iter()
+            .any(|z| z.pair == Some((closest.aircraft, closest.other))
+                && z.contains(closest.east_north_m))
+    );
+    // The labels: the panels' letters, the obstacles' names, the formation's times, the
+    // distances; no two share a pixel.
+    assert!(layout.labels.len() >= 8, "{:#?}", layout.labels);
+    for (k, a) in layout.labels.iter().enumerate() {
+        for b in &layout.labels[k + 1..] {
+            assert!(!a.intersects(b), "{a:?} and {b:?} overlap");
+        }
+    }
+}
