@@ -73,6 +73,17 @@ pub struct Encounters {
     pub passes: Vec<Option<Encounter>>,
 }
 
+impl Encounters {
+    /// The closest pass of any obstacle.
+    pub fn closest_pass(&self) -> Option<Encounter> {
+        self.passes
+            .iter()
+            .flatten()
+            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+            .copied()
+    }
+}
+
 /// One closest approach.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Encounter {

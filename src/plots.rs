@@ -1211,10 +1211,7 @@ impl<'a> Figures<'a> {
                     "smallest clearance from an obstacle's surface (lowest {lowest:.1} m{}; \
                      gaps: above every obstacle)",
                     self.encounters
-                        .passes
-                        .iter()
-                        .flatten()
-                        .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m))
+                        .closest_pass()
                         .map_or_else(String::new, |p| format!(
                             ": aircraft {} at obstacle {}, {:.1} s",
                             p.aircraft, p.other, p.time_s
@@ -1236,14 +1233,8 @@ impl<'a> Figures<'a> {
         for segment in finite_segments(&s.time_s, &s.min_obstacle_clearance_m, cap) {
             chart.draw_series(LineSeries::new(segment, color(2).stroke_width(2)))?;
         }
-        // Each obstacle's closest pass; the closest of all named.
-        let closest = self
-            .encounters
-            .passes
-            .iter()
-            .flatten()
-            .min_by(|a, b| a.distance_m.total_cmp(&b.distance_m));
-        if let Some(p) = closest {
+        // The closest pass of all, named.
+        if let Some(p) = self.encounters.closest_pass() {
             minimum(
                 &mut chart,
                 (p.time_s, p.distance_m.min(cap)),
