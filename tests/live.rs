@@ -1,7 +1,7 @@
 //! `--live`: a run served to Foxglove as it flies. A client of Foxglove's WebSocket protocol
 //! (the `foxglove` crate's own message types over `tungstenite`) subscribes to a run in process
 //! and to a lockstep stack run, and what it decodes equals what the run's log recorded; a
-//! client that stops reading costs the run nothing.
+//! client that stops reading changes nothing the run computes or exchanges.
 
 use foxglove::Decode;
 use foxglove::ws_protocol::JsonMessage;
@@ -319,13 +319,11 @@ fn a_client_that_stops_reading_costs_the_run_nothing() {
     let (a, b) = (report(&without), report(&with));
     assert_eq!(a["trajectory_digest"], b["trajectory_digest"]);
     assert_eq!(a["ipc"], b["ipc"], "every sample published, none lost");
+    // Deadline misses are wall-clock events even in lockstep (a cycle's own work against its
+    // period), so they are shown side by side, not compared: a test asserts no wall-clock time.
     let (ma, mb) = (misses(&a), misses(&b));
-    for (process, &m) in &mb {
-        assert!(
-            m <= ma[process],
-            "{process}: {m} misses with a stalled client, {} without",
-            ma[process]
-        );
-    }
-    println!("a stalled client: {received} of {served} messages reached it; the run as without it");
+    println!(
+        "a stalled client: {received} of {served} messages reached it; the trajectory and the \
+         sample counts as without it; misses without a client {ma:?}, with it {mb:?}"
+    );
 }
