@@ -448,7 +448,7 @@ fn main() -> ExitCode {
         }
         Command::Scenarios => match formation::inspect::list_shipped() {
             Ok(text) => {
-                print!("{text}");
+                runtime::out!("{text}");
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -743,11 +743,13 @@ fn open_log(
         _ => Stop::usage(format!("--log: {e}")),
     })?;
     if let Some(addr) = log.live_addr() {
-        println!(
+        runtime::outln!(
             "live: ws://{addr} (in Foxglove: Open connection..., Foxglove WebSocket, this URL)"
         );
         if outputs.live_wait {
-            println!("live: waiting for a client to subscribe before flying (Ctrl-C to stop)");
+            runtime::outln!(
+                "live: waiting for a client to subscribe before flying (Ctrl-C to stop)"
+            );
             log.wait_for_live_client();
         }
     }
@@ -913,7 +915,7 @@ fn fly_in_process(
     quiet: bool,
     recorder: &mut dyn Recorder,
 ) -> Result<Flown, Stop> {
-    println!(
+    runtime::outln!(
         "Flying scenario {} ({} aircraft, {} MPC) for {duration_s} s of simulated time, in \
          process...",
         scenario.name,
@@ -929,7 +931,7 @@ fn fly_in_process(
     display.finish();
     let recording = flown.map_err(|e| Stop::Failed(format!("run failed: {}", error_line(&e))))?;
     if interrupted {
-        println!(
+        runtime::outln!(
             "interrupted by a signal after {:.2} s of simulated time",
             recording.ticks() as f64 * recording.sample_period_s
         );
@@ -951,7 +953,7 @@ fn fly_stack(
 ) -> Result<Flown, Stop> {
     let clock_name = runtime::process::arg_name(spec.clock);
     // Only now that every argument has been checked.
-    println!(
+    runtime::outln!(
         "Flying scenario {} ({} aircraft, {} MPC) for {} s of simulated time, as separate \
          processes, clock {clock_name}...",
         scenario.name,
@@ -1035,16 +1037,16 @@ fn build_report(
 
 /// Prints the summary, and for the process stack its tables.
 fn print_outcome(report: &report::Report, flown: &Flown, metrics: &metrics::Metrics) {
-    print!("{}", report::summary(report));
+    runtime::out!("{}", report::summary(report));
     if let Some(loops) = &flown.loops {
-        print!("{}", stack::loops_table(loops, report));
-        print!("{}", stack::faults_table(&loops.faults));
-        print!("{}", stack::hosts_table(&loops.hosts));
+        runtime::out!("{}", stack::loops_table(loops, report));
+        runtime::out!("{}", stack::faults_table(&loops.faults));
+        runtime::out!("{}", stack::hosts_table(&loops.hosts));
         if let Some(s) = &report.soak {
-            print!("{}", soak::summary(s));
+            runtime::out!("{}", soak::summary(s));
         }
         if loops.interrupted {
-            println!(
+            runtime::outln!(
                 "interrupted by a signal after {:.2} s of simulated time; the processes were stopped",
                 metrics.sim_time_s
             );
@@ -1080,7 +1082,7 @@ fn finish_log(
     let Some(path) = outputs.log.as_ref().map(|p| p.display().to_string()) else {
         // The live view alone.
         match written {
-            Ok(w) => println!(
+            Ok(w) => runtime::outln!(
                 "live: ws://{} closed ({} messages served{})",
                 live.map(|a| a.to_string()).unwrap_or_default(),
                 w.messages,
@@ -1093,7 +1095,7 @@ fn finish_log(
                     String::new()
                 }
             ),
-            Err(e) => println!("live: {}", error_line(&e)),
+            Err(e) => runtime::outln!("live: {}", error_line(&e)),
         }
         return None;
     };
@@ -1117,7 +1119,7 @@ fn finish_log(
             } else {
                 String::new()
             };
-            println!(
+            runtime::outln!(
                 "log: {path} ({} messages, {:.1} MB{dropped}; open it in Foxglove, or \
                  `formation report {path}`)",
                 w.messages,
@@ -1151,7 +1153,7 @@ fn write_outputs(
             &flown.clock_name,
         )
         .map_err(|e| Stop::Failed(error_line(&e)))?;
-        println!(
+        runtime::outln!(
             "figures: {} files in {} ({})",
             files.len(),
             dir.display(),
@@ -1171,11 +1173,11 @@ fn write_outputs(
 fn top(namespace: Option<&str>, once: bool) -> ExitCode {
     use formation::top_screen::{self, TopError};
     let Some(namespace) = namespace else {
-        print!("{}", top_screen::list_text(&runtime::ipc::list_runs()));
+        runtime::out!("{}", top_screen::list_text(&runtime::ipc::list_runs()));
         return ExitCode::SUCCESS;
     };
     let outcome = if once {
-        top_screen::once(namespace, top_screen::ONCE_WAIT).map(|text| print!("{text}"))
+        top_screen::once(namespace, top_screen::ONCE_WAIT).map(|text| runtime::out!("{text}"))
     } else if !std::io::IsTerminal::is_terminal(&std::io::stdout()) {
         return usage_error("top: the live screen needs a terminal; --once prints a snapshot");
     } else {
@@ -1216,7 +1218,7 @@ fn report_from_log(
         };
         report::add_faults(&mut built, &faults, contents.end.soak);
     }
-    println!(
+    runtime::outln!(
         "From the log {} ({} states of {} aircraft):",
         path.display(),
         recording.ticks(),
@@ -1231,10 +1233,10 @@ fn report_from_log(
         ended_early: None,
     });
     if let Some(cut) = &contents.cut {
-        println!("{}: {cut}", path.display());
+        runtime::outln!("{}: {cut}", path.display());
         built.log_cut = Some(cut.to_string());
     }
-    print!("{}", report::summary(&built));
+    runtime::out!("{}", report::summary(&built));
     if let Some(dir) = plot {
         let stack_loops = contents
             .end
@@ -1242,7 +1244,7 @@ fn report_from_log(
             .is_some()
             .then_some(contents.loops.as_slice());
         match plots::write_run(dir, &scenario, recording, stack_loops, &contents.info.clock) {
-            Ok(files) => println!("figures: {} files in {}", files.len(), dir.display()),
+            Ok(files) => runtime::outln!("figures: {} files in {}", files.len(), dir.display()),
             Err(e) => return usage_error(e),
         }
     }
@@ -1314,13 +1316,13 @@ fn run_sweep(
             return ExitCode::FAILURE;
         }
     };
-    println!(
+    runtime::outln!(
         "{} decentralized over links of {} ms jitter, seed {seed}: collisions / smallest \
          separation / formation rms",
         scenario.name,
         jitter_s * 1e3
     );
-    print!("{}", sweep::markdown(&points));
+    runtime::out!("{}", sweep::markdown(&points));
     if let Some(path) = report {
         let text = serde_json::to_string_pretty(&points).unwrap_or_default();
         if let Err(e) = std::fs::write(path, text + "\n") {
@@ -1351,8 +1353,8 @@ fn run_check(name: &str) -> ExitCode {
     };
     match formation::inspect::qp_sizes(&scenario) {
         Ok(qps) => {
-            print!("{}", formation::inspect::describe(&scenario, &qps));
-            println!("valid");
+            runtime::out!("{}", formation::inspect::describe(&scenario, &qps));
+            runtime::outln!("valid");
             ExitCode::SUCCESS
         }
         Err(e) => usage_error(format!(
@@ -1373,14 +1375,14 @@ fn run_trim(airspeed: f64, gamma_deg: f64, radius: Option<f64>, json: bool) -> E
             let report = TrimReport::from(&t);
             if json {
                 match serde_json::to_string(&report) {
-                    Ok(s) => println!("{s}"),
+                    Ok(s) => runtime::outln!("{s}"),
                     Err(e) => {
                         eprintln!("formation: cannot encode the trim as JSON: {e}");
                         return ExitCode::FAILURE;
                     }
                 }
             } else {
-                print!("{}", report.to_text());
+                runtime::out!("{}", report.to_text());
             }
             ExitCode::SUCCESS
         }
@@ -1407,10 +1409,10 @@ fn run_host(name: &str, deploy: &str, namespace: Option<String>) -> ExitCode {
     match stack::run_host(name, &d, &namespace) {
         Ok(outcome) => {
             for (process, ended) in &outcome.processes {
-                println!("host {name}: {process}: {ended}");
+                runtime::outln!("host {name}: {process}: {ended}");
             }
             if let Some(s) = &outcome.stats {
-                println!(
+                runtime::outln!(
                     "host {name}: over zenoh sent {} samples ({} B), received {} ({} B), \
                      dropped {} invalid, {} lost",
                     s.sent.samples,
@@ -1421,7 +1423,7 @@ fn run_host(name: &str, deploy: &str, namespace: Option<String>) -> ExitCode {
                     s.lost
                 );
                 for p in &s.peers {
-                    println!(
+                    runtime::outln!(
                         "host {name}: to {}: {} round trips, {:.0}/{:.0}/{:.0} us \
                          (min/mean/max), its clock {:+.0} us from this one",
                         p.host,
@@ -1448,7 +1450,7 @@ fn run_host(name: &str, deploy: &str, namespace: Option<String>) -> ExitCode {
 }
 
 fn run_demo() -> ExitCode {
-    println!(
+    runtime::outln!(
         "Autopilot flight demo: one Aerosonde, 6-DOF plant at 1 kHz (RK4) under the PID autopilot \
          at 200 Hz,\nstarted at trim at {} m/s, {} m, in process on simulated time.\n",
         demo::START_AIRSPEED_MPS,
@@ -1466,13 +1468,13 @@ fn run_demo() -> ExitCode {
         }
     }
     let wall_s = started.elapsed().as_secs_f64();
-    print!("{}", demo::report(&runs));
+    runtime::out!("{}", demo::report(&runs));
     let simulated_s: f64 = runs
         .iter()
         .filter_map(|r| r.samples.last())
         .map(|s| s.state.time_s)
         .sum();
-    println!(
+    runtime::outln!(
         "\nFlew {simulated_s:.0} s of simulated time in {wall_s:.2} s of wall time \
          ({:.0}x real time, one core).",
         simulated_s / wall_s

@@ -240,3 +240,43 @@ fn progress_is_a_line_per_tenth_off_a_terminal_and_quiet_silences_it() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// `formation ARGS` with a stdout whose reader has already gone (`formation check | head -1`
+/// once `head` has its line): every write to it fails with a broken pipe.
+fn formation_into_a_closed_pipe(args: &[&str]) -> std::process::Output {
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    Command::new(env!("CARGO_BIN_EXE_formation"))
+        .args(args)
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .expect("run formation")
+}
+
+#[test]
+fn a_closed_stdout_is_no_panic_and_the_run_still_writes_its_report() {
+    let out = formation_into_a_closed_pipe(&["check", "triangle"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+
+    let path = scratch("closed-stdout-2s.json");
+    let _ = std::fs::remove_file(&path);
+    let out = formation_into_a_closed_pipe(&[
+        "run",
+        "triangle",
+        "--inprocess",
+        "--duration",
+        "2",
+        "--report",
+        path.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).expect("report written"))
+            .expect("report is JSON");
+    assert_eq!(r["sim_time_s"], 2.0, "the whole run flew");
+}

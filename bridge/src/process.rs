@@ -171,7 +171,7 @@ pub fn process_main() -> ExitCode {
     runtime::process::set_process_name(&format!("bridge_{}", cli.host));
     match run(&cli) {
         Ok(stats) => {
-            println!(
+            runtime::outln!(
                 "{}",
                 serde_json::to_string(&stats).unwrap_or_else(|_| "{}".into())
             );

@@ -136,7 +136,7 @@ pub fn run_host(name: &str, d: &Deployment, namespace: &str) -> Result<HostOutco
     let mut args = super::hosts::bridge_args(d, &host, &namespace);
     args.push("--fetch-plan".into());
     let mut bridge = BridgeChild::spawn(&exe, name, &args, None, Arc::default()).map_err(failed)?;
-    println!(
+    runtime::outln!(
         "host {name}: waiting for the other hosts ({}) and the world's plan, up to {} s",
         d.peers_of(name)
             .iter()
@@ -195,7 +195,7 @@ pub fn run_host(name: &str, d: &Deployment, namespace: &str) -> Result<HostOutco
         }
     }
     if spawn_error.is_none() {
-        println!(
+        runtime::outln!(
             "host {name}: started {} on iceoryx2 namespace {namespace}",
             children
                 .iter()

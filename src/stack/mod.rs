@@ -260,7 +260,7 @@ pub fn run(
         .clone()
         .or_else(|| spec.namespace.clone())
         .unwrap_or_else(unique_namespace);
-    println!("namespace {namespace} (`formation top {namespace}` watches the run)");
+    runtime::outln!("namespace {namespace} (`formation top {namespace}` watches the run)");
     // --rt: CPUs kept out of deep idle for the run (released when the file closes).
     let _awake = if spec.rt {
         match runtime::process::hold_cpus_awake() {
@@ -517,7 +517,7 @@ fn start_processes(
     };
     let mut procs: Vec<Proc> = Vec::with_capacity(plan.len());
     if spec.attach.is_some() {
-        println!("Waiting for these processes, started by hand, to report ready:");
+        runtime::outln!("Waiting for these processes, started by hand, to report ready:");
     }
     for planned in plan {
         let kind = planned.kind;
@@ -542,7 +542,7 @@ fn start_processes(
             ),
         );
         if spec.attach.is_some() {
-            println!("  {} {}", planned.argv0, proc.args.join(" "));
+            runtime::outln!("  {} {}", planned.argv0, proc.args.join(" "));
         }
         proc.remote = remote;
         // On this machine's world host: in its network namespace.
