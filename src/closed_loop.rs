@@ -97,24 +97,23 @@ impl ClosedLoop {
             wind,
             rates.physics_step_s,
         )?;
-        Self::from_plant(plant, design, rates)
+        Self::from_plant(plant, params, design, rates)
     }
 
-    /// A loop around a built `plant`: its autopilot designed from the plant's parameters and
-    /// reset to its current state (as an autopilot process resets to the first state it gets).
+    /// A loop around a built `plant`: its autopilot designed from `model` (the plant's own
+    /// parameters, unless the plant is off from what its autopilot knows) and reset to the
+    /// plant's current state (as an autopilot process resets to the first state it gets).
     pub fn from_plant(
         plant: Aircraft,
+        model: &AircraftParams,
         design: &DesignParams,
         rates: LoopRates,
     ) -> Result<Self, LoopError> {
         if rates.physics_steps_per_control == 0 {
             return Err(LoopError::NoPhysicsSteps);
         }
-        let mut autopilot = AutopilotNode::new(Autopilot::new(
-            plant.params(),
-            design,
-            rates.control_period_s(),
-        )?);
+        let mut autopilot =
+            AutopilotNode::new(Autopilot::new(model, design, rates.control_period_s())?);
         autopilot.start(&plant.vehicle_state());
         Ok(Self {
             plant,

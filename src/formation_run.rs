@@ -12,6 +12,7 @@
 use crate::closed_loop::{ClosedLoop, LoopError, LoopRates};
 use crate::progress::RunProgress;
 use crate::recorder::{NoRecorder, Recorder};
+use aircraft_model::envelope::{CornerError, Corners, check_corners};
 use autopilot::{AutopilotNode, DesignError, DesignParams, GuidanceInput};
 use mpc::exchange::PlanLinks;
 use mpc::{AltitudeLoopModel, FormationMpc, MpcError};
@@ -46,6 +47,17 @@ pub enum RunError {
     /// The autopilot could not be designed for the scenario's aircraft.
     #[error("autopilot design: {0}")]
     Design(#[from] DesignError),
+    /// An aircraft cannot fly a corner of the envelope the MPC plans within.
+    #[error(
+        "vehicle {vehicle}'s airframe does not fly mpc.bounds: {source}; narrow the bounds or \
+         give it another airframe"
+    )]
+    Airframe {
+        /// The vehicle.
+        vehicle: usize,
+        /// The corner, and why.
+        source: CornerError,
+    },
     /// The rates do not divide.
     #[error(
         "the MPC period must be a whole number of autopilot periods and the autopilot period a whole number of physics steps"
@@ -68,7 +80,7 @@ pub fn build_loops(scenario: &Scenario) -> Result<Vec<ClosedLoop>, RunError> {
     (0..scenario.vehicles.len())
         .map(|i| {
             let (plant, _) = start_plant(scenario, i)?;
-            ClosedLoop::from_plant(plant, &design, loop_rates)
+            ClosedLoop::from_plant(plant, &scenario.airframes[i].model, &design, loop_rates)
                 .map_err(|source| RunError::Loop { vehicle: i, source })
         })
         .collect()
@@ -85,12 +97,47 @@ pub fn loop_rates(scenario: &Scenario) -> Result<LoopRates, RunError> {
     })
 }
 
-/// The MPC's model of the autopilot's altitude loop, from the autopilot's own design.
+/// Whether every vehicle's airframe (the model its controllers know) flies the corners of the
+/// envelope the MPC plans within: level at `mpc.bounds.airspeed_max_mps`, a `bank_max_deg` turn
+/// at `airspeed_min_mps`, and `climb_rate_max_mps` at its start airspeed. The plan is the same
+/// for the formation, so it must suit each airframe in it. Every way of flying checks it before
+/// the first step.
+pub fn check_airframes(scenario: &Scenario) -> Result<(), RunError> {
+    let b = &scenario.mpc.bounds;
+    for (vehicle, (frame, start)) in scenario
+        .airframes
+        .iter()
+        .zip(&scenario.vehicles)
+        .enumerate()
+    {
+        let corners = Corners {
+            airspeed_min_mps: b.airspeed_min_mps,
+            airspeed_max_mps: b.airspeed_max_mps,
+            bank_max_rad: b.bank_max_rad,
+            climb_rate_max_mps: b.climb_rate_max_mps,
+            cruise_mps: start.airspeed_mps,
+        };
+        check_corners(&frame.model, &corners)
+            .map_err(|source| RunError::Airframe { vehicle, source })?;
+    }
+    Ok(())
+}
+
+/// The MPC's model of the autopilots' altitude loops, from their own designs. The design puts
+/// every airframe's loop at the same frequency and damping; the band is the narrowest of the
+/// formation's, so a plan keeps every aircraft's loop in its linear range.
 pub fn altitude_loop_model(scenario: &Scenario) -> Result<AltitudeLoopModel, RunError> {
-    Ok(autopilot::altitude_loop_model(
-        &scenario.aircraft,
-        &DesignParams::default(),
-    )?)
+    let design = DesignParams::default();
+    let first = scenario
+        .airframes
+        .first()
+        .map_or(&scenario.aircraft, |f| &f.model);
+    let mut model = autopilot::altitude_loop_model(first, &design)?;
+    for frame in &scenario.airframes {
+        let own = autopilot::altitude_loop_model(&frame.model, &design)?;
+        model.band_m = model.band_m.min(own.band_m);
+    }
+    Ok(model)
 }
 
 /// Flies `scenario` for `duration_s` of simulated time.
@@ -170,14 +217,17 @@ fn fly(
 ) -> Result<Recording, RunError> {
     // The three nodes the process stack runs, here stepped on one thread by the timeline.
     loop_rates(scenario)?;
+    check_airframes(scenario)?;
     let mut fleet = Fleet::start(scenario)?;
     let timeline = Timeline::new(scenario, duration_s);
     let period = timeline.period_s();
     let mut autopilots: Vec<AutopilotNode> = (0..fleet.len())
         .map(|i| {
-            AutopilotNode::design(&scenario.aircraft, period).map_err(|e| RunError::Loop {
-                vehicle: i,
-                source: e.into(),
+            AutopilotNode::design(&scenario.airframes[i].model, period).map_err(|e| {
+                RunError::Loop {
+                    vehicle: i,
+                    source: e.into(),
+                }
             })
         })
         .collect::<Result<_, _>>()?;

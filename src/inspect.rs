@@ -44,6 +44,114 @@ pub fn qp_sizes(scenario: &Scenario) -> Result<Vec<QpSize>, RunError> {
         .collect())
 }
 
+/// The vehicles of each distinct airframe model, in the order of their first vehicle.
+fn airframe_groups(s: &Scenario) -> Vec<(Vec<usize>, &AircraftParams)> {
+    let mut groups: Vec<(Vec<usize>, &AircraftParams)> = Vec::new();
+    for (i, frame) in s.airframes.iter().enumerate() {
+        match groups.iter_mut().find(|(_, m)| **m == frame.model) {
+            Some((vehicles, _)) => vehicles.push(i),
+            None => groups.push((vec![i], &frame.model)),
+        }
+    }
+    groups
+}
+
+fn airframe_name(p: &AircraftParams) -> String {
+    let base = AircraftParams::aerosonde();
+    let changed = differences(&base, p);
+    match changed.len() {
+        0 => "an Aerosonde (Beard & McLain)".to_string(),
+        1..=6 => format!("an Aerosonde with {}", changed.join(", ")),
+        _ => format!(
+            "a custom aircraft ({} kg, {} m span, {} V)",
+            p.mass_kg, p.span_m, p.propulsion.max_voltage_v
+        ),
+    }
+}
+
+/// `key = value` for each parameter where `p` is not `base`, in the file's key paths.
+fn differences(base: &AircraftParams, p: &AircraftParams) -> Vec<String> {
+    fn walk(prefix: &str, a: &toml::Table, b: &toml::Table, out: &mut Vec<String>) {
+        for (key, vb) in b {
+            let path = if prefix.is_empty() {
+                key.clone()
+            } else {
+                format!("{prefix}.{key}")
+            };
+            match (a.get(key), vb) {
+                (Some(toml::Value::Table(ta)), toml::Value::Table(tb)) => walk(&path, ta, tb, out),
+                (Some(va), vb) if va == vb => {}
+                (_, vb) => out.push(format!("{path} = {vb}")),
+            }
+        }
+    }
+    let mut out = Vec::new();
+    if let (Ok(a), Ok(b)) = (toml::Table::try_from(base), toml::Table::try_from(p)) {
+        walk("", &a, &b, &mut out);
+    }
+    out
+}
+
+/// An airframe's envelope, beside the MPC's bounds, and the autopilot gains designed for it.
+fn airframe_lines(out: &mut String, s: &Scenario, vehicles: &[usize], model: &AircraftParams) {
+    let list: Vec<String> = vehicles.iter().map(usize::to_string).collect();
+    let who = match vehicles {
+        [v] => format!("vehicle {v}"),
+        _ => format!("vehicles {}", list.join(", ")),
+    };
+    let cruise = vehicles
+        .first()
+        .and_then(|&v| s.vehicles.get(v))
+        .map_or(25.0, |v| v.airspeed_mps);
+    let _ = writeln!(out, "              {who}: {}", airframe_name(model));
+    match aircraft_model::envelope::envelope(model, cruise) {
+        Ok(e) => {
+            let b = &s.mpc.bounds;
+            let _ = writeln!(
+                out,
+                "                flies level {:.1} to {:.1} m/s and climbs {:.1} m/s at {} m/s \
+                 (the MPC plans {} to {} m/s, {} m/s)",
+                e.stall_speed_mps,
+                e.max_level_speed_mps,
+                e.max_climb_rate_mps,
+                e.climb_airspeed_mps,
+                b.airspeed_min_mps,
+                b.airspeed_max_mps,
+                b.climb_rate_max_mps
+            );
+        }
+        Err(e) => {
+            let _ = writeln!(out, "                envelope: {e}");
+        }
+    }
+    let design = autopilot::DesignParams::default();
+    match autopilot::design(model, &design) {
+        Ok((g, _)) => {
+            let _ = writeln!(
+                out,
+                "                autopilot at {} m/s: roll kp {:.3} kd {:.3}, course kp {:.3} ki \
+                 {:.3}, pitch kp {:.3} kd {:.3}, altitude kp {:.4} ki {:.4}, airspeed kp {:.3} \
+                 ki {:.3}, band {:.1} m",
+                design.design_airspeed_mps,
+                g.roll_kp,
+                g.roll_kd,
+                g.course_kp,
+                g.course_ki,
+                g.pitch_kp,
+                g.pitch_kd,
+                g.altitude_kp,
+                g.altitude_ki,
+                g.airspeed_kp,
+                g.airspeed_ki,
+                g.altitude_band_m
+            );
+        }
+        Err(e) => {
+            let _ = writeln!(out, "                autopilot design: {e}");
+        }
+    }
+}
+
 /// The text `formation check` prints: aircraft, formation, route, obstacles, wind, rates and MPC
 /// sizes.
 pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
@@ -51,19 +159,32 @@ pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
     let s = scenario;
     let n = s.vehicles.len();
     let _ = writeln!(out, "scenario {}: {} s of flight", s.name, s.duration_s);
-    let model = if s.aircraft == AircraftParams::aerosonde() {
-        "an Aerosonde (Beard & McLain)".to_string()
-    } else {
-        format!(
-            "a custom aircraft ({} kg, {} m span)",
-            s.aircraft.mass_kg, s.aircraft.span_m
-        )
-    };
     let roles = match n {
         1 => "one aircraft".to_string(),
         _ => format!("{n} aircraft: a leader and {} wingmen", n - 1),
     };
-    let _ = writeln!(out, "  aircraft    {roles}, each {model}");
+    let groups = airframe_groups(s);
+    match groups.as_slice() {
+        [(_, model)] => {
+            let _ = writeln!(out, "  aircraft    {roles}, each {}", airframe_name(model));
+        }
+        _ => {
+            let _ = writeln!(out, "  aircraft    {roles}, of {} airframes", groups.len());
+        }
+    }
+    for (vehicles, model) in &groups {
+        airframe_lines(&mut out, s, vehicles, model);
+    }
+    for (i, frame) in s.airframes.iter().enumerate() {
+        if !frame.mismatch.is_none() {
+            let _ = writeln!(
+                out,
+                "              vehicle {i}'s plant is off from its model: mass x{}, thrust x{} \
+                 (its controllers do not know)",
+                frame.mismatch.mass, frame.mismatch.thrust
+            );
+        }
+    }
     let f = &s.formation;
     let _ = writeln!(
         out,

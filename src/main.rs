@@ -692,6 +692,10 @@ fn check_run(
             scenario.name
         )));
     }
+    // An airframe that cannot fly the MPC's bounds is the scenario's mistake: told before
+    // anything starts, as `formation check` tells it.
+    formation::formation_run::check_airframes(scenario)
+        .map_err(|e| Stop::usage(format!("{}: {}", scenario.name, error_line(&e))))?;
     let duration_s = duration.unwrap_or(scenario.duration_s);
     if !duration_s.is_finite() || duration_s <= 0.0 {
         return Err(Stop::usage(format!(
@@ -1351,6 +1355,9 @@ fn run_check(name: &str) -> ExitCode {
         Ok(s) => s,
         Err(e) => return usage_error(e),
     };
+    if let Err(e) = formation::formation_run::check_airframes(&scenario) {
+        return usage_error(format!("{name}: {}", error_line(&e)));
+    }
     match formation::inspect::qp_sizes(&scenario) {
         Ok(qps) => {
             runtime::out!("{}", formation::inspect::describe(&scenario, &qps));

@@ -195,6 +195,74 @@ fn check_describes_a_valid_file_and_refuses_a_bad_one_with_exit_2() {
 }
 
 #[test]
+fn check_shows_each_airframes_gains_and_refuses_bounds_one_cannot_fly() {
+    let out = formation(&["check", "mixed"]);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        said.contains("3 aircraft: a leader and 2 wingmen, of 3 airframes"),
+        "{said}"
+    );
+    // One block per airframe: its envelope, then the gains designed for it.
+    let gains: Vec<&str> = said
+        .lines()
+        .filter(|l| l.trim_start().starts_with("autopilot at 25 m/s:"))
+        .collect();
+    assert_eq!(gains.len(), 3, "{said}");
+    for v in 0..3 {
+        assert!(said.contains(&format!("vehicle {v}: ")), "{said}");
+        assert!(
+            said.contains(&format!(
+                "vehicle {v}'s plant is off from its model: mass x1.2"
+            )),
+            "{said}"
+        );
+    }
+    // The heavier leader's gains are not the standard Aerosonde's.
+    assert_ne!(gains[0], gains[1], "{said}");
+    let levels: Vec<&str> = said.lines().filter(|l| l.contains("flies level")).collect();
+    assert_eq!(levels.len(), 3, "{said}");
+
+    // At the default 35 m/s the weak motor cannot fly the fastest plan: refused, naming it.
+    let text = shared::shipped::SHIPPED
+        .iter()
+        .find(|(n, _)| *n == "mixed")
+        .map(|(_, t)| *t)
+        .unwrap();
+    let fast = scratch("mixed-35.toml");
+    std::fs::write(
+        &fast,
+        text.replace("airspeed_max_mps = 32.0", "airspeed_max_mps = 35.0"),
+    )
+    .unwrap();
+    for args in [
+        vec!["check", fast.to_str().unwrap()],
+        vec![
+            "run",
+            fast.to_str().unwrap(),
+            "--inprocess",
+            "--duration",
+            "1",
+        ],
+    ] {
+        let out = formation(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(
+            err.contains("vehicle 2's airframe does not fly mpc.bounds")
+                && err.contains("35 m/s")
+                && err.contains("throttle"),
+            "{err}"
+        );
+    }
+}
+
+#[test]
 fn scenarios_lists_every_shipped_one_and_each_checks() {
     let out = formation(&["scenarios"]);
     assert!(out.status.success());

@@ -1,5 +1,6 @@
 //! The scenario bars: every shipped scenario flown in process on simulated time, centralized and
-//! decentralized (triangle also as a virtual structure), judged by the metrics module.
+//! decentralized (triangle also as a virtual structure; mixed, the triangle flown by a mixed
+//! formation off from its model, by the triangle's bars), judged by the metrics module.
 
 use formation::report::Report;
 use formation::{formation_run, report, scenario_files};
@@ -43,7 +44,12 @@ fn assert_accounted(scenario: &Scenario, r: &Report) {
 }
 
 fn triangle_bars(mode: MpcMode, architecture: Option<Architecture>, solver: QpSolver) {
-    let (s, r) = fly_with("triangle", mode, architecture, solver);
+    formation_bars("triangle", mode, architecture, solver);
+}
+
+/// The triangle's bars, on its route, for `name`.
+fn formation_bars(name: &str, mode: MpcMode, architecture: Option<Architecture>, solver: QpSolver) {
+    let (s, r) = fly_with(name, mode, architecture, solver);
     assert_eq!(r.metrics.collisions, 0);
     assert!(
         r.metrics.formation_error_rms_m <= 3.0,
@@ -105,6 +111,14 @@ in_both_modes!(
     None,
     QpSolver::Riccati
 );
+
+/// Three different airframes, every plant 20 % heavier than its controllers' model: the
+/// triangle's route within the triangle's bars.
+fn mixed_bars(mode: MpcMode) {
+    formation_bars("mixed", mode, None, QpSolver::Clarabel);
+}
+
+in_both_modes!(mixed_centralized, mixed_decentralized, mixed_bars);
 
 fn obstacles_bars(mode: MpcMode, solver: QpSolver) {
     let (s, r) = fly_with("obstacles", mode, None, solver);

@@ -313,9 +313,15 @@ pub fn run(args: &ProcessArgs, vehicles: &[u32]) -> Result<(), ProcessError> {
             )));
         }
     }
-    let node = AutopilotNode::design(&scenario.aircraft, timeline.period_s())
-        .map_err(ProcessError::failed("designing the autopilot"))?;
-    let nodes = vehicles.iter().map(|&v| (v, node.clone())).collect();
+    // Each aircraft's autopilot is designed from the model of its own airframe.
+    let nodes = vehicles
+        .iter()
+        .map(|&v| {
+            AutopilotNode::design(&scenario.airframes[v as usize].model, timeline.period_s())
+                .map(|node| (v, node))
+                .map_err(ProcessError::failed("designing the autopilot"))
+        })
+        .collect::<Result<_, _>>()?;
     let window_ns = args.actuator_window_ns(&timeline)?;
     let ipc = runtime::ipc::RunIpc::open(&args.namespace, &process_name(vehicles), n)?;
     executor::launch(args, &scenario, &ipc, |ipc, waking| {

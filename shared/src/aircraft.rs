@@ -5,7 +5,8 @@
 //! Unmanned Aircraft" (2012), as published in their `mavsim` code
 //! (`parameters/aerosonde_parameters.py`). The struct derives `Deserialize`, so a scenario can
 //! give another aircraft as a TOML table; [`AircraftParams::validate`] checks it once, after which
-//! the physics trusts it.
+//! the physics trusts it. An [`Airframe`] is one vehicle's pair of them: the model its
+//! controllers are designed from, and the plant that flies, off from it by a [`Mismatch`].
 
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
@@ -184,6 +185,69 @@ pub enum ParamsError {
         /// Jxz squared.
         jxz_sq: f64,
     },
+}
+
+/// How a plant differs from the model its autopilot and MPC are designed from: factors on the
+/// model's values, 1 where the model is right. The controllers never see it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Mismatch {
+    /// Mass, and the three inertias and J_xz with it: the same airframe, everything in it
+    /// heavier (or lighter) in proportion.
+    pub mass: f64,
+    /// Propeller thrust at a given propeller speed and advance ratio (the thrust coefficients
+    /// C_T); the torque, so the motor's speed, is as modelled.
+    pub thrust: f64,
+}
+
+impl Mismatch {
+    /// The plant is the model.
+    pub const NONE: Mismatch = Mismatch {
+        mass: 1.0,
+        thrust: 1.0,
+    };
+
+    /// Whether the plant is the model.
+    pub fn is_none(&self) -> bool {
+        *self == Self::NONE
+    }
+
+    /// The plant that `model` is off by this much from.
+    pub fn apply(&self, model: &AircraftParams) -> AircraftParams {
+        let mut plant = model.clone();
+        plant.mass_kg *= self.mass;
+        plant.jx_kgm2 *= self.mass;
+        plant.jy_kgm2 *= self.mass;
+        plant.jz_kgm2 *= self.mass;
+        plant.jxz_kgm2 *= self.mass;
+        for c in &mut plant.propulsion.c_t {
+            *c *= self.thrust;
+        }
+        plant
+    }
+}
+
+/// One vehicle's airframe: the model its autopilot's gains and the MPC's checks are derived
+/// from, and the plant that flies (the model, unless a mismatch is set).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Airframe {
+    /// What the vehicle's controllers know of it.
+    pub model: AircraftParams,
+    /// How the plant differs from the model.
+    pub mismatch: Mismatch,
+    /// What the plant flies: `mismatch` applied to `model`.
+    pub plant: AircraftParams,
+}
+
+impl Airframe {
+    /// `model`, flown off by `mismatch`.
+    pub fn new(model: AircraftParams, mismatch: Mismatch) -> Self {
+        let plant = mismatch.apply(&model);
+        Self {
+            model,
+            mismatch,
+            plant,
+        }
+    }
 }
 
 impl AircraftParams {

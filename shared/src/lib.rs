@@ -1,5 +1,6 @@
 //! The vocabulary every part of the formation stack speaks, and the rules they share: the
-//! aircraft's parameters, the actuator and guidance commands, the vehicle state; scenarios,
+//! aircraft's parameters and each vehicle's airframe (the model its controllers know, the
+//! plant that flies), the actuator and guidance commands, the vehicle state; scenarios,
 //! routes and formation slots; the fixed-layout samples and the streams that carry them; the
 //! rules of the schedule, the staleness watch behind every fail-safe, and deadline accounting.
 //!
@@ -25,7 +26,7 @@ pub mod time;
 pub mod topic;
 pub mod vehicle;
 
-pub use aircraft::{AircraftParams, ParamsError};
+pub use aircraft::{AircraftParams, Airframe, Mismatch, ParamsError};
 pub use altitude_loop::AltitudeLoopModel;
 pub use command::{ActuatorCommand, GuidanceCommand};
 pub use formation::{Architecture, FormationShape};

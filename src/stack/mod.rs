@@ -423,6 +423,8 @@ fn open_inboxes(
 /// The MPC's own arguments: the autopilot's altitude loop, handed to it as data (it links no
 /// autopilot).
 fn mpc_args(scenario: &Scenario) -> Result<[String; 2], StackError> {
+    // The stack checks what the in-process run checks before its first step.
+    crate::formation_run::check_airframes(scenario).map_err(|e| StackError::Design(Box::new(e)))?;
     let altitude_loop = crate::formation_run::altitude_loop_model(scenario)
         .map_err(|e| StackError::Design(Box::new(e)))?;
     Ok([

@@ -23,6 +23,7 @@
 
 pub mod aero;
 pub mod air_data;
+pub mod envelope;
 pub mod forces;
 pub mod linear;
 pub mod propulsion;

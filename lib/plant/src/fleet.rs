@@ -63,7 +63,12 @@ pub fn start_plant(
         .vehicles
         .get(vehicle)
         .ok_or(FleetError::NoSuchVehicle(vehicle))?;
-    let t = trim(&scenario.aircraft, &TrimRequest::level(start.airspeed_mps))
+    let airframe = scenario
+        .airframes
+        .get(vehicle)
+        .ok_or(FleetError::NoSuchVehicle(vehicle))?;
+    // The plant starts trimmed for what it is, not for what its controllers think it is.
+    let t = trim(&airframe.plant, &TrimRequest::level(start.airspeed_mps))
         .map_err(|source| FleetError::Trim { vehicle, source })?;
     let mut initial = t.state;
     initial.position_ned_m = start.position_ned_m;
@@ -87,7 +92,7 @@ pub fn start_plant(
     let wind = WindModel::new(scenario.wind.steady_ned_mps, gust)
         .map_err(|source| FleetError::Wind { vehicle, source })?;
     let plant = Aircraft::new(
-        scenario.aircraft.clone(),
+        airframe.plant.clone(),
         initial,
         t.command,
         wind,

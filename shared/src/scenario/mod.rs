@@ -16,6 +16,17 @@
 //! [aircraft]
 //! model = "aerosonde"          # the only built-in (Beard & McLain's Aerosonde)
 //! # [aircraft.params]          # optional: a full AircraftParams table replacing the model
+//! # [aircraft.mismatch]        # optional: every plant off from the model its autopilot and
+//! # mass = 1.0                 #   the MPC know, as factors in [0.5, 2]: mass (the inertias
+//! # thrust = 1.0               #   with it) and propeller thrust
+//!
+//! # [[aircraft.vehicle]]       # optional: a vehicle that is another airframe
+//! # index = 2                  # required: the vehicle, below vehicles.count, once
+//! # model = "aerosonde"        # the model it starts from; [aircraft]'s without it
+//! # params = { mass_kg = 13.5, propulsion = { max_voltage_v = 37.0 } }
+//! #                            # keys of aircraft.params that differ for it (not gravity_mps2
+//! #                            # or air_density_kgm3: they are the world's)
+//! # mismatch = { mass = 1.2 }  # its own [aircraft.mismatch], in place of the one for all
 //!
 //! [formation]                  # required
 //! shape = "triangle"           # required: triangle | line_abreast | column | custom
@@ -156,6 +167,7 @@
 //! is not TOML gets line and column, and the key the error lies in where the parser could recover
 //! it (`horizon = 2x0`), not where it cannot (a duplicate key, a key with no value).
 
+mod airframes;
 mod locate;
 mod raw;
 #[cfg(test)]
@@ -163,18 +175,20 @@ mod tests;
 
 use crate::AircraftParams;
 use crate::ParamsError;
+use crate::aircraft::Airframe;
 use crate::formation::{
     self, Architecture, FormationError, FormationShape, closest_pair, min_slot_distance,
     slot_to_ned,
 };
 use crate::route::{Route, RouteError};
+pub use airframes::MISMATCH_RANGE;
 pub use links::LinkTable;
 use links::{Burst, LinkError, LinkOverride, LinkParams};
 use locate::{Locator, line_col};
 use nalgebra::{Vector2, Vector3};
 use raw::{
-    AircraftModel, RawBounds, RawFormation, RawMpc, RawRates, RawRealtime, RawRoute, RawScenario,
-    RawVehicles, RawWind, RouteKind,
+    RawBounds, RawFormation, RawMpc, RawRates, RawRealtime, RawRoute, RawScenario, RawVehicles,
+    RawWind, RouteKind,
 };
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -193,8 +207,11 @@ pub struct Scenario {
     pub name: String,
     /// Simulated duration (s).
     pub duration_s: f64,
-    /// The aircraft every vehicle is (validated).
+    /// The airframe of every vehicle that `airframes` does not make another (validated).
     pub aircraft: AircraftParams,
+    /// Each vehicle's airframe, in vehicle order: the model its autopilot and the MPC are
+    /// designed from, and the plant that flies (`[[aircraft.vehicle]]`, `mismatch`).
+    pub airframes: Vec<Airframe>,
     /// The formation at t = 0.
     pub formation: FormationSpec,
     /// Changes of the formation, in increasing time.
@@ -880,6 +897,33 @@ pub enum Problem {
     /// The aircraft parameters are not physical.
     #[error("does not describe a real aircraft: {0}")]
     Aircraft(ParamsError),
+    /// A key that the table it is in does not have.
+    #[error("is not a key here; the keys here are: {known}")]
+    UnknownKey {
+        /// The keys the table has, comma-separated.
+        known: String,
+    },
+    /// A value of the wrong kind.
+    #[error("must be {expected}")]
+    WrongType {
+        /// What it must be, in words.
+        expected: &'static str,
+    },
+    /// A key of the world, not of one airframe.
+    #[error(
+        "describes the world the aircraft fly in, the same for every vehicle: set it in \
+         [aircraft.params]"
+    )]
+    WorldKey,
+    /// A vehicle given its own airframe twice.
+    #[error("names a vehicle that aircraft.vehicle[{earlier}] already names")]
+    VehicleNamedTwice {
+        /// The entry that named it first.
+        earlier: usize,
+    },
+    /// A table that could not be read back into its type.
+    #[error("cannot be read: {0}")]
+    Unreadable(String),
 }
 
 fn at_waypoint(waypoint: &Option<usize>) -> String {
@@ -1032,7 +1076,7 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
         return Err(cx.err("name", Problem::Empty));
     }
     let duration_s = cx.positive("duration_s", raw.duration_s)?;
-    let aircraft = aircraft(cx, raw.aircraft)?;
+    let aircraft = airframes::base(cx, &raw.aircraft)?;
     let rates = rates(cx, &raw.rates)?;
     let mpc = mpc(cx, &raw.mpc, &raw.rates, &rates)?;
     let count = raw.vehicles.count;
@@ -1047,6 +1091,7 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
             },
         ));
     }
+    let airframes = airframes::airframes(cx, &raw.aircraft, &aircraft, count)?;
     let (formation, formation_field, events) =
         formation_and_events(cx, &raw.formation, count, duration_s, &mpc)?;
     let wind = wind(cx, &raw.wind)?;
@@ -1065,6 +1110,7 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
         name: name.to_string(),
         duration_s,
         aircraft,
+        airframes,
         formation,
         events,
         vehicles,
@@ -1130,23 +1176,6 @@ fn realtime(cx: &Ctx<'_>, raw: &RawRealtime) -> Result<RealtimeSpec> {
             }),
         },
     })
-}
-
-fn aircraft(cx: &Ctx<'_>, raw: raw::RawAircraft) -> Result<AircraftParams> {
-    let params = match (raw.model, raw.params) {
-        (_, Some(params)) => params,
-        (AircraftModel::Aerosonde, None) => AircraftParams::aerosonde(),
-    };
-    params.validate().map_err(|e| {
-        let field = match &e {
-            ParamsError::NotFinite(name) | ParamsError::NotPositive { name, .. } => {
-                format!("aircraft.params.{name}")
-            }
-            ParamsError::InertiaNotPositiveDefinite { .. } => "aircraft.params.jxz_kgm2".into(),
-        };
-        cx.err(&field, Problem::Aircraft(e))
-    })?;
-    Ok(params)
 }
 
 /// Whether `period` is a whole multiple (at least one) of `base`, to 1e-9 relative: frequencies

@@ -155,6 +155,37 @@ pub(super) struct RawAircraft {
     #[serde(default)]
     pub model: AircraftModel,
     pub params: Option<AircraftParams>,
+    /// `[[aircraft.vehicle]]`: vehicles that are another airframe than the rest.
+    #[serde(default)]
+    pub vehicle: Vec<RawVehicleAircraft>,
+    /// `[aircraft.mismatch]`: how every plant differs from the model its controllers know.
+    pub mismatch: Option<RawMismatch>,
+}
+
+/// One `[[aircraft.vehicle]]` entry: vehicle `index` is `model` (or `[aircraft]`'s) with the
+/// keys of `params` replaced, and its plant is off by its own `mismatch`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawVehicleAircraft {
+    pub index: usize,
+    pub model: Option<AircraftModel>,
+    /// Keys of `aircraft.params` (tables nested as there) that differ for this vehicle.
+    pub params: Option<toml::Table>,
+    pub mismatch: Option<RawMismatch>,
+}
+
+/// `mismatch`: factors from the model the autopilot and the MPC are designed for to the plant.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawMismatch {
+    #[serde(default = "one")]
+    pub mass: f64,
+    #[serde(default = "one")]
+    pub thrust: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 #[derive(Debug, Deserialize)]

@@ -1292,6 +1292,122 @@ fn aircraft_parameters_can_be_replaced_and_are_validated() {
 }
 
 #[test]
+fn each_vehicle_is_its_airframe_and_its_plant_is_off_by_the_mismatch() {
+    // Without [[aircraft.vehicle]] or a mismatch, every vehicle is [aircraft] and flies it.
+    let s = load(BASE).unwrap();
+    assert_eq!(s.airframes.len(), 3);
+    for f in &s.airframes {
+        assert_eq!(f.model, AircraftParams::aerosonde());
+        assert_eq!(f.plant, f.model);
+        assert!(f.mismatch.is_none());
+    }
+    let text = edit(
+        "model = \"aerosonde\"\n",
+        "model = \"aerosonde\"\n\
+         [aircraft.mismatch]\n\
+         mass = 1.2\n\n\
+         [[aircraft.vehicle]]\n\
+         index = 2\n\
+         params = { mass_kg = 13, propulsion = { max_voltage_v = 37.0, c_t = [0.09, -0.06, -0.1] } }\n\
+         mismatch = { thrust = 0.9 }\n",
+    );
+    let s = load(&text).unwrap();
+    let a = AircraftParams::aerosonde();
+    // Vehicles 0 and 1: the model, their plants 20 % heavier with the inertias.
+    for f in &s.airframes[..2] {
+        assert_eq!(f.model, a);
+        assert_eq!(f.plant.mass_kg, a.mass_kg * 1.2);
+        assert_eq!(f.plant.jy_kgm2, a.jy_kgm2 * 1.2);
+        assert_eq!(f.plant.propulsion, a.propulsion);
+    }
+    // Vehicle 2: its own keys (an integer reads as a number), its own mismatch in place of the one
+    // for all.
+    let v2 = &s.airframes[2];
+    assert_eq!(v2.model.mass_kg, 13.0);
+    assert_eq!(v2.model.propulsion.max_voltage_v, 37.0);
+    assert_eq!(v2.model.propulsion.c_t, [0.09, -0.06, -0.1]);
+    assert_eq!(v2.model.span_m, a.span_m);
+    assert_eq!(v2.plant.mass_kg, 13.0);
+    assert_eq!(
+        v2.plant.propulsion.c_t,
+        [0.09 * 0.9, -0.06 * 0.9, -0.1 * 0.9]
+    );
+}
+
+#[test]
+fn a_vehicle_airframe_that_cannot_be_refuses_with_its_key_and_line() {
+    let with = |entry: &str| {
+        edit(
+            "model = \"aerosonde\"\n",
+            &format!("model = \"aerosonde\"\n\n[[aircraft.vehicle]]\n{entry}\n"),
+        )
+    };
+    let e = assert_invalid(
+        &with("index = 1\nparams = { mass_kgg = 13.0 }"),
+        "aircraft.vehicle[0].params.mass_kgg",
+        "is not a key here; the keys here are: air_density_kgm3, chord_m,",
+    );
+    assert!(e.line().is_some());
+    assert_invalid(
+        &with("index = 1\nparams = { propulsion = { max_voltage_v = \"37\" } }"),
+        "aircraft.vehicle[0].params.propulsion.max_voltage_v",
+        "must be a number",
+    );
+    assert_invalid(
+        &with("index = 1\nparams = { propulsion = { c_t = [0.1, 0.2] } }"),
+        "aircraft.vehicle[0].params.propulsion.c_t",
+        "a list of 3 numbers",
+    );
+    assert_invalid(
+        &with("index = 1\nparams = { longitudinal = 3.0 }"),
+        "aircraft.vehicle[0].params.longitudinal",
+        "must be a table",
+    );
+    assert_invalid(
+        &with("index = 1\nparams = { gravity_mps2 = 9.0 }"),
+        "aircraft.vehicle[0].params.gravity_mps2",
+        "the same for every vehicle",
+    );
+    let text = with("index = 1\nparams = { mass_kg = -2.0 }");
+    let e = assert_invalid(
+        &text,
+        "aircraft.vehicle[0].params.mass_kg",
+        "must be positive, got -2",
+    );
+    assert_eq!(
+        e.line(),
+        Some(
+            text.lines()
+                .position(|l| l.starts_with("params ="))
+                .unwrap()
+                + 1
+        )
+    );
+    assert_invalid(
+        &with("index = 3"),
+        "aircraft.vehicle[0].index",
+        "must be in 0..=2",
+    );
+    assert_invalid(
+        &with("index = 1\n\n[[aircraft.vehicle]]\nindex = 1"),
+        "aircraft.vehicle[1].index",
+        "aircraft.vehicle[0] already names",
+    );
+    assert_invalid(
+        &with("index = 1\nmismatch = { mass = 2.5 }"),
+        "aircraft.vehicle[0].mismatch.mass",
+        "must be in [0.5, 2]",
+    );
+    assert_invalid(
+        &with("index = 1\nmismatch = { thrust = -1 }"),
+        "aircraft.vehicle[0].mismatch.thrust",
+        "must be positive",
+    );
+    let e = error_of(&with("index = 1\nmismatch = { drag = 1.1 }"));
+    assert!(e.to_string().contains("drag"), "{e}");
+}
+
+#[test]
 fn obstacles_move_and_measure_clearance_from_their_surface() {
     let o = Obstacle {
         center_ne_m: Vector2::new(100.0, 0.0),
@@ -1324,7 +1440,7 @@ fn the_collision_distance_is_three_metres() {
 
 // ---- the shipped scenarios ----
 
-const SHIPPED: [(&str, &str); 7] = [
+const SHIPPED: [(&str, &str); 8] = [
     (
         "triangle.toml",
         include_str!("../../../scenarios/triangle.toml"),
@@ -1350,6 +1466,7 @@ const SHIPPED: [(&str, &str); 7] = [
         "circuit.toml",
         include_str!("../../../scenarios/circuit.toml"),
     ),
+    ("mixed.toml", include_str!("../../../scenarios/mixed.toml")),
 ];
 
 #[test]
@@ -1538,6 +1655,7 @@ fn replace_value(text: &str, n: usize, value: &str) -> String {
         .join("\n")
 }
 
+/// Every shipped scenario and the base one: `SHIPPED.len() + 1` texts.
 fn seeds() -> Vec<&'static str> {
     let mut s: Vec<&str> = SHIPPED.iter().map(|(_, t)| *t).collect();
     s.push(BASE);
@@ -1700,6 +1818,28 @@ const SCHEMA: &[(&str, &str, Kind)] = {
         ("", "realtime", Table),
         ("aircraft", "model", Text),
         ("aircraft", "params", Table),
+        ("aircraft", "mismatch", Table),
+        ("aircraft", "vehicle", Array),
+        ("aircraft.mismatch", "mass", Number),
+        ("aircraft.mismatch", "thrust", Number),
+        ("aircraft.vehicle[]", "index", Number),
+        ("aircraft.vehicle[]", "model", Text),
+        ("aircraft.vehicle[]", "params", Table),
+        ("aircraft.vehicle[]", "mismatch", Table),
+        ("aircraft.vehicle[].mismatch", "mass", Number),
+        ("aircraft.vehicle[].mismatch", "thrust", Number),
+        // Of a vehicle's parameters, the ones the seeds give.
+        ("aircraft.vehicle[].params", "mass_kg", Number),
+        ("aircraft.vehicle[].params", "jx_kgm2", Number),
+        ("aircraft.vehicle[].params", "jy_kgm2", Number),
+        ("aircraft.vehicle[].params", "jz_kgm2", Number),
+        ("aircraft.vehicle[].params", "jxz_kgm2", Number),
+        ("aircraft.vehicle[].params", "propulsion", Table),
+        (
+            "aircraft.vehicle[].params.propulsion",
+            "max_voltage_v",
+            Number,
+        ),
         ("formation", "shape", Text),
         ("formation", "spacing_m", Number),
         ("formation", "architecture", Text),
@@ -2252,10 +2392,10 @@ proptest! {
 
     #[test]
     fn mutated_scenarios_never_panic_and_errors_name_file_line_and_field(
-        seed in 0usize..7,
+        seed in 0usize..SHIPPED.len() + 1,
         ops in prop::collection::vec((any::<usize>(), any::<usize>(), any::<u8>(), "\\PC{0,8}"), 1..6),
     ) {
-        let text = mutate(seeds()[seed % 7], &ops);
+        let text = mutate(seeds()[seed], &ops);
         if let Err(e) = Scenario::from_toml_str(&text, FUZZ) {
             check_error(&text, &e)?;
         }
@@ -2263,10 +2403,10 @@ proptest! {
 
     #[test]
     fn scenarios_with_odd_values_never_panic_and_errors_name_file_line_and_field(
-        seed in 0usize..7,
+        seed in 0usize..SHIPPED.len() + 1,
         edits in prop::collection::vec((any::<usize>(), nasty_value()), 1..4),
     ) {
-        let mut text = seeds()[seed % 7].to_string();
+        let mut text = seeds()[seed].to_string();
         for (n, value) in &edits {
             text = replace_value(&text, *n, value);
         }
@@ -2282,7 +2422,7 @@ proptest! {
     /// `shape = { x = 1 }`, `wind[0]` for `wind = [true]`).
     #[test]
     fn wrong_types_are_refused_at_their_key_and_line(
-        seed in 0usize..7,
+        seed in 0usize..SHIPPED.len() + 1,
         n in any::<usize>(),
         pick in any::<usize>(),
     ) {
@@ -2309,7 +2449,7 @@ proptest! {
     /// was written on, naming its path.
     #[test]
     fn unknown_keys_are_refused_at_their_path_and_line(
-        seed in 0usize..7,
+        seed in 0usize..SHIPPED.len() + 1,
         key in unknown_key(),
         placement in prop_oneof![
             Just(Placement::Line),
