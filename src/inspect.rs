@@ -92,8 +92,15 @@ fn differences(base: &AircraftParams, p: &AircraftParams) -> Vec<String> {
     out
 }
 
-/// An airframe's envelope, beside the MPC's bounds, and the autopilot gains designed for it.
-fn airframe_lines(out: &mut String, s: &Scenario, vehicles: &[usize], model: &AircraftParams) {
+/// An airframe's envelope, beside the MPC's bounds, and the autopilot gains designed for it;
+/// first, if `named`, which vehicles it is and what.
+fn airframe_lines(
+    out: &mut String,
+    s: &Scenario,
+    vehicles: &[usize],
+    model: &AircraftParams,
+    named: bool,
+) {
     let list: Vec<String> = vehicles.iter().map(usize::to_string).collect();
     let who = match vehicles {
         [v] => format!("vehicle {v}"),
@@ -103,7 +110,9 @@ fn airframe_lines(out: &mut String, s: &Scenario, vehicles: &[usize], model: &Ai
         .first()
         .and_then(|&v| s.vehicles.get(v))
         .map_or(25.0, |v| v.airspeed_mps);
-    let _ = writeln!(out, "              {who}: {}", airframe_name(model));
+    if named {
+        let _ = writeln!(out, "              {who}: {}", airframe_name(model));
+    }
     match aircraft_model::envelope::envelope(model, cruise) {
         Ok(e) => {
             let b = &s.mpc.bounds;
@@ -172,8 +181,10 @@ pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
             let _ = writeln!(out, "  aircraft    {roles}, of {} airframes", groups.len());
         }
     }
+    // One airframe is named on the line above; several each on their own.
+    let named = groups.len() > 1;
     for (vehicles, model) in &groups {
-        airframe_lines(&mut out, s, vehicles, model);
+        airframe_lines(&mut out, s, vehicles, model, named);
     }
     for (i, frame) in s.airframes.iter().enumerate() {
         if !frame.mismatch.is_none() {

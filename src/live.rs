@@ -116,7 +116,6 @@ pub struct LiveServer {
     /// Kept for the channels' and the server's lifetime.
     _context: Arc<foxglove::Context>,
     runtime: Option<tokio::runtime::Runtime>,
-    published: u64,
 }
 
 impl std::fmt::Debug for LiveServer {
@@ -182,18 +181,12 @@ impl LiveServer {
             server: Some(server),
             _context: context,
             runtime: Some(runtime),
-            published: 0,
         })
     }
 
     /// The address it serves on.
     pub fn addr(&self) -> SocketAddr {
         self.addr
-    }
-
-    /// The address as Foxglove's "Open connection" takes it.
-    pub fn url(&self) -> String {
-        format!("ws://{}", self.addr)
     }
 
     /// What waits for the first client's subscription, from another thread.
@@ -206,13 +199,7 @@ impl LiveServer {
     pub fn publish(&mut self, channel: usize, log_time_ns: u64, bytes: &[u8]) {
         if let Some(c) = self.channels.get(channel) {
             c.log_with_meta(bytes, foxglove::PartialMetadata::with_log_time(log_time_ns));
-            self.published += 1;
         }
-    }
-
-    /// Messages handed to the server.
-    pub fn published(&self) -> u64 {
-        self.published
     }
 
     /// Stops serving: closes every client's connection and the server's thread.

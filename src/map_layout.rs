@@ -23,8 +23,6 @@ pub struct Zoom {
     pub pair: Option<(usize, usize)>,
     /// The obstacles passed, for a panel of a pass.
     pub obstacles: Vec<usize>,
-    /// The aircraft of the pass or the pair's first.
-    pub aircraft: usize,
     /// How close (m): between the pair, or clear of the nearest obstacle's surface.
     pub distance_m: f64,
     /// The closest pass of the panel's obstacles: aircraft, clearance (m), when (s).
@@ -60,7 +58,6 @@ pub fn zooms(scenario: &Scenario, encounters: &Encounters) -> Vec<Zoom> {
             half_m: (2.5 * c.distance_m).max(40.0),
             pair: Some((c.aircraft, c.other)),
             obstacles: Vec::new(),
-            aircraft: c.aircraft,
             distance_m: c.distance_m,
             pass: None,
         });
@@ -91,7 +88,6 @@ pub fn zooms(scenario: &Scenario, encounters: &Encounters) -> Vec<Zoom> {
             half_m: (1.5 * (o.radius_m + margin) + p.distance_m).max(60.0),
             pair: None,
             obstacles: vec![p.other],
-            aircraft: p.aircraft,
             distance_m: p.distance_m,
             pass: Some((p.aircraft, p.distance_m, p.time_s)),
         });
@@ -182,6 +178,8 @@ pub enum Side {
 #[derive(Debug, Clone)]
 pub struct Placer {
     bounds: (i32, i32, i32, i32),
+    /// Boxes kept clear that are not labels.
+    reserved: Vec<LabelBox>,
     placed: Vec<LabelBox>,
 }
 
@@ -190,13 +188,14 @@ impl Placer {
     pub fn new(bounds: (i32, i32, i32, i32)) -> Self {
         Self {
             bounds,
+            reserved: Vec::new(),
             placed: Vec::new(),
         }
     }
 
     /// Keeps a box clear that is not a label (a legend, a title).
     pub fn reserve(&mut self, b: LabelBox) {
-        self.placed.push(b);
+        self.reserved.push(b);
     }
 
     /// Where `text` of `(w, h)` pixels goes near `anchor`: its top-left corner, or `None`
@@ -248,7 +247,8 @@ impl Placer {
                 };
                 let (bx0, by0, bx1, by1) = self.bounds;
                 let inside = b.x0 >= bx0 && b.y0 >= by0 && b.x1 <= bx1 && b.y1 <= by1;
-                if inside && !self.placed.iter().any(|p| p.intersects(&b)) {
+                let taken = self.reserved.iter().chain(&self.placed);
+                if inside && !taken.into_iter().any(|p| p.intersects(&b)) {
                     self.placed.push(b);
                     return Some((x, y));
                 }
@@ -257,7 +257,7 @@ impl Placer {
         None
     }
 
-    /// The labels placed (and the boxes reserved), in order.
+    /// The labels placed, in order (not the boxes reserved).
     pub fn boxes(&self) -> &[LabelBox] {
         &self.placed
     }
@@ -287,6 +287,19 @@ mod tests {
         let mut p = Placer::new((0, 0, 400, 300));
         let (x, _) = p.place("right edge", (395, 150), (60, 14)).unwrap();
         assert!(x + 60 <= 400 && x < 395);
+        // A reserved box (a legend) is kept clear, and is not a label.
+        let mut p = Placer::new((0, 0, 400, 300));
+        let legend = LabelBox {
+            text: "legend".into(),
+            x0: 200,
+            y0: 130,
+            x1: 300,
+            y1: 170,
+        };
+        p.reserve(legend.clone());
+        p.place("beside", (200, 150), (60, 14)).unwrap();
+        assert_eq!(p.boxes().len(), 1);
+        assert!(!p.boxes()[0].intersects(&legend), "{:?}", p.boxes());
     }
 
     fn pass(t: f64, aircraft: usize, o: usize, d: f64, at: (f64, f64)) -> Option<Encounter> {

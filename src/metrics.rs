@@ -158,14 +158,13 @@ pub struct Online {
     unobserved: usize,
     collisions: usize,
     in_collision: Vec<bool>,
-    min_separation_m: f64,
-    min_clearance_m: f64,
     formation: (f64, usize, f64),
     tracking: (f64, usize),
     /// Per wingman (index 0 unused): sum of squares, count, largest.
     per: Vec<(f64, usize, f64)>,
     /// The rows that may still fall in the final window: (time, each wingman's error).
     last: std::collections::VecDeque<(f64, Vec<f64>)>,
+    /// The closest approaches so far: the smallest separation and clearance are theirs.
     encounters: Encounters,
 }
 
@@ -180,8 +179,6 @@ impl Online {
             unobserved: 0,
             collisions: 0,
             in_collision: vec![false; n * n + n * scenario.obstacles.len()],
-            min_separation_m: f64::INFINITY,
-            min_clearance_m: f64::INFINITY,
             formation: (0.0, 0, 0.0),
             tracking: (0.0, 0),
             per: vec![(0.0, 0, 0.0); n],
@@ -221,8 +218,8 @@ impl Online {
         for i in 0..n {
             for j in (i + 1)..n {
                 let d = (row[i].position_ned_m - row[j].position_ned_m).norm();
-                self.min_separation_m = self.min_separation_m.min(d);
-                if self.encounters.closest.is_none_or(|c| d < c.distance_m) {
+                // A NaN distance is no approach (as `f64::min` would pass it over).
+                if !d.is_nan() && self.encounters.closest.is_none_or(|c| d < c.distance_m) {
                     let mid = 0.5 * (row[i].position_ned_m + row[j].position_ned_m);
                     self.encounters.closest = Some(Encounter {
                         time_s: t,
@@ -241,7 +238,6 @@ impl Online {
             }
             for (o, obstacle) in scenario.obstacles.iter().enumerate() {
                 let c = obstacle.clearance_m(&row[i].position_ned_m, t);
-                self.min_clearance_m = self.min_clearance_m.min(c);
                 let pass = &mut self.encounters.passes[o];
                 if c.is_finite() && pass.is_none_or(|p| c < p.distance_m) {
                     let p = row[i].position_ned_m;
@@ -316,9 +312,16 @@ impl Online {
             sim_time_s: self.rows as f64 * self.sample_period_s,
             unobserved_s: self.unobserved as f64 * self.sample_period_s,
             collisions: self.collisions,
-            min_separation_m: self.min_separation_m,
-            min_obstacle_clearance_m: (!self.scenario.obstacles.is_empty())
-                .then_some(self.min_clearance_m),
+            min_separation_m: self
+                .encounters
+                .closest
+                .map_or(f64::INFINITY, |c| c.distance_m),
+            // Above every obstacle all along (no pass): infinitely clear.
+            min_obstacle_clearance_m: (!self.scenario.obstacles.is_empty()).then(|| {
+                self.encounters
+                    .closest_pass()
+                    .map_or(f64::INFINITY, |p| p.distance_m)
+            }),
             formation_error_rms_m: rms(self.formation.0, self.formation.1),
             formation_error_max_m: self.formation.2,
             formation_error_final_rms_m: rms(final_sum, final_n),

@@ -613,10 +613,9 @@ impl<'a> Figures<'a> {
         (east, north)
     }
 
-    /// The map's plotting area (pixels): as wide as the figure allows, as high as the flight's
-    /// shape asks at one scale for both axes, within bounds.
-    fn map_plot_px(&self) -> (f64, f64) {
-        let (east, north) = self.map_extent();
+    /// The map's plotting area (pixels) for the map's extent: as wide as the figure allows, as
+    /// high as the flight's shape asks at one scale for both axes, within bounds.
+    fn map_plot_px((east, north): ((f64, f64), (f64, f64))) -> (f64, f64) {
         let w = MAP_PLOT_WIDTH_PX;
         let h = (w * (north.1 - north.0) / (east.1 - east.0)).clamp(320.0, 1100.0);
         (w, h)
@@ -624,7 +623,7 @@ impl<'a> Figures<'a> {
 
     /// The map figure's size: the map fitted to the flight, and the row of enlarged panels.
     fn map_size(&self) -> (u32, u32) {
-        let (_, h) = self.map_plot_px();
+        let (_, h) = Self::map_plot_px(self.map_extent());
         let zooms = if self.zooms.is_empty() {
             0.0
         } else {
@@ -647,7 +646,7 @@ impl<'a> Figures<'a> {
         let (east, north) = self.map_extent();
         // Fitted to the flight: at one scale where the figure's shape allows, else the thin
         // axis stretched, at most MAP_STRETCH_MAX times, and said so.
-        let (pw, ph) = self.map_plot_px();
+        let (pw, ph) = Self::map_plot_px((east, north));
         let aspect = pw / ph;
         let (w, h) = (east.1 - east.0, north.1 - north.0);
         let (east, north, stretch) = if w / h < aspect {
@@ -820,12 +819,7 @@ impl<'a> Figures<'a> {
             .border_style(BLACK)
             .label_font(("sans-serif", 15))
             .draw()?;
-        let mut labels: Vec<LabelBox> = placer
-            .boxes()
-            .iter()
-            .filter(|b| b.text != "legend")
-            .cloned()
-            .collect();
+        let mut labels: Vec<LabelBox> = placer.boxes().to_vec();
         if let Some(below) = below {
             let panels = below.split_evenly((1, self.zooms.len()));
             for (k, (z, panel)) in self.zooms.iter().zip(&panels).enumerate() {
@@ -1205,17 +1199,16 @@ impl<'a> Figures<'a> {
         let lowest = extent(s.min_obstacle_clearance_m.iter().copied(), (0.0, margin)).0;
         let cap = (6.0 * margin).max(100.0);
         let floor = lowest.min(0.0) - 0.1 * cap;
+        let pass = self.encounters.closest_pass();
         let mut chart = ChartBuilder::on(&panels[1])
             .caption(
                 format!(
                     "smallest clearance from an obstacle's surface (lowest {lowest:.1} m{}; \
                      gaps: above every obstacle)",
-                    self.encounters
-                        .closest_pass()
-                        .map_or_else(String::new, |p| format!(
-                            ": aircraft {} at obstacle {}, {:.1} s",
-                            p.aircraft, p.other, p.time_s
-                        ))
+                    pass.map_or_else(String::new, |p| format!(
+                        ": aircraft {} at obstacle {}, {:.1} s",
+                        p.aircraft, p.other, p.time_s
+                    ))
                 ),
                 ("sans-serif", 22),
             )
@@ -1234,7 +1227,7 @@ impl<'a> Figures<'a> {
             chart.draw_series(LineSeries::new(segment, color(2).stroke_width(2)))?;
         }
         // The closest pass of all, named.
-        if let Some(p) = self.encounters.closest_pass() {
+        if let Some(p) = pass {
             minimum(
                 &mut chart,
                 (p.time_s, p.distance_m.min(cap)),

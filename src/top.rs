@@ -242,22 +242,19 @@ impl Top {
     pub fn services(&self) -> Vec<ServiceRow> {
         let mut rows = Vec::new();
         for p in &self.processes {
-            let (first, last) = (p.window.front(), p.window.back());
+            // The window's first and last heartbeats, and the wall and simulated time between.
+            let ends = p.window.front().zip(p.window.back());
+            let wall = ends.map_or(0.0, |(a, b)| b.published.secs_since(a.published));
+            let sim = ends.map_or(0.0, |(a, b)| b.sim_time.secs() - a.sim_time.secs());
             for (k, kind) in IPC_KINDS.iter().enumerate() {
                 let published = p.latest.ipc[k].published;
                 if published == 0 {
                     continue;
                 }
                 let rate = |span: f64| -> Option<f64> {
-                    let (a, b) = (first?, last?);
+                    let (a, b) = ends?;
                     (span > 0.0).then(|| b.counts[k].saturating_sub(a.counts[k]) as f64 / span)
                 };
-                let wall = first
-                    .zip(last)
-                    .map_or(0.0, |(a, b)| b.published.secs_since(a.published));
-                let sim = first
-                    .zip(last)
-                    .map_or(0.0, |(a, b)| b.sim_time.secs() - a.sim_time.secs());
                 rows.push(ServiceRow {
                     kind,
                     publisher: self.name(p),

@@ -120,6 +120,53 @@ fn mixed_bars(mode: MpcMode) {
 
 in_both_modes!(mixed_centralized, mixed_decentralized, mixed_bars);
 
+/// The triangle with `extra` after its `[aircraft]` table.
+fn triangle_with(extra: &str) -> Scenario {
+    let text = shared::shipped::SHIPPED
+        .iter()
+        .find(|(n, _)| *n == "triangle")
+        .map(|(_, t)| *t)
+        .unwrap();
+    let text = text.replacen(
+        "model = \"aerosonde\"\n",
+        &format!("model = \"aerosonde\"\n{extra}\n"),
+        1,
+    );
+    Scenario::from_toml_str(&text, "triangle-with.toml").expect("valid")
+}
+
+#[test]
+fn the_plant_flies_the_plant_and_the_autopilot_is_designed_from_the_model() {
+    // A: wingman 1's plant 20 % heavier than its model. B: wingman 1 modelled as that heavier
+    // plant, no mismatch. C: the triangle.
+    let a = triangle_with("[[aircraft.vehicle]]\nindex = 1\nmismatch = { mass = 1.2 }");
+    let heavy = &a.airframes[1].plant;
+    let b = triangle_with(&format!(
+        "[[aircraft.vehicle]]\nindex = 1\nparams = {{ mass_kg = {:?}, jx_kgm2 = {:?}, \
+         jy_kgm2 = {:?}, jz_kgm2 = {:?}, jxz_kgm2 = {:?} }}",
+        heavy.mass_kg, heavy.jx_kgm2, heavy.jy_kgm2, heavy.jz_kgm2, heavy.jxz_kgm2
+    ));
+    let c = triangle_with("");
+    assert_eq!(&b.airframes[1].plant, heavy);
+    let loops = |s: &Scenario| formation_run::build_loops(s).expect("builds");
+    let (la, lb, lc) = (loops(&a), loops(&b), loops(&c));
+    // A's plant is B's; A's autopilot is C's.
+    assert_eq!(la[1].plant().params(), heavy);
+    assert_eq!(la[1].plant().params(), lb[1].plant().params());
+    assert_eq!(la[1].autopilot().gains(), lc[1].autopilot().gains());
+    assert_ne!(la[1].autopilot().gains(), lb[1].autopilot().gains());
+    // And so they fly: A neither as B (the same plant, other gains) nor as C.
+    let digest = |s: &Scenario| {
+        formation_run::run(s, 5.0)
+            .expect("flies")
+            .trajectory_digest()
+    };
+    let (da, db, dc) = (digest(&a), digest(&b), digest(&c));
+    assert_ne!(da, db);
+    assert_ne!(da, dc);
+    assert_ne!(db, dc);
+}
+
 fn obstacles_bars(mode: MpcMode, solver: QpSolver) {
     let (s, r) = fly_with("obstacles", mode, None, solver);
     assert_eq!(r.metrics.collisions, 0);

@@ -319,12 +319,10 @@ pub struct RunListing {
     pub namespace: String,
     /// Its nodes whose process is alive (the run's processes, its launcher and any watcher).
     pub alive_nodes: usize,
-    /// Its nodes whose process died without cleaning up.
-    pub dead_nodes: usize,
 }
 
-/// This user's runs: every namespace with a directory under [`runs_dir`], with its nodes, alive
-/// and dead. A run with no node alive has ended (or was killed and not cleaned up).
+/// This user's runs: every namespace with a directory under [`runs_dir`], with its nodes alive.
+/// A run with no node alive has ended (or was killed and not cleaned up).
 pub fn list_runs() -> Vec<RunListing> {
     let mut runs: Vec<RunListing> = std::fs::read_dir(runs_dir())
         .into_iter()
@@ -334,20 +332,17 @@ pub fn list_runs() -> Vec<RunListing> {
         .filter_map(|e| {
             let namespace = e.file_name().to_string_lossy().into_owned();
             let config = run_config(&namespace).ok()?;
-            let (mut alive_nodes, mut dead_nodes) = (0, 0);
+            let mut alive_nodes = 0;
             // A run whose nodes cannot be read is listed with none.
             let _ = Node::<ipc::Service>::list(&config, |node| {
-                match node {
-                    NodeState::Alive(_) => alive_nodes += 1,
-                    NodeState::Dead(_) => dead_nodes += 1,
-                    NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+                if let NodeState::Alive(_) = node {
+                    alive_nodes += 1;
                 }
                 CallbackProgression::Continue
             });
             Some(RunListing {
                 namespace,
                 alive_nodes,
-                dead_nodes,
             })
         })
         .collect();

@@ -76,14 +76,13 @@ pub(super) fn airframes(
         };
         *slot = Some((k, model, off));
     }
-    frames
+    Ok(frames
         .into_iter()
-        .map(|frame| {
-            let (model, off) = frame.map_or_else(|| (base.clone(), every), |(_, p, m)| (p, m));
-            let frame = Airframe::new(model, off);
-            Ok(frame)
+        .map(|frame| match frame {
+            Some((_, model, off)) => Airframe::new(model, off),
+            None => Airframe::new(base.clone(), every),
         })
-        .collect()
+        .collect())
 }
 
 /// `params`, checked once; an error names the key under `field`.
@@ -143,17 +142,10 @@ fn replaced(
 fn replace(cx: &Ctx<'_>, field: &str, into: &mut toml::Table, keys: &toml::Table) -> Result<()> {
     for (key, value) in keys {
         let path = format!("{field}.{key}");
-        if !into.contains_key(key) {
-            let known: Vec<&str> = into.keys().map(String::as_str).collect();
-            return Err(cx.err(
-                &path,
-                Problem::UnknownKey {
-                    known: known.join(", "),
-                },
-            ));
-        }
         let Some(slot) = into.get_mut(key) else {
-            continue;
+            let known: Vec<&str> = into.keys().map(String::as_str).collect();
+            let known = known.join(", ");
+            return Err(cx.err(&path, Problem::UnknownKey { known }));
         };
         let wrong = |expected: &'static str| cx.err(&path, Problem::WrongType { expected });
         match (&mut *slot, value) {
