@@ -220,24 +220,42 @@ pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
         let p = v.position_ned_m;
         let _ = writeln!(
             out,
-            "  start {i:<5} {:.0} m N, {:.0} m E, {:.0} m up, course {:.0} deg, {} m/s",
+            "  start {i:<5} {:.0} m N, {:.0} m E, {:.0} m up, course {:.0} deg{}, {} m/s",
             p.x,
             p.y,
             -p.z,
             v.course_rad.to_degrees(),
-            v.airspeed_mps
+            if v.heading_rad == v.course_rad {
+                String::new()
+            } else {
+                format!(
+                    " (heading {:.1} deg into the wind)",
+                    v.heading_rad.to_degrees()
+                )
+            },
+            (v.airspeed_mps * 1e9).round() / 1e9
         );
     }
     let r = &s.route;
     let radius = r.min_turn_radius_m();
     let _ = writeln!(
         out,
-        "  route       {}, {:.0} m a {}, {:.0} s at the route's speeds\n              \
+        "  route       {}, {:.0} m a {}, {:.0} s {}\n              \
          tightest turn {}, steepest climb {:.2} m/s",
         if r.is_closed() { "closed" } else { "open" },
         r.lap_length_m(),
         if r.is_closed() { "lap" } else { "pass" },
         r.lap_duration_s(),
+        match r.timing_wind_ne_mps() {
+            None => "at the route's speeds (over the ground)".to_string(),
+            Some(_) => {
+                let (lo, hi) = r.ground_speed_range_mps();
+                format!(
+                    "at the route's airspeeds in the steady wind, {lo:.1} to {hi:.1} m/s over \
+                     the ground"
+                )
+            }
+        },
         if radius.is_finite() {
             format!("{radius:.0} m")
         } else {

@@ -1,6 +1,7 @@
 //! The scenario bars: every shipped scenario flown in process on simulated time, centralized and
 //! decentralized (triangle also as a virtual structure; mixed, the triangle flown by a mixed
-//! formation off from its model, by the triangle's bars), judged by the metrics module.
+//! formation off from its model, by the triangle's bars; windy, and the triangle's route in a
+//! crosswind, both flown at airspeed, by the same bars), judged by the metrics module.
 
 use formation::report::Report;
 use formation::{formation_run, report, scenario_files};
@@ -17,7 +18,20 @@ fn fly_with(
     architecture: Option<Architecture>,
     solver: QpSolver,
 ) -> (Scenario, Report) {
-    let mut scenario = scenario_files::load(name).expect("shipped scenario");
+    fly_spec(
+        scenario_files::load(name).expect("shipped scenario"),
+        mode,
+        architecture,
+        solver,
+    )
+}
+
+fn fly_spec(
+    mut scenario: Scenario,
+    mode: MpcMode,
+    architecture: Option<Architecture>,
+    solver: QpSolver,
+) -> (Scenario, Report) {
     scenario.mpc.mode = mode;
     scenario.mpc.qp_solver = solver;
     if let Some(a) = architecture {
@@ -50,6 +64,12 @@ fn triangle_bars(mode: MpcMode, architecture: Option<Architecture>, solver: QpSo
 /// The triangle's bars, on its route, for `name`.
 fn formation_bars(name: &str, mode: MpcMode, architecture: Option<Architecture>, solver: QpSolver) {
     let (s, r) = fly_with(name, mode, architecture, solver);
+    assert_formation_bars(&s, &r);
+}
+
+/// The triangle's bars: no collision; formation error rms <= 3 m and max <= 10 m after the first
+/// 20 s; tracking rms <= 5 m; separation >= d_min - 0.5 m; every cycle accounted for.
+fn assert_formation_bars(s: &Scenario, r: &Report) {
     assert_eq!(r.metrics.collisions, 0);
     assert!(
         r.metrics.formation_error_rms_m <= 3.0,
@@ -71,7 +91,7 @@ fn formation_bars(name: &str, mode: MpcMode, architecture: Option<Architecture>,
         "separation {}",
         r.metrics.min_separation_m
     );
-    assert_accounted(&s, &r);
+    assert_accounted(s, r);
 }
 
 /// One test per MPC mode of `$bars(mode, args...)`.
@@ -119,6 +139,40 @@ fn mixed_bars(mode: MpcMode) {
 }
 
 in_both_modes!(mixed_centralized, mixed_decentralized, mixed_bars);
+
+/// The racetrack flown at airspeed in a 12 m/s crosswind with moderate gusts: the triangle's
+/// bars.
+fn windy_bars(mode: MpcMode) {
+    formation_bars("windy", mode, None, QpSolver::Clarabel);
+}
+
+in_both_modes!(windy_centralized, windy_decentralized, windy_bars);
+
+/// The shipped triangle route flown at airspeed in 10 m/s of wind from the west (refused on its
+/// ground-speed timetable): its own bars.
+fn triangle_crosswind_bars(mode: MpcMode) {
+    let text = shared::shipped::SHIPPED
+        .iter()
+        .find(|(n, _)| *n == "triangle")
+        .map(|(_, t)| *t)
+        .unwrap()
+        .replacen(
+            "kind = \"waypoints\"",
+            "kind = \"waypoints\"\ntiming = \"airspeed\"",
+            1,
+        )
+        .replacen("gusts = \"none\"", "east_mps = 10.0\ngusts = \"none\"", 1);
+    let scenario = Scenario::from_toml_str(&text, "triangle-crosswind.toml").expect("valid");
+    assert!(scenario.route.timing_wind_ne_mps().is_some());
+    let (s, r) = fly_spec(scenario, mode, None, QpSolver::Clarabel);
+    assert_formation_bars(&s, &r);
+}
+
+in_both_modes!(
+    triangle_crosswind_centralized,
+    triangle_crosswind_decentralized,
+    triangle_crosswind_bars
+);
 
 /// The triangle with `extra` after its `[aircraft]` table.
 fn triangle_with(extra: &str) -> Scenario {

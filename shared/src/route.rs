@@ -12,12 +12,20 @@
 //! - [`Route::figure_eight`]: two tangent circles flown in opposite directions.
 //!
 //! Conventions: NED, course measured clockwise from north (`atan2(east, north)`), a positive course
-//! rate is a right (clockwise, seen from above) turn. Speeds are horizontal speeds over the ground
-//! along the path; the waypoint field is called `airspeed_mps` because in still air, at the climb
-//! rates a route allows (a few m/s at 25 m/s, under 1 % of difference), the two are the same.
+//! rate is a right (clockwise, seen from above) turn.
 //!
-//! The route is a function of time: speed is piecewise constant, so time maps to arc length
-//! piecewise linearly, and [`Route::at_time`] gives position, velocity, course and course rate. The
+//! Two timings. As built, each piece's speed is a horizontal speed over the ground along the
+//! path: the reference keeps a timetable, and in wind the aircraft fly whatever airspeed it asks
+//! (the waypoint field is called `airspeed_mps` because in still air, at the climb rates a route
+//! allows, the two are the same). [`Route::at_airspeed`] re-times the same path as flown: each
+//! piece's speed is an airspeed, and the reference advances at the ground speed that airspeed
+//! and a steady wind give on its course, so it is slower upwind, faster downwind, and changes
+//! speed through every turn.
+//!
+//! The route is a function of time: on a timetable speed is piecewise constant, so time maps to
+//! arc length piecewise linearly; at airspeed the straights keep one ground speed each and the
+//! arcs follow a clock of ticks (a cubic Hermite in time between them). [`Route::at_time`] gives
+//! position, velocity, course and course rate. The
 //! altitude is piecewise linear in arc length with a knot at the point of closest approach to each
 //! waypoint, so the vertical rate is constant between knots and changes only at knots and where
 //! the speed changes.
@@ -124,6 +132,18 @@ pub enum RouteError {
         /// The leg's length (m).
         available_m: f64,
     },
+    /// A route timed at airspeed in a wind at least as fast as some piece's airspeed: heading
+    /// into it the aircraft would stand still or fly backwards over the ground.
+    #[error(
+        "a steady wind of {wind_mps:.1} m/s is not slower than the route's airspeed of \
+         {airspeed_mps} m/s: flown into it, the aircraft would make no way over the ground"
+    )]
+    WindTooStrong {
+        /// Horizontal wind speed (m/s).
+        wind_mps: f64,
+        /// The airspeed (m/s).
+        airspeed_mps: f64,
+    },
     /// The sizes overflow (or underflow to nothing): the route's length or duration is not a
     /// positive finite number.
     #[error(
@@ -174,14 +194,73 @@ struct Piece {
     shape: Shape,
     /// Horizontal length (m).
     length_m: f64,
-    /// Ground speed along it (m/s).
+    /// Ground speed along it (m/s); on a piece timed by `ticks`, the fastest it reaches.
     speed_mps: f64,
+    /// The airspeed it is flown at, on a route timed at airspeed (m/s).
+    airspeed_mps: Option<f64>,
+    /// On a route timed at airspeed, an arc's clock: `ticks[first..last]` of [`Route::ticks`],
+    /// whose ground speed changes as the turn sweeps the wind. `None`: constant `speed_mps`.
+    ticks: Option<(usize, usize)>,
     /// Arc length at its start (m).
     start_s_m: f64,
     /// Time at its start (s).
     start_t_s: f64,
     /// The waypoint whose fillet this is (arcs of waypoint routes only).
     waypoint: Option<usize>,
+}
+
+/// A point of the clock of an arc flown at airspeed: `u_m` along the piece is reached `t_s` after
+/// its start, at ground speed `v_mps`. Between ticks, arc length is the cubic Hermite
+/// interpolant of these values in time, so position and velocity are continuous.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+struct Tick {
+    u_m: f64,
+    t_s: f64,
+    v_mps: f64,
+}
+
+/// The clock of an arc timed at airspeed ticks at least once per this much of turn (rad): a
+/// quarter of a degree, over which the ground speed changes by at most 0.44 % of the wind. With
+/// 12 m/s of wind the interpolated ground speed then holds the airspeed to 1e-7 m/s (at 1 deg it
+/// was 1e-6).
+const TICK_RAD: f64 = PI / 720.0;
+
+/// The ground speed along the unit tangent `t` of an aircraft flying horizontal airspeed
+/// `airspeed_mps` in the horizontal wind `w`, crabbed so that its track is `t`: the wind along the
+/// track plus what is left of the airspeed once the crosswind is cancelled,
+/// `w.t + sqrt(Va^2 - (w.n)^2)` (Beard & McLain, section 10.1, the wind triangle).
+fn ground_speed(w: Vector2<f64>, airspeed_mps: f64, t: Vector2<f64>) -> f64 {
+    let cross = w.dot(&right_of(t));
+    w.dot(&t)
+        + (airspeed_mps * airspeed_mps - cross * cross)
+            .max(0.0)
+            .sqrt()
+}
+
+/// The point of an arc's clock `tau_s` after its start: arc length along the piece, clamped to
+/// `[0, length_m]`, and its rate (the ground speed).
+fn on_clock(ticks: &[Tick], tau_s: f64, length_m: f64) -> (f64, f64) {
+    if ticks.len() < 2 {
+        return (0.0, ticks.first().map_or(0.0, |t| t.v_mps));
+    }
+    let k = ticks
+        .partition_point(|tick| tick.t_s <= tau_s)
+        .clamp(1, ticks.len() - 1);
+    let (a, b) = (ticks[k - 1], ticks[k]);
+    let h = b.t_s - a.t_s;
+    if h.is_nan() || h <= 0.0 {
+        return (b.u_m.clamp(0.0, length_m), b.v_mps);
+    }
+    let x = ((tau_s - a.t_s) / h).clamp(0.0, 1.0);
+    let (x2, x3) = (x * x, x * x * x);
+    let u = (2.0 * x3 - 3.0 * x2 + 1.0) * a.u_m
+        + (x3 - 2.0 * x2 + x) * h * a.v_mps
+        + (3.0 * x2 - 2.0 * x3) * b.u_m
+        + (x3 - x2) * h * b.v_mps;
+    let rate = (6.0 * x2 - 6.0 * x) * (a.u_m - b.u_m) / h
+        + (3.0 * x2 - 4.0 * x + 1.0) * a.v_mps
+        + (3.0 * x2 - 2.0 * x) * b.v_mps;
+    (u.clamp(0.0, length_m), rate)
 }
 
 /// A knot of the altitude profile.
@@ -198,6 +277,10 @@ struct Knot {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Route {
     pieces: Vec<Piece>,
+    /// The clocks of the pieces timed at airspeed, in order (see [`Tick`]).
+    ticks: Vec<Tick>,
+    /// The steady wind a route timed at airspeed is timed in; `None`: timed at ground speed.
+    wind_ne_mps: Option<Vector2<f64>>,
     /// Altitude knots in increasing arc length, covering [0, lap_length_m].
     profile: Vec<Knot>,
     lap_length_m: f64,
@@ -294,6 +377,8 @@ impl Builder {
             shape,
             length_m,
             speed_mps,
+            airspeed_mps: None,
+            ticks: None,
             start_s_m: self.s_m,
             start_t_s: self.t_s,
             waypoint,
@@ -351,6 +436,8 @@ impl Builder {
             lap_length_m: self.s_m,
             lap_duration_s: self.t_s,
             pieces: self.pieces,
+            ticks: Vec::new(),
+            wind_ne_mps: None,
             profile,
             closed,
         })
@@ -605,6 +692,135 @@ impl Route {
         b.finish(profile, true)
     }
 
+    /// The same path flown at airspeed in the steady horizontal wind `wind_ne_mps` (north, east;
+    /// m/s): each piece's speed becomes the airspeed it is flown at, and the reference advances
+    /// at the ground speed that airspeed and the wind give on its course
+    /// ([`ground_speed`]: crabbed into the crosswind, faster downwind, slower upwind). Straights
+    /// keep one ground speed; in a turn it changes with the course, so each arc gets a clock of
+    /// ticks at least every quarter degree of turn, integrated by Simpson's rule. The path, the altitude
+    /// profile and the arc lengths are unchanged; times, speeds and turn rates change.
+    ///
+    /// Refused if the wind is not slower than every piece's airspeed.
+    ///
+    /// ```
+    /// use shared::route::Route;
+    /// // A 300 m circle at 25 m/s of airspeed in 10 m/s of wind from the west.
+    /// let calm = Route::racetrack([0.0, 0.0], 0.0, 0.0, 300.0, 100.0, 25.0, true).unwrap();
+    /// let windy = calm.clone().at_airspeed([0.0, 10.0]).unwrap();
+    /// // Heading north the wind is across: sqrt(25^2 - 10^2) over the ground.
+    /// assert!((windy.at_time(0.0).speed_mps - 525f64.sqrt()).abs() < 1e-9);
+    /// // Downwind (heading east, a quarter of the way round) it is 25 + 10.
+    /// let east = (0..2000)
+    ///     .map(|k| windy.at_time(k as f64 * 0.05))
+    ///     .find(|p| (p.course_rad - std::f64::consts::FRAC_PI_2).abs() < 0.002)
+    ///     .unwrap();
+    /// assert!((east.speed_mps - 35.0).abs() < 0.01);
+    /// // The lap takes longer than in calm air: the slow upwind side dominates.
+    /// assert!(windy.lap_duration_s() > calm.lap_duration_s());
+    /// ```
+    pub fn at_airspeed(mut self, wind_ne_mps: [f64; 2]) -> Result<Route, RouteError> {
+        let w = Vector2::new(
+            finite("wind_ne_mps[0]", wind_ne_mps[0])?,
+            finite("wind_ne_mps[1]", wind_ne_mps[1])?,
+        );
+        let wind_mps = w.norm();
+        if let Some(p) = self.pieces.iter().find(|p| wind_mps >= p.speed_mps) {
+            return Err(RouteError::WindTooStrong {
+                wind_mps,
+                airspeed_mps: p.speed_mps,
+            });
+        }
+        let Route { pieces, ticks, .. } = &mut self;
+        ticks.clear();
+        let mut t_s = 0.0;
+        for p in pieces.iter_mut() {
+            let airspeed = p.speed_mps;
+            let shape = p.shape;
+            let speed_at = |u_m: f64| ground_speed(w, airspeed, along(eval_shape(&shape, u_m).1));
+            p.airspeed_mps = Some(airspeed);
+            p.start_t_s = t_s;
+            match shape {
+                Shape::Line { direction, .. } => {
+                    p.speed_mps = ground_speed(w, airspeed, direction);
+                    t_s += p.length_m / p.speed_mps;
+                }
+                Shape::Arc { sweep_rad, .. } => {
+                    let n = (sweep_rad.abs() / TICK_RAD).ceil().max(1.0) as usize;
+                    let h_m = p.length_m / n as f64;
+                    let first = ticks.len();
+                    let mut tick = Tick {
+                        u_m: 0.0,
+                        t_s: 0.0,
+                        v_mps: speed_at(0.0),
+                    };
+                    ticks.push(tick);
+                    let mut fastest = tick.v_mps;
+                    for k in 1..=n {
+                        let u1 = if k == n { p.length_m } else { k as f64 * h_m };
+                        let mid = speed_at((tick.u_m + u1) / 2.0);
+                        let end = speed_at(u1);
+                        let dt = (u1 - tick.u_m) / 6.0 * (1.0 / tick.v_mps + 4.0 / mid + 1.0 / end);
+                        tick = Tick {
+                            u_m: u1,
+                            t_s: tick.t_s + dt,
+                            v_mps: end,
+                        };
+                        ticks.push(tick);
+                        fastest = fastest.max(end);
+                    }
+                    p.ticks = Some((first, ticks.len()));
+                    p.speed_mps = fastest;
+                    t_s += tick.t_s;
+                }
+            }
+        }
+        if !(t_s.is_finite() && t_s > 0.0) {
+            return Err(RouteError::Degenerate {
+                length_m: self.lap_length_m,
+                duration_s: t_s,
+            });
+        }
+        self.lap_duration_s = t_s;
+        self.wind_ne_mps = Some(w);
+        Ok(self)
+    }
+
+    /// The steady wind (north, east; m/s) a route timed at airspeed is timed in; `None` for a
+    /// route timed at ground speed.
+    pub fn timing_wind_ne_mps(&self) -> Option<Vector2<f64>> {
+        self.wind_ne_mps
+    }
+
+    /// The slowest and the fastest ground speed along the route (m/s).
+    pub fn ground_speed_range_mps(&self) -> (f64, f64) {
+        let ticked = |p: &Piece| {
+            p.ticks
+                .and_then(|(first, last)| self.ticks.get(first..last))
+                .unwrap_or(&[])
+        };
+        self.pieces
+            .iter()
+            .flat_map(|p| {
+                let own = std::iter::once(p.speed_mps).filter(|_| p.ticks.is_none());
+                own.chain(ticked(p).iter().map(|t| t.v_mps))
+            })
+            .fold((f64::INFINITY, 0.0), |(lo, hi), v| (lo.min(v), hi.max(v)))
+    }
+
+    /// How an aircraft on the reference at its start flies: heading (rad) and airspeed (m/s). At
+    /// ground speed that is the course and the speed (the wind is not the route's business); at
+    /// airspeed, crabbed into the wind so that the track is the route's course.
+    pub fn start_heading_and_airspeed(&self) -> (f64, f64) {
+        let start = self.at_time(0.0);
+        match self.wind_ne_mps {
+            None => (start.course_rad, start.speed_mps),
+            Some(w) => {
+                let air = along(start.course_rad) * start.speed_mps - w;
+                (wrap_pi(angle_of(air)), air.norm())
+            }
+        }
+    }
+
     /// The reference at time `t_s` (t = 0 is the route's start; a negative or NaN time is taken as
     /// 0). Closed routes wrap around; open routes continue straight and level along the last
     /// leg's direction at its speed after the end.
@@ -661,8 +877,17 @@ impl Route {
                 arc_length_m: s_offset_m,
             };
         };
-        let v = piece.speed_mps;
-        let u = ((t_s - piece.start_t_s) * v).clamp(0.0, piece.length_m);
+        let (u, v) = match piece.ticks {
+            None => {
+                let v = piece.speed_mps;
+                (((t_s - piece.start_t_s) * v).clamp(0.0, piece.length_m), v)
+            }
+            Some((first, last)) => on_clock(
+                self.ticks.get(first..last).unwrap_or(&[]),
+                t_s - piece.start_t_s,
+                piece.length_m,
+            ),
+        };
         let (ne, course, curvature) = eval_shape(&piece.shape, u);
         let s = piece.start_s_m + u;
         let (altitude, slope) = self.altitude_at(s);
@@ -754,6 +979,53 @@ impl Route {
         })
     }
 
+    /// The reference at every tick of every arc of a route timed at airspeed (nothing for one
+    /// timed at ground speed, whose arcs are flown at one speed): where in which turn, the ground
+    /// speed and its rate of change as the turn sweeps the wind, and the course rate.
+    pub(crate) fn turn_samples(&self) -> Vec<TurnSample> {
+        let Some(w) = self.wind_ne_mps else {
+            return Vec::new();
+        };
+        let mut out = Vec::new();
+        for p in &self.pieces {
+            let (
+                Shape::Arc {
+                    radius_m,
+                    sweep_rad,
+                    ..
+                },
+                Some((first, last)),
+            ) = (p.shape, p.ticks)
+            else {
+                continue;
+            };
+            let turn = Turn {
+                radius_m,
+                speed_mps: p.speed_mps,
+                clockwise: sweep_rad > 0.0,
+                waypoint: p.waypoint,
+            };
+            for tick in self.ticks.get(first..last).unwrap_or(&[]) {
+                let (_, course_rad, curvature) = eval_shape(&p.shape, tick.u_m);
+                let t = along(course_rad);
+                let (along_w, cross_w) = (w.dot(&t), w.dot(&right_of(t)));
+                let v = tick.v_mps;
+                let course_rate_rps = curvature * v;
+                // d(ground speed)/d(course) = w.n * V / (V - w.t), from differentiating the
+                // wind triangle (dt/dchi = n, dn/dchi = -t).
+                let dv_dchi = cross_w * v / (v - along_w);
+                out.push(TurnSample {
+                    turn,
+                    course_rad,
+                    speed_mps: v,
+                    speed_rate_mps2: dv_dchi * course_rate_rps,
+                    course_rate_rps,
+                });
+            }
+        }
+        out
+    }
+
     /// The speed of every piece (m/s).
     pub(crate) fn speeds(&self) -> impl Iterator<Item = f64> + '_ {
         self.pieces.iter().map(|p| p.speed_mps)
@@ -819,6 +1091,21 @@ pub(crate) struct Turn {
     pub clockwise: bool,
     /// The waypoint whose fillet it is, for waypoint routes.
     pub waypoint: Option<usize>,
+}
+
+/// The reference at one point of a turn flown at airspeed, as the scenario checks see it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct TurnSample {
+    /// The turn; its speed the fastest over it.
+    pub turn: Turn,
+    /// Course over ground (rad).
+    pub course_rad: f64,
+    /// Ground speed (m/s).
+    pub speed_mps: f64,
+    /// Its rate of change (m/s^2).
+    pub speed_rate_mps2: f64,
+    /// Course rate, positive right (rad/s).
+    pub course_rate_rps: f64,
 }
 
 /// The vertical rate between two altitude knots.
@@ -1308,5 +1595,133 @@ mod tests {
             assert!(far.position_ned_m.iter().all(|v| v.is_finite()));
             let _ = route.at_time(f64::INFINITY);
         }
+    }
+
+    /// The wind triangle closes at every instant: the reference's ground velocity minus the
+    /// wind has the route's airspeed.
+    fn assert_flies_at_airspeed(route: &Route, airspeed_mps: f64, w: Vector2<f64>) {
+        let steps = 4000;
+        for k in 0..=steps {
+            let t = route.lap_duration_s * 1.05 * k as f64 / steps as f64;
+            let p = route.at_time(t);
+            let air = p.velocity_ned_mps.xy() - w;
+            assert!(
+                (air.norm() - airspeed_mps).abs() < 1e-6,
+                "t {t}: airspeed {} (ground {})",
+                air.norm(),
+                p.speed_mps
+            );
+        }
+    }
+
+    #[test]
+    fn at_airspeed_the_reference_holds_the_airspeed_and_lets_the_wind_set_the_ground_speed() {
+        let w = Vector2::new(-3.0, 12.0);
+        let track = Route::racetrack([0.0, 0.0], 0.3, 800.0, 400.0, 120.0, 25.0, true).unwrap();
+        let windy = track.clone().at_airspeed([w.x, w.y]).unwrap();
+        assert_eq!(windy.timing_wind_ne_mps(), Some(w));
+        assert_eq!(windy.lap_length_m(), track.lap_length_m());
+        assert_flies_at_airspeed(&windy, 25.0, w);
+        assert_continuous(&windy);
+        assert_consistent_derivatives(&windy);
+        assert_closes(&windy);
+        // The lap takes what the integral of ds / V_g over the path says, from an independent
+        // fine sum over arc length.
+        let n = 200_000;
+        let ds = track.lap_length_m() / n as f64;
+        let mut expected_s = 0.0;
+        let mut t = 0.0;
+        for _ in 0..n {
+            // The calm route's time maps to arc length linearly (one speed): find the course at
+            // the middle of each slice.
+            let mid = track.at_time((t + 0.5) * ds / 25.0).course_rad;
+            expected_s += ds / ground_speed(w, 25.0, along(mid));
+            t += 1.0;
+        }
+        assert!(
+            (windy.lap_duration_s() - expected_s).abs() < 1e-6 * expected_s,
+            "{} vs {expected_s}",
+            windy.lap_duration_s()
+        );
+        // Slowest straight into the wind's along-track part, fastest with it.
+        let speeds: Vec<f64> = (0..2000)
+            .map(|k| {
+                windy
+                    .at_time(k as f64 * windy.lap_duration_s() / 2000.0)
+                    .speed_mps
+            })
+            .collect();
+        let (lo, hi) = speeds.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+        assert!((lo - (25.0 - w.norm())).abs() < 0.05, "slowest {lo}");
+        assert!((hi - (25.0 + w.norm())).abs() < 0.05, "fastest {hi}");
+        let (slowest, fastest) = windy.ground_speed_range_mps();
+        assert!(slowest <= lo && (slowest - (25.0 - w.norm())).abs() < 1e-3);
+        assert!(fastest >= hi && (fastest - (25.0 + w.norm())).abs() < 1e-3);
+        // The start: crabbed into the wind at the airspeed, tracking the route's course.
+        let (heading, airspeed) = windy.start_heading_and_airspeed();
+        assert!((airspeed - 25.0).abs() < 1e-9);
+        let ground = along(heading) * airspeed + w;
+        assert!(angle_diff(angle_of(ground), windy.at_time(0.0).course_rad) < 1e-9);
+        // The turns' samples agree with the reference between them.
+        let samples = windy.turn_samples();
+        assert!(samples.len() >= 2 * 720);
+        for s in &samples {
+            assert!((s.speed_mps - ground_speed(w, 25.0, along(s.course_rad))).abs() < 1e-9);
+            // The speed's rate, against a finite difference of the wind triangle over course.
+            let h = 1e-6;
+            let dv = (ground_speed(w, 25.0, along(s.course_rad + h))
+                - ground_speed(w, 25.0, along(s.course_rad - h)))
+                / (2.0 * h);
+            assert!((s.speed_rate_mps2 - dv * s.course_rate_rps).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn at_airspeed_in_calm_air_is_the_ground_speed_timing_and_waypoint_routes_keep_their_speeds() {
+        let waypoints = [
+            wp(0.0, 0.0, 100.0, 25.0),
+            wp(1400.0, 0.0, 100.0, 22.0),
+            wp(1400.0, 1400.0, 140.0, 28.0),
+            wp(2800.0, 1400.0, 140.0, 25.0),
+        ];
+        let ground = Route::from_waypoints(&waypoints, 300.0, false).unwrap();
+        let calm = ground.clone().at_airspeed([0.0, 0.0]).unwrap();
+        assert!((calm.lap_duration_s() - ground.lap_duration_s()).abs() < 1e-9);
+        for k in 0..500 {
+            let t = k as f64 * 0.7;
+            let (a, b) = (ground.at_time(t), calm.at_time(t));
+            assert!((a.position_ned_m - b.position_ned_m).norm() < 1e-6, "t {t}");
+            assert!(
+                (a.velocity_ned_mps - b.velocity_ned_mps).norm() < 1e-9,
+                "t {t}"
+            );
+        }
+        // In wind, each leg and fillet holds its own waypoint's airspeed.
+        let w = Vector2::new(6.0, -4.0);
+        let windy = ground.at_airspeed([w.x, w.y]).unwrap();
+        for p in &windy.pieces {
+            let va = p.airspeed_mps.unwrap();
+            let mid = windy.at_time(p.start_t_s + 0.5);
+            assert!(((mid.velocity_ned_mps.xy() - w).norm() - va).abs() < 1e-6);
+        }
+        assert_continuous(&windy);
+        assert_consistent_derivatives(&windy);
+    }
+
+    #[test]
+    fn a_wind_as_fast_as_the_airspeed_is_refused() {
+        let eight = Route::figure_eight([0.0, 0.0], 0.0, 300.0, 100.0, 20.0).unwrap();
+        assert!(matches!(
+            eight.clone().at_airspeed([0.0, 20.0]),
+            Err(RouteError::WindTooStrong { .. })
+        ));
+        assert!(matches!(
+            eight.clone().at_airspeed([f64::NAN, 0.0]),
+            Err(RouteError::NotFinite { .. })
+        ));
+        let e = eight.at_airspeed([16.0, 12.0]).unwrap_err();
+        assert!(e.to_string().contains("20.0 m/s is not slower"), "{e}");
     }
 }

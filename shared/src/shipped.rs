@@ -7,7 +7,7 @@ use std::path::Path;
 use thiserror::Error;
 
 /// The shipped scenarios, by name, with their text.
-pub const SHIPPED: [(&str, &str); 8] = [
+pub const SHIPPED: [(&str, &str); 9] = [
     ("triangle", include_str!("../../scenarios/triangle.toml")),
     ("obstacles", include_str!("../../scenarios/obstacles.toml")),
     ("crossing", include_str!("../../scenarios/crossing.toml")),
@@ -19,6 +19,7 @@ pub const SHIPPED: [(&str, &str); 8] = [
     ("swarm9", include_str!("../../scenarios/swarm9.toml")),
     ("circuit", include_str!("../../scenarios/circuit.toml")),
     ("mixed", include_str!("../../scenarios/mixed.toml")),
+    ("windy", include_str!("../../scenarios/windy.toml")),
 ];
 
 /// The scenario `cargo run` flies with no argument.

@@ -75,7 +75,7 @@ pub fn start_plant(
     initial.attitude = EulerAngles {
         roll_rad: t.euler.roll_rad,
         pitch_rad: t.euler.pitch_rad,
-        yaw_rad: start.course_rad,
+        yaw_rad: start.heading_rad,
     }
     .to_quaternion();
     // In steady wind the trim's air-relative velocity rides on the wind.

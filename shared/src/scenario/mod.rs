@@ -180,7 +180,7 @@ use crate::formation::{
     self, Architecture, FormationError, FormationShape, closest_pair, min_slot_distance,
     slot_to_ned,
 };
-use crate::route::{Route, RouteError};
+use crate::route::{Route, RouteError, TurnSample};
 pub use airframes::MISMATCH_RANGE;
 pub use links::LinkTable;
 use links::{Burst, LinkError, LinkOverride, LinkParams};
@@ -188,7 +188,7 @@ use locate::{Locator, line_col};
 use nalgebra::{Vector2, Vector3};
 use raw::{
     RawBounds, RawFormation, RawMpc, RawRates, RawRealtime, RawRoute, RawScenario, RawVehicles,
-    RawWind, RouteKind,
+    RawWind, RouteKind, RouteTiming,
 };
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -332,6 +332,9 @@ pub struct VehicleStart {
     pub position_ned_m: Vector3<f64>,
     /// Course over ground, in (-pi, pi] (rad).
     pub course_rad: f64,
+    /// Heading (yaw), in (-pi, pi] (rad): the course, except on a route flown at airspeed in a
+    /// crosswind, where the aircraft starts crabbed into the wind to track the course.
+    pub heading_rad: f64,
     /// Airspeed (m/s).
     pub airspeed_mps: f64,
 }
@@ -808,6 +811,63 @@ pub enum Problem {
         /// Upper end (m/s).
         max: f64,
     },
+    /// On a route flown at airspeed, a slot (or the reference itself) that would fly outside the
+    /// airspeed band somewhere in a turn, in the steady wind.
+    #[error(
+        "puts {} at {airspeed_mps:.1} m/s of airspeed on course {course_deg:.0} deg in the \
+         {radius_m} m turn{} with the {wind_mps:.1} m/s wind, {by_mps:.1} m/s outside the band \
+         [{min}, {max}] m/s of mpc.bounds; widen the route's turns or tighten the formation",
+        who(.slot),
+        at_waypoint(.waypoint)
+    )]
+    AirspeedInWind {
+        /// The slot; `None` for the reference itself.
+        slot: Option<usize>,
+        /// Its airspeed there (m/s).
+        airspeed_mps: f64,
+        /// The course over ground there (deg, clockwise from north).
+        course_deg: f64,
+        /// The turn's radius (m).
+        radius_m: f64,
+        /// Horizontal steady wind (m/s).
+        wind_mps: f64,
+        /// How far outside the band (m/s).
+        by_mps: f64,
+        /// Lower end of the band (m/s).
+        min: f64,
+        /// Upper end (m/s).
+        max: f64,
+        /// The waypoint whose fillet it is, for waypoint routes.
+        waypoint: Option<usize>,
+    },
+    /// On a route flown at airspeed, a slot (or the reference itself) that would need more bank
+    /// than the limit somewhere in a turn, in the steady wind.
+    #[error(
+        "puts {} on {bank_deg:.1} deg of bank on course {course_deg:.0} deg in the {radius_m} m \
+         turn{} with the {wind_mps:.1} m/s wind, {by_deg:.1} deg above \
+         mpc.bounds.bank_max_deg ({bank_max_deg:.1}); widen the route's turns or slow it{}",
+        who(.slot),
+        at_waypoint(.waypoint),
+        if .slot.is_some() { ", or tighten the formation" } else { "" }
+    )]
+    BankInWind {
+        /// The slot; `None` for the reference itself.
+        slot: Option<usize>,
+        /// The bank needed (deg).
+        bank_deg: f64,
+        /// How far above the limit (deg).
+        by_deg: f64,
+        /// The course over ground there (deg, clockwise from north).
+        course_deg: f64,
+        /// The turn's radius (m).
+        radius_m: f64,
+        /// Horizontal steady wind (m/s).
+        wind_mps: f64,
+        /// The bank limit (deg).
+        bank_max_deg: f64,
+        /// The waypoint whose fillet it is, for waypoint routes.
+        waypoint: Option<usize>,
+    },
     /// In some turn of the route a slot moves too slowly or too fast for the airspeed band.
     #[error(
         "puts slot {slot} at {slot_speed_mps:.1} m/s over the ground in the {radius_m} m turn{} \
@@ -928,6 +988,10 @@ pub enum Problem {
 
 fn at_waypoint(waypoint: &Option<usize>) -> String {
     waypoint.map_or(String::new(), |w| format!(" at waypoint {w}"))
+}
+
+fn who(slot: &Option<usize>) -> String {
+    slot.map_or("the route's reference".into(), |s| format!("slot {s}"))
 }
 
 impl Scenario {
@@ -1095,7 +1159,7 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
     let (formation, formation_field, events) =
         formation_and_events(cx, &raw.formation, count, duration_s, &mpc)?;
     let wind = wind(cx, &raw.wind)?;
-    let route = route(cx, &raw.route, &mpc, &aircraft)?;
+    let route = route(cx, &raw.route, &mpc, &aircraft, &wind)?;
     let slot_sets = std::iter::once((formation_field, &formation.slots)).chain(
         events
             .iter()
@@ -1792,6 +1856,7 @@ fn route(
     raw: &RawRoute,
     mpc: &MpcSettings,
     aircraft: &AircraftParams,
+    wind: &WindSpec,
 ) -> Result<Route> {
     let kind = raw.kind;
     let given = [
@@ -1926,14 +1991,39 @@ fn route(
         };
         cx.err(&field, Problem::Route(e))
     })?;
+    let route = match raw.timing {
+        RouteTiming::GroundSpeed => route,
+        RouteTiming::Airspeed => {
+            let w = wind.steady_ned_mps;
+            route
+                .at_airspeed([w.x, w.y])
+                .map_err(|e| cx.err("wind", Problem::Route(e)))?
+        }
+    };
 
     let radius_field = if kind == RouteKind::FigureEight {
         "route.loop_radius_m"
     } else {
         "route.turn_radius_m"
     };
+    if let Some(w) = route.timing_wind_ne_mps() {
+        // At airspeed the reference itself is checked like a slot at no offset: its airspeed is
+        // the route's by construction, its bank changes with the ground speed round the turn.
+        check_turns_in_wind(
+            &route,
+            &w,
+            std::iter::once(None),
+            |_| Vector3::zeros(),
+            b,
+            aircraft,
+        )
+        .map_err(|p| cx.err(radius_field, p))?;
+    }
     let g_tan_bank = aircraft.gravity_mps2 * b.bank_max_rad.tan();
-    for turn in route.turns() {
+    for turn in route
+        .turns()
+        .filter(|_| route.timing_wind_ne_mps().is_none())
+    {
         let min_radius_m = turn.speed_mps * turn.speed_mps / g_tan_bank;
         // A relative hair of slack so that a radius computed from the formula itself passes.
         if turn.radius_m < min_radius_m * (1.0 - 1e-12) {
@@ -1982,6 +2072,20 @@ fn check_formation_flyable<'a>(
     wind: &WindSpec,
 ) -> Result<()> {
     let b = &mpc.bounds;
+    if let Some(w) = route.timing_wind_ne_mps() {
+        for (field, slots) in slot_sets {
+            check_turns_in_wind(
+                route,
+                &w,
+                (0..slots.len()).map(Some),
+                |s| slots[s],
+                b,
+                aircraft,
+            )
+            .map_err(|p| cx.err(&field, p))?;
+        }
+        return Ok(());
+    }
     let wind_mps = wind.steady_ned_mps.xy().norm();
     let band_ok = |v: f64| v - wind_mps >= b.airspeed_min_mps && v + wind_mps <= b.airspeed_max_mps;
     for speed_mps in route.speeds() {
@@ -2042,6 +2146,100 @@ fn check_formation_flyable<'a>(
     Ok(())
 }
 
+/// On a route flown at airspeed, every point `offset(who)` (formation frame: forward, right,
+/// down) in every turn, at every tick of the turn's clock: its airspeed must stay in the band and
+/// its bank within the limit, in the route's steady wind `w`. On the straights every slot flies
+/// the route's airspeed (the formation translates), which is in the band already.
+fn check_turns_in_wind(
+    route: &Route,
+    w: &Vector2<f64>,
+    whos: impl Iterator<Item = Option<usize>> + Clone,
+    offset: impl Fn(usize) -> Vector3<f64>,
+    b: &MpcBounds,
+    aircraft: &AircraftParams,
+) -> std::result::Result<(), Problem> {
+    let samples = route.turn_samples();
+    let wind_mps = w.norm();
+    for who in whos {
+        let o = who.map_or_else(Vector3::zeros, &offset);
+        // The worst point of each kind over the whole route: how far over is what matters.
+        let mut worst_airspeed: Option<(f64, f64, &TurnSample)> = None;
+        let mut worst_bank: Option<(f64, &TurnSample)> = None;
+        for sample in &samples {
+            let (airspeed_mps, bank_rad) = point_in_turn(sample, &o, w, aircraft.gravity_mps2);
+            let by_mps = (b.airspeed_min_mps - airspeed_mps).max(airspeed_mps - b.airspeed_max_mps);
+            if by_mps > 1e-9 && worst_airspeed.is_none_or(|(by, ..)| by_mps > by) {
+                worst_airspeed = Some((by_mps, airspeed_mps, sample));
+            }
+            if bank_rad > b.bank_max_rad * (1.0 + 1e-12)
+                && worst_bank.is_none_or(|(bank, _)| bank_rad > bank)
+            {
+                worst_bank = Some((bank_rad, sample));
+            }
+        }
+        if let Some((by_mps, airspeed_mps, sample)) = worst_airspeed {
+            return Err(Problem::AirspeedInWind {
+                slot: who,
+                airspeed_mps,
+                course_deg: sample.course_rad.to_degrees(),
+                radius_m: sample.turn.radius_m,
+                wind_mps,
+                by_mps,
+                min: b.airspeed_min_mps,
+                max: b.airspeed_max_mps,
+                waypoint: sample.turn.waypoint,
+            });
+        }
+        if let Some((bank_rad, sample)) = worst_bank {
+            return Err(Problem::BankInWind {
+                slot: who,
+                bank_deg: bank_rad.to_degrees(),
+                by_deg: (bank_rad - b.bank_max_rad).to_degrees(),
+                course_deg: sample.course_rad.to_degrees(),
+                radius_m: sample.turn.radius_m,
+                wind_mps,
+                bank_max_deg: b.bank_max_rad.to_degrees(),
+                waypoint: sample.turn.waypoint,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// How a point `o` off the reference (formation frame) flies at one point of a turn, in the
+/// steady horizontal wind `w`: its airspeed (m/s) and the bank (rad) of the coordinated turn
+/// that bends its air-relative path as its ground path bends.
+///
+/// The formation turns rigidly with the course: with `t` the track and `n = J t` 90 degrees to
+/// its right, `r` the offset turned onto the course, `omega` the course rate, `V` the ground
+/// speed, the point moves at `v = V t + omega J r` and accelerates at
+/// `a = V' t + V omega n + omega' J r - omega^2 r`, `omega' = omega V' / V` on an arc. The wind
+/// is steady, so the acceleration relative to the air is `a` too; the bank needs its part across
+/// the air velocity `v - w`: `tan(bank) = |(v - w) x a| / (|v - w| g)`.
+fn point_in_turn(s: &TurnSample, o: &Vector3<f64>, w: &Vector2<f64>, g_mps2: f64) -> (f64, f64) {
+    let (sin, cos) = s.course_rad.sin_cos();
+    let t = Vector2::new(cos, sin);
+    let right = |x: Vector2<f64>| Vector2::new(-x.y, x.x);
+    let r = slot_to_ned(o, s.course_rad).xy();
+    let omega = s.course_rate_rps;
+    let omega_rate = if s.speed_mps > 0.0 {
+        omega * s.speed_rate_mps2 / s.speed_mps
+    } else {
+        0.0
+    };
+    let v = t * s.speed_mps + right(r) * omega;
+    let a = t * s.speed_rate_mps2 + right(t) * (s.speed_mps * omega) + right(r) * omega_rate
+        - r * (omega * omega);
+    let air = v - w;
+    let airspeed = air.norm();
+    let across = if airspeed > 0.0 {
+        (air.x * a.y - air.y * a.x).abs() / airspeed
+    } else {
+        a.norm()
+    };
+    (airspeed, (across / g_mps2).atan())
+}
+
 fn obstacles(cx: &Ctx<'_>, raw: &[raw::RawObstacle]) -> Result<Vec<Obstacle>> {
     raw.iter()
         .enumerate()
@@ -2085,8 +2283,10 @@ fn vehicles(
 ) -> Result<Vec<VehicleStart>> {
     let b = &mpc.bounds;
     let Some(initial) = raw.initial.as_deref() else {
-        // In its slot around the route's start, on the route's course and at its speed.
+        // In its slot around the route's start, on the route's course and at its speed (at
+        // airspeed: crabbed into the wind so that it tracks the route's course).
         let start = route.at_time(0.0);
+        let (heading_rad, airspeed_mps) = route.start_heading_and_airspeed();
         return slots
             .iter()
             .map(|slot| {
@@ -2095,7 +2295,8 @@ fn vehicles(
                 Ok(VehicleStart {
                     position_ned_m,
                     course_rad: start.course_rad,
-                    airspeed_mps: start.speed_mps,
+                    heading_rad,
+                    airspeed_mps,
                 })
             })
             .collect();
@@ -2126,6 +2327,7 @@ fn vehicles(
             Ok(VehicleStart {
                 position_ned_m: Vector3::new(north, east, -altitude),
                 course_rad: wrap_pi(course.to_radians()),
+                heading_rad: wrap_pi(course.to_radians()),
                 airspeed_mps,
             })
         })

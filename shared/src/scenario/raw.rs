@@ -265,12 +265,25 @@ impl RouteKind {
     }
 }
 
+/// What the route's speeds are: speeds over the ground (the reference keeps to a timetable, and
+/// the aircraft fly whatever airspeed the wind asks), or airspeeds (the reference advances at the
+/// ground speed the airspeed and the steady wind give).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub(super) enum RouteTiming {
+    #[default]
+    GroundSpeed,
+    Airspeed,
+}
+
 /// One flat table for every kind of route, so that the parser can point at an unknown key
 /// exactly; which keys each kind needs (and refuses) is checked in validation.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawRoute {
     pub kind: RouteKind,
+    #[serde(default)]
+    pub timing: RouteTiming,
     // waypoints
     pub waypoints: Option<Vec<Waypoint>>,
     pub closed: Option<bool>,

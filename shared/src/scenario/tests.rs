@@ -1440,7 +1440,7 @@ fn the_collision_distance_is_three_metres() {
 
 // ---- the shipped scenarios ----
 
-const SHIPPED: [(&str, &str); 8] = [
+const SHIPPED: [(&str, &str); 9] = [
     (
         "triangle.toml",
         include_str!("../../../scenarios/triangle.toml"),
@@ -1467,6 +1467,7 @@ const SHIPPED: [(&str, &str); 8] = [
         include_str!("../../../scenarios/circuit.toml"),
     ),
     ("mixed.toml", include_str!("../../../scenarios/mixed.toml")),
+    ("windy.toml", include_str!("../../../scenarios/windy.toml")),
 ];
 
 #[test]
@@ -1859,6 +1860,7 @@ const SCHEMA: &[(&str, &str, Kind)] = {
         ("vehicles.initial[]", "course_deg", Number),
         ("vehicles.initial[]", "airspeed_mps", Number),
         ("route", "kind", Text),
+        ("route", "timing", Text),
         ("route", "waypoints", Array),
         ("route", "closed", Bool),
         ("route", "turn_radius_m", Number),
@@ -2671,4 +2673,132 @@ fn links_and_neighbours_need_the_decentralized_mode() {
         "[links] models what each aircraft's own computer hears, which needs mpc.mode = \
          \"decentralized\"; this run is centralized"
     );
+}
+
+/// A shipped scenario's text with `edits` (from, to) applied, each once.
+fn shipped_with(name: &str, edits: &[(&str, &str)]) -> String {
+    let text = crate::shipped::SHIPPED
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, t)| t.to_string())
+        .unwrap();
+    edits
+        .iter()
+        .fold(text, |text, (from, to)| edit_text(&text, from, to))
+}
+
+#[test]
+fn a_route_flown_at_airspeed_takes_a_crosswind_that_a_ground_speed_timetable_cannot() {
+    // The triangle in 10 m/s of wind from the west: holding 25 m/s over the ground east would
+    // need 35 m/s of airspeed (west, 15 m/s), but at airspeed the route is flyable.
+    let crosswind = ("gusts = \"none\"", "east_mps = 10.0\ngusts = \"none\"");
+    let timed = shipped_with("triangle", &[crosswind]);
+    assert_invalid(&timed, "wind", "against or behind the route's 25 m/s");
+    let text = shipped_with(
+        "triangle",
+        &[
+            crosswind,
+            (
+                "kind = \"waypoints\"",
+                "kind = \"waypoints\"\ntiming = \"airspeed\"",
+            ),
+        ],
+    );
+    let s = load(&text).unwrap();
+    let w = s.route.timing_wind_ne_mps().unwrap();
+    assert_eq!(w, Vector2::new(0.0, 10.0));
+    // The first leg runs north, across the wind: crabbed 23.6 deg to the west at 25 m/s of
+    // airspeed, making sqrt(25^2 - 10^2) = 22.9 m/s over the ground.
+    let start = s.route.at_time(0.0);
+    assert!((start.speed_mps - 525f64.sqrt()).abs() < 1e-9);
+    for v in &s.vehicles {
+        assert!(v.course_rad.abs() < 1e-12);
+        assert!(
+            (v.heading_rad + (10.0f64 / 25.0).asin()).abs() < 1e-9,
+            "{v:?}"
+        );
+        assert!((v.airspeed_mps - 25.0).abs() < 1e-9);
+    }
+    // The shipped windy racetrack is refused on a timetable, accepted at airspeed.
+    let windy = shipped_with("windy", &[]);
+    assert!(load(&windy).unwrap().route.timing_wind_ne_mps().is_some());
+    assert_invalid(
+        &edit_text(
+            &windy,
+            "\ntiming = \"airspeed\"",
+            "\ntiming = \"ground_speed\"",
+        ),
+        "wind",
+        "needs airspeeds outside the band",
+    );
+}
+
+#[test]
+fn at_airspeed_each_turn_is_checked_in_the_wind_and_the_error_says_who_where_and_by_how_much() {
+    let windy = shipped_with("windy", &[]);
+    // 150 m out, the outer wingman runs too fast downwind in the 450 m turns.
+    let e = assert_invalid(
+        &edit_text(&windy, "spacing_m = 35.0", "spacing_m = 150.0"),
+        "formation.spacing_m",
+        "m/s of airspeed on course",
+    );
+    let Some(Problem::AirspeedInWind {
+        slot: Some(_),
+        airspeed_mps,
+        by_mps,
+        radius_m,
+        wind_mps,
+        ..
+    }) = e.problem()
+    else {
+        panic!("{e}");
+    };
+    assert_eq!(*radius_m, 450.0);
+    assert_eq!(*wind_mps, 12.0);
+    assert!(
+        (airspeed_mps - 35.0 - by_mps).abs() < 1e-9 && *by_mps > 0.0,
+        "{e}"
+    );
+    // At 200 m the reference itself needs 35 deg of bank downwind (37 m/s over the ground).
+    let e = assert_invalid(
+        &edit_text(&windy, "turn_radius_m = 450.0", "turn_radius_m = 200.0"),
+        "route.turn_radius_m",
+        "puts the route's reference on",
+    );
+    let Some(Problem::BankInWind {
+        slot: None,
+        bank_deg,
+        course_deg,
+        ..
+    }) = e.problem()
+    else {
+        panic!("{e}");
+    };
+    let expected = (37.0f64 * 37.0 / 200.0 / 9.81).atan().to_degrees();
+    assert!((bank_deg - expected).abs() < 0.05, "{e}");
+    // Downwind: the course is east, to within the clock's quarter degree.
+    assert!((course_deg - 90.0).abs() < 0.3, "{e}");
+    // Events are held to the same standard.
+    let e = assert_invalid(
+        &edit_text(
+            &windy,
+            "architecture = \"leader_follower\"",
+            "architecture = \"leader_follower\"\n\n[[formation.events]]\nat_s = 10.0\nspacing_m = 150.0",
+        ),
+        "formation.events[0]",
+        "outside the band",
+    );
+    assert!(matches!(e.problem(), Some(Problem::AirspeedInWind { .. })));
+    // A wind the aircraft cannot make way against, and a timing that does not exist.
+    assert_invalid(
+        &edit_text(&windy, "east_mps = 12.0", "east_mps = 25.0"),
+        "wind",
+        "is not slower than the route's airspeed",
+    );
+    let e = error_of(&edit_text(
+        &windy,
+        "\ntiming = \"airspeed\"",
+        "\ntiming = \"fast\"",
+    ));
+    assert_eq!(e.field(), Some("route.timing"), "{e}");
 }
