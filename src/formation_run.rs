@@ -252,10 +252,17 @@ fn fly(
             break;
         }
         let t = timeline.time_s(cycle);
+        // What the controllers read (with [sensors], the navigation estimate) and the truth.
         let states: Vec<VehicleState> = (0..n).map(|i| fleet.state(i)).collect();
+        let truths: Vec<VehicleState> = if fleet.has_sensors() {
+            (0..n).map(|i| fleet.truth(i)).collect()
+        } else {
+            states.clone()
+        };
+        let trusted: Vec<bool> = (0..n).map(|i| fleet.nav_trusted(i)).collect();
         let stamp = untraced_stamp(cycle, timeline.sim_time(cycle));
         if logging {
-            for (i, s) in states.iter().enumerate() {
+            for (i, s) in truths.iter().enumerate() {
                 recorder.state(&VehicleStateSample::new(stamp, i as u32, s));
             }
         }
@@ -325,9 +332,11 @@ fn fly(
         };
         for (i, node) in autopilots.iter_mut().enumerate() {
             let started = Instant::now();
+            // An untrustworthy estimate puts the autopilot in its fail-safe, as stale guidance
+            // does.
             let guidance = GuidanceInput {
                 new: due.as_ref().map(|c| c[i]),
-                stale: false,
+                stale: !trusted[i],
             };
             let actuators = node
                 .step(&states[i], guidance)
@@ -343,7 +352,10 @@ fn fly(
                 recorder.actuator(&ActuatorSample::new(stamp, i as u32, &actuators));
             }
         }
-        recording.push_row(&states);
+        recording.push_row(&truths);
+        if fleet.has_sensors() {
+            recording.push_estimates(&states, &trusted);
+        }
     }
     let end_s = timeline.time_s(recording.ticks() as u64);
     if let Some(x) = recording.exchange.as_mut() {

@@ -263,6 +263,42 @@ pub fn describe(scenario: &Scenario, qps: &[QpSize]) -> String {
         },
         r.max_climb_rate_mps()
     );
+    match &s.sensors {
+        None => {
+            let _ = writeln!(
+                out,
+                "  sensors     none: the controllers read the true state"
+            );
+        }
+        Some(n) => {
+            let _ = writeln!(
+                out,
+                "  sensors     IMU (gyro {} deg/s, accel {} m/s^2), GNSS {} Hz {} s late ({} m, {} m/s; \
+                 shared {} m), air data ({} m/s, baro {} m), heading {} Hz ({} deg); seed {}\n              \
+                 EKF of position, velocity, attitude and IMU biases; untrustworthy past {} m",
+                n.imu.gyro_noise_dps,
+                n.imu.accel_noise_mps2,
+                n.gnss.rate_hz,
+                n.gnss.latency_s,
+                n.gnss.position_noise_m,
+                n.gnss.velocity_noise_mps,
+                n.gnss.common_bias_m,
+                n.air_data.airspeed_noise_mps,
+                n.air_data.baro_noise_m,
+                n.magnetometer.rate_hz,
+                n.magnetometer.heading_noise_deg,
+                n.seed,
+                n.trust.position_std_max_m,
+            );
+            for o in &n.gnss.outages {
+                let _ = writeln!(
+                    out,
+                    "              no GNSS from {} s for {} s",
+                    o.at_s, o.duration_s
+                );
+            }
+        }
+    }
     if s.obstacles.is_empty() {
         let _ = writeln!(out, "  obstacles   none");
     }

@@ -8,6 +8,7 @@
 
 pub mod closed_loop;
 pub mod demo;
+pub mod estimation;
 pub mod exchange_record;
 pub mod faults;
 pub mod formation_run;

@@ -692,6 +692,21 @@ fn check_run(
             scenario.name
         )));
     }
+    // A restarted sim resumes its plants from checkpoints that do not hold the navigation
+    // filters' state: with sensors, its faults cannot be recovered from as promised.
+    if scenario.sensors.is_some()
+        && rt
+            .faults
+            .as_ref()
+            .is_some_and(|f| f.targets.contains(&Target::Sim))
+    {
+        return Err(Stop::usage(format!(
+            "--faults: scenario {} has [sensors], and a restarted sim cannot resume its \
+             navigation filters (their state is not in the plant checkpoints); give \
+             --targets autopilot,mpc",
+            scenario.name
+        )));
+    }
     // An airframe that cannot fly the MPC's bounds is the scenario's mistake: told before
     // anything starts, as `formation check` tells it.
     formation::formation_run::check_airframes(scenario)

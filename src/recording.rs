@@ -151,6 +151,8 @@ pub struct Recording {
     /// Decentralized: what the MPCs knew of each other (the links, with a link model, and the
     /// neighbours each QP held).
     pub exchange: Option<ExchangeRecord>,
+    /// With `[sensors]`: the navigation estimate against the truth.
+    pub estimation: Option<crate::estimation::EstimationOnline>,
 }
 
 impl Recording {
@@ -171,6 +173,33 @@ impl Recording {
             vehicle_period_ns: vehicle_period_histogram(),
             exchange: (scenario.mpc.mode == MpcMode::Decentralized)
                 .then(|| ExchangeRecord::new(n, links)),
+            estimation: scenario
+                .sensors
+                .as_ref()
+                .map(|_| crate::estimation::EstimationOnline::new(n, sample_period_s)),
+        }
+    }
+
+    /// Takes the navigation estimates of the row just pushed ([`Recording::push_row`]), and
+    /// whether each was trusted (a run with `[sensors]`; ignored without).
+    pub fn push_estimates(&mut self, estimates: &[VehicleState], trusted: &[bool]) {
+        let tick = (self.ticks() as u64).saturating_sub(1);
+        if let Some(e) = self.estimation.as_mut() {
+            e.push(tick, &self.last_row, estimates, trusted);
+        }
+    }
+
+    /// Takes tick `tick`'s truth and navigation estimates, whether each was trusted, when they
+    /// come apart from the row (the process stack's recorder; ignored without `[sensors]`).
+    pub fn push_estimates_of(
+        &mut self,
+        tick: u64,
+        truth: &[VehicleState],
+        estimates: &[VehicleState],
+        trusted: &[bool],
+    ) {
+        if let Some(e) = self.estimation.as_mut() {
+            e.push(tick, truth, estimates, trusted);
         }
     }
 

@@ -111,6 +111,10 @@ pub struct Report {
     /// With a link model: what each directed link did with the plans sent over it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub links: Option<Vec<LinkReport>>,
+    /// With `[sensors]`: the navigation estimate's error against the truth, per quantity, and
+    /// when an aircraft's estimate was untrustworthy.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub estimation: Option<crate::estimation::EstimationReport>,
     /// Over several hosts: what each host's bridge carried over zenoh, and the link cuts made.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub hosts: Option<HostsReport>,
@@ -504,6 +508,7 @@ pub fn build(scenario: &Scenario, recording: &Recording, metrics: &Metrics, cloc
         resources: None,
         log_cut: None,
         neighbours: recording.exchange.as_ref().map(neighbours_report),
+        estimation: recording.estimation.as_ref().map(|e| e.report()),
         links: recording
             .exchange
             .as_ref()

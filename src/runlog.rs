@@ -1210,11 +1210,15 @@ pub fn read_visiting(
                     .scenario()
                     .map_err(|e| bad(format!("its scenario: {e}")))?;
                 rows = RowAssembler::new(scenario.vehicles.len());
-                recording = Some(Recording::new(
+                let mut made = Recording::new(
                     &scenario,
                     scenario.rates.autopilot_period_s,
                     scenario.links.is_some(),
-                ));
+                );
+                // The log holds the true states only, not the navigation estimates: a report
+                // made from it has no `estimation` rather than one of nothing.
+                made.estimation = None;
+                recording = Some(made);
                 info = Some((i, scenario));
             }
             "/run/end" => {

@@ -103,10 +103,11 @@ fn assert_links_none(graph: &Graph, package: &str, forbidden: &[&str]) {
 }
 
 /// The pure libraries: math and data, no IO layer.
-const LAWS: [&str; 7] = [
+const LAWS: [&str; 8] = [
     "shared",
     "aircraft_model",
     "plant",
+    "nav",
     "autopilot",
     "stage_qp",
     "mpc",
@@ -147,6 +148,7 @@ fn the_mpc_links_neither_the_simulator_nor_the_autopilot() {
             mpc,
             &[
                 "plant",
+                "nav",
                 "aircraft_model",
                 "autopilot",
                 "sim_proc",
@@ -161,7 +163,11 @@ fn the_autopilot_links_the_aircraft_model_not_the_simulator() {
     let g = Graph::get();
     for autopilot in ["autopilot", "autopilot_proc"] {
         assert!(g.closure(autopilot).contains("aircraft_model"));
-        assert_links_none(g, autopilot, &["plant", "sim_proc", "mpc", "mpc_proc"]);
+        assert_links_none(
+            g,
+            autopilot,
+            &["plant", "nav", "sim_proc", "mpc", "mpc_proc"],
+        );
     }
     assert_links_none(g, "sim_proc", &["autopilot", "mpc", "clarabel"]);
 }

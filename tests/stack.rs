@@ -248,8 +248,9 @@ fn lockstep_processes_fly_the_in_process_trajectory_and_leave_nothing() {
 /// Every shipped scenario, with the simulated seconds each is flown for here: long enough to
 /// reach what the scenario is about where that comes early (the crossing's and the
 /// reconfiguration's first events, the first obstacle pass), short enough to keep the suite's time.
-const SHIPPED_SPANS: [(&str, &str); 9] = [
+const SHIPPED_SPANS: [(&str, &str); 10] = [
     ("triangle", "10"),
+    ("navigation", "10"),
     ("windy", "10"),
     ("mixed", "10"),
     ("circuit", "10"),

@@ -90,10 +90,13 @@ impl<X: Transport> Autopilot1<X> {
         }
         // In lockstep a cycle is released when its inputs are there.
         let started = now();
+        // An untrustworthy navigation estimate puts it in its fail-safe, as stale guidance
+        // does (the in-process run's rule too).
         let stale = self
             .guidance_watch
             .as_mut()
-            .is_some_and(|w| w.assess(started) != Freshness::Fresh);
+            .is_some_and(|w| w.assess(started) != Freshness::Fresh)
+            || sample.untrusted();
         let input = GuidanceInput {
             new: guidance.map(|g| g.command()),
             stale,

@@ -21,6 +21,7 @@ pub mod route;
 pub mod samples;
 pub mod scenario;
 pub mod schedule;
+pub mod sensors;
 pub mod shipped;
 pub mod time;
 pub mod topic;

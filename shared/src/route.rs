@@ -791,7 +791,8 @@ impl Route {
         self.wind_ne_mps
     }
 
-    /// The slowest and the fastest ground speed along the route (m/s).
+    /// The slowest and the fastest ground speed along the route (m/s); at airspeed, over the
+    /// clocks' ticks (within 1e-4 m/s of the extremes between them).
     pub fn ground_speed_range_mps(&self) -> (f64, f64) {
         let ticked = |p: &Piece| {
             p.ticks
@@ -1657,8 +1658,12 @@ mod tests {
         assert!((lo - (25.0 - w.norm())).abs() < 0.05, "slowest {lo}");
         assert!((hi - (25.0 + w.norm())).abs() < 0.05, "fastest {hi}");
         let (slowest, fastest) = windy.ground_speed_range_mps();
-        assert!(slowest <= lo && (slowest - (25.0 - w.norm())).abs() < 1e-3);
-        assert!(fastest >= hi && (fastest - (25.0 + w.norm())).abs() < 1e-3);
+        // Over the ticks, a quarter degree apart: the extremes between them are within 1e-4.
+        assert!(
+            slowest <= lo + 1e-4 && (slowest - (25.0 - w.norm())).abs() < 1e-3,
+            "{slowest} {lo}"
+        );
+        assert!(fastest >= hi - 1e-4 && (fastest - (25.0 + w.norm())).abs() < 1e-3);
         // The start: crabbed into the wind at the airspeed, tracking the route's course.
         let (heading, airspeed) = windy.start_heading_and_airspeed();
         assert!((airspeed - 25.0).abs() < 1e-9);

@@ -98,8 +98,9 @@ pub struct VehicleStateSample {
     pub stamp: Stamp,
     /// Aircraft index.
     pub vehicle: u32,
-    /// Padding (zero).
-    pub reserved: u32,
+    /// Bit 0 ([`VehicleStateSample::UNTRUSTED`]): the state is a navigation estimate that
+    /// cannot be flown on; the other bits are zero.
+    pub flags: u32,
     /// [`VehicleState::time_s`].
     pub time_s: f64,
     /// [`VehicleState::position_ned_m`].
@@ -115,12 +116,28 @@ pub struct VehicleStateSample {
 }
 
 impl VehicleStateSample {
+    /// The flag of an untrustworthy navigation estimate.
+    pub const UNTRUSTED: u32 = 1;
+
+    /// The state is a navigation estimate its aircraft's fail-safe must not fly on.
+    pub fn untrusted(&self) -> bool {
+        self.flags & Self::UNTRUSTED != 0
+    }
+
+    /// The sample flagged untrustworthy when `untrusted`.
+    pub fn trusted_if(mut self, trusted: bool) -> Self {
+        if !trusted {
+            self.flags |= Self::UNTRUSTED;
+        }
+        self
+    }
+
     /// The sample of `state` for aircraft `vehicle`.
     pub fn new(stamp: Stamp, vehicle: u32, state: &VehicleState) -> Self {
         Self {
             stamp,
             vehicle,
-            reserved: 0,
+            flags: 0,
             time_s: state.time_s,
             position_ned_m: state.position_ned_m.into(),
             velocity_ned_mps: state.velocity_ned_mps.into(),

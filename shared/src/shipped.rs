@@ -7,7 +7,7 @@ use std::path::Path;
 use thiserror::Error;
 
 /// The shipped scenarios, by name, with their text.
-pub const SHIPPED: [(&str, &str); 9] = [
+pub const SHIPPED: [(&str, &str); 10] = [
     ("triangle", include_str!("../../scenarios/triangle.toml")),
     ("obstacles", include_str!("../../scenarios/obstacles.toml")),
     ("crossing", include_str!("../../scenarios/crossing.toml")),
@@ -20,6 +20,10 @@ pub const SHIPPED: [(&str, &str); 9] = [
     ("circuit", include_str!("../../scenarios/circuit.toml")),
     ("mixed", include_str!("../../scenarios/mixed.toml")),
     ("windy", include_str!("../../scenarios/windy.toml")),
+    (
+        "navigation",
+        include_str!("../../scenarios/navigation.toml"),
+    ),
 ];
 
 /// The scenario `cargo run` flies with no argument.

@@ -15,8 +15,12 @@ use std::marker::PhantomData;
 /// a [`Topic`], which ties a stream to its payload type.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stream {
-    /// [`VehicleStateSample`]s of one aircraft, from the sim.
+    /// [`VehicleStateSample`]s of one aircraft, from the sim: what its controllers read (with
+    /// sensors, its navigation estimate).
     State(u32),
+    /// [`VehicleStateSample`]s of one aircraft's true state, from the sim to the launcher (only
+    /// with sensors: without, [`Stream::State`] is the truth).
+    Truth(u32),
     /// [`PlantCheckpointSample`]s of one aircraft, from the sim to the launcher.
     Checkpoint(u32),
     /// [`ActuatorSample`]s of one aircraft, from its autopilot.
@@ -40,6 +44,7 @@ impl Stream {
     pub fn vehicle(&self) -> Option<u32> {
         match *self {
             Stream::State(i)
+            | Stream::Truth(i)
             | Stream::Checkpoint(i)
             | Stream::Actuator(i)
             | Stream::Guidance(i)
@@ -52,6 +57,7 @@ impl Stream {
     pub fn service_name(&self) -> String {
         match self {
             Stream::State(i) => format!("formation/vehicle/{i}/state"),
+            Stream::Truth(i) => format!("formation/vehicle/{i}/truth"),
             Stream::Checkpoint(i) => format!("formation/vehicle/{i}/checkpoint"),
             Stream::Actuator(i) => format!("formation/vehicle/{i}/actuator"),
             Stream::Guidance(i) => format!("formation/vehicle/{i}/guidance"),
@@ -98,6 +104,13 @@ impl<T> Eq for Topic<T> {}
 impl<T> Debug for Topic<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "Topic({:?})", self.stream)
+    }
+}
+
+impl Topic<VehicleStateSample> {
+    /// One aircraft's true states, from the sim to the launcher, in a run with sensors.
+    pub const fn truth(vehicle: u32) -> Self {
+        Self::of(Stream::Truth(vehicle))
     }
 }
 

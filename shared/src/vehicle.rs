@@ -1,5 +1,5 @@
-//! The state of one aircraft as the plant reports it to the controllers: the true state (there is
-//! no estimator in this stack) together with the air data derived from it.
+//! The state of one aircraft as the controllers read it, together with the air data derived from
+//! it: the true state, or with `[sensors]` the navigation estimate (the `nav` crate).
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -36,6 +36,38 @@ pub struct VehicleState {
 }
 
 impl VehicleState {
+    /// Straight and level flight at `time_s`: at `position_ned_m`, on course `course_rad` at
+    /// `speed_mps` in still air, wings and nose level, no rates (an example's or a test's state).
+    ///
+    /// ```
+    /// let s = shared::VehicleState::straight_and_level(0.0, nalgebra::Vector3::new(0.0, 0.0, -100.0), 0.0, 25.0);
+    /// assert_eq!(s.altitude_m(), 100.0);
+    /// assert_eq!(s.velocity_ned_mps.x, 25.0);
+    /// ```
+    pub fn straight_and_level(
+        time_s: f64,
+        position_ned_m: Vector3<f64>,
+        course_rad: f64,
+        speed_mps: f64,
+    ) -> Self {
+        let (sin, cos) = course_rad.sin_cos();
+        Self {
+            time_s,
+            position_ned_m,
+            velocity_ned_mps: Vector3::new(cos * speed_mps, sin * speed_mps, 0.0),
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            yaw_rad: course_rad,
+            omega_body_rps: Vector3::zeros(),
+            airspeed_mps: speed_mps,
+            alpha_rad: 0.0,
+            beta_rad: 0.0,
+            course_rad,
+            flight_path_rad: 0.0,
+            ground_speed_mps: speed_mps,
+        }
+    }
+
     /// Altitude above the origin (m, positive up).
     pub fn altitude_m(&self) -> f64 {
         -self.position_ned_m.z

@@ -30,6 +30,9 @@ pub struct SimNode<X: Transport> {
     fleet: Fleet,
     timeline: Timeline,
     states: Vec<X::Publisher<VehicleStateSample>>,
+    /// With sensors: each aircraft's true state, for the launcher's recording (its controllers
+    /// read the estimate on `states`).
+    truths: Vec<X::Publisher<VehicleStateSample>>,
     /// Each aircraft's plant checkpoint after every period, for the launcher to resume a
     /// restarted sim from.
     checkpoints: Vec<X::Publisher<PlantCheckpointSample>>,
@@ -73,6 +76,10 @@ impl<X: Transport> SimNode<X> {
         Ok(Self {
             states: (0..n)
                 .map(|i| transport.publisher(Topic::state(i), waking.states))
+                .collect::<Result<_, _>>()?,
+            truths: (0..n)
+                .filter(|_| fleet.has_sensors())
+                .map(|i| transport.publisher(Topic::truth(i), false))
                 .collect::<Result<_, _>>()?,
             checkpoints: (0..n)
                 .map(|i| transport.publisher(Topic::checkpoint(i), false))
@@ -155,10 +162,17 @@ impl<X: Transport> ProcessNode for SimNode<X> {
         }
         for (i, out) in self.states.iter_mut().enumerate() {
             let state = self.fleet.state(i);
+            out.publish(
+                VehicleStateSample::new(untraced_stamp(k, sim_time), i as u32, &state)
+                    .trusted_if(self.fleet.nav_trusted(i)),
+            )?;
+        }
+        for (i, out) in self.truths.iter_mut().enumerate() {
+            let truth = self.fleet.truth(i);
             out.publish(VehicleStateSample::new(
                 untraced_stamp(k, sim_time),
                 i as u32,
-                &state,
+                &truth,
             ))?;
         }
         // In lockstep the cycle's own work is publishing and stepping; the waits for the

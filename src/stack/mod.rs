@@ -397,7 +397,15 @@ fn open_inboxes(
     Ok(Inboxes {
         // The recorder polls, in both clocks (its passes are timed, `supervise::Supervisor::
         // pass`): a listener would cost the sim one notification per state it publishes.
+        // With sensors the controllers read estimates; the recording is of the truth.
         states: vehicles()
+            .map(|i| match scenario.sensors {
+                Some(_) => ipc.subscriber(Topic::truth(i), false),
+                None => ipc.subscriber(Topic::state(i), false),
+            })
+            .collect::<Result<_, _>>()?,
+        estimates: vehicles()
+            .filter(|_| scenario.sensors.is_some())
             .map(|i| ipc.subscriber(Topic::state(i), false))
             .collect::<Result<_, _>>()?,
         cycles: plan

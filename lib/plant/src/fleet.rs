@@ -8,6 +8,7 @@ use crate::wind::{DrydenGust, DrydenParams, GustState, WindError, WindModel};
 use aircraft_model::state::{EulerAngles, RigidBodyState};
 use aircraft_model::trim::{TrimError, TrimRequest, trim};
 use nalgebra::{Quaternion, Vector3};
+use nav::{NavHealth, Navigator, Truth};
 use shared::samples::{PlantCheckpointSample, Stamp};
 use shared::scenario::{GustLevel, Scenario};
 use shared::{ActuatorCommand, VehicleState};
@@ -43,6 +44,13 @@ pub enum FleetError {
     /// No such aircraft in the scenario.
     #[error("vehicle {0} is not in the scenario")]
     NoSuchVehicle(usize),
+    /// A fleet with sensors cannot resume from plant checkpoints: its navigation filters are
+    /// not in them.
+    #[error(
+        "vehicle {0}: a plant with [sensors] cannot be resumed from its checkpoint (the \
+         navigation filter's state is not in it)"
+    )]
+    NavigationNotCheckpointed(usize),
 }
 
 /// The Dryden intensities of a scenario's gust level.
@@ -129,6 +137,9 @@ pub enum Controls {
 pub struct Fleet {
     aircraft: Vec<Aircraft>,
     trims: Vec<ActuatorCommand>,
+    /// One navigation unit per aircraft with `[sensors]`; empty without: the controllers read
+    /// the truth.
+    navigators: Vec<Navigator>,
     steps_per_period: u64,
     refused: u64,
 }
@@ -136,14 +147,31 @@ pub struct Fleet {
 impl Fleet {
     /// Every aircraft of `scenario` at its start ([`start_plant`]).
     pub fn start(scenario: &Scenario) -> Result<Self, FleetError> {
-        let (aircraft, trims) = (0..scenario.vehicles.len())
+        let (aircraft, trims): (Vec<Aircraft>, Vec<ActuatorCommand>) = (0..scenario.vehicles.len())
             .map(|i| start_plant(scenario, i))
             .collect::<Result<Vec<_>, _>>()?
             .into_iter()
             .unzip();
+        let navigators = match &scenario.sensors {
+            None => Vec::new(),
+            Some(spec) => aircraft
+                .iter()
+                .enumerate()
+                .map(|(i, a)| {
+                    Navigator::new(
+                        spec,
+                        i,
+                        &a.vehicle_state(),
+                        a.params().gravity_mps2,
+                        scenario.rates.autopilot_period_s,
+                    )
+                })
+                .collect(),
+        };
         Ok(Self {
             aircraft,
             trims,
+            navigators,
             steps_per_period: scenario.rates.physics_steps_per_autopilot_period(),
             refused: 0,
         })
@@ -159,9 +187,35 @@ impl Fleet {
         self.aircraft.is_empty()
     }
 
-    /// Aircraft `i`'s state as its autopilot and the MPC see it.
+    /// Aircraft `i`'s state as its autopilot and the MPC see it: its navigation unit's
+    /// estimate with `[sensors]`, else the truth.
     pub fn state(&self, i: usize) -> VehicleState {
+        match self.navigators.get(i) {
+            Some(nav) => nav.estimate(),
+            None => self.aircraft[i].vehicle_state(),
+        }
+    }
+
+    /// Aircraft `i`'s true state.
+    pub fn truth(&self, i: usize) -> VehicleState {
         self.aircraft[i].vehicle_state()
+    }
+
+    /// Whether the aircraft navigate by sensors (`[sensors]`) rather than the truth.
+    pub fn has_sensors(&self) -> bool {
+        !self.navigators.is_empty()
+    }
+
+    /// Whether aircraft `i`'s estimate can be flown on (always, without sensors).
+    pub fn nav_trusted(&self, i: usize) -> bool {
+        self.navigators
+            .get(i)
+            .is_none_or(|n| n.health() == NavHealth::Trusted)
+    }
+
+    /// Aircraft `i`'s navigation unit, with `[sensors]`.
+    pub fn navigator(&self, i: usize) -> Option<&Navigator> {
+        self.navigators.get(i)
     }
 
     /// Flies aircraft `i` one autopilot period under `controls`.
@@ -178,6 +232,16 @@ impl Fleet {
         // is counted and the previous one held.
         if command.is_some() && !applied {
             self.refused += 1;
+        }
+        if let Some(nav) = self.navigators.get_mut(i) {
+            let a = &self.aircraft[i];
+            let fm = a.forces_moments();
+            let specific_force_body_mps2 =
+                (fm.total.force_body_n - fm.gravity_body_n) / a.params().mass_kg;
+            nav.step(&Truth {
+                state: a.vehicle_state(),
+                specific_force_body_mps2,
+            });
         }
         Ok(())
     }
@@ -220,6 +284,9 @@ impl Fleet {
     /// scenario then flies on exactly as the one that made it would have).
     pub fn restore(&mut self, sample: &PlantCheckpointSample) -> Result<(), FleetError> {
         let i = sample.vehicle as usize;
+        if self.has_sensors() {
+            return Err(FleetError::NavigationNotCheckpointed(i));
+        }
         let plant = self
             .aircraft
             .get_mut(i)

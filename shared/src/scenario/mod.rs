@@ -181,6 +181,7 @@ use crate::formation::{
     slot_to_ned,
 };
 use crate::route::{Route, RouteError, TurnSample};
+use crate::sensors::{SensorProblem, SensorSpec};
 pub use airframes::MISMATCH_RANGE;
 pub use links::LinkTable;
 use links::{Burst, LinkError, LinkOverride, LinkParams};
@@ -233,6 +234,9 @@ pub struct Scenario {
     /// The link model between the aircraft's own computers (decentralized); `None`: every
     /// plan reaches every aircraft by the next MPC cycle, as over shared memory.
     pub links: Option<LinkTable>,
+    /// The sensors each aircraft navigates by (`[sensors]`); `None`: the controllers read the
+    /// true state.
+    pub sensors: Option<SensorSpec>,
 }
 
 /// Which other aircraft each aircraft's QP holds (decentralized, `mpc.neighbours`): every one it
@@ -951,6 +955,9 @@ pub enum Problem {
     /// The route cannot be built.
     #[error("does not make a flyable route: {0}")]
     Route(RouteError),
+    /// A sensor parameter that no sensor can have.
+    #[error("{0}")]
+    Sensor(SensorProblem),
     /// The formation cannot be laid out.
     #[error("does not make a formation: {0}")]
     Formation(FormationError),
@@ -1185,6 +1192,16 @@ fn build(cx: &Ctx<'_>, raw: RawScenario) -> Result<Scenario> {
         mpc,
         realtime: realtime(cx, &raw.realtime)?,
         links: links(cx, raw.links.as_ref(), count)?,
+        sensors: match &raw.sensors {
+            None => None,
+            Some(spec) => {
+                spec.check(rates.autopilot_period_s)
+                    .map_err(|(key, problem)| {
+                        cx.err(&format!("sensors.{key}"), Problem::Sensor(problem))
+                    })?;
+                Some(spec.clone())
+            }
+        },
     })
     .and_then(|s| match s.check_mode() {
         // The file's own mode must allow its decentralized settings (a `--mode` given later is

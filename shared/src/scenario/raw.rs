@@ -30,6 +30,8 @@ pub(super) struct RawScenario {
     #[serde(default)]
     pub realtime: RawRealtime,
     pub links: Option<RawLinks>,
+    /// `[sensors]`: the navigation sensors; without it the controllers read the truth.
+    pub sensors: Option<crate::sensors::SensorSpec>,
 }
 
 /// `[links]`: the link model between the aircraft's own computers (decentralized).

@@ -1440,7 +1440,7 @@ fn the_collision_distance_is_three_metres() {
 
 // ---- the shipped scenarios ----
 
-const SHIPPED: [(&str, &str); 9] = [
+const SHIPPED: [(&str, &str); 10] = [
     (
         "triangle.toml",
         include_str!("../../../scenarios/triangle.toml"),
@@ -1468,6 +1468,10 @@ const SHIPPED: [(&str, &str); 9] = [
     ),
     ("mixed.toml", include_str!("../../../scenarios/mixed.toml")),
     ("windy.toml", include_str!("../../../scenarios/windy.toml")),
+    (
+        "navigation.toml",
+        include_str!("../../../scenarios/navigation.toml"),
+    ),
 ];
 
 #[test]
@@ -1925,6 +1929,34 @@ const SCHEMA: &[(&str, &str, Kind)] = {
         ("realtime.pin", "sim", Number),
         ("realtime.pin", "autopilot", Number),
         ("realtime.pin", "mpc", Number),
+        ("", "sensors", Table),
+        ("sensors", "seed", Number),
+        ("sensors", "imu", Table),
+        ("sensors", "gnss", Table),
+        ("sensors", "air_data", Table),
+        ("sensors", "magnetometer", Table),
+        ("sensors", "trust", Table),
+        ("sensors.imu", "gyro_noise_dps", Number),
+        ("sensors.imu", "gyro_bias_dps", Number),
+        ("sensors.imu", "accel_noise_mps2", Number),
+        ("sensors.imu", "accel_bias_mps2", Number),
+        ("sensors.gnss", "rate_hz", Number),
+        ("sensors.gnss", "latency_s", Number),
+        ("sensors.gnss", "position_noise_m", Number),
+        ("sensors.gnss", "altitude_noise_m", Number),
+        ("sensors.gnss", "velocity_noise_mps", Number),
+        ("sensors.gnss", "common_bias_m", Number),
+        ("sensors.gnss", "common_bias_vertical_m", Number),
+        ("sensors.gnss", "bias_time_s", Number),
+        ("sensors.gnss", "outages", Array),
+        ("sensors.gnss.outages[]", "at_s", Number),
+        ("sensors.gnss.outages[]", "duration_s", Number),
+        ("sensors.air_data", "airspeed_noise_mps", Number),
+        ("sensors.air_data", "baro_noise_m", Number),
+        ("sensors.air_data", "baro_bias_m", Number),
+        ("sensors.magnetometer", "rate_hz", Number),
+        ("sensors.magnetometer", "heading_noise_deg", Number),
+        ("sensors.trust", "position_std_max_m", Number),
     ]
 };
 
@@ -2801,4 +2833,80 @@ fn at_airspeed_each_turn_is_checked_in_the_wind_and_the_error_says_who_where_and
         "\ntiming = \"fast\"",
     ));
     assert_eq!(e.field(), Some("route.timing"), "{e}");
+}
+
+#[test]
+fn sensors_are_read_checked_and_every_bad_key_is_named() {
+    let nav = shipped_with("navigation", &[]);
+    let s = load(&nav).unwrap();
+    let spec = s.sensors.expect("the navigation scenario has sensors");
+    assert_eq!(spec.seed, 5);
+    assert_eq!(spec.gnss.rate_hz, 5.0);
+    assert_eq!(spec.imu.gyro_noise_dps, 0.13);
+    // Without [sensors] the controllers read the truth.
+    assert!(load(BASE).unwrap().sensors.is_none());
+    // A table with nothing in it takes the typical suite.
+    let bare = load(&format!("{BASE}\n[sensors]\n")).unwrap();
+    assert_eq!(bare.sensors, Some(crate::sensors::SensorSpec::default()));
+    for (from, to, field, needle) in [
+        (
+            "gyro_noise_dps = 0.13",
+            "gyro_noise_dps = -0.13",
+            "sensors.imu.gyro_noise_dps",
+            "must be a finite number >= 0",
+        ),
+        (
+            "baro_noise_m = 0.8",
+            "baro_noise_m = nan",
+            "sensors.air_data.baro_noise_m",
+            ">= 0",
+        ),
+        // 3 Hz is 66.7 autopilot periods of 5 ms.
+        (
+            "rate_hz = 5.0",
+            "rate_hz = 3.0",
+            "sensors.gnss.rate_hz",
+            "not a whole number of autopilot periods (0.005 s)",
+        ),
+        (
+            "latency_s = 0.1",
+            "latency_s = 0.0123",
+            "sensors.gnss.latency_s",
+            "not a whole number of autopilot periods",
+        ),
+        (
+            "rate_hz = 50.0",
+            "rate_hz = 0.0",
+            "sensors.magnetometer.rate_hz",
+            "must be a finite number > 0",
+        ),
+        (
+            "position_std_max_m = 5.0",
+            "position_std_max_m = 0.0",
+            "sensors.trust.position_std_max_m",
+            "> 0",
+        ),
+    ] {
+        let text = edit_text(&nav, from, to);
+        let e = assert_invalid(&text, field, needle);
+        assert_eq!(
+            e.line(),
+            Some(text.lines().position(|l| l.starts_with(to)).unwrap() + 1),
+            "{e}"
+        );
+    }
+    let outage = edit_text(
+        &nav,
+        "bias_time_s = 1100.0",
+        "bias_time_s = 1100.0\noutages = [{ at_s = 30.0, duration_s = -1.0 }]",
+    );
+    assert_invalid(&outage, "sensors.gnss.outages[0].duration_s", ">= 0");
+    // An unknown key is a parse error at its line.
+    let e = error_of(&edit_text(
+        &nav,
+        "rate_hz = 5.0",
+        "rate_hz = 5.0\nrate = 5.0",
+    ));
+    assert!(e.to_string().contains("rate"), "{e}");
+    assert!(e.line().is_some(), "{e}");
 }
