@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 use shared::VehicleState;
+use std::collections::BTreeMap;
 
 /// The rms and the largest of one error.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -78,14 +79,22 @@ fn angle_error(a: f64, b: f64) -> f64 {
     d.min(std::f64::consts::TAU - d)
 }
 
-/// The figures, accumulated row by row.
+/// Ticks a truth row or an estimate may wait for its other half (a lost sample) before it is
+/// let go: 2 s at 200 Hz.
+const MATCH_WINDOW: u64 = 400;
+
+/// The figures, accumulated tick by tick. A tick's truth row and its estimates may come apart
+/// and in either order (the stack's recorder, a log read back): each waits here for the other.
 #[derive(Debug, Clone)]
 pub struct EstimationOnline {
     sample_period_s: f64,
+    vehicles: usize,
     rows: u64,
     samples: u64,
     sums: [Sum; 7],
     untrusted: Vec<Option<(f64, u64)>>,
+    truths: BTreeMap<u64, Vec<VehicleState>>,
+    estimates: BTreeMap<u64, Vec<Option<(VehicleState, bool)>>>,
 }
 
 impl EstimationOnline {
@@ -93,10 +102,60 @@ impl EstimationOnline {
     pub fn new(vehicles: usize, sample_period_s: f64) -> Self {
         Self {
             sample_period_s,
+            vehicles,
             rows: 0,
             samples: 0,
             sums: [Sum::default(); 7],
             untrusted: vec![None; vehicles],
+            truths: BTreeMap::new(),
+            estimates: BTreeMap::new(),
+        }
+    }
+
+    /// Tick `tick`'s true states, every aircraft's.
+    pub fn truth(&mut self, tick: u64, row: &[VehicleState]) {
+        self.truths.insert(tick, row.to_vec());
+        self.settle(tick);
+    }
+
+    /// Aircraft `vehicle`'s estimate of tick `tick`, and whether it was trusted.
+    pub fn estimate(&mut self, tick: u64, vehicle: usize, state: VehicleState, trusted: bool) {
+        if vehicle >= self.vehicles {
+            return;
+        }
+        let n = self.vehicles;
+        self.estimates.entry(tick).or_insert_with(|| vec![None; n])[vehicle] =
+            Some((state, trusted));
+        self.settle(tick);
+    }
+
+    /// Tick `tick` into the figures once its truth and all its estimates are in; what is far
+    /// behind it will never be whole and is let go.
+    fn settle(&mut self, tick: u64) {
+        let whole = self
+            .estimates
+            .get(&tick)
+            .is_some_and(|row| row.iter().all(Option::is_some));
+        if whole && let Some(truth) = self.truths.remove(&tick) {
+            let row = self.estimates.remove(&tick).unwrap_or_default();
+            let (states, trusted): (Vec<VehicleState>, Vec<bool>) =
+                row.into_iter().flatten().unzip();
+            self.push(tick, &truth, &states, &trusted);
+        }
+        let horizon = tick.saturating_sub(MATCH_WINDOW);
+        while self
+            .truths
+            .first_key_value()
+            .is_some_and(|(&t, _)| t < horizon)
+        {
+            self.truths.pop_first();
+        }
+        while self
+            .estimates
+            .first_key_value()
+            .is_some_and(|(&t, _)| t < horizon)
+        {
+            self.estimates.pop_first();
         }
     }
 
@@ -168,6 +227,31 @@ mod tests {
             yaw_rad,
             ..VehicleState::straight_and_level(0.0, Vector3::new(north_m, 0.0, -100.0), 0.0, 25.0)
         }
+    }
+
+    #[test]
+    fn truths_and_estimates_meet_by_tick_in_either_order() {
+        let mut e = EstimationOnline::new(2, 0.005);
+        e.estimate(0, 0, state(1.0, 0.0), true);
+        e.truth(0, &[state(0.0, 0.0), state(0.0, 0.0)]);
+        assert_eq!(
+            e.report().ticks,
+            0,
+            "aircraft 1's estimate of tick 0 is still to come"
+        );
+        e.estimate(0, 1, state(0.0, 0.0), true);
+        assert_eq!(e.report().ticks, 1);
+        e.truth(1, &[state(0.0, 0.0), state(0.0, 0.0)]);
+        e.estimate(1, 1, state(0.0, 0.0), true);
+        e.estimate(1, 0, state(3.0, 0.0), false);
+        let r = e.report();
+        assert_eq!(r.ticks, 2);
+        assert_eq!(r.position_m.max, 3.0);
+        assert_eq!(r.untrusted.len(), 1);
+        // A tick that never gets its other half is let go, not kept.
+        e.truth(2, &[state(0.0, 0.0), state(0.0, 0.0)]);
+        e.truth(2 + MATCH_WINDOW + 1, &[state(0.0, 0.0), state(0.0, 0.0)]);
+        assert!(e.truths.len() == 1 && e.estimates.is_empty());
     }
 
     #[test]

@@ -354,7 +354,13 @@ fn fly(
         }
         recording.push_row(&truths);
         if fleet.has_sensors() {
-            recording.push_estimates(&states, &trusted);
+            for (i, (s, &ok)) in states.iter().zip(&trusted).enumerate() {
+                let sample = VehicleStateSample::new(stamp, i as u32, s).trusted_if(ok);
+                recording.estimate(&sample);
+                if logging {
+                    recorder.estimate(&sample);
+                }
+            }
         }
     }
     let end_s = timeline.time_s(recording.ticks() as u64);

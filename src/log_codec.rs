@@ -26,6 +26,8 @@ pub const FORMATION_DESCRIPTORS: &[u8] =
 pub enum Own {
     /// `/aircraft/i/state`.
     VehicleState,
+    /// `/aircraft/i/estimate`.
+    VehicleEstimate,
     /// `/aircraft/i/actuators`.
     ActuatorCommand,
     /// `/aircraft/i/guidance`.
@@ -40,8 +42,9 @@ pub enum Own {
 
 impl Own {
     /// Every one.
-    pub const ALL: [Own; 6] = [
+    pub const ALL: [Own; 7] = [
         Own::VehicleState,
+        Own::VehicleEstimate,
         Own::ActuatorCommand,
         Own::GuidanceCommand,
         Own::PredictedPath,
@@ -53,6 +56,7 @@ impl Own {
     pub fn schema_name(self) -> &'static str {
         match self {
             Own::VehicleState => "formation.VehicleState",
+            Own::VehicleEstimate => "formation.VehicleEstimate",
             Own::ActuatorCommand => "formation.ActuatorCommand",
             Own::GuidanceCommand => "formation.GuidanceCommand",
             Own::PredictedPath => "formation.PredictedPath",

@@ -12,6 +12,8 @@ pub trait Recorder {
     }
     /// A state the sim published.
     fn state(&mut self, _sample: &shared::samples::VehicleStateSample) {}
+    /// A navigation estimate the controllers read (runs with `[sensors]`).
+    fn estimate(&mut self, _sample: &shared::samples::VehicleStateSample) {}
     /// An autopilot's command.
     fn actuator(&mut self, _sample: &ActuatorSample) {}
     /// An MPC command.

@@ -180,26 +180,16 @@ impl Recording {
         }
     }
 
-    /// Takes the navigation estimates of the row just pushed ([`Recording::push_row`]), and
-    /// whether each was trusted (a run with `[sensors]`; ignored without).
-    pub fn push_estimates(&mut self, estimates: &[VehicleState], trusted: &[bool]) {
-        let tick = (self.ticks() as u64).saturating_sub(1);
+    /// Takes a navigation estimate (a run with `[sensors]`; ignored without): it meets its
+    /// tick's truth row, which may come before or after it.
+    pub fn estimate(&mut self, sample: &shared::samples::VehicleStateSample) {
         if let Some(e) = self.estimation.as_mut() {
-            e.push(tick, &self.last_row, estimates, trusted);
-        }
-    }
-
-    /// Takes tick `tick`'s truth and navigation estimates, whether each was trusted, when they
-    /// come apart from the row (the process stack's recorder; ignored without `[sensors]`).
-    pub fn push_estimates_of(
-        &mut self,
-        tick: u64,
-        truth: &[VehicleState],
-        estimates: &[VehicleState],
-        trusted: &[bool],
-    ) {
-        if let Some(e) = self.estimation.as_mut() {
-            e.push(tick, truth, estimates, trusted);
+            e.estimate(
+                sample.stamp.seq,
+                sample.vehicle as usize,
+                sample.state(),
+                !sample.untrusted(),
+            );
         }
     }
 
@@ -231,6 +221,9 @@ impl Recording {
         }
         self.last_row.clear();
         self.last_row.extend_from_slice(row);
+        if let Some(e) = self.estimation.as_mut() {
+            e.truth(k, row);
+        }
         if k.is_multiple_of(self.series_stride) {
             self.series.push(&self.scenario, row, t);
             if self.series.len() > SERIES_ROWS {

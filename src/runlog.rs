@@ -208,6 +208,14 @@ struct StateMessage {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct EstimateMessage {
+    stamp: Stamp,
+    vehicle: u32,
+    state: VehicleState,
+    untrusted: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct LoopStatsMessage {
     process: String,
     stats: LoopStatsSample,
@@ -237,6 +245,9 @@ struct Channels {
     tf: usize,
     scene: usize,
     end: usize,
+    /// With sensors: each aircraft's navigation estimates (after every other channel, so that
+    /// a run without sensors has the channels it always had).
+    estimate: Vec<usize>,
 }
 
 fn object(title: &str, properties: Value) -> Vec<u8> {
@@ -249,8 +260,8 @@ fn number() -> Value {
     json!({"type": "number"})
 }
 
-/// Every channel of a log of `n` aircraft.
-fn channel_specs(n: usize) -> (Vec<ChannelSpec>, Channels) {
+/// Every channel of a log of `n` aircraft, their estimates too if `sensors`.
+fn channel_specs(n: usize, sensors: bool) -> (Vec<ChannelSpec>, Channels) {
     let mut specs = Vec::new();
     let mut add = |topic: String, spec: &dyn Fn(String) -> ChannelSpec| {
         specs.push(spec(topic));
@@ -304,7 +315,7 @@ fn channel_specs(n: usize) -> (Vec<ChannelSpec>, Channels) {
     let actuators = per("actuators", Own::ActuatorCommand);
     let guidance = per("guidance", Own::GuidanceCommand);
     let plan = per("plan", Own::PredictedPath);
-    let channels = Channels {
+    let mut channels = Channels {
         info,
         state,
         actuators,
@@ -314,6 +325,7 @@ fn channel_specs(n: usize) -> (Vec<ChannelSpec>, Channels) {
         loops: add("/loops".into(), &own(Own::LoopStats)),
         tf: add("/tf".into(), &foxglove_spec::<FrameTransform>),
         scene: add("/scene".into(), &foxglove_spec::<SceneUpdate>),
+        estimate: Vec::new(),
         end: add(
             "/run/end".into(),
             &json_doc(
@@ -328,12 +340,23 @@ fn channel_specs(n: usize) -> (Vec<ChannelSpec>, Channels) {
             ),
         ),
     };
+    if sensors {
+        channels.estimate = (0..n)
+            .map(|i| {
+                add(
+                    format!("/aircraft/{i}/estimate"),
+                    &own(Own::VehicleEstimate),
+                )
+            })
+            .collect();
+    }
     (specs, channels)
 }
 
 /// The project's own schemas, found once.
 struct OwnSchemas {
     state: ProtoSchema,
+    estimate: ProtoSchema,
     actuator: ProtoSchema,
     guidance: ProtoSchema,
     plan: ProtoSchema,
@@ -345,6 +368,7 @@ impl OwnSchemas {
     fn new() -> Self {
         Self {
             state: ProtoSchema::own(Own::VehicleState),
+            estimate: ProtoSchema::own(Own::VehicleEstimate),
             actuator: ProtoSchema::own(Own::ActuatorCommand),
             guidance: ProtoSchema::own(Own::GuidanceCommand),
             plan: ProtoSchema::own(Own::PredictedPath),
@@ -562,7 +586,7 @@ impl LogWriter {
     /// Creates the log's file (if any) and live view (if any) and writes `/run/info`.
     fn create(targets: &LogTargets, scenario: &Scenario, info: &RunInfo) -> Result<Self, LogError> {
         let n = scenario.vehicles.len();
-        let (specs, channels) = channel_specs(n);
+        let (specs, channels) = channel_specs(n, scenario.sensors.is_some());
         let file = match &targets.file {
             Some(path) => Some(LogFile::create(path, &specs)?),
             None => None,
@@ -788,6 +812,20 @@ impl LogWriter {
         }
     }
 
+    fn estimate(&mut self, sample: &shared::samples::VehicleStateSample) {
+        let Some(&channel) = self.channels.estimate.get(sample.vehicle as usize) else {
+            return;
+        };
+        let message = EstimateMessage {
+            stamp: sample.stamp,
+            vehicle: sample.vehicle,
+            state: sample.state(),
+            untrusted: sample.untrusted(),
+        };
+        let ns = sample.stamp.sim_time.nanos();
+        self.put_own(|s| &s.estimate, channel, ns, &json!(message));
+    }
+
     /// Aircraft `i`'s pose in the world at `ns`, on `/tf`.
     fn transform(&mut self, i: usize, ns: u64, state: &VehicleState) {
         let q = orientation_enu(state.roll_rad, state.pitch_rad, state.yaw_rad);
@@ -881,6 +919,7 @@ impl LogWriter {
 /// What the run hands the writing thread.
 enum Entry {
     State(shared::samples::VehicleStateSample),
+    Estimate(shared::samples::VehicleStateSample),
     Actuator(ActuatorSample),
     Guidance(GuidanceSample),
     Path(Box<PredictedPathSample>),
@@ -981,6 +1020,7 @@ impl RunLog {
                     }
                     match entry {
                         Entry::State(s) => writer.state(&s),
+                        Entry::Estimate(s) => writer.estimate(&s),
                         Entry::Actuator(s) => writer.actuator(&s),
                         Entry::Guidance(s) => writer.guidance(&s),
                         Entry::Path(s) => writer.path(&s),
@@ -1065,6 +1105,10 @@ impl RunLog {
 impl Recorder for RunLog {
     fn state(&mut self, sample: &shared::samples::VehicleStateSample) {
         self.send(Entry::State(*sample));
+    }
+
+    fn estimate(&mut self, sample: &shared::samples::VehicleStateSample) {
+        self.send(Entry::Estimate(*sample));
     }
 
     fn actuator(&mut self, sample: &ActuatorSample) {
@@ -1210,15 +1254,11 @@ pub fn read_visiting(
                     .scenario()
                     .map_err(|e| bad(format!("its scenario: {e}")))?;
                 rows = RowAssembler::new(scenario.vehicles.len());
-                let mut made = Recording::new(
+                recording = Some(Recording::new(
                     &scenario,
                     scenario.rates.autopilot_period_s,
                     scenario.links.is_some(),
-                );
-                // The log holds the true states only, not the navigation estimates: a report
-                // made from it has no `estimation` rather than one of nothing.
-                made.estimation = None;
-                recording = Some(made);
+                ));
                 info = Some((i, scenario));
             }
             "/run/end" => {
@@ -1256,6 +1296,20 @@ pub fn read_visiting(
                     Some(slot) => slot.1 = m.stats,
                     None => loops.push((m.process, m.stats)),
                 }
+            }
+            t if t.starts_with("/aircraft/") && t.ends_with("/estimate") => {
+                let m: EstimateMessage = serde_json::from_value(parse("an estimate")?)
+                    .map_err(|e| bad(format!("{topic}: {e}")))?;
+                let (Some(r), Some((_, scenario))) = (recording.as_mut(), info.as_ref()) else {
+                    return Err(bad(format!("{topic} before /run/info")));
+                };
+                if m.vehicle as usize >= scenario.vehicles.len() {
+                    return Err(bad(format!("{topic}: aircraft {}", m.vehicle)));
+                }
+                r.estimate(
+                    &shared::samples::VehicleStateSample::new(m.stamp, m.vehicle, &m.state)
+                        .trusted_if(!m.untrusted),
+                );
             }
             t if t.starts_with("/aircraft/") && t.ends_with("/state") => {
                 let m: StateMessage = serde_json::from_value(parse("a state")?)

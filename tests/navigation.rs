@@ -200,3 +200,45 @@ fn bad_sensor_parameters_exit_2_naming_the_key() {
         }
     }
 }
+
+#[test]
+fn the_log_keeps_the_estimates_and_its_report_is_the_runs() {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("navigation");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (log, run, again) = (
+        dir.join("navigation.mcap"),
+        dir.join("run.json"),
+        dir.join("from-log.json"),
+    );
+    let formation = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_formation"))
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let path = |p: &PathBuf| p.to_str().unwrap().to_string();
+    formation(&[
+        "run",
+        "navigation",
+        "--inprocess",
+        "--quiet",
+        "--duration",
+        "10",
+        "--log",
+        &path(&log),
+        "--report",
+        &path(&run),
+    ]);
+    formation(&["report", &path(&log), "--report", &path(&again)]);
+    let read = |p: &PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let (a, b) = (read(&run), read(&again));
+    assert_eq!(a["estimation"]["ticks"], 2000);
+    assert_eq!(a, b);
+}

@@ -9,7 +9,6 @@ use mpc::{NeighbourUse, SolveRecord};
 use runtime::ipc::Checked;
 use runtime::transport::TransportError;
 use runtime::transport::received;
-use shared::VehicleState;
 use shared::samples::{
     ActuatorSample, GuidanceSample, IpcCounts, MpcCycleSample, PlantCheckpointSample,
     PredictedPathSample, VehicleStateSample,
@@ -84,11 +83,6 @@ pub(super) struct Collector {
     /// Every complete tick, from tick 0 with no gap.
     pub(super) recording: Recording,
     rows: RowAssembler,
-    /// With sensors: the estimates of ticks whose truth row is not yet whole, by tick, with
-    /// whether each was trusted.
-    estimates: BTreeMap<u64, Vec<Option<(VehicleState, bool)>>>,
-    /// With sensors: truth rows recorded before all their estimates came, by tick.
-    truths: BTreeMap<u64, Vec<VehicleState>>,
     /// Each aircraft's two newest plant checkpoints.
     checkpoints: Vec<[Option<PlantCheckpointSample>; 2]>,
     cycles: BTreeMap<u64, Vec<MpcCycleSample>>,
@@ -109,8 +103,6 @@ impl Collector {
             vehicles,
             recording: Recording::new(scenario, period_s, scenario.links.is_some()),
             rows: RowAssembler::new(vehicles),
-            estimates: BTreeMap::new(),
-            truths: BTreeMap::new(),
             checkpoints: vec![[None; 2]; vehicles],
             cycles: BTreeMap::new(),
             next_cycle: 0,
@@ -154,24 +146,6 @@ impl Collector {
         Some((tick, bytes))
     }
 
-    /// Tick `tick`'s truth and estimates to the recording, once both are whole.
-    fn match_estimates(&mut self, tick: u64) {
-        let whole = self
-            .estimates
-            .get(&tick)
-            .is_some_and(|row| row.iter().all(Option::is_some));
-        if !(whole && self.truths.contains_key(&tick)) {
-            return;
-        }
-        if let (Some(truth), Some(row)) = (self.truths.remove(&tick), self.estimates.remove(&tick))
-        {
-            let (states, trusted): (Vec<VehicleState>, Vec<bool>) =
-                row.into_iter().flatten().unzip();
-            self.recording
-                .push_estimates_of(tick, &truth, &states, &trusted);
-        }
-    }
-
     /// Notes what cycle record `c` says its aircraft knew of the others.
     fn note_exchange(&mut self, c: &MpcCycleSample) {
         let Some(x) = self.recording.exchange.as_mut() else {
@@ -211,16 +185,10 @@ impl Collector {
         mut on_tick: impl FnMut(usize),
     ) -> Result<bool, TransportError> {
         let mut progressed = false;
-        // Estimates first: a tick's estimates are published before its truths.
         for inbox in inboxes.estimates.iter_mut() {
             while let Some(s) = inbox.take()? {
-                let tick = s.stamp.seq;
-                let (i, n) = (s.vehicle as usize, self.vehicles);
-                if i < n {
-                    self.estimates.entry(tick).or_insert_with(|| vec![None; n])[i] =
-                        Some((s.state(), !s.untrusted()));
-                    self.match_estimates(tick);
-                }
+                self.recording.estimate(&s);
+                recorder.estimate(&s);
                 progressed = true;
             }
         }
@@ -235,18 +203,7 @@ impl Collector {
         }
         // Whole rows move to the recording in tick order.
         while let Some(row) = self.rows.pop() {
-            let tick = self.recording.ticks() as u64;
             self.recording.take_row(&row);
-            if let (Some(_), crate::recording::Row::Whole(states)) =
-                (self.recording.estimation.as_ref(), &row)
-            {
-                self.truths.insert(tick, states.clone());
-                self.match_estimates(tick);
-                // What is far behind will not be matched any more (a lost sample).
-                let horizon = tick.saturating_sub(2 * shared::schedule::RECORD_WINDOW);
-                self.truths.retain(|&t, _| t >= horizon);
-                self.estimates.retain(|&t, _| t >= horizon);
-            }
             on_tick(self.recording.ticks());
         }
         for inbox in inboxes.checkpoints.iter_mut() {
