@@ -160,7 +160,7 @@ impl EstimationOnline {
     }
 
     /// Tick `tick`: every aircraft's truth, estimate, and whether the estimate was trusted.
-    pub fn push(
+    fn push(
         &mut self,
         tick: u64,
         truth: &[VehicleState],

@@ -252,18 +252,29 @@ fn fly(
             break;
         }
         let t = timeline.time_s(cycle);
-        // What the controllers read (with [sensors], the navigation estimate) and the truth.
+        // What the controllers read (with [sensors], the navigation estimate) and, with
+        // sensors, the truth apart from it.
         let states: Vec<VehicleState> = (0..n).map(|i| fleet.state(i)).collect();
-        let truths: Vec<VehicleState> = if fleet.has_sensors() {
-            (0..n).map(|i| fleet.truth(i)).collect()
-        } else {
-            states.clone()
-        };
-        let trusted: Vec<bool> = (0..n).map(|i| fleet.nav_trusted(i)).collect();
+        let truths: Option<Vec<VehicleState>> = fleet
+            .has_sensors()
+            .then(|| (0..n).map(|i| fleet.truth(i)).collect());
+        let truth = truths.as_deref().unwrap_or(&states);
         let stamp = untraced_stamp(cycle, timeline.sim_time(cycle));
         if logging {
-            for (i, s) in truths.iter().enumerate() {
+            for (i, s) in truth.iter().enumerate() {
                 recorder.state(&VehicleStateSample::new(stamp, i as u32, s));
+            }
+        }
+        if truths.is_some() {
+            // The estimates as the controllers read them this tick, trusted or not; they meet
+            // the tick's truth row in the recording.
+            for (i, s) in states.iter().enumerate() {
+                let sample =
+                    VehicleStateSample::new(stamp, i as u32, s).trusted_if(fleet.nav_trusted(i));
+                recording.estimate(&sample);
+                if logging {
+                    recorder.estimate(&sample);
+                }
             }
         }
         if timeline.mpc_runs_at(cycle) {
@@ -332,11 +343,10 @@ fn fly(
         };
         for (i, node) in autopilots.iter_mut().enumerate() {
             let started = Instant::now();
-            // An untrustworthy estimate puts the autopilot in its fail-safe, as stale guidance
-            // does.
             let guidance = GuidanceInput {
                 new: due.as_ref().map(|c| c[i]),
-                stale: !trusted[i],
+                stale: false,
+                state_untrusted: !fleet.nav_trusted(i),
             };
             let actuators = node
                 .step(&states[i], guidance)
@@ -352,16 +362,7 @@ fn fly(
                 recorder.actuator(&ActuatorSample::new(stamp, i as u32, &actuators));
             }
         }
-        recording.push_row(&truths);
-        if fleet.has_sensors() {
-            for (i, (s, &ok)) in states.iter().zip(&trusted).enumerate() {
-                let sample = VehicleStateSample::new(stamp, i as u32, s).trusted_if(ok);
-                recording.estimate(&sample);
-                if logging {
-                    recorder.estimate(&sample);
-                }
-            }
-        }
+        recording.push_row(truth);
     }
     let end_s = timeline.time_s(recording.ticks() as u64);
     if let Some(x) = recording.exchange.as_mut() {

@@ -90,16 +90,14 @@ impl<X: Transport> Autopilot1<X> {
         }
         // In lockstep a cycle is released when its inputs are there.
         let started = now();
-        // An untrustworthy navigation estimate puts it in its fail-safe, as stale guidance
-        // does (the in-process run's rule too).
         let stale = self
             .guidance_watch
             .as_mut()
-            .is_some_and(|w| w.assess(started) != Freshness::Fresh)
-            || sample.untrusted();
+            .is_some_and(|w| w.assess(started) != Freshness::Fresh);
         let input = GuidanceInput {
             new: guidance.map(|g| g.command()),
             stale,
+            state_untrusted: sample.untrusted(),
         };
         let actuators = self
             .node
@@ -135,11 +133,7 @@ impl<X: Transport> Autopilot1<X> {
     fn warm(&mut self) {
         if let Some(state) = &self.last_state {
             let mut dry = self.node.clone();
-            let no_news = GuidanceInput {
-                new: None,
-                stale: false,
-            };
-            let _ = std::hint::black_box(dry.step(state, no_news));
+            let _ = std::hint::black_box(dry.step(state, GuidanceInput::NONE));
         }
         let _ = self.guidance_in.queued();
         self.actuator_out.warm();

@@ -298,7 +298,8 @@ const COINCIDENT_M: f64 = 1e-6;
 /// Turns smaller than this need no fillet (rad).
 const STRAIGHT_RAD: f64 = 1e-12;
 
-fn wrap_pi(angle_rad: f64) -> f64 {
+/// `angle_rad` wrapped into (-pi, pi].
+pub fn wrap_pi(angle_rad: f64) -> f64 {
     let a = (angle_rad + PI).rem_euclid(TAU) - PI;
     // rem_euclid maps to [-pi, pi); report the half-turn as +pi.
     if a <= -PI { a + TAU } else { a }

@@ -15,6 +15,9 @@ pub struct GuidanceInput {
     /// Whether the guidance in force is stale (the executor's staleness watch says so): the
     /// autopilot then holds wings level at the altitude and airspeed it had when it went stale.
     pub stale: bool,
+    /// Whether the state it is given is a navigation estimate that cannot be flown on: the
+    /// same fail-safe as stale guidance.
+    pub state_untrusted: bool,
 }
 
 impl GuidanceInput {
@@ -22,13 +25,14 @@ impl GuidanceInput {
     pub const NONE: Self = Self {
         new: None,
         stale: false,
+        state_untrusted: false,
     };
 
     /// New guidance.
     pub fn new(command: GuidanceCommand) -> Self {
         Self {
             new: Some(command),
-            stale: false,
+            ..Self::NONE
         }
     }
 }
@@ -101,7 +105,7 @@ impl AutopilotNode {
         if let Some(g) = guidance.new {
             self.in_force = Some(g);
         }
-        let in_force = if guidance.stale {
+        let in_force = if guidance.stale || guidance.state_untrusted {
             *self.failsafe.get_or_insert_with(|| hold(state))
         } else {
             self.failsafe = None;
@@ -148,8 +152,12 @@ mod tests {
             .collect();
         let g = GuidanceCommand::hold(27.0, 0.3, 150.0);
         let stale = GuidanceInput {
-            new: None,
             stale: true,
+            ..GuidanceInput::NONE
+        };
+        let untrusted = GuidanceInput {
+            state_untrusted: true,
+            ..GuidanceInput::NONE
         };
         law.reset(&s[0]);
         // The first state starts it, holding that state.
@@ -165,5 +173,9 @@ mod tests {
         assert_eq!(node.step(&s[4], stale), law.step(&hold(&s[3]), &s[4]));
         // Fresh again: back to the guidance in force.
         assert_eq!(node.step(&s[5], GuidanceInput::NONE), law.step(&g, &s[5]));
+        // An untrustworthy state: the same fail-safe, holding the state it entered at.
+        assert_eq!(node.step(&s[1], untrusted), law.step(&hold(&s[1]), &s[1]));
+        assert_eq!(node.step(&s[2], untrusted), law.step(&hold(&s[1]), &s[2]));
+        assert_eq!(node.step(&s[3], GuidanceInput::NONE), law.step(&g, &s[3]));
     }
 }

@@ -11,8 +11,9 @@
 //! the correction applied now. The Jacobian of the propagation is taken by central differences,
 //! so the model and its linearisation cannot disagree. Covariance updates use Joseph's form.
 
-use crate::sensors::{GnssFix, Measurements, wrap_pi};
+use crate::sensors::{GnssFix, Measurements};
 use nalgebra::{SMatrix, SVector, Vector3};
+use shared::route::wrap_pi;
 use shared::sensors::SensorSpec;
 use std::collections::VecDeque;
 

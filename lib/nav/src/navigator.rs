@@ -3,12 +3,13 @@
 //! estimate's health.
 
 use crate::ekf::{N, NavEkf};
-use crate::sensors::{Sensors, Truth, wrap_pi};
+use crate::sensors::{Sensors, Truth};
 use nalgebra::Vector3;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use shared::VehicleState;
+use shared::route::wrap_pi;
 use shared::sensors::SensorSpec;
 
 /// Whether the estimate can be flown on.
@@ -30,7 +31,6 @@ const AIRSPEED_TAU_S: f64 = 0.05;
 /// ```
 /// use nav::{Navigator, Truth};
 /// use shared::sensors::SensorSpec;
-/// let scenario = shared::shipped::load("triangle").unwrap();
 /// // A state in straight and level flight at 25 m/s north, 100 m up.
 /// let mut truth = shared::VehicleState {
 ///     pitch_rad: 0.05,
@@ -66,10 +66,6 @@ pub struct Navigator {
     trust_m: f64,
     airspeed_mps: Option<f64>,
     health: NavHealth,
-    /// When it first became untrustworthy (s).
-    first_untrusted_s: Option<f64>,
-    /// Periods flown untrusted.
-    untrusted_periods: u64,
     /// The estimate after the last step (at the start, the alignment).
     estimate: VehicleState,
 }
@@ -109,21 +105,7 @@ impl Navigator {
             start.pitch_rad + draw(sigma[7]),
             wrap_pi(start.yaw_rad + draw(sigma[8])),
         );
-        let ground_speed = velocity.xy().norm();
-        let flight_path = (-velocity.z).atan2(ground_speed);
-        let estimate = VehicleState {
-            position_ned_m: position,
-            velocity_ned_mps: velocity,
-            roll_rad: attitude.x,
-            pitch_rad: attitude.y,
-            yaw_rad: attitude.z,
-            alpha_rad: attitude.y - flight_path,
-            beta_rad: 0.0,
-            course_rad: velocity.y.atan2(velocity.x),
-            flight_path_rad: flight_path,
-            ground_speed_mps: ground_speed,
-            ..*start
-        };
+        let estimate = estimate_of(*start, position, velocity, attitude);
         Self {
             estimate,
             sensors: Sensors::new(spec, vehicle, period_s),
@@ -132,14 +114,11 @@ impl Navigator {
             trust_m: spec.trust.position_std_max_m,
             airspeed_mps: None,
             health: NavHealth::Trusted,
-            first_untrusted_s: None,
-            untrusted_periods: 0,
         }
     }
 
     /// One period: the sensors sample `truth`, the filter takes their measurements, and the
-    /// estimate comes out as the state the controllers read. Alpha is the pitch less the
-    /// flight-path angle and beta zero: no controller reads them, and no sensor measures them.
+    /// estimate comes out as the state the controllers read ([`estimate_of`]).
     pub fn step(&mut self, truth: &Truth) -> VehicleState {
         let m = self.sensors.sample(truth);
         self.ekf.step(&m, self.period_s);
@@ -156,30 +135,17 @@ impl Navigator {
             NavHealth::Untrusted if std < 0.5 * self.trust_m => NavHealth::Trusted,
             h => h,
         };
-        if self.health == NavHealth::Untrusted {
-            self.untrusted_periods += 1;
-            self.first_untrusted_s.get_or_insert(m.time_s);
-        }
-        let p = self.ekf.position_ned_m();
-        let v = self.ekf.velocity_ned_mps();
-        let att = self.ekf.attitude_rad();
-        let ground_speed = v.xy().norm();
-        let flight_path = (-v.z).atan2(ground_speed);
-        self.estimate = VehicleState {
-            time_s: m.time_s,
-            position_ned_m: p,
-            velocity_ned_mps: v,
-            roll_rad: att.x,
-            pitch_rad: att.y,
-            yaw_rad: att.z,
-            omega_body_rps: m.gyro_rps - self.ekf.gyro_bias_rps(),
-            airspeed_mps: airspeed,
-            alpha_rad: att.y - flight_path,
-            beta_rad: 0.0,
-            course_rad: v.y.atan2(v.x),
-            flight_path_rad: flight_path,
-            ground_speed_mps: ground_speed,
-        };
+        self.estimate = estimate_of(
+            VehicleState {
+                time_s: m.time_s,
+                omega_body_rps: m.gyro_rps - self.ekf.gyro_bias_rps(),
+                airspeed_mps: airspeed,
+                ..self.estimate
+            },
+            self.ekf.position_ned_m(),
+            self.ekf.velocity_ned_mps(),
+            self.ekf.attitude_rad(),
+        );
         self.estimate
     }
 
@@ -193,16 +159,6 @@ impl Navigator {
         self.health
     }
 
-    /// When the estimate first became untrustworthy (s), if it has.
-    pub fn first_untrusted_s(&self) -> Option<f64> {
-        self.first_untrusted_s
-    }
-
-    /// Periods flown untrusted so far.
-    pub fn untrusted_periods(&self) -> u64 {
-        self.untrusted_periods
-    }
-
     /// The filter.
     pub fn filter(&self) -> &NavEkf {
         &self.ekf
@@ -211,6 +167,33 @@ impl Navigator {
     /// The sensors.
     pub fn sensors(&self) -> &Sensors {
         &self.sensors
+    }
+}
+
+/// `base` (its time, rates and airspeed) with the filter's position, velocity and attitude, and
+/// what follows from them: course, ground speed, flight-path angle; alpha as the pitch less the
+/// flight-path angle and beta zero, since no sensor measures them and no controller reads them.
+fn estimate_of(
+    base: VehicleState,
+    position_ned_m: Vector3<f64>,
+    velocity_ned_mps: Vector3<f64>,
+    attitude_rad: Vector3<f64>,
+) -> VehicleState {
+    let v = velocity_ned_mps;
+    let ground_speed_mps = v.xy().norm();
+    let flight_path_rad = (-v.z).atan2(ground_speed_mps);
+    VehicleState {
+        position_ned_m,
+        velocity_ned_mps,
+        roll_rad: attitude_rad.x,
+        pitch_rad: attitude_rad.y,
+        yaw_rad: attitude_rad.z,
+        alpha_rad: attitude_rad.y - flight_path_rad,
+        beta_rad: 0.0,
+        course_rad: v.y.atan2(v.x),
+        flight_path_rad,
+        ground_speed_mps,
+        ..base
     }
 }
 
@@ -273,9 +256,31 @@ mod tests {
         }
         let at = untrusted_at.expect("the outage is caught");
         assert!(at > 20.0 && at < 120.0, "{at}");
-        assert_eq!(nav.first_untrusted_s(), Some(at));
         // Fixes again from 120 s: trusted again, within a metre.
         assert_eq!(nav.health(), NavHealth::Trusted);
         assert!((nav.estimate().position_ned_m - level(150.0).state.position_ned_m).norm() < 2.0);
+    }
+
+    #[test]
+    fn fixes_that_jump_past_the_gate_are_refused_then_reset_to() {
+        // At 30 s every fix is 100 m east of where the IMU says the aircraft went (a receiver
+        // that jumped): refused by the gate, five in a row, then the filter resets to them.
+        let spec = SensorSpec::default();
+        let jumped = |t: f64| {
+            let mut truth = level(t);
+            if t >= 30.0 {
+                truth.state.position_ned_m.y += 100.0;
+            }
+            truth
+        };
+        let mut nav = Navigator::new(&spec, 0, &level(0.0).state, 9.81, 0.005);
+        for k in 1..=8_000 {
+            nav.step(&jumped(k as f64 * 0.005));
+        }
+        let f = nav.filter();
+        assert_eq!(f.resets(), 1);
+        assert!(f.refused_fixes() >= u64::from(crate::ekf::GATE_RESET));
+        let e = nav.estimate().position_ned_m - jumped(40.0).state.position_ned_m;
+        assert!(e.norm() < 2.0, "{e}");
     }
 }

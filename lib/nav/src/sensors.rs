@@ -8,6 +8,7 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64;
 use shared::VehicleState;
+use shared::route::wrap_pi;
 use shared::sensors::{SensorSpec, whole_periods};
 use std::collections::VecDeque;
 
@@ -80,35 +81,29 @@ impl Sensors {
         let periods = |s: f64| {
             whole_periods(s, period_s).unwrap_or_else(|| (s / period_s).round().max(0.0) as u64)
         };
-        let mut rng =
-            Pcg64::seed_from_u64(spec.seed ^ (0x9e37_79b9_7f4a_7c15 * (vehicle as u64 + 1)));
-        let normal3 = |sigma: f64, rng: &mut Pcg64| {
-            let mut z = || -> f64 { StandardNormal.sample(&mut *rng) };
-            Vector3::new(sigma * z(), sigma * z(), sigma * z())
-        };
-        let gyro_bias_rps = normal3(spec.imu.gyro_bias_dps.to_radians(), &mut rng);
-        let accel_bias_mps2 = normal3(spec.imu.accel_bias_mps2, &mut rng);
-        let baro_z: f64 = StandardNormal.sample(&mut rng);
-        let baro_bias_m = spec.air_data.baro_bias_m * baro_z;
         let common_rng = Pcg64::seed_from_u64(spec.seed ^ 0x5eed_c0ff_ee00_0001);
-        // The shared error starts at zero, as in Beard & McLain's simulation, and wanders out to
-        // its stationary deviation over the correlation time.
-        let common_bias_m = Vector3::zeros();
-        Self {
+        let mut sensors = Self {
+            rng: Pcg64::seed_from_u64(spec.seed ^ (0x9e37_79b9_7f4a_7c15 * (vehicle as u64 + 1))),
+            // The shared error starts at zero, as in Beard & McLain's simulation, and wanders
+            // out to its stationary deviation over the correlation time.
             common_rng,
-            common_bias_m,
+            common_bias_m: Vector3::zeros(),
             gnss_every: periods(1.0 / spec.gnss.rate_hz).max(1),
             gnss_delay: periods(spec.gnss.latency_s),
             mag_every: periods(1.0 / spec.magnetometer.rate_hz).max(1),
             spec: spec.clone(),
-            rng,
-            gyro_bias_rps,
-            accel_bias_mps2,
-            baro_bias_m,
+            gyro_bias_rps: Vector3::zeros(),
+            accel_bias_mps2: Vector3::zeros(),
+            baro_bias_m: 0.0,
             pending: VecDeque::new(),
             period: 0,
             period_s,
-        }
+        };
+        // The turn-on biases, the aircraft's stream's first draws.
+        sensors.gyro_bias_rps = sensors.gauss3(spec.imu.gyro_bias_dps.to_radians());
+        sensors.accel_bias_mps2 = sensors.gauss3(spec.imu.accel_bias_mps2);
+        sensors.baro_bias_m = sensors.gauss(spec.air_data.baro_bias_m);
+        sensors
     }
 
     /// The gyro biases drawn for this aircraft (rad/s): the truth the filter estimates.
@@ -153,7 +148,8 @@ impl Sensors {
         let out = g.outages.iter().any(|o| o.covers(t));
         let dp = Vector3::new(self.gauss(hn), self.gauss(hn), self.gauss(alt_noise));
         let dv = self.gauss3(vn_);
-        if k.is_multiple_of(self.gnss_every) {
+        let fix_due = k.is_multiple_of(self.gnss_every);
+        if fix_due {
             // The shared error moves on at every fix time, outage or not, on every aircraft
             // alike: b' = phi b + sqrt(1 - phi^2) sigma w.
             let fix_s = self.gnss_every as f64 * self.period_s;
@@ -167,7 +163,7 @@ impl Sensors {
             self.common_bias_m = self.common_bias_m * phi + stationary.component_mul(&w) * spread;
         }
         let dp = dp + self.common_bias_m;
-        if k.is_multiple_of(self.gnss_every) && !out {
+        if fix_due && !out {
             self.pending.push_back((
                 k + self.gnss_delay,
                 GnssFix {
@@ -196,13 +192,6 @@ impl Sensors {
     }
 }
 
-/// `angle` in (-pi, pi].
-pub(crate) fn wrap_pi(angle: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let a = (angle + PI).rem_euclid(TAU) - PI;
-    if a <= -PI { a + TAU } else { a }
-}
-
 /// Level flight north at 25 m/s, 100 m up, in still air: the truth at `t` (for the tests).
 #[cfg(test)]
 pub(crate) fn level_north(t: f64) -> Truth {
@@ -217,14 +206,10 @@ mod tests {
     use super::*;
     use shared::sensors::Outage;
 
-    fn truth(t: f64) -> Truth {
-        level_north(t)
-    }
-
     fn fly(spec: &SensorSpec, vehicle: usize, periods: usize) -> Vec<Measurements> {
         let mut s = Sensors::new(spec, vehicle, 0.005);
         (0..periods)
-            .map(|k| s.sample(&truth(k as f64 * 0.005)))
+            .map(|k| s.sample(&level_north(k as f64 * 0.005)))
             .collect()
     }
 
@@ -234,11 +219,27 @@ mod tests {
         assert_eq!(fly(&spec, 1, 500), fly(&spec, 1, 500));
         let (a, b) = (fly(&spec, 0, 500), fly(&spec, 1, 500));
         assert_ne!(a[10].gyro_rps, b[10].gyro_rps);
-        // The shared GNSS error is the same on every aircraft: their fixes differ by their
-        // own noise only (0.21 m a axis), not by metres.
+        // The shared GNSS error is the same on every aircraft. Made large and fast (50 m,
+        // 1 s), it takes each aircraft's fixes metres off the truth while the two aircraft's
+        // fixes still differ by their own noise only (0.21 m an axis).
+        let mut shared = spec.clone();
+        shared.gnss.common_bias_m = 50.0;
+        shared.gnss.bias_time_s = 1.0;
+        let (a, b) = (fly(&shared, 0, 2000), fly(&shared, 1, 2000));
         let fixes =
             |m: &[Measurements]| -> Vec<GnssFix> { m.iter().filter_map(|x| x.gnss).collect() };
-        for (p, q) in fixes(&a).iter().zip(&fixes(&b)) {
+        let (fa, fb) = (fixes(&a), fixes(&b));
+        assert_eq!(fa.len(), fb.len());
+        let off_truth = fa
+            .iter()
+            .map(|f| {
+                (f.position_ned_m - level_north(f.measured_s).state.position_ned_m)
+                    .xy()
+                    .norm()
+            })
+            .fold(0.0, f64::max);
+        assert!(off_truth > 20.0, "the shared error shows: {off_truth} m");
+        for (p, q) in fa.iter().zip(&fb) {
             assert!((p.position_ned_m - q.position_ned_m).xy().norm() < 6.0 * 0.21);
         }
     }

@@ -213,11 +213,6 @@ impl Fleet {
             .is_none_or(|n| n.health() == NavHealth::Trusted)
     }
 
-    /// Aircraft `i`'s navigation unit, with `[sensors]`.
-    pub fn navigator(&self, i: usize) -> Option<&Navigator> {
-        self.navigators.get(i)
-    }
-
     /// Flies aircraft `i` one autopilot period under `controls`.
     pub fn fly_period(&mut self, i: usize, controls: Controls) -> Result<(), FleetError> {
         let command = match controls {

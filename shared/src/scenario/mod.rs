@@ -180,7 +180,7 @@ use crate::formation::{
     self, Architecture, FormationError, FormationShape, closest_pair, min_slot_distance,
     slot_to_ned,
 };
-use crate::route::{Route, RouteError, TurnSample};
+use crate::route::{Route, RouteError, TurnSample, wrap_pi};
 use crate::sensors::{SensorProblem, SensorSpec};
 pub use airframes::MISMATCH_RANGE;
 pub use links::LinkTable;
@@ -2023,24 +2023,18 @@ fn route(
     } else {
         "route.turn_radius_m"
     };
-    if let Some(w) = route.timing_wind_ne_mps() {
-        // At airspeed the reference itself is checked like a slot at no offset: its airspeed is
-        // the route's by construction, its bank changes with the ground speed round the turn.
-        check_turns_in_wind(
-            &route,
-            &w,
-            std::iter::once(None),
-            |_| Vector3::zeros(),
-            b,
-            aircraft,
-        )
-        .map_err(|p| cx.err(radius_field, p))?;
-    }
     let g_tan_bank = aircraft.gravity_mps2 * b.bank_max_rad.tan();
-    for turn in route
+    // At airspeed the reference itself is checked like a slot at no offset (its airspeed is the
+    // route's by construction, its bank changes with the ground speed round the turn), so the
+    // closed form below is for a timetable's one speed a turn.
+    if let Some(w) = route.timing_wind_ne_mps() {
+        check_turns_in_wind(&route, &w, [(None, Vector3::zeros())], b, aircraft)
+            .map_err(|p| cx.err(radius_field, p))?;
+    }
+    let timetable_turns = route
         .turns()
-        .filter(|_| route.timing_wind_ne_mps().is_none())
-    {
+        .filter(|_| route.timing_wind_ne_mps().is_none());
+    for turn in timetable_turns {
         let min_radius_m = turn.speed_mps * turn.speed_mps / g_tan_bank;
         // A relative hair of slack so that a radius computed from the formula itself passes.
         if turn.radius_m < min_radius_m * (1.0 - 1e-12) {
@@ -2091,15 +2085,8 @@ fn check_formation_flyable<'a>(
     let b = &mpc.bounds;
     if let Some(w) = route.timing_wind_ne_mps() {
         for (field, slots) in slot_sets {
-            check_turns_in_wind(
-                route,
-                &w,
-                (0..slots.len()).map(Some),
-                |s| slots[s],
-                b,
-                aircraft,
-            )
-            .map_err(|p| cx.err(&field, p))?;
+            let points = slots.iter().enumerate().map(|(s, o)| (Some(s), *o));
+            check_turns_in_wind(route, &w, points, b, aircraft).map_err(|p| cx.err(&field, p))?;
         }
         return Ok(());
     }
@@ -2163,22 +2150,21 @@ fn check_formation_flyable<'a>(
     Ok(())
 }
 
-/// On a route flown at airspeed, every point `offset(who)` (formation frame: forward, right,
-/// down) in every turn, at every tick of the turn's clock: its airspeed must stay in the band and
-/// its bank within the limit, in the route's steady wind `w`. On the straights every slot flies
-/// the route's airspeed (the formation translates), which is in the band already.
+/// On a route flown at airspeed, every point (a slot, or `None` for the reference itself, at its
+/// offset in the formation frame: forward, right, down) in every turn, at every tick of the
+/// turn's clock: its airspeed must stay in the band and its bank within the limit, in the
+/// route's steady wind `w`. On the straights every slot flies the route's airspeed (the
+/// formation translates), which is in the band already.
 fn check_turns_in_wind(
     route: &Route,
     w: &Vector2<f64>,
-    whos: impl Iterator<Item = Option<usize>> + Clone,
-    offset: impl Fn(usize) -> Vector3<f64>,
+    points: impl IntoIterator<Item = (Option<usize>, Vector3<f64>)>,
     b: &MpcBounds,
     aircraft: &AircraftParams,
 ) -> std::result::Result<(), Problem> {
     let samples = route.turn_samples();
     let wind_mps = w.norm();
-    for who in whos {
-        let o = who.map_or_else(Vector3::zeros, &offset);
+    for (who, o) in points {
         // The worst point of each kind over the whole route: how far over is what matters.
         let mut worst_airspeed: Option<(f64, f64, &TurnSample)> = None;
         let mut worst_bank: Option<(f64, &TurnSample)> = None;
@@ -2279,16 +2265,6 @@ fn obstacles(cx: &Ctx<'_>, raw: &[raw::RawObstacle]) -> Result<Vec<Obstacle>> {
             })
         })
         .collect()
-}
-
-fn wrap_pi(angle_rad: f64) -> f64 {
-    let a =
-        (angle_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if a <= -std::f64::consts::PI {
-        a + std::f64::consts::TAU
-    } else {
-        a
-    }
 }
 
 fn vehicles(
